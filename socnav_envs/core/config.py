@@ -1,0 +1,241 @@
+"""Typed, frozen configuration for the simulator and the env family.
+
+Every field carries its unit in its name. ``from_dict`` rejects unknown keys and invalid values
+at construction time, naming the bad key or value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+KINEMATICS = ("holonomic", "unicycle")
+ACTION_TYPES = ("discrete", "continuous")
+OBSERVATION_TYPES = ("dict", "flat")
+REWARD_TYPES = ("paper", "crowdnav")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration key or value."""
+
+
+def _check_choice(name: str, value: Any, allowed: Sequence[str]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{name}={value!r} is not valid; allowed: {', '.join(map(repr, allowed))}")
+
+
+def _check_positive(name: str, value: Any, allow_zero: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name}={value!r} must be a finite number")
+    if value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name}={value!r} must be {bound}")
+
+
+def config_from_dict(cls: type[T], values: Mapping[str, Any]) -> T:
+    """Build the dataclass ``cls`` from a mapping, rejecting unknown keys with a clear error."""
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ConfigError(
+            f"unknown {cls.__name__} key(s) {unknown}; valid keys: {', '.join(sorted(names))}"
+        )
+    return cls(**values)
+
+
+@dataclass(frozen=True)
+class OrcaConfig:
+    """ORCA (RVO2) parameters for human agents; defaults as CrowdNav."""
+
+    neighbor_dist_m: float = 10.0
+    max_neighbors: int = 10
+    time_horizon_s: float = 5.0
+    time_horizon_obst_s: float = 5.0
+    safety_space_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_positive("neighbor_dist_m", self.neighbor_dist_m)
+        if isinstance(self.max_neighbors, bool) or not isinstance(self.max_neighbors, int):
+            raise ConfigError(f"max_neighbors={self.max_neighbors!r} must be an int")
+        if self.max_neighbors < 1:
+            raise ConfigError(f"max_neighbors={self.max_neighbors!r} must be >= 1")
+        _check_positive("time_horizon_s", self.time_horizon_s)
+        _check_positive("time_horizon_obst_s", self.time_horizon_obst_s)
+        _check_positive("safety_space_m", self.safety_space_m, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Physical parameters of the simulated world.
+
+    Attributes:
+        time_step_s: control step Δt.
+        robot_radius_m, robot_v_pref_mps: the robot disc.
+        human_radius_m, human_v_pref_mps: every human disc.
+        kinematics: ``"holonomic"`` (paper) or ``"unicycle"``.
+        max_substep_travel_m: on steps where a contact is possible, pymunk sub-steps so that no
+            pair of bodies closes by more than this per sub-step (bounds contact overlap).
+        contact_margin_m: a step is integrated with sub-stepped physics when any pair of bodies
+            could come closer than this edge-to-edge during it; otherwise motion is free flight.
+        unicycle_max_rotation_rad: largest heading change per step for the unicycle robot.
+    """
+
+    time_step_s: float = 0.25
+    robot_radius_m: float = 0.3
+    robot_v_pref_mps: float = 1.0
+    human_radius_m: float = 0.3
+    human_v_pref_mps: float = 1.0
+    kinematics: str = "holonomic"
+    max_substep_travel_m: float = 0.004
+    contact_margin_m: float = 0.02
+    unicycle_max_rotation_rad: float = math.pi / 4
+
+    def __post_init__(self) -> None:
+        for name in (
+            "time_step_s",
+            "robot_radius_m",
+            "robot_v_pref_mps",
+            "human_radius_m",
+            "human_v_pref_mps",
+            "max_substep_travel_m",
+            "contact_margin_m",
+            "unicycle_max_rotation_rad",
+        ):
+            _check_positive(name, getattr(self, name))
+        _check_choice("kinematics", self.kinematics, KINEMATICS)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Configuration of a :class:`~socnav_envs.envs.socnav_env.SocNavEnv`.
+
+    Attributes:
+        scenario: registry name of the scenario (see ``socnav_envs.scenarios.SCENARIOS``).
+        num_humans: a fixed count, or an inclusive ``(low, high)`` range sampled per episode.
+        human_policy: a registry name (``"orca"``, ``"social_force"``, ``"linear"``,
+            ``"static"``), a mapping ``{name: fraction}`` for a mixture (fractions sum to 1), or
+            a sequence of names, one per human (requires a fixed ``num_humans``).
+        robot_visible: whether humans perceive and avoid the robot.
+        humans_return: humans that reach their goal walk back to their start.
+        observation: ``"dict"`` or ``"flat"`` (a Box for SB3 ``MlpPolicy``).
+        action_type: ``"discrete"`` (80 holonomic / 81 unicycle actions) or ``"continuous"``.
+        reward: ``"paper"`` (SOCSARL-OL) or ``"crowdnav"`` (original SARL).
+        discomfort_dist_m: comfortable distance d_c.
+        time_limit_per_goal_s: episode time limit per robot goal.
+        circle_radius_m: radius of the circle-crossing crowd.
+        square_width_m: side of the square-crossing crowd.
+        start_noise_m: uniform noise amplitude added to circle-crossing starts (CrowdNav uses
+            v_pref, i.e. ±0.5 m).
+        route: robot route of the multi-goal scenario, ``"center"`` (40 m) or ``"circle"`` (68 m).
+        crowd: human crowd of the multi-goal scenario, ``"circle"`` or ``"square"``.
+        obstacles: static polygons/segments, each a sequence of (x, y) vertices (2 = a wall).
+        world: :class:`WorldConfig` (or a dict of its fields).
+        orca: :class:`OrcaConfig` (or a dict of its fields).
+        social_force: a dict of ``SocialForceConfig`` fields.
+    """
+
+    scenario: str = "circle_crossing"
+    num_humans: int | tuple[int, int] = 5
+    human_policy: str | Mapping[str, float] | tuple[str, ...] = "orca"
+    robot_visible: bool = True
+    humans_return: bool = True
+    observation: str = "dict"
+    action_type: str = "discrete"
+    reward: str = "paper"
+    discomfort_dist_m: float = 0.2
+    time_limit_per_goal_s: float = 25.0
+    circle_radius_m: float = 4.0
+    square_width_m: float = 10.0
+    start_noise_m: float = 1.0
+    route: str = "center"
+    crowd: str = "circle"
+    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
+    world: WorldConfig = field(default_factory=WorldConfig)
+    orca: OrcaConfig = field(default_factory=OrcaConfig)
+    social_force: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # Normalise nested configs given as dicts (the gymnasium.make kwargs path).
+        if isinstance(self.world, Mapping):
+            object.__setattr__(self, "world", config_from_dict(WorldConfig, self.world))
+        if isinstance(self.orca, Mapping):
+            object.__setattr__(self, "orca", config_from_dict(OrcaConfig, self.orca))
+        if not isinstance(self.world, WorldConfig):
+            raise ConfigError(f"world={self.world!r} must be a WorldConfig or a dict")
+        if not isinstance(self.orca, OrcaConfig):
+            raise ConfigError(f"orca={self.orca!r} must be an OrcaConfig or a dict")
+        if not isinstance(self.social_force, Mapping):
+            raise ConfigError(f"social_force={self.social_force!r} must be a dict")
+        object.__setattr__(self, "social_force", dict(self.social_force))
+        low, high = self.num_humans_range
+        if low < 0 or high < low:
+            raise ConfigError(
+                f"num_humans={self.num_humans!r}: need 0 <= low <= high (an int or (low, high))"
+            )
+        if isinstance(self.human_policy, (list, tuple)):
+            object.__setattr__(self, "human_policy", tuple(self.human_policy))
+            if low != high or len(self.human_policy) != high:
+                raise ConfigError(
+                    f"human_policy lists {len(self.human_policy)} names; a per-human list needs a "
+                    f"fixed num_humans of the same length (got num_humans={self.num_humans!r})"
+                )
+        elif isinstance(self.human_policy, Mapping):
+            total = sum(self.human_policy.values())
+            if any(not (0 <= f <= 1) for f in self.human_policy.values()) or abs(total - 1) > 1e-9:
+                raise ConfigError(
+                    f"human_policy mixture {dict(self.human_policy)!r}: fractions must be in "
+                    f"[0, 1] and sum to 1 (sum is {total})"
+                )
+        elif not isinstance(self.human_policy, str):
+            raise ConfigError(
+                f"human_policy={self.human_policy!r} must be a name, a {{name: fraction}} dict "
+                "or a list of names"
+            )
+        _check_choice("observation", self.observation, OBSERVATION_TYPES)
+        _check_choice("action_type", self.action_type, ACTION_TYPES)
+        _check_choice("reward", self.reward, REWARD_TYPES)
+        _check_choice("route", self.route, ("center", "circle"))
+        _check_choice("crowd", self.crowd, ("circle", "square"))
+        for name in ("discomfort_dist_m", "time_limit_per_goal_s", "circle_radius_m"):
+            _check_positive(name, getattr(self, name))
+        _check_positive("square_width_m", self.square_width_m)
+        _check_positive("start_noise_m", self.start_noise_m, allow_zero=True)
+        for flag in ("robot_visible", "humans_return"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"{flag}={getattr(self, flag)!r} must be True or False")
+        obstacles = []
+        for i, poly in enumerate(self.obstacles):
+            verts = tuple((float(x), float(y)) for x, y in poly)
+            if len(verts) < 2 or not all(math.isfinite(c) for v in verts for c in v):
+                raise ConfigError(
+                    f"obstacles[{i}]={poly!r} must have >= 2 finite (x, y) vertices"
+                )
+            obstacles.append(verts)
+        object.__setattr__(self, "obstacles", tuple(obstacles))
+
+    @property
+    def num_humans_range(self) -> tuple[int, int]:
+        """Inclusive (low, high) number of humans."""
+        n = self.num_humans
+        if isinstance(n, bool):
+            raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair")
+        if isinstance(n, int):
+            return n, n
+        if isinstance(n, (list, tuple)) and len(n) == 2 and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in n
+        ):
+            return int(n[0]), int(n[1])
+        raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair of ints")
+
+    @property
+    def max_humans(self) -> int:
+        return self.num_humans_range[1]
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> EnvConfig:
+        return config_from_dict(cls, values)

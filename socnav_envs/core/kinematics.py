@@ -1,0 +1,184 @@
+"""Robot action spaces and kinematics: action -> velocity, and constant-velocity propagation.
+
+Shared by the env and by the agents' lookahead, so the two can never drift apart.
+
+Discrete holonomic actions (paper): 5 speeds x 16 headings, exponentially spaced speeds
+``v_k = (e^(k/5) - 1) / (e - 1) * v_pref`` for k = 1..5 and world-frame headings
+``theta_j = 2*pi*j/16``. Action index ``a = (k - 1) * 16 + j``.
+
+Discrete unicycle actions (reference code): the same 5 speeds x 16 rotations evenly spaced in
+``[-max_rotation, max_rotation]`` relative to the current heading, plus a final stop action
+(index 80), 81 actions in all.
+
+Continuous holonomic actions ``(vx, vy)`` live in the square ``[-v_pref, v_pref]^2``; the square
+is mapped onto the disc of radius v_pref by radial scaling ``v = a * |a|_inf / |a|_2`` (a
+bijection, so every speed up to v_pref is reachable and nothing is clipped). Continuous unicycle
+actions are ``(v, omega)`` with ``v in [0, v_pref]`` and ``omega in [-w_max, w_max]``,
+``w_max = max_rotation / dt``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+NUM_SPEEDS = 5
+NUM_HEADINGS = 16
+NUM_HOLONOMIC_ACTIONS = NUM_SPEEDS * NUM_HEADINGS
+NUM_UNICYCLE_ACTIONS = NUM_SPEEDS * NUM_HEADINGS + 1
+
+
+def speed_levels(v_pref: float) -> np.ndarray:
+    """The 5 exponentially spaced speeds in (0, v_pref]."""
+    k = np.arange(1, NUM_SPEEDS + 1, dtype=np.float64)
+    return (np.exp(k / NUM_SPEEDS) - 1.0) / (math.e - 1.0) * v_pref
+
+
+def holonomic_action_velocities(v_pref: float) -> np.ndarray:
+    """World-frame velocities (80, 2) of the discrete holonomic actions."""
+    speeds = np.repeat(speed_levels(v_pref), NUM_HEADINGS)
+    headings = np.tile(np.arange(NUM_HEADINGS) * (2.0 * math.pi / NUM_HEADINGS), NUM_SPEEDS)
+    return np.stack([speeds * np.cos(headings), speeds * np.sin(headings)], axis=1)
+
+
+def unicycle_action_table(v_pref: float, max_rotation: float) -> np.ndarray:
+    """(81, 2) table of (speed, rotation) for the discrete unicycle actions (last = stop)."""
+    speeds = np.repeat(speed_levels(v_pref), NUM_HEADINGS)
+    rotations = np.tile(np.linspace(-max_rotation, max_rotation, NUM_HEADINGS), NUM_SPEEDS)
+    table = np.stack([speeds, rotations], axis=1)
+    return np.vstack([table, [[0.0, 0.0]]])
+
+
+def square_to_disc(actions: np.ndarray) -> np.ndarray:
+    """Map points of the square [-1, 1]^2 (or any scaled square) onto the inscribed disc.
+
+    ``v = a * |a|_inf / |a|_2``; the origin maps to itself. Works on (..., 2) arrays.
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    norm2 = np.linalg.norm(a, axis=-1, keepdims=True)
+    norm_inf = np.max(np.abs(a), axis=-1, keepdims=True)
+    scale = np.divide(norm_inf, norm2, out=np.ones_like(norm2), where=norm2 > 0)
+    return a * scale
+
+
+class RobotKinematics:
+    """Turns robot actions into world-frame velocities and new headings.
+
+    Args:
+        kinematics: ``"holonomic"`` or ``"unicycle"``.
+        action_type: ``"discrete"`` or ``"continuous"``.
+        v_pref: robot preferred (maximum) speed, m/s.
+        time_step_s: control step, s.
+        max_rotation: unicycle heading change bound per step, rad.
+    """
+
+    def __init__(
+        self,
+        kinematics: str,
+        action_type: str,
+        v_pref: float,
+        time_step_s: float,
+        max_rotation: float = math.pi / 4,
+    ) -> None:
+        self.kinematics = kinematics
+        self.action_type = action_type
+        self.v_pref = float(v_pref)
+        self.time_step_s = float(time_step_s)
+        self.max_rotation = float(max_rotation)
+        self.max_angular_speed = self.max_rotation / self.time_step_s
+        if kinematics == "holonomic":
+            self._table = holonomic_action_velocities(self.v_pref)
+        else:
+            self._table = unicycle_action_table(self.v_pref, self.max_rotation)
+
+    @property
+    def num_discrete_actions(self) -> int:
+        return int(self._table.shape[0])
+
+    @property
+    def continuous_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.kinematics == "holonomic":
+            return np.full(2, -self.v_pref), np.full(2, self.v_pref)
+        return (
+            np.array([0.0, -self.max_angular_speed]),
+            np.array([self.v_pref, self.max_angular_speed]),
+        )
+
+    def validate(self, actions: np.ndarray | int) -> np.ndarray:
+        """Check a batch of actions against the action space; raise ``ValueError`` if outside.
+
+        Returns the actions as an int64 (discrete, shape (B,)) or float64 (continuous, (B, 2))
+        array.
+        """
+        if self.action_type == "discrete":
+            arr = np.asarray(actions)
+            if arr.ndim == 0:
+                arr = arr[None]
+            if arr.ndim != 1 or not (
+                np.issubdtype(arr.dtype, np.integer)
+                or (np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr)))
+            ):
+                raise ValueError(
+                    f"action {actions!r} is not valid: expected an int in "
+                    f"[0, {self.num_discrete_actions - 1}] (Discrete({self.num_discrete_actions}))"
+                )
+            arr = arr.astype(np.int64)
+            bad = (arr < 0) | (arr >= self.num_discrete_actions)
+            if np.any(bad):
+                raise ValueError(
+                    f"action {arr[bad][0]} is outside Discrete({self.num_discrete_actions}): "
+                    f"expected an int in [0, {self.num_discrete_actions - 1}]"
+                )
+            return arr
+        arr = np.asarray(actions, dtype=np.float64)
+        if arr.ndim == 1:
+            arr = arr[None]
+        low, high = self.continuous_bounds
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise ValueError(
+                f"action of shape {np.shape(actions)} is not valid: expected shape (2,) in "
+                f"Box(low={low.tolist()}, high={high.tolist()})"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"action {actions!r} contains NaN or inf")
+        tol = 1e-6
+        if np.any(arr < low - tol) or np.any(arr > high + tol):
+            raise ValueError(
+                f"action {np.asarray(actions).tolist()} is outside the action space "
+                f"Box(low={low.tolist()}, high={high.tolist()})"
+            )
+        return arr
+
+    def velocities(
+        self, actions: np.ndarray | int, heading: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame velocities (B, 2) and new headings (B,) for a batch of valid actions."""
+        arr = self.validate(actions)
+        if self.action_type == "discrete":
+            entries = self._table[arr]
+            if self.kinematics == "holonomic":
+                vel = entries
+                speed = np.linalg.norm(vel, axis=1)
+                new_heading = np.where(speed > 0, np.arctan2(vel[:, 1], vel[:, 0]), heading)
+                return vel, new_heading
+            speed, rotation = entries[:, 0], entries[:, 1]
+        elif self.kinematics == "holonomic":
+            vel = square_to_disc(arr / self.v_pref) * self.v_pref
+            speed = np.linalg.norm(vel, axis=1)
+            new_heading = np.where(speed > 0, np.arctan2(vel[:, 1], vel[:, 0]), heading)
+            return vel, new_heading
+        else:
+            speed, rotation = arr[:, 0], arr[:, 1] * self.time_step_s
+        new_heading = heading + rotation
+        vel = np.stack([speed * np.cos(new_heading), speed * np.sin(new_heading)], axis=1)
+        return vel, new_heading
+
+    def all_discrete_velocities(self, heading: float) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities and headings of every discrete action (the lookahead's candidates)."""
+        return self.velocities(np.arange(self.num_discrete_actions), heading)
+
+
+def propagate(positions: np.ndarray, velocities: np.ndarray, dt: float) -> np.ndarray:
+    """Constant-velocity propagation ``p + v * dt`` (broadcasting over leading dims)."""
+    return positions + velocities * dt

@@ -1,0 +1,120 @@
+"""Pure functions over positions and trajectories: distances, path length, episode metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+def min_distance_over_step(
+    p0: np.ndarray, v: np.ndarray, q0: np.ndarray, w: np.ndarray, dt: float
+) -> np.ndarray:
+    """Exact minimum centre distance between points moving at constant velocity over [0, dt].
+
+    ``p0, v`` (..., 2) and ``q0, w`` (..., 2) broadcast against each other.
+    """
+    d0 = q0 - p0
+    dv = w - v
+    dv2 = np.sum(dv * dv, axis=-1)
+    t = np.divide(-np.sum(d0 * dv, axis=-1), dv2, out=np.zeros_like(dv2), where=dv2 > 0)
+    t = np.clip(t, 0.0, dt)
+    closest = d0 + dv * t[..., None]
+    return np.sqrt(np.sum(closest * closest, axis=-1))
+
+
+def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from each point (n, 2) to the segment a-b."""
+    ab = b - a
+    denom = float(ab @ ab)
+    if denom == 0.0:
+        return np.linalg.norm(points - a, axis=1)
+    t = np.clip((points - a) @ ab / denom, 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+def path_length(positions: np.ndarray) -> float:
+    """Length of a polyline (T, 2)."""
+    if len(positions) < 2:
+        return 0.0
+    return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
+
+
+def route_length(start: np.ndarray, goals: np.ndarray) -> float:
+    """Straight-line length start -> goal_1 -> ... -> goal_k."""
+    return path_length(np.vstack([np.asarray(start)[None], np.asarray(goals)]))
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """Metrics reported in ``info["metrics"]`` at the end of every episode.
+
+    Attributes:
+        success: every goal reached.
+        collision: the robot touched a human (or another robot).
+        timeout: the time limit ran out first.
+        time_s: episode duration.
+        path_length_m: distance travelled by the robot.
+        extra_distance_ratio: d_plan / d_real (straight-line length through the points where each
+            goal was reached, over the path length), in (0, 1]; only
+            defined for successful episodes (``None`` otherwise, as the paper averages it over
+            successes).
+        discomfort_frequency: fraction of steps whose minimum robot-human edge distance was below
+            the comfortable distance.
+        min_distance_m: minimum edge-to-edge robot-human distance over the episode (``inf`` if
+            there were no humans).
+        goals_reached: number of route goals reached.
+        num_goals: number of goals in the route.
+    """
+
+    success: bool
+    collision: bool
+    timeout: bool
+    time_s: float
+    path_length_m: float
+    extra_distance_ratio: float | None
+    discomfort_frequency: float
+    min_distance_m: float
+    goals_reached: int
+    num_goals: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def episode_metrics(
+    *,
+    success: bool,
+    collision: bool,
+    timeout: bool,
+    time_s: float,
+    robot_path: np.ndarray,
+    route_start: np.ndarray,
+    reach_points: np.ndarray,
+    num_goals: int,
+    step_min_distances: Sequence[float],
+    discomfort_dist_m: float,
+    goals_reached: int,
+) -> EpisodeMetrics:
+    """Compute :class:`EpisodeMetrics` from an episode's record."""
+    travelled = path_length(robot_path)
+    ratio = None
+    if success and travelled > 0:
+        # d_plan runs straight through the points where each goal was reached (a goal counts
+        # as reached within one robot radius), so d_plan <= d_real by the triangle inequality.
+        ratio = route_length(route_start, reach_points) / travelled
+    dists = np.asarray(step_min_distances, dtype=np.float64)
+    discomfort = float(np.mean(dists < discomfort_dist_m)) if dists.size else 0.0
+    return EpisodeMetrics(
+        success=bool(success),
+        collision=bool(collision),
+        timeout=bool(timeout),
+        time_s=float(time_s),
+        path_length_m=travelled,
+        extra_distance_ratio=None if ratio is None else float(ratio),
+        discomfort_frequency=discomfort,
+        min_distance_m=float(dists.min()) if dists.size else float("inf"),
+        goals_reached=int(goals_reached),
+        num_goals=int(num_goals),
+    )

@@ -1,0 +1,298 @@
+"""The simulator: robots and humans as pymunk discs, static obstacles as static shapes.
+
+Numpy arrays hold the state (positions, velocities, headings); pymunk resolves contacts. Each
+control step every body is given a desired velocity by its controller. Over the step the exact
+minimum distance of every pair of bodies under constant velocity is computed first:
+
+* if no pair can come within ``contact_margin_m`` of touching (and no body nears a wall), the
+  step is free flight and is integrated exactly in numpy (p + v dt);
+* otherwise the step is integrated by pymunk with enough sub-steps that no pair closes by more
+  than ``max_substep_travel_m`` per sub-step, the desired velocities re-imposed at every sub-step,
+  so bodies push each other instead of passing through. Robot contacts are recorded by pymunk's
+  collision handler, and the minimum distance is taken exactly within each sub-step.
+
+The pymunk ``Space`` is rebuilt at every :meth:`World.reset` and its contact cache is cleared
+before each physics step, so a step is a pure function of the array state. That makes
+:meth:`World.simulate` (used by the env's ``peek``) side-effect free and bit-identical to
+:meth:`World.step`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from socnav_envs.core.config import WorldConfig
+from socnav_envs.core.metrics import min_distance_over_step, point_segment_distance
+
+ROBOT_TYPE = 1
+HUMAN_TYPE = 2
+OBSTACLE_TYPE = 3
+COLLISION_SLOP_M = 1e-4
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """The result of integrating one control step (not yet committed to the world).
+
+    Attributes:
+        positions: (m, 2) body positions at the end of the step (robots first, then humans).
+        velocities: (m, 2) body velocities at the end of the step.
+        robot_headings: (R,) robot headings at the end of the step.
+        min_human_distance: (R,) minimum edge-to-edge robot-human distance over the step
+            (``inf`` when there are no humans).
+        min_robot_distance: (R,) minimum edge-to-edge distance to another robot (``inf`` if one
+            robot).
+        collided: (R,) bool, the robot touched a human, another robot or an obstacle.
+        collided_with_robot: (R,) bool, the robot touched another robot.
+        physics: whether pymunk sub-steps were used (a contact was possible).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    robot_headings: np.ndarray
+    min_human_distance: np.ndarray
+    min_robot_distance: np.ndarray
+    collided: np.ndarray
+    collided_with_robot: np.ndarray
+    physics: bool
+
+
+class World:
+    """Robots and humans as discs in a plane with optional static obstacles.
+
+    Args:
+        config: physical parameters.
+        obstacles: static polygons, each a (k, 2) vertex array (k == 2 is a wall segment).
+    """
+
+    def __init__(self, config: WorldConfig, obstacles: tuple[np.ndarray, ...] = ()) -> None:
+        self.config = config
+        self.obstacles = tuple(np.asarray(o, dtype=np.float64) for o in obstacles)
+        self._segments = [
+            (poly[i], poly[(i + 1) % len(poly)])
+            for poly in self.obstacles
+            for i in range(len(poly) if len(poly) > 2 else 1)
+        ]
+        self.num_robots = 0
+        self.positions = np.zeros((0, 2))
+        self.velocities = np.zeros((0, 2))
+        self.radii = np.zeros(0)
+        self.robot_headings = np.zeros(0)
+        self.space: pymunk.Space | None = None
+
+    # ----------------------------------------------------------------------------- set-up
+    def reset(
+        self,
+        robot_positions: np.ndarray,
+        robot_headings: np.ndarray,
+        human_positions: np.ndarray,
+        robot_radii: np.ndarray | None = None,
+        human_radii: np.ndarray | None = None,
+    ) -> None:
+        """Start a new episode: a fresh pymunk space with one disc per robot and human."""
+        robot_positions = np.asarray(robot_positions, dtype=np.float64).reshape(-1, 2)
+        human_positions = np.asarray(human_positions, dtype=np.float64).reshape(-1, 2)
+        self.num_robots = len(robot_positions)
+        num_humans = len(human_positions)
+        if robot_radii is None:
+            robot_radii = np.full(self.num_robots, self.config.robot_radius_m)
+        if human_radii is None:
+            human_radii = np.full(num_humans, self.config.human_radius_m)
+        self.positions = np.vstack([robot_positions, human_positions]).astype(np.float64)
+        self.velocities = np.zeros_like(self.positions)
+        self.radii = np.concatenate([robot_radii, human_radii]).astype(np.float64)
+        self.robot_headings = np.asarray(robot_headings, dtype=np.float64).reshape(-1).copy()
+        self._build_space()
+
+    def _build_space(self) -> None:
+        space = pymunk.Space()
+        space.collision_slop = COLLISION_SLOP_M
+        space.iterations = 20
+        self._bodies: list[pymunk.Body] = []
+        self._shapes: list[pymunk.Circle] = []
+        for i, radius in enumerate(self.radii):
+            body = pymunk.Body(1.0, float("inf"))  # discs do not spin
+            body.position = tuple(self.positions[i])
+            shape = pymunk.Circle(body, float(radius))
+            shape.collision_type = ROBOT_TYPE if i < self.num_robots else HUMAN_TYPE
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.body_index = i  # type: ignore[attr-defined]
+            space.add(body, shape)
+            self._bodies.append(body)
+            self._shapes.append(shape)
+        for a, b in self._segments:
+            wall = pymunk.Segment(space.static_body, tuple(a), tuple(b), 0.0)
+            wall.collision_type = OBSTACLE_TYPE
+            wall.friction = 0.0
+            space.add(wall)
+        self._contacts: set[tuple[int, int]] = set()
+        for other in (ROBOT_TYPE, HUMAN_TYPE, OBSTACLE_TYPE):
+            space.on_collision(ROBOT_TYPE, other, begin=self._on_robot_contact)
+        self.space = space
+
+    def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        a, b = arbiter.shapes
+        ia = getattr(a, "body_index", -1)
+        ib = getattr(b, "body_index", -1)
+        self._contacts.add((ia, ib))
+        self._contacts.add((ib, ia))
+
+    # ----------------------------------------------------------------------------- stepping
+    @property
+    def num_humans(self) -> int:
+        return len(self.positions) - self.num_robots
+
+    def step(
+        self, robot_velocities: np.ndarray, human_velocities: np.ndarray, robot_headings=None
+    ) -> StepOutcome:
+        """Integrate one control step and commit it. See :meth:`simulate`."""
+        outcome = self.simulate(
+            np.asarray(robot_velocities, dtype=np.float64)[None],
+            human_velocities,
+            None if robot_headings is None else np.asarray(robot_headings)[None],
+        )[0]
+        self.commit(outcome)
+        return outcome
+
+    def commit(self, outcome: StepOutcome) -> None:
+        self.positions = outcome.positions
+        self.velocities = outcome.velocities
+        self.robot_headings = outcome.robot_headings
+
+    def simulate(
+        self,
+        robot_velocities: np.ndarray,
+        human_velocities: np.ndarray,
+        robot_headings: np.ndarray | None = None,
+    ) -> list[StepOutcome]:
+        """Integrate one step for a batch of B candidate robot velocities, without side effects.
+
+        Args:
+            robot_velocities: (B, R, 2) desired robot velocities per candidate.
+            human_velocities: (n, 2) desired human velocities (shared by all candidates).
+            robot_headings: (B, R) robot headings after the step (default: unchanged).
+
+        Returns:
+            One :class:`StepOutcome` per candidate.
+        """
+        dt = self.config.time_step_s
+        rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, self.num_robots, 2)
+        hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
+        if not (np.all(np.isfinite(rv)) and np.all(np.isfinite(hv))):
+            raise ValueError("desired velocities must be finite (got NaN or inf)")
+        batch = rv.shape[0]
+        if robot_headings is None:
+            headings = np.broadcast_to(self.robot_headings, (batch, self.num_robots)).copy()
+        else:
+            headings = np.asarray(robot_headings, dtype=np.float64).reshape(batch, -1)
+        R = self.num_robots
+        pos = self.positions
+        radii = self.radii
+        margin = self.config.contact_margin_m
+        # Human-human pairs do not depend on the candidate: check them once.
+        hh_contact = False
+        if self.num_humans > 1:
+            hp = pos[R:]
+            d = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
+            gap = d - (radii[R:, None] + radii[None, R:])
+            np.fill_diagonal(gap, np.inf)
+            hh_contact = bool(np.min(gap) < margin)
+        hw_contact = self._near_wall(pos[R:], hv, radii[R:])
+        vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
+        rd = min_distance_over_step(
+            pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
+        )
+        gaps = rd - (radii[:R, None] + radii[None])  # (B, R, m)
+        gaps[:, np.arange(R), np.arange(R)] = np.inf
+        contact = np.min(gaps.reshape(batch, -1), axis=1) < margin
+        if hh_contact or hw_contact:
+            contact[:] = True
+        outcomes = []
+        for b in range(batch):
+            if contact[b] or self._near_wall(pos[:R], rv[b], radii[:R]):
+                outcomes.append(self._physics_step(vel_all[b], headings[b]))
+                continue
+            min_h = np.min(gaps[b, :, R:], axis=1) if self.num_humans else np.full(R, np.inf)
+            min_r = np.min(gaps[b, :, :R], axis=1) if R > 1 else np.full(R, np.inf)
+            outcomes.append(
+                StepOutcome(
+                    positions=pos + vel_all[b] * dt,
+                    velocities=vel_all[b].copy(),
+                    robot_headings=headings[b].copy(),
+                    min_human_distance=min_h,
+                    min_robot_distance=min_r,
+                    collided=np.zeros(R, dtype=bool),
+                    collided_with_robot=np.zeros(R, dtype=bool),
+                    physics=False,
+                )
+            )
+        return outcomes
+
+    def _near_wall(self, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray) -> bool:
+        if not self._segments or len(positions) == 0:
+            return False
+        travel = np.linalg.norm(velocities, axis=1) * self.config.time_step_s
+        for a, b in self._segments:
+            dist = point_segment_distance(positions, a, b)
+            if np.any(dist - travel - radii < self.config.contact_margin_m):
+                return True
+        return False
+
+    def _physics_step(self, vel: np.ndarray, headings: np.ndarray) -> StepOutcome:
+        cfg = self.config
+        dt = cfg.time_step_s
+        R = self.num_robots
+        space = self.space
+        assert space is not None
+        # Clear pymunk's contact cache so the step depends on the array state only.
+        for body, shape in zip(self._bodies, self._shapes):
+            space.remove(body, shape)
+        for i, (body, shape) in enumerate(zip(self._bodies, self._shapes)):
+            body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
+            body.velocity = (float(vel[i, 0]), float(vel[i, 1]))
+            space.add(body, shape)
+        speeds = np.linalg.norm(vel, axis=1)
+        max_closing = 2.0 * float(np.max(speeds)) if len(speeds) else 0.0
+        substeps = max(1, math.ceil(max_closing * dt / cfg.max_substep_travel_m))
+        h = dt / substeps
+        self._contacts = set()
+        radii = self.radii
+        min_all = np.full((R, len(radii)), np.inf)
+        prev = self.positions.copy()
+        for _ in range(substeps):
+            for i, body in enumerate(self._bodies):
+                body.velocity = (float(vel[i, 0]), float(vel[i, 1]))
+            space.step(h)
+            cur = np.array([tuple(body.position) for body in self._bodies])
+            seg_vel = (cur - prev) / h
+            d = min_distance_over_step(prev[:R, None], seg_vel[:R, None], prev[None], seg_vel[None], h)
+            np.minimum(min_all, d - (radii[:R, None] + radii[None]), out=min_all)
+            prev = cur
+        min_all[np.arange(R), np.arange(R)] = np.inf
+        velocities = np.array([tuple(body.velocity) for body in self._bodies])
+        collided = np.zeros(R, dtype=bool)
+        with_robot = np.zeros(R, dtype=bool)
+        for ia, ib in self._contacts:
+            if 0 <= ia < R:
+                collided[ia] = True
+                if 0 <= ib < R:
+                    with_robot[ia] = True
+        # A touch that the solver resolved within one sub-step still counts as a collision.
+        collided |= np.min(np.where(np.isfinite(min_all), min_all, np.inf), axis=1) < 0
+        min_h = np.min(min_all[:, R:], axis=1) if self.num_humans else np.full(R, np.inf)
+        min_r = np.min(min_all[:, :R], axis=1) if R > 1 else np.full(R, np.inf)
+        return StepOutcome(
+            positions=prev,
+            velocities=velocities,
+            robot_headings=headings.copy(),
+            min_human_distance=min_h,
+            min_robot_distance=min_r,
+            collided=collided,
+            collided_with_robot=with_robot | (min_r < 0),
+            physics=True,
+        )

@@ -1,0 +1,513 @@
+"""The single-robot crowd-navigation env that every registered scenario shares."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from socnav_envs.core.config import EnvConfig
+from socnav_envs.core.kinematics import RobotKinematics
+from socnav_envs.core.metrics import episode_metrics
+from socnav_envs.core.world import StepOutcome, World
+from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
+from socnav_envs.observations import (
+    HUMAN_DIM,
+    dict_space,
+    flat_space,
+    flatten,
+)
+from socnav_envs.rewards import StepEvents, step_reward
+from socnav_envs.scenarios import make_scenario
+
+TRAIL_LENGTH = 12
+
+
+@dataclass(frozen=True)
+class _Transition:
+    """Everything one step changes, computed without touching the env (``peek`` and ``step``)."""
+
+    outcome: StepOutcome
+    human_starts: np.ndarray
+    human_goals: np.ndarray
+    goal_index: int
+    segment_start: np.ndarray
+    segment_length: float
+    reached_goal: bool
+    collision: bool
+    min_distance: float
+    reward: float
+    reward_terms: dict[str, float]
+    terminated: bool
+    truncated: bool
+    time_s: float
+
+
+class SocNavEnv(gym.Env):
+    """A robot crosses a crowd of simulated humans to reach its goal(s).
+
+    ## Description
+    The robot (a disc of radius 0.3 m, preferred speed 1 m/s) starts at (0, −4) and must reach
+    its goal — (0, 4) in the crossing scenarios, or each goal of a multi-goal route in turn —
+    without touching any human. Humans are discs driven by ORCA (``pyrvo``), the social-force
+    model, straight-line walkers or static, alone or mixed; they see the robot unless
+    ``robot_visible=False``. Robot and humans are pymunk bodies, so contacts are resolved
+    physically and nobody passes through anybody. The control step is Δt = 0.25 s.
+
+    ## Action Space
+    ``action_type="discrete"`` (default), holonomic robot: ``Discrete(80)``, action
+    ``a = (k − 1)·16 + j`` moves at speed ``v_k = (e^(k/5) − 1)/(e − 1)·v_pref`` (k = 1..5) and
+    world-frame heading ``2πj/16``. Unicycle robot (``world={"kinematics": "unicycle"}``):
+    ``Discrete(81)``, the same speeds × 16 rotations in [−π/4, π/4] plus stop (80).
+    ``action_type="continuous"``: ``Box([-v_pref]*2, [v_pref]*2)`` giving (vx, vy) in m/s, the
+    square mapped onto the disc of radius v_pref by radial scaling (holonomic), or
+    ``Box([0, −π], [v_pref, π])`` giving (v, ω) (unicycle). Actions outside the space raise
+    ``ValueError``.
+
+    ## Observation Space
+    ``Dict`` (default) — N is the maximum number of humans:
+
+    | key | shape | content (units) |
+    |---|---|---|
+    | ``robot`` | (9,) | px, py, vx, vy, radius, gx, gy, v_pref, θ (m, m/s, rad); (gx, gy) is the current goal |
+    | ``humans`` | (N, 5) | px, py, vx, vy, radius per human (m, m/s); zeros in padded slots |
+    | ``mask`` | (N,) | 1 for a real human, 0 for padding |
+
+    ``observation="flat"``: ``Box(9 + 6N)`` = robot, humans (row-major), mask. The SARL joint
+    state is :func:`socnav_envs.observations.joint_state`.
+
+    ## Rewards
+    ``reward="paper"`` (default), exclusive cases: −0.25 on collision; d_plan/d_real on reaching
+    a goal (straight-line segment length over distance travelled on it, ≤ 1); −0.1 + d_min/2
+    when the minimum edge-to-edge robot–human distance over the step d_min < d_c = 0.2 m; else 0.
+    ``reward="crowdnav"``: −0.25, +1, (d_min − d_c)·0.5·Δt. The terms are in
+    ``info["rewards"]`` (``collision``, ``goal``, ``discomfort``).
+
+    ## Starting State
+    Robot at (0, −4), heading to its first goal, at rest. Humans (``num_humans``, or a count
+    drawn from an inclusive ``(low, high)`` range each episode) are placed by the scenario:
+    circle crossing — on a radius-4 m circle with ±0.5 m uniform noise, goal at the antipode;
+    square crossing — in the left or right half of a 10 m square, goal in the other half.
+    Starts keep 0.8 m apart (and from the robot's start), goals likewise.
+
+    ## Episode End
+    *Terminated*: the robot collided (contact with a human or obstacle), or reached its last
+    goal (within one robot radius). *Truncated*: the time limit, 25 s per route goal, ran out.
+    ``info`` holds, every step, ``min_distance_m``, ``collision``, ``goal_index``,
+    ``reached_goal``, ``time_s`` and ``rewards``; at the end ``metrics`` (success, collision,
+    timeout, time_s, path_length_m, extra_distance_ratio, discomfort_frequency, min_distance_m,
+    goals_reached, num_goals) and ``is_success``.
+
+    ## Arguments
+    Every field of :class:`~socnav_envs.core.config.EnvConfig` as a keyword (``num_humans``,
+    ``human_policy``, ``robot_visible``, ``humans_return``, ``observation``, ``action_type``,
+    ``reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``, ``circle_radius_m``,
+    ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``, ``obstacles``, ``world``,
+    ``orca``, ``social_force``), or ``config=EnvConfig(...)``; then ``render_mode``
+    (``"rgb_array"`` or ``"human"``). Unknown keys and invalid values raise ``ValueError``.
+
+    ## Lookahead
+    ``env.unwrapped.peek(actions)`` steps a batch of candidate actions from the current state
+    and returns their next observations, rewards, terminated and truncated flags, and infos,
+    leaving the env unchanged; ``peek([a])`` equals ``step(a)`` bit for bit.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    #: Scenario fixed by a registered subclass (``None``: taken from the config).
+    scenario_name: str | None = None
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        values = self._config_values(config, kwargs)
+        self.config = EnvConfig.from_dict(values)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not valid; allowed: "
+                f"{self.metadata['render_modes']} or None"
+            )
+        self.render_mode = render_mode
+        cfg = self.config
+        self.scenario = make_scenario(cfg)
+        for name in assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0)):
+            HUMAN_POLICIES[name](cfg)  # fail now on a bad policy name or policy config
+        self.kinematics = RobotKinematics(
+            cfg.world.kinematics,
+            cfg.action_type,
+            cfg.world.robot_v_pref_mps,
+            cfg.world.time_step_s,
+            cfg.world.unicycle_max_rotation_rad,
+        )
+        if cfg.action_type == "discrete":
+            self.action_space = spaces.Discrete(self.kinematics.num_discrete_actions)
+        else:
+            low, high = self.kinematics.continuous_bounds
+            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        n = cfg.max_humans
+        self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
+        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
+        self.world = World(cfg.world, obstacles)
+        self._renderer = None
+        self._needs_reset = True
+
+    def _config_values(self, config, kwargs) -> dict[str, Any]:
+        if isinstance(config, EnvConfig):
+            if kwargs:
+                raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
+            values = {
+                f: getattr(config, f) for f in config.__dataclass_fields__  # type: ignore[attr-defined]
+            }
+        elif isinstance(config, Mapping):
+            values = {**config, **kwargs}
+        elif config is None:
+            values = dict(kwargs)
+        else:
+            raise ValueError(f"config={config!r} must be an EnvConfig, a dict or None")
+        if self.scenario_name is not None:
+            if values.get("scenario", self.scenario_name) != self.scenario_name:
+                raise ValueError(
+                    f"{type(self).__name__} is the {self.scenario_name!r} scenario; "
+                    f"got scenario={values['scenario']!r} (use SocNavEnv for another)"
+                )
+            values["scenario"] = self.scenario_name
+        return values
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        super().reset(seed=seed)
+        cfg = self.config
+        rng = self.np_random
+        low, high = cfg.num_humans_range
+        num_humans = int(rng.integers(low, high + 1)) if high > low else low
+        if options and "num_humans" in options:
+            num_humans = int(options["num_humans"])
+            if not low <= num_humans <= high:
+                raise ValueError(
+                    f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
+                )
+        start, goals = self.scenario.robot_route()
+        self.route_start = start
+        self.route_goals = goals
+        self.human_starts, self.human_goals = self.scenario.sample_humans(
+            num_humans, rng, start[None], goals[:1]
+        )
+        first = goals[0] - start
+        self.world.reset(start[None], [float(np.arctan2(first[1], first[0]))], self.human_starts)
+        self.human_policy_names = assign_policies(cfg.human_policy, num_humans, rng)
+        state = self._crowd_state()
+        self._policies = []
+        for name in dict.fromkeys(self.human_policy_names):
+            idx = np.array([i for i, n in enumerate(self.human_policy_names) if n == name])
+            policy = HUMAN_POLICIES[name](cfg)
+            policy.reset(state, idx, rng)
+            self._policies.append(policy)
+        self.goal_index = 0
+        self.segment_start = start.copy()
+        self.segment_length = 0.0
+        self.time_s = 0.0
+        self.steps = 0
+        self.time_limit_s = cfg.time_limit_per_goal_s * len(goals)
+        self.robot_path = [start.copy()]
+        self.reach_points: list[np.ndarray] = []
+        self.step_min_distances: list[float] = []
+        self.collided = False
+        self.last_reward = 0.0
+        self._human_velocities: np.ndarray | None = None
+        self._trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
+        self._needs_reset = False
+        obs = self._observation(
+            self.world.positions, self.world.velocities, 0, self.world.robot_headings[0]
+        )
+        info = {"num_humans": num_humans, "human_policies": tuple(self.human_policy_names)}
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    # ------------------------------------------------------------------------------ state
+    def _crowd_state(self) -> CrowdState:
+        w = self.world
+        n = w.num_humans
+        return CrowdState(
+            positions=w.positions[1:],
+            velocities=w.velocities[1:],
+            goals=self.human_goals,
+            radii=w.radii[1:],
+            v_pref=np.full(n, self.config.world.human_v_pref_mps),
+            robot_position=w.positions[0],
+            robot_velocity=w.velocities[0],
+            robot_radius=float(w.radii[0]),
+            robot_visible=self.config.robot_visible,
+            obstacles=w.obstacles,
+            time_step_s=self.config.world.time_step_s,
+        )
+
+    def human_velocities(self) -> np.ndarray:
+        """Desired human velocities for the coming step (cached until the state changes)."""
+        if self._human_velocities is None:
+            state = self._crowd_state()
+            vel = np.zeros((state.num_humans, 2))
+            for policy in self._policies:
+                vel[policy.indices] = policy.velocities(state)
+            if not np.all(np.isfinite(vel)):
+                raise FloatingPointError("a human policy returned a non-finite velocity")
+            self._human_velocities = vel
+        return self._human_velocities
+
+    def _observation(self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta):
+        """Observation of a state. ``theta``: the unicycle's heading, or for a holonomic robot
+        its last direction of motion."""
+        cfg = self.config
+        n_max = cfg.max_humans
+        goal = self.route_goals[min(goal_index, len(self.route_goals) - 1)]
+        robot = np.array(
+            [
+                positions[0, 0],
+                positions[0, 1],
+                velocities[0, 0],
+                velocities[0, 1],
+                self.world.radii[0],
+                goal[0],
+                goal[1],
+                cfg.world.robot_v_pref_mps,
+                theta,
+            ],
+            dtype=np.float32,
+        )
+        n = len(positions) - 1
+        humans = np.zeros((n_max, HUMAN_DIM), dtype=np.float32)
+        humans[:n, 0:2] = positions[1:]
+        humans[:n, 2:4] = velocities[1:]
+        humans[:n, 4] = self.world.radii[1:]
+        mask = np.zeros(n_max, dtype=np.int8)
+        mask[:n] = 1
+        obs = {"robot": robot, "humans": humans, "mask": mask}
+        return obs if cfg.observation == "dict" else flatten(obs)
+
+    # ------------------------------------------------------------------------------ step
+    def _transitions(self, actions) -> list[_Transition]:
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() or peek()")
+        cfg = self.config
+        dt = cfg.world.time_step_s
+        robot_vel, headings = self.kinematics.velocities(actions, self.world.robot_headings[0])
+        hv = self.human_velocities()
+        outcomes = self.world.simulate(robot_vel[:, None, :], hv, headings[:, None])
+        start_pos = self.world.positions
+        radius = float(self.world.radii[0])
+        time_s = self.time_s + dt
+        result = []
+        for outcome in outcomes:
+            pos = outcome.positions
+            seg_len = self.segment_length + float(np.linalg.norm(pos[0] - start_pos[0]))
+            goal_index = self.goal_index
+            reached = bool(np.linalg.norm(pos[0] - self.route_goals[goal_index]) < radius)
+            seg_start = self.segment_start
+            ratio = 1.0
+            if reached:
+                straight = float(np.linalg.norm(pos[0] - seg_start))
+                ratio = straight / seg_len if seg_len > 0 else 1.0
+                goal_index += 1
+                seg_start, seg_len = pos[0].copy(), 0.0
+            collision = bool(outcome.collided[0])
+            d_min = float(min(outcome.min_human_distance[0], outcome.min_robot_distance[0]))
+            events = StepEvents(
+                collision=collision,
+                reached_goal=reached,
+                min_distance_m=d_min,
+                segment_ratio=ratio,
+                discomfort_dist_m=cfg.discomfort_dist_m,
+                time_step_s=dt,
+            )
+            reward, terms = step_reward(cfg.reward, events)
+            done = goal_index >= len(self.route_goals)
+            terminated = collision or done
+            truncated = (not terminated) and time_s >= self.time_limit_s - 1e-9
+            starts, goals = self._walk_back(pos[1:])
+            result.append(
+                _Transition(
+                    outcome=outcome,
+                    human_starts=starts,
+                    human_goals=goals,
+                    goal_index=goal_index,
+                    segment_start=seg_start,
+                    segment_length=seg_len,
+                    reached_goal=reached,
+                    collision=collision,
+                    min_distance=d_min,
+                    reward=reward,
+                    reward_terms=terms,
+                    terminated=terminated,
+                    truncated=truncated,
+                    time_s=time_s,
+                )
+            )
+        return result
+
+    def _walk_back(self, human_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Humans within one radius of their goal turn back (when ``humans_return``)."""
+        if not self.config.humans_return or len(human_positions) == 0:
+            return self.human_starts, self.human_goals
+        arrived = np.linalg.norm(human_positions - self.human_goals, axis=1) < self.world.radii[1:]
+        if not np.any(arrived):
+            return self.human_starts, self.human_goals
+        starts, goals = self.human_starts.copy(), self.human_goals.copy()
+        starts[arrived], goals[arrived] = self.human_goals[arrived], self.human_starts[arrived]
+        return starts, goals
+
+    def _transition_observation(self, tr: _Transition):
+        out = tr.outcome
+        return self._observation(
+            out.positions, out.velocities, tr.goal_index, out.robot_headings[0]
+        )
+
+    def _info(self, tr: _Transition) -> dict[str, Any]:
+        return {
+            "min_distance_m": tr.min_distance,
+            "collision": tr.collision,
+            "reached_goal": tr.reached_goal,
+            "goal_index": tr.goal_index,
+            "time_s": tr.time_s,
+            "rewards": tr.reward_terms,
+        }
+
+    def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        tr = self._transitions(action)
+        if len(tr) != 1:
+            raise ValueError(f"step takes one action, got a batch of {len(tr)}; use peek()")
+        tr = tr[0]
+        self.world.commit(tr.outcome)
+        self.human_starts, self.human_goals = tr.human_starts, tr.human_goals
+        if tr.reached_goal:
+            self.reach_points.append(tr.outcome.positions[0].copy())
+        self.goal_index = tr.goal_index
+        self.segment_start, self.segment_length = tr.segment_start, tr.segment_length
+        self.time_s = tr.time_s
+        self.steps += 1
+        self.collided = tr.collision
+        self.last_reward = tr.reward
+        self.robot_path.append(tr.outcome.positions[0].copy())
+        self.step_min_distances.append(tr.min_distance)
+        self._human_velocities = None
+        self._trail.append(tr.outcome.positions.copy())
+        obs = self._transition_observation(tr)
+        info = self._info(tr)
+        if tr.terminated or tr.truncated:
+            self._needs_reset = True
+            metrics = self.episode_metrics()
+            info["metrics"] = metrics
+            info["is_success"] = metrics["success"]
+        if self.render_mode == "human":
+            self.render()
+        return obs, tr.reward, tr.terminated, tr.truncated, info
+
+    def episode_metrics(self) -> dict[str, Any]:
+        """Metrics of the episode so far (complete once it has ended)."""
+        success = self.goal_index >= len(self.route_goals) and not self.collided
+        return episode_metrics(
+            success=success,
+            collision=self.collided,
+            timeout=(not success) and (not self.collided) and self._needs_reset,
+            time_s=self.time_s,
+            robot_path=np.array(self.robot_path),
+            route_start=self.route_start,
+            reach_points=np.array(self.reach_points).reshape(-1, 2),
+            num_goals=len(self.route_goals),
+            step_min_distances=self.step_min_distances,
+            discomfort_dist_m=self.config.discomfort_dist_m,
+            goals_reached=min(self.goal_index, len(self.route_goals)),
+        ).as_dict()
+
+    def peek(self, actions: Sequence | np.ndarray):
+        """Step each candidate action from the current state without changing the env.
+
+        Humans move by their real policies (their desired velocities do not depend on the
+        robot's next action, only on its current state), and contacts are resolved as in
+        :meth:`step`.
+
+        Args:
+            actions: a batch of B actions (ints for discrete spaces, (B, 2) for continuous).
+
+        Returns:
+            ``(observations, rewards, terminated, truncated, infos)``: observations stacked
+            along a leading batch axis (a dict of arrays, or a (B, D) array for ``"flat"``),
+            float64 (B,) rewards, bool (B,) flags and a list of B info dicts.
+        """
+        transitions = self._transitions(actions)
+        obs_list = [self._transition_observation(tr) for tr in transitions]
+        if self.config.observation == "dict":
+            obs = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+        else:
+            obs = np.stack(obs_list)
+        return (
+            obs,
+            np.array([t.reward for t in transitions]),
+            np.array([t.terminated for t in transitions]),
+            np.array([t.truncated for t in transitions]),
+            [self._info(t) for t in transitions],
+        )
+
+    # ------------------------------------------------------------------------------ render
+    def render_state(self):
+        """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
+        from socnav_envs.rendering.state import RenderState
+
+        w = self.world
+        d_min = self.step_min_distances[-1] if self.step_min_distances else float("inf")
+        return RenderState(
+            arena_half_size_m=self.scenario.arena_half_size_m,
+            robot_positions=w.positions[:1].copy(),
+            robot_radii=w.radii[:1].copy(),
+            robot_headings=w.robot_headings.copy(),
+            robot_routes=(np.vstack([self.route_start[None], self.route_goals]),),
+            robot_goal_index=np.array([self.goal_index]),
+            robot_collided=np.array([self.collided]),
+            robot_names=("robot",),
+            human_positions=w.positions[1:].copy(),
+            human_radii=w.radii[1:].copy(),
+            human_policies=tuple(self.human_policy_names),
+            human_goals=self.human_goals.copy(),
+            trails=np.array(self._trail),
+            discomfort_dist_m=self.config.discomfort_dist_m,
+            obstacles=w.obstacles,
+            time_s=self.time_s,
+            step=self.steps,
+            text={
+                "reward": f"{self.last_reward:+.3f}",
+                "min dist": "-" if not np.isfinite(d_min) else f"{d_min:.2f} m",
+                "goal": f"{min(self.goal_index + 1, len(self.route_goals))}/{len(self.route_goals)}",
+            },
+        )
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        if not hasattr(self, "route_goals"):
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from socnav_envs.rendering.renderer import Renderer
+
+            self._renderer = Renderer()
+        state = self.render_state()
+        if self.render_mode == "rgb_array":
+            return self._renderer.render(state)
+        self._renderer.show(state)
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,98 @@
+"""The interface every human motion model implements.
+
+A human policy maps the crowd state to the *desired* velocity of the humans it drives. The
+:class:`~socnav_envs.core.world.World` then integrates all bodies with pymunk (which resolves
+contacts), so a policy never moves bodies itself. Policies are pure functions of the state they
+are given (plus what they set up in :meth:`HumanPolicy.reset`), which is what makes episodes
+reproducible and the env's side-effect-free ``peek`` possible.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CrowdState:
+    """A read-only snapshot of everything a human policy may look at.
+
+    All arrays are ``float64``; positions in metres, velocities in m/s, world frame.
+
+    Attributes:
+        positions: (n, 2) human centres.
+        velocities: (n, 2) human velocities at the start of the step.
+        goals: (n, 2) current human goals.
+        radii: (n,) human radii.
+        v_pref: (n,) preferred (maximum) human speeds.
+        robot_position: (2,) robot centre.
+        robot_velocity: (2,) robot velocity at the start of the step.
+        robot_radius: robot radius.
+        robot_visible: whether humans perceive (and avoid) the robot.
+        obstacles: static obstacles, each a (k, 2) array of polygon vertices in counter-clockwise
+            order (k == 2 is a wall segment).
+        time_step_s: control step length.
+        extra_agents_positions: (m, 2) other visible agents (e.g. robots of the multi-robot env),
+            treated like the robot. Empty by default.
+        extra_agents_velocities: (m, 2).
+        extra_agents_radii: (m,).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    goals: np.ndarray
+    radii: np.ndarray
+    v_pref: np.ndarray
+    robot_position: np.ndarray
+    robot_velocity: np.ndarray
+    robot_radius: float
+    robot_visible: bool
+    obstacles: tuple[np.ndarray, ...] = ()
+    time_step_s: float = 0.25
+    extra_agents_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    extra_agents_velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    extra_agents_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def num_humans(self) -> int:
+        return int(self.positions.shape[0])
+
+    def visible_agents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and radii of the non-human agents the humans perceive."""
+        if not self.robot_visible:
+            return (
+                self.extra_agents_positions,
+                self.extra_agents_velocities,
+                self.extra_agents_radii,
+            )
+        return (
+            np.vstack([self.robot_position[None, :], self.extra_agents_positions]),
+            np.vstack([self.robot_velocity[None, :], self.extra_agents_velocities]),
+            np.concatenate([[self.robot_radius], self.extra_agents_radii]),
+        )
+
+
+class HumanPolicy(ABC):
+    """A motion model for a subset of the crowd.
+
+    One instance per episode drives the humans whose indices it is given; several policies can
+    share a crowd (mixtures). Subclasses must not keep random state of their own: everything
+    random comes from the ``rng`` passed to :meth:`reset`.
+    """
+
+    #: Registry name, also used by the renderer to colour humans.
+    name: str = "base"
+
+    def reset(self, state: CrowdState, indices: np.ndarray, rng: np.random.Generator) -> None:
+        """Prepare for a new episode. ``indices`` are the humans this policy drives."""
+        self.indices = np.asarray(indices, dtype=np.int64)
+
+    @abstractmethod
+    def velocities(self, state: CrowdState) -> np.ndarray:
+        """Desired velocities, shape (len(self.indices), 2), for the humans this policy drives.
+
+        Must be a pure function of ``state`` (and of what ``reset`` set up): calling it twice on
+        the same state returns the same array.
+        """

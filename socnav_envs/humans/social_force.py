@@ -1,0 +1,248 @@
+"""The social-force human model (Helbing & Molnár 1995), as ``pysocialforce`` implements it.
+
+Each human is pushed by three accelerations (per unit mass, m/s²), evaluated for all the humans
+a policy drives at once with numpy broadcasting over (human, neighbour) pairs:
+
+* **goal** — relaxation towards the preferred velocity ``v_pref * unit(goal - p)`` with time
+  constant ``relaxation_time_s`` (``pysocialforce.forces.DesiredForce``);
+* **neighbours** — the velocity-dependent "social" repulsion of Moussaïd et al. (2009)
+  (``pysocialforce.forces.SocialForce``), from every other human in the state and, when they
+  are visible, the robot and the extra agents (:meth:`CrowdState.visible_agents`);
+* **obstacles** — an exponential repulsion summed over points sampled along every obstacle edge
+  (``pysocialforce.forces.ObstacleForce``).
+
+These are exactly the terms that ``pysocialforce.Simulator`` (1.1.2) switches on by default; its
+group forces are zero without groups, and its elliptical ``PedRepulsiveForce`` and
+``SpaceRepulsiveForce`` are commented out of the simulator and are not implemented here. The
+defaults of :class:`SocialForceConfig` are ``pysocialforce``'s default config. See
+``docs/humans_social_force.md`` for the equations and for how the two were compared.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from socnav_envs.core.config import ConfigError
+from socnav_envs.humans.base import CrowdState, HumanPolicy
+
+#: Floor on the interaction range B = gamma * |D| (metres) so that ``d / B`` stays finite when
+#: two bodies coincide and move alike (|D| = 0); pysocialforce divides by zero there.
+MIN_INTERACTION_RANGE_M = 1e-9
+
+
+@dataclass(frozen=True)
+class SocialForceConfig:
+    """Parameters of :class:`SocialForcePolicy`; the defaults are ``pysocialforce``'s.
+
+    Attributes:
+        relaxation_time_s: time constant of the goal force (``desired_force.relaxation_time``).
+        goal_threshold_m: within this distance of its goal a human only brakes, the goal force
+            becoming ``-v / relaxation_time_s`` (``desired_force.goal_threshold``).
+        stop_distance_m: closer than this to its goal a human's desired velocity is zero (the
+            "stop when arrived" rule of ``pysocialforce``'s ``PedState.step``). Scenarios that
+            hand out a new goal only when a human is nearer than this would freeze it; set 0 to
+            disable the rule.
+        agent_strength_mps2: amplitude of the neighbour force (``social_force.factor``).
+        interaction_lambda_s_per_m: weight of the velocity difference in the interaction vector
+            ``D = lambda * (v_other - v_self) + unit(p_self - p_other)``
+            (``social_force.lambda_importance``).
+        interaction_gamma_m: range of the neighbour force, ``B = gamma * |D|``
+            (``social_force.gamma``).
+        interaction_n_per_m: angular sharpness of the sideways (turning) component
+            (``social_force.n``).
+        interaction_n_prime_per_m: angular sharpness of the component along ``D``
+            (``social_force.n_prime``).
+        wrap_interaction_angle: wrap the angle between ``D`` and the line of centres into
+            (-pi, pi], as Moussaïd et al. define it. ``pysocialforce`` 1.1.2 takes the raw
+            difference of two ``atan2`` values (range (-2 pi, 2 pi)), which switches the force
+            off when the two directions straddle the negative x axis; the default ``False``
+            reproduces that.
+        obstacle_strength_mps2: amplitude of the obstacle force per sampled point
+            (``obstacle_force.factor``).
+        obstacle_sigma_m: decay length of the obstacle force (``obstacle_force.sigma``).
+        obstacle_threshold_m: obstacle points whose edge distance is at least this plus the
+            human's radius are ignored (``obstacle_force.threshold``, used as pysocialforce does).
+        obstacle_resolution_per_m: points sampled per metre of obstacle edge (``scene.resolution``);
+            each edge gets ``max(2, int(length * resolution))`` points including both ends. The
+            obstacle force is a sum over points, so its strength scales with this.
+        max_speed_multiplier: desired speeds are capped at this times ``v_pref``
+            (``scene.max_speed_multiplier``).
+    """
+
+    relaxation_time_s: float = 0.5
+    goal_threshold_m: float = 0.2
+    stop_distance_m: float = 0.5
+    agent_strength_mps2: float = 5.1
+    interaction_lambda_s_per_m: float = 2.0
+    interaction_gamma_m: float = 0.35
+    interaction_n_per_m: float = 2.0
+    interaction_n_prime_per_m: float = 3.0
+    wrap_interaction_angle: bool = False
+    obstacle_strength_mps2: float = 10.0
+    obstacle_sigma_m: float = 0.2
+    obstacle_threshold_m: float = 3.0
+    obstacle_resolution_per_m: float = 10.0
+    max_speed_multiplier: float = 1.3
+
+    def __post_init__(self) -> None:
+        strictly_positive = (
+            "relaxation_time_s",
+            "interaction_gamma_m",
+            "obstacle_sigma_m",
+            "obstacle_resolution_per_m",
+        )
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "wrap_interaction_angle":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"{f.name}={value!r} must be True or False")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{f.name}={value!r} must be a finite number")
+            if (
+                not math.isfinite(value)
+                or value < 0
+                or (value == 0 and f.name in strictly_positive)
+            ):
+                bound = "> 0" if f.name in strictly_positive else ">= 0"
+                raise ConfigError(f"{f.name}={value!r} must be finite and {bound}")
+
+
+def _normalize(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors and norms along the last axis; zero vectors map to zero (never NaN)."""
+    norms = np.linalg.norm(vectors, axis=-1)
+    safe = np.where(norms > 0.0, norms, 1.0)[..., None]
+    return np.where(norms[..., None] > 0.0, vectors / safe, 0.0), norms
+
+
+def _left_normal(vectors: np.ndarray) -> np.ndarray:
+    """Each 2-D vector rotated by +90 degrees."""
+    return np.stack([-vectors[..., 1], vectors[..., 0]], axis=-1)
+
+
+def obstacle_points(obstacles: tuple[np.ndarray, ...], resolution_per_m: float) -> np.ndarray:
+    """Points sampled along the edges of the obstacles, shape (p, 2).
+
+    A (2, 2) obstacle is one segment; a (k, 2) obstacle with k > 2 is a closed polygon (k edges);
+    a (1, 2) obstacle is a single point. Each edge is sampled like ``pysocialforce.scene.EnvState``
+    samples a line: ``int(length * resolution_per_m)`` evenly spaced points including both ends,
+    but at least 2 (pysocialforce drops edges shorter than ``1 / resolution_per_m``).
+    """
+    points = [np.zeros((0, 2))]
+    for obstacle in obstacles:
+        vertices = np.asarray(obstacle, dtype=np.float64).reshape(-1, 2)
+        if len(vertices) == 1:
+            points.append(vertices)
+            continue
+        ends = np.roll(vertices, -1, axis=0)
+        if len(vertices) == 2:  # a wall segment is not closed
+            vertices, ends = vertices[:1], ends[:1]
+        for start, end in zip(vertices, ends):
+            samples = max(2, int(np.linalg.norm(start - end) * resolution_per_m))
+            xs = np.linspace(start[0], end[0], samples)
+            ys = np.linspace(start[1], end[1], samples)
+            points.append(np.stack([xs, ys], axis=-1))
+    return np.concatenate(points, axis=0)
+
+
+class SocialForcePolicy(HumanPolicy):
+    """Humans driven by the social-force model, vectorised over humans.
+
+    :meth:`velocities` adds up the goal, neighbour and obstacle accelerations at the state, takes
+    one semi-implicit Euler step of length ``state.time_step_s`` from the current velocities
+    (``v + dt * F``, exactly ``pysocialforce``'s ``PedState.step`` with ``step_width = dt``), caps
+    the speed at ``max_speed_multiplier * v_pref`` and zeroes it within ``stop_distance_m`` of the
+    goal. The world then integrates positions (``pysocialforce`` uses ``p += v * dt``).
+
+    Args:
+        config: model parameters; ``pysocialforce``'s defaults if omitted.
+    """
+
+    name = "social_force"
+
+    def __init__(self, config: SocialForceConfig | None = None) -> None:
+        self.config = SocialForceConfig() if config is None else config
+        if not isinstance(self.config, SocialForceConfig):
+            raise TypeError(f"config={config!r} must be a SocialForceConfig")
+        self.indices = np.zeros(0, dtype=np.int64)
+
+    def velocities(self, state: CrowdState) -> np.ndarray:
+        idx = self.indices
+        positions = state.positions[idx]
+        velocities = state.velocities[idx]
+        v_pref = state.v_pref[idx]
+        if idx.size == 0:
+            return np.zeros((0, 2))
+
+        direction, goal_dist = _normalize(state.goals[idx] - positions)
+        force = (
+            self.goal_force(velocities, direction, goal_dist, v_pref)
+            + self.neighbour_force(state)
+            + self.obstacle_force(positions, state.radii[idx], state.obstacles)
+        )
+        desired = velocities + state.time_step_s * force
+
+        max_speed = self.config.max_speed_multiplier * v_pref
+        speed = np.linalg.norm(desired, axis=-1)
+        factor = np.minimum(1.0, max_speed / np.where(speed > 0.0, speed, 1.0))
+        desired = desired * np.where(speed > 0.0, factor, 0.0)[:, None]
+        desired[goal_dist < self.config.stop_distance_m] = 0.0
+        return desired
+
+    def goal_force(
+        self,
+        velocities: np.ndarray,
+        direction: np.ndarray,
+        goal_dist: np.ndarray,
+        v_pref: np.ndarray,
+    ) -> np.ndarray:
+        """Relaxation towards ``v_pref * direction``, or braking within ``goal_threshold_m``."""
+        far = (goal_dist > self.config.goal_threshold_m)[:, None]
+        target = np.where(far, direction * v_pref[:, None], 0.0)
+        return (target - velocities) / self.config.relaxation_time_s
+
+    def neighbour_force(self, state: CrowdState) -> np.ndarray:
+        """Moussaïd et al.'s repulsion from every other human and every visible agent, (m, 2)."""
+        cfg = self.config
+        idx = self.indices
+        agent_pos, agent_vel, _ = state.visible_agents()
+        others_pos = np.concatenate([state.positions, agent_pos.reshape(-1, 2)], axis=0)
+        others_vel = np.concatenate([state.velocities, agent_vel.reshape(-1, 2)], axis=0)
+
+        diff_direction, diff_length = _normalize(state.positions[idx, None, :] - others_pos)
+        vel_diff = others_vel[None, :, :] - state.velocities[idx, None, :]
+        interaction = cfg.interaction_lambda_s_per_m * vel_diff + diff_direction
+        interaction_direction, interaction_length = _normalize(interaction)
+
+        theta = np.arctan2(interaction_direction[..., 1], interaction_direction[..., 0]) - (
+            np.arctan2(diff_direction[..., 1], diff_direction[..., 0])
+        )
+        if cfg.wrap_interaction_angle:
+            theta = np.pi - np.mod(np.pi - theta, 2.0 * np.pi)
+        b = cfg.interaction_gamma_m * interaction_length
+        decay = -1.0 * diff_length / np.maximum(b, MIN_INTERACTION_RANGE_M)
+        along = np.exp(decay - np.square(cfg.interaction_n_prime_per_m * b * theta))
+        sideways = -np.sign(theta) * np.exp(decay - np.square(cfg.interaction_n_per_m * b * theta))
+        pair_force = along[..., None] * interaction_direction + sideways[..., None] * _left_normal(
+            interaction_direction
+        )
+        not_self = np.arange(len(others_pos))[None, :] != idx[:, None]
+        pair_force = np.where(not_self[..., None], pair_force, 0.0)
+        return np.sum(pair_force, axis=1) * cfg.agent_strength_mps2
+
+    def obstacle_force(
+        self, positions: np.ndarray, radii: np.ndarray, obstacles: tuple[np.ndarray, ...]
+    ) -> np.ndarray:
+        """Exponential repulsion summed over the points sampled along the obstacle edges, (m, 2)."""
+        cfg = self.config
+        points = obstacle_points(obstacles, cfg.obstacle_resolution_per_m)
+        if len(points) == 0:
+            return np.zeros_like(positions)
+        directions, dist = _normalize(positions[:, None, :] - points[None, :, :])
+        dist = dist - radii[:, None]
+        near = dist < cfg.obstacle_threshold_m + radii[:, None]
+        weight = np.where(near, np.exp(-dist / cfg.obstacle_sigma_m), 0.0)
+        return np.sum(directions * weight[..., None], axis=1) * cfg.obstacle_strength_mps2

@@ -1,0 +1,147 @@
+"""Observation layouts and the SARL joint state.
+
+The env's ``Dict`` observation:
+
+====================  ===========  ===============================================================
+key                   shape        content
+====================  ===========  ===============================================================
+``robot``             (9,)         px, py, vx, vy, radius, gx, gy, v_pref, theta (m, m/s, rad)
+``humans``            (N, 5)       px, py, vx, vy, radius per human slot (zeros when padded)
+``mask``              (N,)         1 where the slot holds a human, 0 for padding
+====================  ===========  ===============================================================
+
+N is the maximum number of humans. ``"flat"`` concatenates robot, humans (row-major) and mask
+into one float32 vector of size 9 + 6 N, for SB3's ``MlpPolicy``.
+
+:func:`joint_state` turns either layout (batched or not) into SARL's rotated 13-vectors (spec
+§2), the one function the agents use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from gymnasium import spaces
+
+ROBOT_DIM = 9
+HUMAN_DIM = 5
+JOINT_DIM = 13
+SELF_DIM = 6
+ROBOT_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "v_pref", "theta")
+HUMAN_FIELDS = ("px", "py", "vx", "vy", "radius")
+
+
+def dict_space(max_humans: int) -> spaces.Dict:
+    return spaces.Dict(
+        {
+            "robot": spaces.Box(-np.inf, np.inf, (ROBOT_DIM,), np.float32),
+            "humans": spaces.Box(-np.inf, np.inf, (max_humans, HUMAN_DIM), np.float32),
+            "mask": spaces.MultiBinary(max_humans),
+        }
+    )
+
+
+def flat_space(max_humans: int) -> spaces.Box:
+    return spaces.Box(-np.inf, np.inf, (flat_size(max_humans),), np.float32)
+
+
+def flat_size(max_humans: int) -> int:
+    return ROBOT_DIM + max_humans * (HUMAN_DIM + 1)
+
+
+def flatten(obs: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Dict observation (batched or not) -> flat float32 vector(s)."""
+    robot = np.asarray(obs["robot"], dtype=np.float32)
+    lead = robot.shape[:-1]
+    humans = np.asarray(obs["humans"], dtype=np.float32).reshape(*lead, -1)
+    mask = np.asarray(obs["mask"], dtype=np.float32)
+    return np.concatenate([robot, humans, mask], axis=-1)
+
+
+def unflatten(flat: np.ndarray, max_humans: int | None = None) -> dict[str, np.ndarray]:
+    """Flat vector(s) -> Dict observation. ``max_humans`` is inferred from the size if omitted."""
+    flat = np.asarray(flat, dtype=np.float32)
+    size = flat.shape[-1]
+    n = (size - ROBOT_DIM) // (HUMAN_DIM + 1) if max_humans is None else max_humans
+    if size != flat_size(n) or n < 0:
+        raise ValueError(
+            f"flat observation of size {size} does not match any crowd size: expected "
+            f"9 + 6 * N (e.g. {flat_size(5)} for N = 5)"
+        )
+    lead = flat.shape[:-1]
+    return {
+        "robot": flat[..., :ROBOT_DIM],
+        "humans": flat[..., ROBOT_DIM : ROBOT_DIM + n * HUMAN_DIM].reshape(*lead, n, HUMAN_DIM),
+        "mask": flat[..., ROBOT_DIM + n * HUMAN_DIM :].astype(np.int8),
+    }
+
+
+def as_dict_obs(obs) -> dict[str, np.ndarray]:
+    """Accept either layout and return the Dict one; clear error for anything else."""
+    if isinstance(obs, Mapping):
+        missing = {"robot", "humans", "mask"} - set(obs)
+        if missing:
+            raise ValueError(
+                f"observation dict lacks keys {sorted(missing)}; expected 'robot', 'humans', 'mask'"
+            )
+        robot = np.asarray(obs["robot"])
+        humans = np.asarray(obs["humans"])
+        mask = np.asarray(obs["mask"])
+        if (
+            robot.shape[-1:] != (ROBOT_DIM,)
+            or humans.shape[-1:] != (HUMAN_DIM,)
+            or humans.shape[:-1] != mask.shape
+            or humans.shape[:-2] != robot.shape[:-1]
+        ):
+            raise ValueError(
+                f"observation shapes robot={robot.shape}, humans={humans.shape}, "
+                f"mask={mask.shape} are inconsistent: expected robot (..., 9), "
+                "humans (..., N, 5), mask (..., N)"
+            )
+        return {"robot": robot, "humans": humans, "mask": mask}
+    return unflatten(np.asarray(obs))
+
+
+def joint_state(obs, holonomic: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """SARL's joint state: one rotated 13-vector per human slot, and the mask.
+
+    In the robot-centric frame whose x axis points from the robot to its goal::
+
+        [d_g, v_pref, theta, r, v_x, v_y, p_x^i, p_y^i, v_x^i, v_y^i, r^i, d^i, r + r^i]
+
+    (theta is 0 for a holonomic robot). Works on a single observation or a batch (any leading
+    dims), in either layout.
+
+    Returns:
+        ``(states, mask)``: float32 (..., N, 13) and bool (..., N). Padded slots keep the robot's
+        6 self entries (so the self state is readable with no human) and zeros elsewhere.
+    """
+    o = as_dict_obs(obs)
+    robot = np.asarray(o["robot"], dtype=np.float64)
+    humans = np.asarray(o["humans"], dtype=np.float64)
+    mask = np.asarray(o["mask"]).astype(bool)
+    px, py, vx, vy, r, gx, gy, v_pref, theta = np.moveaxis(robot, -1, 0)
+    dx, dy = gx - px, gy - py
+    rot = np.arctan2(dy, dx)
+    cos, sin = np.cos(rot), np.sin(rot)
+    d_g = np.hypot(dx, dy)
+    rvx = vx * cos + vy * sin
+    rvy = -vx * sin + vy * cos
+    rtheta = np.zeros_like(theta) if holonomic else theta - rot
+    c, s = cos[..., None], sin[..., None]
+    hx = humans[..., 0] - px[..., None]
+    hy = humans[..., 1] - py[..., None]
+    hpx = hx * c + hy * s
+    hpy = -hx * s + hy * c
+    hvx = humans[..., 2] * c + humans[..., 3] * s
+    hvy = -humans[..., 2] * s + humans[..., 3] * c
+    hr = humans[..., 4]
+    dist = np.hypot(hx, hy)
+    n = humans.shape[-2]
+    self_part = np.stack([d_g, v_pref, rtheta, r, rvx, rvy], axis=-1)
+    self_part = np.broadcast_to(self_part[..., None, :], (*self_part.shape[:-1], n, SELF_DIM))
+    human_part = np.stack([hpx, hpy, hvx, hvy, hr, dist, r[..., None] + hr], axis=-1)
+    human_part = np.where(mask[..., None], human_part, 0.0)
+    states = np.concatenate([self_part, human_part], axis=-1)
+    return states.astype(np.float32), mask

@@ -1,0 +1,77 @@
+"""Scenarios: where the robot goes and where the crowd starts and heads."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+#: Robot start and goal of the classic 8 m crossing (CrowdNav).
+ROBOT_START = np.array([0.0, -4.0])
+ROBOT_GOAL = np.array([0.0, 4.0])
+#: Give up after this many rejected samples for one human (a crowd that cannot fit).
+MAX_SAMPLE_TRIES = 10_000
+
+
+class Scenario(ABC):
+    """A robot route plus a crowd generator.
+
+    Args:
+        human_radius_m: radius of every human (for spacing the starts).
+        robot_radius_m: radius of the robot.
+        discomfort_dist_m: extra spacing between sampled starts (and between goals).
+    """
+
+    name: str = "base"
+    #: Half the side of the square that the renderer shows, metres.
+    arena_half_size_m: float = 6.0
+
+    def __init__(self, human_radius_m: float, robot_radius_m: float, discomfort_dist_m: float):
+        self.human_radius_m = human_radius_m
+        self.robot_radius_m = robot_radius_m
+        self.discomfort_dist_m = discomfort_dist_m
+
+    def robot_route(self) -> tuple[np.ndarray, np.ndarray]:
+        """Robot start (2,) and goals (k, 2). Fixed per scenario (the paper's protocol)."""
+        return ROBOT_START.copy(), ROBOT_GOAL[None].copy()
+
+    @abstractmethod
+    def _sample_start(self, rng: np.random.Generator) -> np.ndarray: ...
+
+    @abstractmethod
+    def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
+
+    def sample_humans(
+        self,
+        num_humans: int,
+        rng: np.random.Generator,
+        avoid_starts: np.ndarray,
+        avoid_goals: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rejection-sample human starts and goals (CrowdNav's scheme).
+
+        A start must keep ``r_sum + discomfort_dist`` from every other start and from the
+        ``avoid_starts`` (the robots' starts); likewise goals among goals and ``avoid_goals``.
+        """
+        min_gap = 2 * max(self.human_radius_m, self.robot_radius_m) + self.discomfort_dist_m
+        starts = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_starts, (-1, 2))]
+        goals = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_goals, (-1, 2))]
+        n_fixed_s, n_fixed_g = len(starts), len(goals)
+        for i in range(num_humans):
+            for _ in range(MAX_SAMPLE_TRIES):
+                start = self._sample_start(rng)
+                goal = self._sample_goal(start, rng)
+                if all(np.linalg.norm(start - s) >= min_gap for s in starts) and all(
+                    np.linalg.norm(goal - g) >= min_gap for g in goals
+                ):
+                    break
+            else:
+                raise RuntimeError(
+                    f"{self.name}: could not place human {i} of {num_humans} without overlap "
+                    f"after {MAX_SAMPLE_TRIES} tries; use fewer humans or a larger arena"
+                )
+            starts.append(start)
+            goals.append(goal)
+        return np.array(starts[n_fixed_s:]).reshape(-1, 2), np.array(goals[n_fixed_g:]).reshape(
+            -1, 2
+        )
