@@ -21,11 +21,13 @@ defaults of :class:`SocialForceConfig` are ``pysocialforce``'s default config. S
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
-from socnav_envs.core.config import ConfigError
+from socnav_envs.core.config import ConfigError, config_from_dict
 from socnav_envs.humans.base import CrowdState, HumanPolicy
 
 #: Floor on the interaction range B = gamma * |D| (metres) so that ``d / B`` stays finite when
@@ -110,6 +112,11 @@ class SocialForceConfig:
                 bound = "> 0" if f.name in strictly_positive else ">= 0"
                 raise ConfigError(f"{f.name}={value!r} must be finite and {bound}")
 
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> SocialForceConfig:
+        """Build from a mapping (e.g. ``EnvConfig.social_force``), rejecting unknown keys."""
+        return config_from_dict(cls, values)
+
 
 def _normalize(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors and norms along the last axis; zero vectors map to zero (never NaN)."""
@@ -129,7 +136,8 @@ def obstacle_points(obstacles: tuple[np.ndarray, ...], resolution_per_m: float) 
     A (2, 2) obstacle is one segment; a (k, 2) obstacle with k > 2 is a closed polygon (k edges);
     a (1, 2) obstacle is a single point. Each edge is sampled like ``pysocialforce.scene.EnvState``
     samples a line: ``int(length * resolution_per_m)`` evenly spaced points including both ends,
-    but at least 2 (pysocialforce drops edges shorter than ``1 / resolution_per_m``).
+    but at least 2, where pysocialforce gives edges shorter than ``2 / resolution_per_m`` one
+    point or none.
     """
     points = [np.zeros((0, 2))]
     for obstacle in obstacles:
@@ -140,7 +148,7 @@ def obstacle_points(obstacles: tuple[np.ndarray, ...], resolution_per_m: float) 
         ends = np.roll(vertices, -1, axis=0)
         if len(vertices) == 2:  # a wall segment is not closed
             vertices, ends = vertices[:1], ends[:1]
-        for start, end in zip(vertices, ends):
+        for start, end in zip(vertices, ends, strict=True):
             samples = max(2, int(np.linalg.norm(start - end) * resolution_per_m))
             xs = np.linspace(start[0], end[0], samples)
             ys = np.linspace(start[1], end[1], samples)
@@ -171,11 +179,11 @@ class SocialForcePolicy(HumanPolicy):
 
     def velocities(self, state: CrowdState) -> np.ndarray:
         idx = self.indices
+        if idx.size == 0:
+            return np.zeros((0, 2))
         positions = state.positions[idx]
         velocities = state.velocities[idx]
         v_pref = state.v_pref[idx]
-        if idx.size == 0:
-            return np.zeros((0, 2))
 
         direction, goal_dist = _normalize(state.goals[idx] - positions)
         force = (
@@ -205,7 +213,13 @@ class SocialForcePolicy(HumanPolicy):
         return (target - velocities) / self.config.relaxation_time_s
 
     def neighbour_force(self, state: CrowdState) -> np.ndarray:
-        """Moussaïd et al.'s repulsion from every other human and every visible agent, (m, 2)."""
+        """Moussaïd et al.'s repulsion from every other human and every visible agent, (m, 2).
+
+        With ``e`` the unit vector from the other body to the driven human and ``t = unit(D)``
+        for ``D = lambda * (v_other - v_self) + e`` (pysocialforce's signs), each pair adds
+        ``exp(-d / B - (n' B theta)^2) t - sign(theta) exp(-d / B - (n B theta)^2) normal(t)``
+        with ``B = gamma |D|`` and ``theta = angle(t) - angle(e)``; radii play no part.
+        """
         cfg = self.config
         idx = self.indices
         agent_pos, agent_vel, _ = state.visible_agents()
