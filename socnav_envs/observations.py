@@ -28,6 +28,9 @@ ROBOT_DIM = 9
 HUMAN_DIM = 5
 JOINT_DIM = 13
 SELF_DIM = 6
+#: Finite bound of every Box entry (m, m/s). Nothing in an episode comes near it: the longest
+#: time limit (300 s at <= 1.3 m/s) keeps every body within a few hundred metres.
+OBS_BOUND = 1e4
 ROBOT_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "v_pref", "theta")
 HUMAN_FIELDS = ("px", "py", "vx", "vy", "radius")
 
@@ -35,15 +38,15 @@ HUMAN_FIELDS = ("px", "py", "vx", "vy", "radius")
 def dict_space(max_humans: int) -> spaces.Dict:
     return spaces.Dict(
         {
-            "robot": spaces.Box(-np.inf, np.inf, (ROBOT_DIM,), np.float32),
-            "humans": spaces.Box(-np.inf, np.inf, (max_humans, HUMAN_DIM), np.float32),
+            "robot": spaces.Box(-OBS_BOUND, OBS_BOUND, (ROBOT_DIM,), np.float32),
+            "humans": spaces.Box(-OBS_BOUND, OBS_BOUND, (max_humans, HUMAN_DIM), np.float32),
             "mask": spaces.MultiBinary(max_humans),
         }
     )
 
 
 def flat_space(max_humans: int) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, (flat_size(max_humans),), np.float32)
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, (flat_size(max_humans),), np.float32)
 
 
 def flat_size(max_humans: int) -> int:

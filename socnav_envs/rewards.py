@@ -62,9 +62,7 @@ def crowdnav_reward(ev: StepEvents) -> dict[str, float]:
     if ev.reached_goal:
         return _terms(0.0, 1.0, 0.0)
     if ev.min_distance_m < ev.discomfort_dist_m:
-        return _terms(
-            0.0, 0.0, (ev.min_distance_m - ev.discomfort_dist_m) * 0.5 * ev.time_step_s
-        )
+        return _terms(0.0, 0.0, (ev.min_distance_m - ev.discomfort_dist_m) * 0.5 * ev.time_step_s)
     return _terms(0.0, 0.0, 0.0)
 
 

@@ -26,7 +26,9 @@ class ConfigError(ValueError):
 
 def _check_choice(name: str, value: Any, allowed: Sequence[str]) -> None:
     if value not in allowed:
-        raise ConfigError(f"{name}={value!r} is not valid; allowed: {', '.join(map(repr, allowed))}")
+        raise ConfigError(
+            f"{name}={value!r} is not valid; allowed: {', '.join(map(repr, allowed))}"
+        )
 
 
 def _check_positive(name: str, value: Any, allow_zero: bool = False) -> None:
@@ -78,8 +80,9 @@ class WorldConfig:
         robot_radius_m, robot_v_pref_mps: the robot disc.
         human_radius_m, human_v_pref_mps: every human disc.
         kinematics: ``"holonomic"`` (paper) or ``"unicycle"``.
-        max_substep_travel_m: on steps where a contact is possible, pymunk sub-steps so that no
-            pair of bodies closes by more than this per sub-step (bounds contact overlap).
+        max_substep_travel_m: on steps where a robot may touch something, pymunk sub-steps so
+            that the pair closes by at most this per sub-step (bounds the contact overlap).
+        human_substep_travel_m: the same bound for human-human contacts.
         contact_margin_m: a step is integrated with sub-stepped physics when any pair of bodies
             could come closer than this edge-to-edge during it; otherwise motion is free flight.
         unicycle_max_rotation_rad: largest heading change per step for the unicycle robot.
@@ -91,8 +94,9 @@ class WorldConfig:
     human_radius_m: float = 0.3
     human_v_pref_mps: float = 1.0
     kinematics: str = "holonomic"
-    max_substep_travel_m: float = 0.004
-    contact_margin_m: float = 0.02
+    max_substep_travel_m: float = 0.01
+    human_substep_travel_m: float = 0.05
+    contact_margin_m: float = 0.001
     unicycle_max_rotation_rad: float = math.pi / 4
 
     def __post_init__(self) -> None:
@@ -103,6 +107,7 @@ class WorldConfig:
             "human_radius_m",
             "human_v_pref_mps",
             "max_substep_travel_m",
+            "human_substep_travel_m",
             "contact_margin_m",
             "unicycle_max_rotation_rad",
         ):
@@ -212,9 +217,7 @@ class EnvConfig:
         for i, poly in enumerate(self.obstacles):
             verts = tuple((float(x), float(y)) for x, y in poly)
             if len(verts) < 2 or not all(math.isfinite(c) for v in verts for c in v):
-                raise ConfigError(
-                    f"obstacles[{i}]={poly!r} must have >= 2 finite (x, y) vertices"
-                )
+                raise ConfigError(f"obstacles[{i}]={poly!r} must have >= 2 finite (x, y) vertices")
             obstacles.append(verts)
         object.__setattr__(self, "obstacles", tuple(obstacles))
 
@@ -226,8 +229,10 @@ class EnvConfig:
             raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair")
         if isinstance(n, int):
             return n, n
-        if isinstance(n, (list, tuple)) and len(n) == 2 and all(
-            isinstance(v, int) and not isinstance(v, bool) for v in n
+        if (
+            isinstance(n, (list, tuple))
+            and len(n) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in n)
         ):
             return int(n[0]), int(n[1])
         raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair of ints")

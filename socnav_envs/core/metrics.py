@@ -15,13 +15,18 @@ def min_distance_over_step(
 
     ``p0, v`` (..., 2) and ``q0, w`` (..., 2) broadcast against each other.
     """
-    d0 = q0 - p0
-    dv = w - v
-    dv2 = np.sum(dv * dv, axis=-1)
-    t = np.divide(-np.sum(d0 * dv, axis=-1), dv2, out=np.zeros_like(dv2), where=dv2 > 0)
-    t = np.clip(t, 0.0, dt)
-    closest = d0 + dv * t[..., None]
-    return np.sqrt(np.sum(closest * closest, axis=-1))
+    dx = q0[..., 0] - p0[..., 0]
+    dy = q0[..., 1] - p0[..., 1]
+    ux = w[..., 0] - v[..., 0]
+    uy = w[..., 1] - v[..., 1]
+    uu = ux * ux + uy * uy
+    # Time of closest approach; where the relative velocity is zero the numerator is zero too.
+    t = -(dx * ux + dy * uy) / np.where(uu > 0, uu, 1.0)
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, dt, out=t)
+    cx = dx + ux * t
+    cy = dy + uy * t
+    return np.sqrt(cx * cx + cy * cy)
 
 
 def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

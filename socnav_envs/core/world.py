@@ -7,12 +7,15 @@ minimum distance of every pair of bodies under constant velocity is computed fir
 * if no pair can come within ``contact_margin_m`` of touching (and no body nears a wall), the
   step is free flight and is integrated exactly in numpy (p + v dt);
 * otherwise the step is integrated by pymunk with enough sub-steps that no pair closes by more
-  than ``max_substep_travel_m`` per sub-step, the desired velocities re-imposed at every sub-step,
-  so bodies push each other instead of passing through. Robot contacts are recorded by pymunk's
-  collision handler, and the minimum distance is taken exactly within each sub-step.
+  than ``max_substep_travel_m`` per sub-step. The desired velocities are re-imposed before the
+  contact solver at every sub-step (a velocity servo), so bodies push each other instead of
+  passing through and an overlap never exceeds one sub-step's travel. Robot contacts are
+  recorded by pymunk's collision handler, and the minimum distance is taken exactly within
+  each sub-step.
 
-The pymunk ``Space`` is rebuilt at every :meth:`World.reset` and its contact cache is cleared
-before each physics step, so a step is a pure function of the array state. That makes
+A fresh pymunk ``Space`` is built at every :meth:`World.reset` and again for every step that
+needs contact resolution, so no contact cache or broad-phase history carries over and a step is
+a pure function of the array state. That makes
 :meth:`World.simulate` (used by the env's ``peek``) side-effect free and bit-identical to
 :meth:`World.step`.
 """
@@ -32,6 +35,12 @@ ROBOT_TYPE = 1
 HUMAN_TYPE = 2
 OBSTACLE_TYPE = 3
 COLLISION_SLOP_M = 1e-4
+
+
+def _velocity_servo(body: pymunk.Body, gravity, damping: float, dt: float) -> None:
+    """Controllers hold their desired velocity: pymunk calls this before solving contacts, so
+    the contact solver removes any approaching component before positions are integrated."""
+    body.velocity = body.desired
 
 
 @dataclass(frozen=True)
@@ -106,6 +115,9 @@ class World:
         self.velocities = np.zeros_like(self.positions)
         self.radii = np.concatenate([robot_radii, human_radii]).astype(np.float64)
         self.robot_headings = np.asarray(robot_headings, dtype=np.float64).reshape(-1).copy()
+        self._radius_sums = self.radii[:, None] + self.radii[None]
+        self._no_contact = np.zeros(self.num_robots, dtype=bool)
+        self._no_contact.flags.writeable = False
         self._build_space()
 
     def _build_space(self) -> None:
@@ -141,6 +153,16 @@ class World:
         ib = getattr(b, "body_index", -1)
         self._contacts.add((ia, ib))
         self._contacts.add((ib, ia))
+
+    def __getstate__(self) -> dict:
+        # The pymunk space (with its callbacks) is rebuilt from the arrays, which hold the state.
+        return {k: v for k, v in self.__dict__.items() if k not in ("space", "_bodies", "_shapes")}
+
+    def __setstate__(self, values: dict) -> None:
+        self.__dict__.update(values)
+        self.space = None
+        if len(self.positions):
+            self._build_space()
 
     # ----------------------------------------------------------------------------- stepping
     @property
@@ -194,31 +216,43 @@ class World:
         pos = self.positions
         radii = self.radii
         margin = self.config.contact_margin_m
-        # Human-human pairs do not depend on the candidate: check them once.
-        hh_contact = False
-        if self.num_humans > 1:
-            hp = pos[R:]
-            d = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
-            gap = d - (radii[R:, None] + radii[None, R:])
-            np.fill_diagonal(gap, np.inf)
-            hh_contact = bool(np.min(gap) < margin)
-        hw_contact = self._near_wall(pos[R:], hv, radii[R:])
-        vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
-        rd = min_distance_over_step(
-            pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
-        )
-        gaps = rd - (radii[:R, None] + radii[None])  # (B, R, m)
-        gaps[:, np.arange(R), np.arange(R)] = np.inf
-        contact = np.min(gaps.reshape(batch, -1), axis=1) < margin
-        if hh_contact or hw_contact:
-            contact[:] = True
+        rsum = self._radius_sums
+        diag = np.arange(R)
+        if batch == 1:
+            vel_all = np.concatenate([rv[0], hv])[None]
+            v = vel_all[0]
+            full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
+            full -= rsum
+            np.fill_diagonal(full, np.inf)
+            gaps = full[None, :R]
+            contact = np.array([full.min() < margin]) if len(full) > 1 else np.zeros(1, bool)
+            if self._segments and self._near_wall(pos[R:], hv, radii[R:]):
+                contact[:] = True
+        else:
+            # Human-human pairs do not depend on the candidate: check them once.
+            hh_contact = False
+            if self.num_humans > 1:
+                hp = pos[R:]
+                gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
+                gap -= rsum[R:, R:]
+                np.fill_diagonal(gap, np.inf)
+                hh_contact = bool(gap.min() < margin)
+            vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
+            rd = min_distance_over_step(
+                pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
+            )
+            gaps = rd - rsum[:R]  # (B, R, m)
+            gaps[:, diag, diag] = np.inf
+            contact = gaps.reshape(batch, -1).min(axis=1) < margin
+            if hh_contact or self._near_wall(pos[R:], hv, radii[R:]):
+                contact[:] = True
         outcomes = []
         for b in range(batch):
-            if contact[b] or self._near_wall(pos[:R], rv[b], radii[:R]):
+            if contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
                 outcomes.append(self._physics_step(vel_all[b], headings[b]))
                 continue
-            min_h = np.min(gaps[b, :, R:], axis=1) if self.num_humans else np.full(R, np.inf)
-            min_r = np.min(gaps[b, :, :R], axis=1) if R > 1 else np.full(R, np.inf)
+            min_h = gaps[b, :, R:].min(axis=1) if self.num_humans else np.full(R, np.inf)
+            min_r = gaps[b, :, :R].min(axis=1) if R > 1 else np.full(R, np.inf)
             outcomes.append(
                 StepOutcome(
                     positions=pos + vel_all[b] * dt,
@@ -226,8 +260,8 @@ class World:
                     robot_headings=headings[b].copy(),
                     min_human_distance=min_h,
                     min_robot_distance=min_r,
-                    collided=np.zeros(R, dtype=bool),
-                    collided_with_robot=np.zeros(R, dtype=bool),
+                    collided=self._no_contact,
+                    collided_with_robot=self._no_contact,
                     physics=False,
                 )
             )
@@ -243,36 +277,77 @@ class World:
                 return True
         return False
 
+    def _contact_plan(self, vel: np.ndarray) -> tuple[int, np.ndarray]:
+        """Sub-step count and the bodies that may touch something during the step.
+
+        Sub-steps are chosen so that no pair that may touch closes by more than
+        ``max_substep_travel_m`` per sub-step. Other bodies fly free within the pymunk step and
+        need no per-sub-step work.
+        """
+        cfg = self.config
+        pos, dt = self.positions, cfg.time_step_s
+        closing = np.linalg.norm(vel[:, None] - vel[None], axis=-1)
+        gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - self._radius_sums
+        near = gap < closing * dt + cfg.contact_margin_m
+        np.fill_diagonal(near, False)
+        active = near.any(axis=1)
+        # Pairs that touch in free flight set the sub-step length: robot pairs tightly (bounded
+        # overlap), human-human pairs more loosely.
+        touch = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
+        touch = (touch - self._radius_sums < cfg.contact_margin_m) & near
+        bound = np.full(touch.shape, cfg.max_substep_travel_m)
+        R = self.num_robots
+        bound[R:, R:] = cfg.human_substep_travel_m
+        ratio = np.where(touch, closing / bound, 0.0)
+        max_rate = float(ratio.max()) if touch.any() else 0.0
+        if self._segments:  # bodies close on a wall at their own speed
+            speed = np.linalg.norm(vel, axis=1)
+            for a, b in self._segments:
+                dist = point_segment_distance(pos, a, b) - self.radii
+                wall = dist < speed * dt + cfg.contact_margin_m
+                active |= wall
+                if wall.any():
+                    max_rate = max(max_rate, float(speed[wall].max()) / cfg.max_substep_travel_m)
+        active[:R] = True  # robot tracks give the exact minimum distances
+        return max(1, math.ceil(max_rate * dt)), active
+
     def _physics_step(self, vel: np.ndarray, headings: np.ndarray) -> StepOutcome:
         cfg = self.config
         dt = cfg.time_step_s
         R = self.num_robots
+        # A fresh space from the arrays: no contact cache or broad-phase history carries over,
+        # so the step is a pure function of the array state.
+        self._build_space()
         space = self.space
-        assert space is not None
-        # Clear pymunk's contact cache so the step depends on the array state only.
-        for body, shape in zip(self._bodies, self._shapes):
-            space.remove(body, shape)
-        for i, (body, shape) in enumerate(zip(self._bodies, self._shapes)):
-            body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
-            body.velocity = (float(vel[i, 0]), float(vel[i, 1]))
-            space.add(body, shape)
-        speeds = np.linalg.norm(vel, axis=1)
-        max_closing = 2.0 * float(np.max(speeds)) if len(speeds) else 0.0
-        substeps = max(1, math.ceil(max_closing * dt / cfg.max_substep_travel_m))
+        for body, v in zip(self._bodies, vel.tolist()):
+            body.velocity = (v[0], v[1])
+            body.desired = (v[0], v[1])  # type: ignore[attr-defined]
+        substeps, active = self._contact_plan(vel)
         h = dt / substeps
         self._contacts = set()
         radii = self.radii
-        min_all = np.full((R, len(radii)), np.inf)
-        prev = self.positions.copy()
-        for _ in range(substeps):
-            for i, body in enumerate(self._bodies):
-                body.velocity = (float(vel[i, 0]), float(vel[i, 1]))
+        idx = np.flatnonzero(active)
+        bodies = [self._bodies[i] for i in idx]
+        for body in bodies:  # the others fly free: no contact can change their velocity
+            body.velocity_func = _velocity_servo
+        track = np.empty((substeps + 1, len(radii), 2))
+        track[0] = self.positions
+        for k in range(1, substeps + 1):
             space.step(h)
-            cur = np.array([tuple(body.position) for body in self._bodies])
-            seg_vel = (cur - prev) / h
-            d = min_distance_over_step(prev[:R, None], seg_vel[:R, None], prev[None], seg_vel[None], h)
-            np.minimum(min_all, d - (radii[:R, None] + radii[None]), out=min_all)
-            prev = cur
+            track[k, idx] = [tuple(body.position) for body in bodies]
+        end = np.array([tuple(body.position) for body in self._bodies])
+        passive = np.flatnonzero(~active)
+        if len(passive):  # free flight: straight from start to end
+            frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+            track[:, passive] = self.positions[passive] + frac * (end - self.positions)[passive]
+        track[-1] = end
+        # Exact minimum distances within each sub-step (constant velocity over a sub-step).
+        seg_vel = np.diff(track, axis=0) / h
+        d = min_distance_over_step(
+            track[:-1, :R, None], seg_vel[:, :R, None], track[:-1, None], seg_vel[:, None], h
+        )
+        min_all = np.min(d, axis=0) - (radii[:R, None] + radii[None])
+        prev = track[-1].copy()
         min_all[np.arange(R), np.arange(R)] = np.inf
         velocities = np.array([tuple(body.velocity) for body in self._bodies])
         collided = np.zeros(R, dtype=bool)

@@ -74,9 +74,11 @@ class SocNavEnv(gym.Env):
 
     | key | shape | content (units) |
     |---|---|---|
-    | ``robot`` | (9,) | px, py, vx, vy, radius, gx, gy, v_pref, θ (m, m/s, rad); (gx, gy) is the current goal |
+    | ``robot`` | (9,) | px, py, vx, vy, radius, gx, gy, v_pref, θ (m, m/s, rad); g = current goal |
     | ``humans`` | (N, 5) | px, py, vx, vy, radius per human (m, m/s); zeros in padded slots |
     | ``mask`` | (N,) | 1 for a real human, 0 for padding |
+
+    (N = max(1, max humans): a crowd-free env keeps one padded slot.)
 
     ``observation="flat"``: ``Box(9 + 6N)`` = robot, humans (row-major), mask. The SARL joint
     state is :func:`socnav_envs.observations.joint_state`.
@@ -140,8 +142,9 @@ class SocNavEnv(gym.Env):
         self.render_mode = render_mode
         cfg = self.config
         self.scenario = make_scenario(cfg)
-        for name in assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0)):
-            HUMAN_POLICIES[name](cfg)  # fail now on a bad policy name or policy config
+        assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0))
+        for factory in HUMAN_POLICIES.values():
+            factory(cfg)  # fail now on a bad policy name or any policy's config
         self.kinematics = RobotKinematics(
             cfg.world.kinematics,
             cfg.action_type,
@@ -154,7 +157,8 @@ class SocNavEnv(gym.Env):
         else:
             low, high = self.kinematics.continuous_bounds
             self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        n = cfg.max_humans
+        # At least one (padded) slot, so that a crowd-free env still has a valid Dict space.
+        self.num_slots = n = max(cfg.max_humans, 1)
         self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
         obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
         self.world = World(cfg.world, obstacles)
@@ -166,7 +170,8 @@ class SocNavEnv(gym.Env):
             if kwargs:
                 raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
             values = {
-                f: getattr(config, f) for f in config.__dataclass_fields__  # type: ignore[attr-defined]
+                f: getattr(config, f)
+                for f in config.__dataclass_fields__  # type: ignore[attr-defined]
             }
         elif isinstance(config, Mapping):
             values = {**config, **kwargs}
@@ -270,7 +275,7 @@ class SocNavEnv(gym.Env):
         """Observation of a state. ``theta``: the unicycle's heading, or for a holonomic robot
         its last direction of motion."""
         cfg = self.config
-        n_max = cfg.max_humans
+        n_max = self.num_slots
         goal = self.route_goals[min(goal_index, len(self.route_goals) - 1)]
         robot = np.array(
             [
@@ -466,6 +471,7 @@ class SocNavEnv(gym.Env):
 
         w = self.world
         d_min = self.step_min_distances[-1] if self.step_min_distances else float("inf")
+        num_goals = len(self.route_goals)
         return RenderState(
             arena_half_size_m=self.scenario.arena_half_size_m,
             robot_positions=w.positions[:1].copy(),
@@ -487,7 +493,7 @@ class SocNavEnv(gym.Env):
             text={
                 "reward": f"{self.last_reward:+.3f}",
                 "min dist": "-" if not np.isfinite(d_min) else f"{d_min:.2f} m",
-                "goal": f"{min(self.goal_index + 1, len(self.route_goals))}/{len(self.route_goals)}",
+                "goal": f"{min(self.goal_index + 1, num_goals)}/{num_goals}",
             },
         )
 
@@ -506,6 +512,13 @@ class SocNavEnv(gym.Env):
             return self._renderer.render(state)
         self._renderer.show(state)
         return None
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_renderer"}
+
+    def __setstate__(self, values: dict) -> None:
+        self.__dict__.update(values)
+        self._renderer = None
 
     def close(self) -> None:
         if self._renderer is not None:

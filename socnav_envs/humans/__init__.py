@@ -21,7 +21,10 @@ def _social_force(cfg: EnvConfig) -> HumanPolicy:
     from socnav_envs.core.config import config_from_dict
     from socnav_envs.humans.social_force import SocialForceConfig, SocialForcePolicy
 
-    return SocialForcePolicy(config_from_dict(SocialForceConfig, cfg.social_force))
+    # Humans must reach their goal to turn back, so by default they do not stop short of it
+    # (pysocialforce stops at 0.5 m); a user-given stop_distance_m wins.
+    values = {"stop_distance_m": 0.0, **cfg.social_force}
+    return SocialForcePolicy(config_from_dict(SocialForceConfig, values))
 
 
 HUMAN_POLICIES: dict[str, Callable[[EnvConfig], HumanPolicy]] = {

@@ -36,6 +36,9 @@ class OrcaPolicy(HumanPolicy):
 
     def reset(self, state: CrowdState, indices: np.ndarray, rng: np.random.Generator) -> None:
         super().reset(state, indices, rng)
+        self.sim = self._build(state)
+
+    def _build(self, state: CrowdState) -> pyrvo.RVOSimulator:
         cfg = self.config
         sim = pyrvo.RVOSimulator()
         sim.set_time_step(state.time_step_s)
@@ -57,8 +60,17 @@ class OrcaPolicy(HumanPolicy):
             sim.add_obstacle([(float(x), float(y)) for x, y in poly])
         if state.obstacles:
             sim.process_obstacles()
-        self.sim = sim
         self._num_agents = state.num_humans + len(agent_pos)
+        return sim
+
+    def __getstate__(self) -> dict:
+        # The RVO simulator is not picklable; it holds nothing that the state does not, so it
+        # is rebuilt from the next state it sees.
+        return {k: v for k, v in self.__dict__.items() if k != "sim"}
+
+    def __setstate__(self, values: dict) -> None:
+        self.__dict__.update(values)
+        self.sim = None
 
     def _add(self, sim: pyrvo.RVOSimulator, p, radius: float, max_speed: float) -> None:
         cfg = self.config
@@ -73,9 +85,11 @@ class OrcaPolicy(HumanPolicy):
         )
 
     def velocities(self, state: CrowdState) -> np.ndarray:
-        sim = self.sim
-        if sim is None:
+        if not hasattr(self, "indices"):
             raise RuntimeError("OrcaPolicy.velocities called before reset")
+        if self.sim is None:
+            self.sim = self._build(state)
+        sim = self.sim
         agent_pos, agent_vel, _ = state.visible_agents()
         n = state.num_humans
         if n + len(agent_pos) != self._num_agents:
@@ -83,24 +97,23 @@ class OrcaPolicy(HumanPolicy):
                 f"crowd changed size since reset: {n + len(agent_pos)} agents, "
                 f"expected {self._num_agents}"
             )
+        idx = self.indices
         pref = state.velocities.copy()
-        pref[self.indices] = goal_velocity(
-            state.positions[self.indices],
-            state.goals[self.indices],
-            state.v_pref[self.indices],
-            state.time_step_s,
+        pref[idx] = goal_velocity(
+            state.positions[idx], state.goals[idx], state.v_pref[idx], state.time_step_s
         )
-        positions = np.vstack([state.positions, agent_pos]).tolist()
-        velocities = np.vstack([state.velocities, agent_vel]).tolist()
-        prefs = np.vstack([pref, agent_vel]).tolist()
-        for i in range(self._num_agents):
-            sim.set_agent_position(i, tuple(positions[i]))
-            sim.set_agent_velocity(i, tuple(velocities[i]))
-            sim.set_agent_pref_velocity(i, tuple(prefs[i]))
+        set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
+        set_pref = sim.set_agent_pref_velocity
+        rows = zip(state.positions.tolist(), state.velocities.tolist(), pref.tolist())
+        for i, (p, v, pv) in enumerate(rows):
+            set_position(i, (p[0], p[1]))
+            set_velocity(i, (v[0], v[1]))
+            set_pref(i, (pv[0], pv[1]))
+        for k, (p, v) in enumerate(zip(agent_pos.tolist(), agent_vel.tolist())):
+            set_position(n + k, (p[0], p[1]))
+            set_velocity(n + k, (v[0], v[1]))
+            set_pref(n + k, (v[0], v[1]))
         sim.do_step()
-        out = np.empty((len(self.indices), 2))
-        for k, i in enumerate(self.indices.tolist()):
-            v = sim.get_agent_velocity(i)
-            out[k, 0] = v.x
-            out[k, 1] = v.y
-        return out
+        get = sim.get_agent_velocity
+        out = [(v.x, v.y) for v in map(get, idx.tolist())]
+        return np.array(out, dtype=np.float64).reshape(len(idx), 2)

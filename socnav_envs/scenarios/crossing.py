@@ -61,9 +61,7 @@ class SquareCrossingScenario(Scenario):
 
 def center_route() -> np.ndarray:
     """The 40 m route: (0,-4) -> (0,4) -> (0,-4) -> (0,0) -> (4,0) -> (-4,0) -> (0,0) -> (0,-4)."""
-    return np.array(
-        [[0, 4], [0, -4], [0, 0], [4, 0], [-4, 0], [0, 0], [0, -4]], dtype=np.float64
-    )
+    return np.array([[0, 4], [0, -4], [0, 0], [4, 0], [-4, 0], [0, 0], [0, -4]], dtype=np.float64)
 
 
 def circle_route(radius_m: float = 4.0, laps: int = 3) -> np.ndarray:
