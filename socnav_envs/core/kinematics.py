@@ -62,6 +62,19 @@ def square_to_disc(actions: np.ndarray) -> np.ndarray:
     return a * scale
 
 
+def disc_to_square(velocities: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`square_to_disc`: the square point that maps onto each disc point.
+
+    Use it to command a velocity ``v`` (|v| <= v_pref) in the continuous holonomic space:
+    ``action = disc_to_square(v / v_pref) * v_pref``.
+    """
+    v = np.asarray(velocities, dtype=np.float64)
+    norm2 = np.linalg.norm(v, axis=-1, keepdims=True)
+    norm_inf = np.max(np.abs(v), axis=-1, keepdims=True)
+    scale = np.divide(norm2, norm_inf, out=np.ones_like(norm2), where=norm_inf > 0)
+    return v * scale
+
+
 class RobotKinematics:
     """Turns robot actions into world-frame velocities and new headings.
 
