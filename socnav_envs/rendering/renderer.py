@@ -82,7 +82,7 @@ def human_colour(policy_name: str) -> Colour:
     return HUMAN_COLOURS.get(policy_name, UNKNOWN_HUMAN_COLOUR)
 
 
-def robot_colour(index: int, n_robots: int = 1) -> Colour:
+def robot_colour(index: int) -> Colour:
     """The disc colour of robot ``index`` (gold for a single robot)."""
     return ROBOT_COLOURS[index % len(ROBOT_COLOURS)]
 
@@ -174,7 +174,15 @@ class Renderer:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_surface", "_window", "_clock", "_fonts", "_text_cache", "_background"):
+        for key in (
+            "_surface",
+            "_window",
+            "_clock",
+            "_fonts",
+            "_text_cache",
+            "_background",
+            "_veils",
+        ):
             state.pop(key, None)
         return state
 
@@ -189,6 +197,7 @@ class Renderer:
         self._fonts: dict[int, pygame.font.Font] = {}
         self._text_cache: dict[tuple[str, int, Colour], pygame.Surface] = {}
         self._background: tuple[float, pygame.Surface] | None = None
+        self._veils: dict[tuple[int, int], pygame.Surface] = {}
 
     # ------------------------------------------------------------------ drawing
 
@@ -249,8 +258,13 @@ class Renderer:
             bg.blit(label, label.get_rect(midtop=(x, rect.bottom + tick_px + 1)))
             pygame.draw.line(bg, BORDER_COLOUR, (rect.left - tick_px - 1, y), (rect.left - 1, y))
             bg.blit(label, label.get_rect(midright=(rect.left - tick_px - 3, y)))
-        unit = self._text("m", font_px, TICK_LABEL_COLOUR)
-        bg.blit(unit, unit.get_rect(topleft=(rect.right + 3, rect.bottom + tick_px + 1)))
+        unit = self._text("[m]", font_px, TICK_LABEL_COLOUR)
+        bg.blit(
+            unit,
+            unit.get_rect(
+                midtop=(rect.right + self._margin_px // 2 + 3, rect.bottom + tick_px + 1)
+            ),
+        )
         pygame.draw.rect(bg, BORDER_COLOUR, rect.inflate(2, 2), width=1)
         self._background = (half, bg)
         return bg
@@ -288,7 +302,7 @@ class Renderer:
         width = max(2, int(round(3 * self._ui_scale)))
         for a in range(trails.shape[1]):
             if a < n_robots:
-                base = _darken(robot_colour(a, n_robots), 0.15)
+                base = _darken(robot_colour(a), 0.15)
             else:
                 base = human_colour(state.human_policies[a - n_robots])
             for t in range(n_seg):
@@ -302,7 +316,7 @@ class Renderer:
         route = np.asarray(state.robot_routes[i], dtype=float)
         if len(route) == 0:
             return
-        base = robot_colour(i, len(state.robot_positions))
+        base = robot_colour(i)
         line_colour = _darken(base, 0.3)
         pts = self.to_pixels(route, half)
         dash = max(4, int(round(9 * self._ui_scale)))
@@ -340,10 +354,10 @@ class Renderer:
         centre = self.to_pixels(state.robot_positions[i], half)
         radius_m = float(state.robot_radii[i])
         radius = max(3, int(round(radius_m * scale)))
-        colour = robot_colour(i, n_robots)
+        colour = robot_colour(i)
         ring = int(round((radius_m + float(state.discomfort_dist_m)) * scale))
         if state.discomfort_dist_m > 0 and ring > radius + 1:
-            _dashed_circle(surf, _darken(colour, 0.3), centre, ring)
+            _dashed_circle(surf, _darken(colour, 0.4), centre, ring)
         _disc(surf, centre, radius, colour, OUTLINE_COLOUR, outline_px=2)
         heading = float(state.robot_headings[i])
         tip = (
@@ -372,19 +386,20 @@ class Renderer:
         gap = max(1, int(round(2 * self._ui_scale)))
         width = max(lab.get_width() for lab in labels) + 2 * pad
         height = sum(lab.get_height() for lab in labels) + gap * (len(labels) - 1) + 2 * pad
-        box = self._panel(width, height)
-        y = pad
-        for lab in labels:
-            box.blit(lab, (pad, y))
-            y += lab.get_height() + gap
         offset = max(4, int(round(8 * self._ui_scale)))
-        surf.blit(box, (self._arena_rect.left + offset, self._arena_rect.top + offset))
+        box = pygame.Rect(
+            self._arena_rect.left + offset, self._arena_rect.top + offset, width, height
+        )
+        self._panel(surf, box)
+        y = box.top + pad
+        for lab in labels:
+            surf.blit(lab, (box.left + pad, y))
+            y += lab.get_height() + gap
 
     def _draw_legend(self, surf, state: RenderState) -> None:
         n_robots = len(state.robot_positions)
         entries: list[tuple[str, Colour, Colour]] = [
-            (state.robot_names[i], robot_colour(i, n_robots), OUTLINE_COLOUR)
-            for i in range(n_robots)
+            (state.robot_names[i], robot_colour(i), OUTLINE_COLOUR) for i in range(n_robots)
         ]
         for name in dict.fromkeys(state.human_policies):  # order of first appearance
             colour = human_colour(name)
@@ -395,25 +410,29 @@ class Renderer:
         labels = [self._text(name, font_px, TEXT_COLOUR) for name, _, _ in entries]
         pad = max(4, int(round(6 * self._ui_scale)))
         row = max(lab.get_height() for lab in labels) + max(1, int(round(3 * self._ui_scale)))
-        dot = max(3, row // 3)
+        dot = max(3, int(round(row * 0.32)))
         width = 2 * pad + 2 * dot + pad + max(lab.get_width() for lab in labels)
         height = 2 * pad + row * len(entries)
-        box = self._panel(width, height)
-        for k, ((_, fill, edge), lab) in enumerate(zip(entries, labels, strict=True)):
-            cy = pad + k * row + row // 2
-            _disc(box, (pad + dot, cy), dot, fill, edge, outline_px=1)
-            box.blit(lab, lab.get_rect(midleft=(pad + 2 * dot + pad, cy)))
         offset = max(4, int(round(8 * self._ui_scale)))
-        surf.blit(box, box.get_rect(topright=(self._arena_rect.right - offset,
-                                              self._arena_rect.top + offset)))
+        box = pygame.Rect(0, 0, width, height)
+        box.topright = (self._arena_rect.right - offset, self._arena_rect.top + offset)
+        self._panel(surf, box)
+        for k, ((_, fill, edge), lab) in enumerate(zip(entries, labels, strict=True)):
+            cy = box.top + pad + k * row + row // 2
+            _disc(surf, (box.left + pad + dot, cy), dot, fill, edge, outline_px=1)
+            surf.blit(lab, lab.get_rect(midleft=(box.left + pad + 2 * dot + pad, cy)))
 
     # ------------------------------------------------------------------ helpers
 
-    def _panel(self, width: int, height: int) -> pygame.Surface:
-        box = pygame.Surface((width, height), pygame.SRCALPHA)
-        box.fill((255, 255, 255, TEXT_ALPHA))
-        pygame.draw.rect(box, (*BORDER_COLOUR, 255), box.get_rect(), width=1)
-        return box
+    def _panel(self, surf: pygame.Surface, rect: pygame.Rect) -> None:
+        """A translucent white box with a thin border (contents are drawn on ``surf`` after)."""
+        veil = self._veils.get(rect.size)
+        if veil is None:
+            veil = self._veils[rect.size] = pygame.Surface(rect.size)
+            veil.fill(BACKGROUND_COLOUR)
+            veil.set_alpha(TEXT_ALPHA)
+        surf.blit(veil, rect)
+        pygame.draw.rect(surf, BORDER_COLOUR, rect, width=1)
 
     def _font_px(self, size_at_640: int) -> int:
         return max(9, int(round(size_at_640 * self._ui_scale)))
@@ -444,13 +463,12 @@ def _disc(surf, centre, radius: int, fill: Colour, edge: Colour, outline_px: int
 
 
 def _dashed_circle(surf, colour: Colour, centre, radius: int) -> None:
-    n_dash = max(12, int(2 * math.pi * radius / 12)) // 2 * 2
+    n_dash = max(16, int(2 * math.pi * radius / 6)) // 2 * 2
     cx, cy = float(centre[0]), float(centre[1])
     for k in range(0, n_dash, 2):
         a0, a1 = 2 * math.pi * k / n_dash, 2 * math.pi * (k + 1) / n_dash
         pts = [
-            (cx + radius * math.cos(a), cy + radius * math.sin(a))
-            for a in np.linspace(a0, a1, 4)
+            (cx + radius * math.cos(a), cy + radius * math.sin(a)) for a in np.linspace(a0, a1, 4)
         ]
         pygame.draw.aalines(surf, colour, False, pts)
 
@@ -466,8 +484,9 @@ def _dashed_line(surf, colour: Colour, a, b, dash: int, gap: int, width: int = 1
     while s < length:
         e = min(s + dash, length)
         p, q = a + direction * s, a + direction * e
-        pygame.draw.line(surf, colour, (round(p[0]), round(p[1])), (round(q[0]), round(q[1])),
-                         width)
+        pygame.draw.line(
+            surf, colour, (round(p[0]), round(p[1])), (round(q[0]), round(q[1])), width
+        )
         s = e + gap
 
 
@@ -494,25 +513,38 @@ def _check_state(state: RenderState) -> None:
     humans = np.asarray(state.human_positions)
     n_robots = 0 if robots.size == 0 else len(robots)
     n_humans = 0 if humans.size == 0 else len(humans)
-    for name, arr, n in (("robot_positions", robots, n_robots), ("human_positions", humans, n_humans)):
+    for name, arr, n in (
+        ("robot_positions", robots, n_robots),
+        ("human_positions", humans, n_humans),
+    ):
         if n and (arr.ndim != 2 or arr.shape[1] != 2):
             raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
         if n and not np.isfinite(arr).all():
             raise ValueError(f"{name} contains non-finite values: {arr}")
-    per_robot = ("robot_radii", "robot_headings", "robot_routes", "robot_goal_index",
-                 "robot_collided", "robot_names")
+    per_robot = (
+        "robot_radii",
+        "robot_headings",
+        "robot_routes",
+        "robot_goal_index",
+        "robot_collided",
+        "robot_names",
+    )
     for name in per_robot:
         if len(getattr(state, name)) != n_robots:
-            raise ValueError(f"len({name}) = {len(getattr(state, name))}, expected {n_robots} "
-                             "(one per robot)")
+            raise ValueError(
+                f"len({name}) = {len(getattr(state, name))}, expected {n_robots} (one per robot)"
+            )
     for name in ("human_radii", "human_policies", "human_goals"):
         if len(getattr(state, name)) != n_humans:
-            raise ValueError(f"len({name}) = {len(getattr(state, name))}, expected {n_humans} "
-                             "(one per human)")
+            raise ValueError(
+                f"len({name}) = {len(getattr(state, name))}, expected {n_humans} (one per human)"
+            )
     trails = np.asarray(state.trails)
     if trails.size and (trails.ndim != 3 or trails.shape[1:] != (n_robots + n_humans, 2)):
-        raise ValueError(f"trails must have shape (T, R + n, 2) = (T, {n_robots + n_humans}, 2), "
-                         f"got {trails.shape}")
+        raise ValueError(
+            f"trails must have shape (T, R + n, 2) = (T, {n_robots + n_humans}, 2), "
+            f"got {trails.shape}"
+        )
     for k, polygon in enumerate(state.obstacles):
         poly = np.asarray(polygon)
         if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 2:
