@@ -125,6 +125,9 @@ class RobotKinematics:
         array.
         """
         if self.action_type == "discrete":
+            if isinstance(actions, (int, np.integer)) and not isinstance(actions, bool):
+                if 0 <= actions < self.num_discrete_actions:  # fast path: one valid int
+                    return np.array([actions], dtype=np.int64)
             arr = np.asarray(actions)
             if arr.ndim == 0:
                 arr = arr[None]

@@ -13,9 +13,9 @@ minimum distance of every pair of bodies under constant velocity is computed fir
   recorded by pymunk's collision handler, and the minimum distance is taken exactly within
   each sub-step.
 
-A fresh pymunk ``Space`` is built at every :meth:`World.reset` and again for every step that
-needs contact resolution, so no contact cache or broad-phase history carries over and a step is
-a pure function of the array state. That makes
+A fresh pymunk ``Space`` (holding the bodies that may touch, and the static obstacles) is built
+for every step that needs contact resolution, so no contact cache, bias velocity or broad-phase
+history carries over and a step is a pure function of the array state. That makes
 :meth:`World.simulate` (used by the env's ``peek``) side-effect free and bit-identical to
 :meth:`World.step`.
 """
@@ -91,7 +91,6 @@ class World:
         self.velocities = np.zeros((0, 2))
         self.radii = np.zeros(0)
         self.robot_headings = np.zeros(0)
-        self.space: pymunk.Space | None = None
 
     # ----------------------------------------------------------------------------- set-up
     def reset(
@@ -118,34 +117,39 @@ class World:
         self._radius_sums = self.radii[:, None] + self.radii[None]
         self._no_contact = np.zeros(self.num_robots, dtype=bool)
         self._no_contact.flags.writeable = False
-        self._build_space()
 
-    def _build_space(self) -> None:
+    def _contact_space(self, idx: np.ndarray, vel: np.ndarray) -> tuple[pymunk.Space, list]:
+        """A fresh space holding the bodies ``idx`` (with the static obstacles).
+
+        Built anew for every step that needs contact resolution, so no contact cache, bias
+        velocity or broad-phase history carries over from one step to the next.
+        """
         space = pymunk.Space()
         space.collision_slop = COLLISION_SLOP_M
         space.iterations = 20
-        self._bodies: list[pymunk.Body] = []
-        self._shapes: list[pymunk.Circle] = []
-        for i, radius in enumerate(self.radii):
-            body = pymunk.Body(1.0, float("inf"))  # discs do not spin
-            body.position = tuple(self.positions[i])
-            shape = pymunk.Circle(body, float(radius))
-            shape.collision_type = ROBOT_TYPE if i < self.num_robots else HUMAN_TYPE
-            shape.friction = 0.0
-            shape.elasticity = 0.0
-            shape.body_index = i  # type: ignore[attr-defined]
-            space.add(body, shape)
-            self._bodies.append(body)
-            self._shapes.append(shape)
         for a, b in self._segments:
             wall = pymunk.Segment(space.static_body, tuple(a), tuple(b), 0.0)
             wall.collision_type = OBSTACLE_TYPE
             wall.friction = 0.0
             space.add(wall)
-        self._contacts: set[tuple[int, int]] = set()
         for other in (ROBOT_TYPE, HUMAN_TYPE, OBSTACLE_TYPE):
             space.on_collision(ROBOT_TYPE, other, begin=self._on_robot_contact)
-        self.space = space
+        bodies = []
+        for i in idx.tolist():
+            body = pymunk.Body(1.0, float("inf"))  # discs do not spin
+            body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
+            v = (float(vel[i, 0]), float(vel[i, 1]))
+            body.velocity = v
+            body.desired = v  # type: ignore[attr-defined]
+            body.velocity_func = _velocity_servo
+            shape = pymunk.Circle(body, float(self.radii[i]))
+            shape.collision_type = ROBOT_TYPE if i < self.num_robots else HUMAN_TYPE
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.body_index = i  # type: ignore[attr-defined]
+            space.add(body, shape)
+            bodies.append(body)
+        return space, bodies
 
     def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         a, b = arbiter.shapes
@@ -153,16 +157,6 @@ class World:
         ib = getattr(b, "body_index", -1)
         self._contacts.add((ia, ib))
         self._contacts.add((ib, ia))
-
-    def __getstate__(self) -> dict:
-        # The pymunk space (with its callbacks) is rebuilt from the arrays, which hold the state.
-        return {k: v for k, v in self.__dict__.items() if k not in ("space", "_bodies", "_shapes")}
-
-    def __setstate__(self, values: dict) -> None:
-        self.__dict__.update(values)
-        self.space = None
-        if len(self.positions):
-            self._build_space()
 
     # ----------------------------------------------------------------------------- stepping
     @property
@@ -278,78 +272,67 @@ class World:
         return False
 
     def _contact_plan(self, vel: np.ndarray) -> tuple[int, np.ndarray]:
-        """Sub-step count and the bodies that may touch something during the step.
+        """Sub-step count and the bodies that take part in contact resolution.
 
-        Sub-steps are chosen so that no pair that may touch closes by more than
-        ``max_substep_travel_m`` per sub-step. Other bodies fly free within the pymunk step and
-        need no per-sub-step work.
+        A body is simulated by pymunk when it may come within ``contact_margin_m`` of another
+        body (or a wall) during the step, or of such a body after being pushed (a push moves a
+        body at most by the pusher's travel). Every other body flies free, exactly. Sub-steps
+        are chosen so that no pair that touches in free flight closes by more than
+        ``max_substep_travel_m`` (robot pairs) or ``human_substep_travel_m`` (human pairs) per
+        sub-step.
         """
         cfg = self.config
-        pos, dt = self.positions, cfg.time_step_s
+        pos, dt, R = self.positions, cfg.time_step_s, self.num_robots
         closing = np.linalg.norm(vel[:, None] - vel[None], axis=-1)
         gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - self._radius_sums
         near = gap < closing * dt + cfg.contact_margin_m
         np.fill_diagonal(near, False)
-        active = near.any(axis=1)
-        # Pairs that touch in free flight set the sub-step length: robot pairs tightly (bounded
-        # overlap), human-human pairs more loosely.
         touch = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
         touch = (touch - self._radius_sums < cfg.contact_margin_m) & near
         bound = np.full(touch.shape, cfg.max_substep_travel_m)
-        R = self.num_robots
         bound[R:, R:] = cfg.human_substep_travel_m
-        ratio = np.where(touch, closing / bound, 0.0)
-        max_rate = float(ratio.max()) if touch.any() else 0.0
-        if self._segments:  # bodies close on a wall at their own speed
-            speed = np.linalg.norm(vel, axis=1)
-            for a, b in self._segments:
-                dist = point_segment_distance(pos, a, b) - self.radii
-                wall = dist < speed * dt + cfg.contact_margin_m
-                active |= wall
-                if wall.any():
-                    max_rate = max(max_rate, float(speed[wall].max()) / cfg.max_substep_travel_m)
-        active[:R] = True  # robot tracks give the exact minimum distances
+        max_rate = float(np.where(touch, closing / bound, 0.0).max()) if touch.any() else 0.0
+        active = touch.any(axis=1)
+        speed = np.linalg.norm(vel, axis=1)
+        for a, b in self._segments:  # bodies close on a wall at their own speed
+            wall = (
+                point_segment_distance(pos, a, b) - self.radii < speed * dt + cfg.contact_margin_m
+            )
+            active |= wall
+            if wall.any():
+                max_rate = max(max_rate, float(speed[wall].max()) / cfg.max_substep_travel_m)
+        if active.any():
+            push = float(speed[active].max()) * dt
+            reach = gap < closing * dt + push + cfg.contact_margin_m
+            np.fill_diagonal(reach, False)
+            active |= reach[:, active].any(axis=1)
         return max(1, math.ceil(max_rate * dt)), active
 
     def _physics_step(self, vel: np.ndarray, headings: np.ndarray) -> StepOutcome:
-        cfg = self.config
-        dt = cfg.time_step_s
+        dt = self.config.time_step_s
         R = self.num_robots
-        # A fresh space from the arrays: no contact cache or broad-phase history carries over,
-        # so the step is a pure function of the array state.
-        self._build_space()
-        space = self.space
-        for body, v in zip(self._bodies, vel.tolist()):
-            body.velocity = (v[0], v[1])
-            body.desired = (v[0], v[1])  # type: ignore[attr-defined]
-        substeps, active = self._contact_plan(vel)
-        h = dt / substeps
-        self._contacts = set()
         radii = self.radii
+        substeps, active = self._contact_plan(vel)
+        active[:R] = True  # robot tracks give the exact minimum distances
         idx = np.flatnonzero(active)
-        bodies = [self._bodies[i] for i in idx]
-        for body in bodies:  # the others fly free: no contact can change their velocity
-            body.velocity_func = _velocity_servo
-        track = np.empty((substeps + 1, len(radii), 2))
-        track[0] = self.positions
+        self._contacts = set()
+        space, bodies = self._contact_space(idx, vel)
+        h = dt / substeps
+        # Free flyers move straight; pymunk moves the rest, recording each sub-step.
+        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+        track = self.positions[None] + frac * (vel * dt)[None]
         for k in range(1, substeps + 1):
             space.step(h)
             track[k, idx] = [tuple(body.position) for body in bodies]
-        end = np.array([tuple(body.position) for body in self._bodies])
-        passive = np.flatnonzero(~active)
-        if len(passive):  # free flight: straight from start to end
-            frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
-            track[:, passive] = self.positions[passive] + frac * (end - self.positions)[passive]
-        track[-1] = end
+        velocities = vel.copy()
+        velocities[idx] = [tuple(body.velocity) for body in bodies]
         # Exact minimum distances within each sub-step (constant velocity over a sub-step).
         seg_vel = np.diff(track, axis=0) / h
         d = min_distance_over_step(
             track[:-1, :R, None], seg_vel[:, :R, None], track[:-1, None], seg_vel[:, None], h
         )
-        min_all = np.min(d, axis=0) - (radii[:R, None] + radii[None])
-        prev = track[-1].copy()
+        min_all = d.min(axis=0) - self._radius_sums[:R]
         min_all[np.arange(R), np.arange(R)] = np.inf
-        velocities = np.array([tuple(body.velocity) for body in self._bodies])
         collided = np.zeros(R, dtype=bool)
         with_robot = np.zeros(R, dtype=bool)
         for ia, ib in self._contacts:
@@ -358,11 +341,11 @@ class World:
                 if 0 <= ib < R:
                     with_robot[ia] = True
         # A touch that the solver resolved within one sub-step still counts as a collision.
-        collided |= np.min(np.where(np.isfinite(min_all), min_all, np.inf), axis=1) < 0
-        min_h = np.min(min_all[:, R:], axis=1) if self.num_humans else np.full(R, np.inf)
-        min_r = np.min(min_all[:, :R], axis=1) if R > 1 else np.full(R, np.inf)
+        collided |= min_all.min(axis=1) < 0
+        min_h = min_all[:, R:].min(axis=1) if self.num_humans else np.full(R, np.inf)
+        min_r = min_all[:, :R].min(axis=1) if R > 1 else np.full(R, np.inf)
         return StepOutcome(
-            positions=prev,
+            positions=track[-1].copy(),
             velocities=velocities,
             robot_headings=headings.copy(),
             min_human_distance=min_h,

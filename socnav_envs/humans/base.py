@@ -61,6 +61,12 @@ class CrowdState:
 
     def visible_agents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, velocities and radii of the non-human agents the humans perceive."""
+        if self.robot_visible and len(self.extra_agents_radii) == 0:
+            return (
+                self.robot_position[None],
+                self.robot_velocity[None],
+                np.array([self.robot_radius]),
+            )
         if not self.robot_visible:
             return (
                 self.extra_agents_positions,

@@ -12,7 +12,7 @@ def goal_velocity(
 ) -> np.ndarray:
     """Velocity straight to the goal at ``v_pref``, slowing to land on the goal in one step."""
     delta = goals - positions
-    dist = np.linalg.norm(delta, axis=1)
+    dist = np.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
     speed = np.minimum(v_pref, dist / dt)
     scale = np.divide(speed, dist, out=np.zeros_like(dist), where=dist > 0)
     return delta * scale[:, None]
