@@ -311,7 +311,6 @@ class World:
     def _physics_step(self, vel: np.ndarray, headings: np.ndarray) -> StepOutcome:
         dt = self.config.time_step_s
         R = self.num_robots
-        radii = self.radii
         substeps, active = self._contact_plan(vel)
         active[:R] = True  # robot tracks give the exact minimum distances
         idx = np.flatnonzero(active)
