@@ -60,12 +60,19 @@ REACHED_FILL: Colour = (215, 215, 215)
 REACHED_EDGE: Colour = (160, 160, 160)
 
 GRID_STEPS_M = (0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
-MAX_GRID_LINES = 24
-MAX_TICK_LABELS = 12
+MAX_GRID_LINES = 16
+MAX_TICK_LABELS = 13
+LABEL_MULTIPLES = (1, 2, 5, 10, 20, 50)  # tick labels every k grid lines
 TEXT_ALPHA = 215  # text / legend box opacity, 0..255
 WALL_WIDTH_M = 0.08
 GOAL_RADIUS_M = 0.25
 PX_LIMIT = 20_000  # clamp pixel coordinates (gfxdraw takes 16-bit integers)
+# Frames are read out through a 24-bit surface with R, G, B in memory order: one SDL blit plus a
+# plain memory copy (~0.3 ms at 640x640) instead of numpy's strided transpose of the default
+# 32-bit XRGB surface (~1.5 ms). Drawing stays on the 32-bit surface (pygame.draw.aalines has
+# crashed on 24-bit surfaces).
+READOUT_DEPTH = 24
+READOUT_RGB_MASKS = (0x0000FF, 0x00FF00, 0xFF0000, 0)
 
 
 def _mix(colour: Colour, other: Colour, t: float) -> Colour:
@@ -128,11 +135,15 @@ class Renderer:
     def render(self, state: RenderState) -> np.ndarray:
         """Draw ``state`` and return the frame as an RGB ``uint8`` array ``(height, width, 3)``."""
         surface = self._draw(state)
-        view = pygame.surfarray.pixels3d(surface)  # (W, H, 3) view, locks the surface
+        if self._readout is None:
+            size = (self.width_px, self.height_px)
+            self._readout = pygame.Surface(size, 0, READOUT_DEPTH, READOUT_RGB_MASKS)
+        self._readout.blit(surface, (0, 0))
+        view = pygame.surfarray.pixels3d(self._readout)  # (W, H, 3) view, locks the surface
         try:
-            frame = np.ascontiguousarray(view.transpose(1, 0, 2))
+            frame = np.array(view.transpose(1, 0, 2), dtype=np.uint8, order="C", copy=True)
         finally:
-            del view
+            del view  # unlock
         return frame
 
     def show(self, state: RenderState, fps: float | None = None) -> None:
@@ -176,6 +187,7 @@ class Renderer:
         state = self.__dict__.copy()
         for key in (
             "_surface",
+            "_readout",
             "_window",
             "_clock",
             "_fonts",
@@ -192,6 +204,7 @@ class Renderer:
 
     def _reset_pygame_objects(self) -> None:
         self._surface: pygame.Surface | None = None
+        self._readout: pygame.Surface | None = None
         self._window: pygame.Surface | None = None
         self._clock: pygame.time.Clock | None = None
         self._fonts: dict[int, pygame.font.Font] = {}
@@ -241,7 +254,11 @@ class Renderer:
         bg.fill(BACKGROUND_COLOUR, rect)
         span = 2.0 * half
         step = next((s for s in GRID_STEPS_M if span / s <= MAX_GRID_LINES), GRID_STEPS_M[-1])
-        label_every = max(1, math.ceil((span / step + 1) / MAX_TICK_LABELS))
+        n_lines = int(math.floor(span / step + 1e-9)) + 1
+        label_every = next(
+            (k for k in LABEL_MULTIPLES if math.ceil(n_lines / k) <= MAX_TICK_LABELS),
+            LABEL_MULTIPLES[-1],
+        )
         k_max = int(math.floor(half / step + 1e-9))
         font_px = self._font_px(13)
         tick_px = max(3, int(round(5 * self._ui_scale)))
@@ -330,7 +347,8 @@ class Renderer:
         goal_index = int(state.robot_goal_index[i])
         r_goal = max(7, int(round(GOAL_RADIUS_M * scale)))
         n_goals = len(route) - 1
-        for g in range(n_goals):
+        # reached goals first, then future ones, the current goal on top
+        for g in sorted(range(n_goals), key=lambda g: (g >= goal_index, g == goal_index)):
             centre = pts[g + 1]
             if g < goal_index:
                 _star(surf, centre, r_goal * 0.8, REACHED_FILL, REACHED_EDGE)
@@ -338,10 +356,15 @@ class Renderer:
                 _star(surf, centre, r_goal * 1.2, base, OUTLINE_COLOUR)
             else:
                 _star(surf, centre, r_goal, BACKGROUND_COLOUR, line_colour)
-            if n_goals > 1:
-                colour = REACHED_EDGE if g < goal_index else TEXT_COLOUR
-                label = self._text(str(g + 1), self._font_px(12), colour)
-                surf.blit(label, label.get_rect(midleft=(centre[0] + r_goal + 2, centre[1])))
+        if n_goals > 1:  # number the goals; goals at the same place share one label "2,5"
+            numbers: dict[tuple[int, int], list[int]] = {}
+            for g in range(n_goals):
+                numbers.setdefault(tuple(pts[g + 1].tolist()), []).append(g)
+            for (x, y), goals in numbers.items():
+                colour = REACHED_EDGE if max(goals) < goal_index else TEXT_COLOUR
+                text = ",".join(str(g + 1) for g in goals)
+                label = self._text(text, self._font_px(12), colour)
+                surf.blit(label, label.get_rect(midleft=(x + r_goal + 2, y)))
 
     def _draw_human(self, surf, state: RenderState, j: int, half: float, scale: float) -> None:
         centre = self.to_pixels(state.human_positions[j], half)
@@ -480,14 +503,12 @@ def _dashed_line(surf, colour: Colour, a, b, dash: int, gap: int, width: int = 1
     if length < 1:
         return
     direction = (b - a) / length
-    s = 0.0
-    while s < length:
-        e = min(s + dash, length)
-        p, q = a + direction * s, a + direction * e
-        pygame.draw.line(
-            surf, colour, (round(p[0]), round(p[1])), (round(q[0]), round(q[1])), width
-        )
-        s = e + gap
+    starts = np.arange(0.0, length, dash + gap)
+    ends = np.minimum(starts + dash, length)
+    p = np.rint(a + starts[:, None] * direction).astype(int).tolist()
+    q = np.rint(a + ends[:, None] * direction).astype(int).tolist()
+    for p0, q0 in zip(p, q, strict=True):
+        pygame.draw.line(surf, colour, p0, q0, width)
 
 
 def _star(surf, centre, radius: float, fill: Colour, edge: Colour) -> None:

@@ -80,7 +80,9 @@ def test_frame_shape_and_dtype(renderer):
     frame = renderer.render(make_state())
     assert frame.shape == (640, 640, 3)
     assert frame.dtype == np.uint8
-    assert frame.flags["C_CONTIGUOUS"]
+    assert frame.flags["C_CONTIGUOUS"] and frame.flags["WRITEABLE"]
+    again = renderer.render(make_state(step=7))
+    assert not np.shares_memory(frame, again)  # a fresh array per call, not the surface buffer
     wide = Renderer(800, 480).render(make_state())
     assert wide.shape == (480, 800, 3)
 
