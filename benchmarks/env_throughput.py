@@ -101,9 +101,7 @@ def main() -> None:
             single = env_rate(n, policy, k)
             vec = vector_rate(n, policy, k)
             ratio = f"{floor / single:.1f}x" if policy == "orca" else "-"
-            rows.append(
-                [n, policy, f"{single:,.0f}", f"{vec:,.0f}", f"{floor:,.0f}", ratio]
-            )
+            rows.append([n, policy, f"{single:,.0f}", f"{vec:,.0f}", f"{floor:,.0f}", ratio])
             print(rows[-1], flush=True)
     header = [
         "humans",
