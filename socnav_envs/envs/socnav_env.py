@@ -13,16 +13,18 @@ from gymnasium import spaces
 
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.kinematics import RobotKinematics
-from socnav_envs.core.metrics import episode_metrics
 from socnav_envs.core.world import StepOutcome, World
-from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
-from socnav_envs.observations import (
-    HUMAN_DIM,
-    dict_space,
-    flat_space,
-    flatten,
+from socnav_envs.envs.common import (
+    AgentStep,
+    RouteProgress,
+    build_policies,
+    crowd_rows,
+    desired_velocities,
+    self_row,
+    walk_back,
 )
-from socnav_envs.rewards import StepEvents, step_reward
+from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
+from socnav_envs.observations import dict_space, flat_space, flatten
 from socnav_envs.scenarios import make_scenario
 
 TRAIL_LENGTH = 12
@@ -35,17 +37,23 @@ class _Transition:
     outcome: StepOutcome
     human_starts: np.ndarray
     human_goals: np.ndarray
-    goal_index: int
-    segment_start: np.ndarray
-    segment_length: float
-    reached_goal: bool
-    collision: bool
-    min_distance: float
-    reward: float
-    reward_terms: dict[str, float]
-    terminated: bool
-    truncated: bool
-    time_s: float
+    robot: AgentStep
+
+
+class _ProgressAttribute:
+    """An env attribute that lives in the robot's :class:`RouteProgress` (``env.goal_index`` is
+    ``env.progress.goal_index``)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __get__(self, env, owner=None):
+        if env is None:
+            return self
+        return getattr(env.progress, self.name)
+
+    def __set__(self, env, value) -> None:
+        setattr(env.progress, self.name, value)
 
 
 class SocNavEnv(gym.Env):
@@ -126,6 +134,18 @@ class SocNavEnv(gym.Env):
     #: Scenario fixed by a registered subclass (``None``: taken from the config).
     scenario_name: str | None = None
 
+    # The robot's route bookkeeping (shared with the multi-robot env), exposed as before.
+    route_start = _ProgressAttribute("route_start")
+    route_goals = _ProgressAttribute("route_goals")
+    time_limit_s = _ProgressAttribute("time_limit_s")
+    goal_index = _ProgressAttribute("goal_index")
+    segment_start = _ProgressAttribute("segment_start")
+    segment_length = _ProgressAttribute("segment_length")
+    robot_path = _ProgressAttribute("path")
+    reach_points = _ProgressAttribute("reach_points")
+    step_min_distances = _ProgressAttribute("step_min_distances")
+    collided = _ProgressAttribute("collided")
+
     def __init__(
         self,
         config: EnvConfig | Mapping[str, Any] | None = None,
@@ -204,31 +224,16 @@ class SocNavEnv(gym.Env):
                     f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
                 )
         start, goals = self.scenario.robot_route()
-        self.route_start = start
-        self.route_goals = goals
+        self.progress = RouteProgress(start, goals, cfg.time_limit_per_goal_s * len(goals))
         self.human_starts, self.human_goals = self.scenario.sample_humans(
             num_humans, rng, start[None], goals[:1]
         )
         first = goals[0] - start
         self.world.reset(start[None], [float(np.arctan2(first[1], first[0]))], self.human_starts)
         self.human_policy_names = assign_policies(cfg.human_policy, num_humans, rng)
-        state = self._crowd_state()
-        self._policies = []
-        for name in dict.fromkeys(self.human_policy_names):
-            idx = np.array([i for i, n in enumerate(self.human_policy_names) if n == name])
-            policy = HUMAN_POLICIES[name](cfg)
-            policy.reset(state, idx, rng)
-            self._policies.append(policy)
-        self.goal_index = 0
-        self.segment_start = start.copy()
-        self.segment_length = 0.0
+        self._policies = build_policies(cfg, self.human_policy_names, self._crowd_state(), rng)
         self.time_s = 0.0
         self.steps = 0
-        self.time_limit_s = cfg.time_limit_per_goal_s * len(goals)
-        self.robot_path = [start.copy()]
-        self.reach_points: list[np.ndarray] = []
-        self.step_min_distances: list[float] = []
-        self.collided = False
         self.last_reward = 0.0
         self._human_velocities: np.ndarray | None = None
         self._trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
@@ -262,42 +267,19 @@ class SocNavEnv(gym.Env):
     def human_velocities(self) -> np.ndarray:
         """Desired human velocities for the coming step (cached until the state changes)."""
         if self._human_velocities is None:
-            state = self._crowd_state()
-            vel = np.zeros((state.num_humans, 2))
-            for policy in self._policies:
-                vel[policy.indices] = policy.velocities(state)
-            if not np.all(np.isfinite(vel)):
-                raise FloatingPointError("a human policy returned a non-finite velocity")
-            self._human_velocities = vel
+            self._human_velocities = desired_velocities(self._policies, self._crowd_state())
         return self._human_velocities
 
     def _observation(self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta):
         """Observation of a state. ``theta``: the unicycle's heading, or for a holonomic robot
         its last direction of motion."""
         cfg = self.config
-        n_max = self.num_slots
-        goal = self.route_goals[min(goal_index, len(self.route_goals) - 1)]
-        robot = np.array(
-            [
-                positions[0, 0],
-                positions[0, 1],
-                velocities[0, 0],
-                velocities[0, 1],
-                self.world.radii[0],
-                goal[0],
-                goal[1],
-                cfg.world.robot_v_pref_mps,
-                theta,
-            ],
-            dtype=np.float32,
+        radii = self.world.radii
+        goal = self.progress.goal(goal_index)
+        robot = self_row(
+            positions[0], velocities[0], radii[0], goal, cfg.world.robot_v_pref_mps, theta
         )
-        n = len(positions) - 1
-        humans = np.zeros((n_max, HUMAN_DIM), dtype=np.float32)
-        humans[:n, 0:2] = positions[1:]
-        humans[:n, 2:4] = velocities[1:]
-        humans[:n, 4] = self.world.radii[1:]
-        mask = np.zeros(n_max, dtype=np.int8)
-        mask[:n] = 1
+        humans, mask = crowd_rows(self.num_slots, positions[1:], velocities[1:], radii[1:])
         obs = {"robot": robot, "humans": humans, "mask": mask}
         return obs if cfg.observation == "dict" else flatten(obs)
 
@@ -306,134 +288,76 @@ class SocNavEnv(gym.Env):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() or peek()")
         cfg = self.config
-        dt = cfg.world.time_step_s
         robot_vel, headings = self.kinematics.velocities(actions, self.world.robot_headings[0])
         hv = self.human_velocities()
         outcomes = self.world.simulate(robot_vel[:, None, :], hv, headings[:, None])
         start_pos = self.world.positions
         radius = float(self.world.radii[0])
-        time_s = self.time_s + dt
+        time_s = self.time_s + cfg.world.time_step_s
         result = []
         for outcome in outcomes:
             pos = outcome.positions
-            seg_len = self.segment_length + float(np.linalg.norm(pos[0] - start_pos[0]))
-            goal_index = self.goal_index
-            reached = bool(np.linalg.norm(pos[0] - self.route_goals[goal_index]) < radius)
-            seg_start = self.segment_start
-            ratio = 1.0
-            if reached:
-                straight = float(np.linalg.norm(pos[0] - seg_start))
-                ratio = straight / seg_len if seg_len > 0 else 1.0
-                goal_index += 1
-                seg_start, seg_len = pos[0].copy(), 0.0
-            collision = bool(outcome.collided[0])
-            d_min = float(min(outcome.min_human_distance[0], outcome.min_robot_distance[0]))
-            events = StepEvents(
-                collision=collision,
-                reached_goal=reached,
-                min_distance_m=d_min,
-                segment_ratio=ratio,
-                discomfort_dist_m=cfg.discomfort_dist_m,
-                time_step_s=dt,
+            robot = self.progress.advance(
+                cfg,
+                start_pos[0],
+                pos[0],
+                radius,
+                bool(outcome.collided[0]),
+                float(min(outcome.min_human_distance[0], outcome.min_robot_distance[0])),
+                time_s,
             )
-            reward, terms = step_reward(cfg.reward, events)
-            done = goal_index >= len(self.route_goals)
-            terminated = collision or done
-            truncated = (not terminated) and time_s >= self.time_limit_s - 1e-9
             starts, goals = self._walk_back(pos[1:])
-            result.append(
-                _Transition(
-                    outcome=outcome,
-                    human_starts=starts,
-                    human_goals=goals,
-                    goal_index=goal_index,
-                    segment_start=seg_start,
-                    segment_length=seg_len,
-                    reached_goal=reached,
-                    collision=collision,
-                    min_distance=d_min,
-                    reward=reward,
-                    reward_terms=terms,
-                    terminated=terminated,
-                    truncated=truncated,
-                    time_s=time_s,
-                )
-            )
+            result.append(_Transition(outcome, starts, goals, robot))
         return result
 
     def _walk_back(self, human_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Humans within one radius of their goal turn back (when ``humans_return``)."""
-        if not self.config.humans_return or len(human_positions) == 0:
-            return self.human_starts, self.human_goals
-        arrived = np.linalg.norm(human_positions - self.human_goals, axis=1) < self.world.radii[1:]
-        if not np.any(arrived):
-            return self.human_starts, self.human_goals
-        starts, goals = self.human_starts.copy(), self.human_goals.copy()
-        starts[arrived], goals[arrived] = self.human_goals[arrived], self.human_starts[arrived]
-        return starts, goals
+        return walk_back(
+            self.config.humans_return,
+            human_positions,
+            self.human_starts,
+            self.human_goals,
+            self.world.radii[1:],
+        )
 
     def _transition_observation(self, tr: _Transition):
         out = tr.outcome
         return self._observation(
-            out.positions, out.velocities, tr.goal_index, out.robot_headings[0]
+            out.positions, out.velocities, tr.robot.goal_index, out.robot_headings[0]
         )
 
     def _info(self, tr: _Transition) -> dict[str, Any]:
-        return {
-            "min_distance_m": tr.min_distance,
-            "collision": tr.collision,
-            "reached_goal": tr.reached_goal,
-            "goal_index": tr.goal_index,
-            "time_s": tr.time_s,
-            "rewards": tr.reward_terms,
-        }
+        return RouteProgress.info(tr.robot)
 
     def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         tr = self._transitions(action)
         if len(tr) != 1:
             raise ValueError(f"step takes one action, got a batch of {len(tr)}; use peek()")
-        tr = tr[0]
+        tr, robot = tr[0], tr[0].robot
         self.world.commit(tr.outcome)
         self.human_starts, self.human_goals = tr.human_starts, tr.human_goals
-        if tr.reached_goal:
-            self.reach_points.append(tr.outcome.positions[0].copy())
-        self.goal_index = tr.goal_index
-        self.segment_start, self.segment_length = tr.segment_start, tr.segment_length
-        self.time_s = tr.time_s
+        self.progress.commit(robot, tr.outcome.positions[0])
+        self.time_s = robot.time_s
         self.steps += 1
-        self.collided = tr.collision
-        self.last_reward = tr.reward
-        self.robot_path.append(tr.outcome.positions[0].copy())
-        self.step_min_distances.append(tr.min_distance)
+        self.last_reward = robot.reward
         self._human_velocities = None
         self._trail.append(tr.outcome.positions.copy())
         obs = self._transition_observation(tr)
         info = self._info(tr)
-        if tr.terminated or tr.truncated:
+        if robot.terminated or robot.truncated:
             self._needs_reset = True
             metrics = self.episode_metrics()
             info["metrics"] = metrics
             info["is_success"] = metrics["success"]
         if self.render_mode == "human":
             self.render()
-        return obs, tr.reward, tr.terminated, tr.truncated, info
+        return obs, robot.reward, robot.terminated, robot.truncated, info
 
     def episode_metrics(self) -> dict[str, Any]:
         """Metrics of the episode so far (complete once it has ended)."""
-        success = self.goal_index >= len(self.route_goals) and not self.collided
-        return episode_metrics(
-            success=success,
-            collision=self.collided,
-            timeout=(not success) and (not self.collided) and self._needs_reset,
-            time_s=self.time_s,
-            robot_path=np.array(self.robot_path),
-            route_start=self.route_start,
-            reach_points=np.array(self.reach_points).reshape(-1, 2),
-            num_goals=len(self.route_goals),
-            step_min_distances=self.step_min_distances,
-            discomfort_dist_m=self.config.discomfort_dist_m,
-            goals_reached=min(self.goal_index, len(self.route_goals)),
-        ).as_dict()
+        self.progress.time_s = self.time_s
+        self.progress.ended = self._needs_reset
+        return self.progress.metrics(self.config)
 
     def peek(self, actions: Sequence | np.ndarray):
         """Step each candidate action from the current state without changing the env.
@@ -458,9 +382,9 @@ class SocNavEnv(gym.Env):
             obs = np.stack(obs_list)
         return (
             obs,
-            np.array([t.reward for t in transitions]),
-            np.array([t.terminated for t in transitions]),
-            np.array([t.truncated for t in transitions]),
+            np.array([t.robot.reward for t in transitions]),
+            np.array([t.robot.terminated for t in transitions]),
+            np.array([t.robot.truncated for t in transitions]),
             [self._info(t) for t in transitions],
         )
 
