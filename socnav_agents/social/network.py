@@ -1,0 +1,354 @@
+"""The social module S: a GRU classifier over tracklets (SOCSARL-OL spec, section 3).
+
+S(T) ∈ [0, 1] is the probability that tracklet ``T`` (16 points of ``(x, y, v_x, v_y)``,
+normalised to its own first point, metres and m/s) is *social*, i.e. human-like.
+
+Architecture: GRU (input 4, hidden 16) over the 16 points; its last hidden state (top layer)
+goes through four fully connected layers ``16 → 80 → 40 → 20 → 1`` with ReLU after the first
+three, then a sigmoid. Two presets:
+
+=============  ==========  ===========  ===========
+preset         GRU layers  GRU dropout  batch norm
+=============  ==========  ===========  ===========
+``paper``      1           0            yes (Linear → BatchNorm1d → ReLU)
+``reference``  3           0.5          no
+=============  ==========  ===========  ===========
+
+Output modes: ``"probability"`` (the sigmoid, default) or ``"binary"`` (the rounded 0/1 class of
+the reference code).
+
+Checkpoints are a ``.safetensors`` file (weights) plus a ``.json`` sidecar (the config, the
+tensor names and shapes and the weights' SHA-256), both validated on load; nothing is unpickled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load as safetensors_load
+from safetensors.torch import save as safetensors_save
+from torch import nn
+
+from socnav_agents.social.tracklets import TRACKLET_LENGTH, normalize
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"num_layers": 1, "gru_dropout": 0.0, "batch_norm": True},
+    "reference": {"num_layers": 3, "gru_dropout": 0.5, "batch_norm": False},
+}
+"""Preset name → the config fields it sets (everything else is shared)."""
+OUTPUT_MODES = ("probability", "binary")
+CHECKPOINT_FORMAT = "socnav.social_module"
+CHECKPOINT_VERSION = 1
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+PRETRAINED_WEIGHTS = PRETRAINED_DIR / "social_module.safetensors"
+"""The bundled module shipped with the package (trained on ETH/UCY, see docs/social.md)."""
+
+
+class CheckpointError(ValueError):
+    """A social-module checkpoint is missing, malformed or does not match its config."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SocialModuleConfig:
+    """Hyper-parameters of network S. Build it with :meth:`from_preset`.
+
+    Attributes:
+        preset: name of the preset the config was built from (``"paper"`` or ``"reference"``).
+        input_size: features per tracklet point (4: x, y, v_x, v_y).
+        hidden_size: GRU hidden size (16).
+        num_layers: GRU layers (paper 1, reference 3).
+        gru_dropout: dropout between GRU layers (paper 0, reference 0.5; needs ``num_layers > 1``).
+        fc_sizes: hidden widths of the fully connected stack (80, 40, 20); a final layer → 1.
+        batch_norm: batch normalisation after each hidden fully connected layer (paper yes).
+        output: ``"probability"`` (sigmoid) or ``"binary"`` (rounded to 0/1).
+        sequence_length: points per tracklet the module was trained on (16).
+    """
+
+    preset: str = "paper"
+    input_size: int = 4
+    hidden_size: int = 16
+    num_layers: int = 1
+    gru_dropout: float = 0.0
+    fc_sizes: tuple[int, ...] = (80, 40, 20)
+    batch_norm: bool = True
+    output: str = "probability"
+    sequence_length: int = TRACKLET_LENGTH
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; valid presets: {sorted(PRESETS)}")
+        if self.output not in OUTPUT_MODES:
+            raise ValueError(f"unknown output {self.output!r}; valid outputs: {list(OUTPUT_MODES)}")
+        object.__setattr__(self, "fc_sizes", tuple(int(s) for s in self.fc_sizes))
+        for name in ("input_size", "hidden_size", "num_layers", "sequence_length"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if any(s < 1 for s in self.fc_sizes):
+            raise ValueError(f"fc_sizes must be positive, got {self.fc_sizes}")
+        if not 0.0 <= float(self.gru_dropout) < 1.0:
+            raise ValueError(f"gru_dropout must be in [0, 1), got {self.gru_dropout}")
+        if self.gru_dropout > 0.0 and self.num_layers == 1:
+            raise ValueError("gru_dropout acts between GRU layers: it needs num_layers > 1")
+        if not isinstance(self.batch_norm, bool):
+            raise ValueError(f"batch_norm must be a bool, got {self.batch_norm!r}")
+
+    @classmethod
+    def from_preset(cls, preset: str = "paper", **overrides: Any) -> SocialModuleConfig:
+        """The config of a named preset, with optional field overrides."""
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; valid presets: {sorted(PRESETS)}")
+        return cls.from_dict({"preset": preset, **PRESETS[preset], **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        data = dataclasses.asdict(self)
+        data["fc_sizes"] = list(self.fc_sizes)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SocialModuleConfig:
+        """Build from a dict, rejecting unknown keys (typos) with the list of valid ones."""
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - valid
+        if unknown:
+            raise ValueError(
+                f"unknown SocialModuleConfig key(s) {sorted(unknown)}; valid keys: {sorted(valid)}"
+            )
+        return cls(**data)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> SocialModuleConfig:
+        return cls.from_dict(json.loads(text))
+
+
+class SocialModule(nn.Module):
+    """Network S: GRU over a tracklet → fully connected stack → sigmoid.
+
+    Args:
+        config: a :class:`SocialModuleConfig`; default the paper preset.
+        preset: shortcut for ``SocialModuleConfig.from_preset(preset, **overrides)`` when no
+            config is given.
+        **overrides: config fields overriding the preset (e.g. ``output="binary"``).
+
+    Input: ``(B, L, 4)`` float32 *normalised* tracklets (use :meth:`score` for raw numpy
+    tracklets). :meth:`forward` returns ``(B,)`` probabilities (or 0/1 in binary mode);
+    :meth:`logits` the pre-sigmoid values used for training with ``BCEWithLogitsLoss``.
+    """
+
+    def __init__(
+        self,
+        config: SocialModuleConfig | None = None,
+        *,
+        preset: str = "paper",
+        **overrides: Any,
+    ) -> None:
+        super().__init__()
+        if config is None:
+            config = SocialModuleConfig.from_preset(preset, **overrides)
+        elif overrides:
+            config = dataclasses.replace(config, **overrides)
+        self.config = config
+        self.gru = nn.GRU(
+            input_size=config.input_size,
+            hidden_size=config.hidden_size,
+            num_layers=config.num_layers,
+            dropout=config.gru_dropout,
+            batch_first=True,
+        )
+        layers: list[nn.Module] = []
+        width = config.hidden_size
+        for size in config.fc_sizes:
+            layers.append(nn.Linear(width, size))
+            if config.batch_norm:
+                layers.append(nn.BatchNorm1d(size))
+            layers.append(nn.ReLU())
+            width = size
+        layers.append(nn.Linear(width, 1))
+        self.head = nn.Sequential(*layers)
+
+    def logits(self, tracklets: torch.Tensor) -> torch.Tensor:
+        """``(B, L, input_size)`` normalised tracklets → ``(B,)`` logits."""
+        if tracklets.ndim != 3 or tracklets.shape[-1] != self.config.input_size:
+            raise ValueError(
+                f"expected tracklets of shape (B, L, {self.config.input_size}), "
+                f"got {tuple(tracklets.shape)}"
+            )
+        _, hidden = self.gru(tracklets)
+        return self.head(hidden[-1]).squeeze(-1)
+
+    def forward(self, tracklets: torch.Tensor) -> torch.Tensor:
+        probability = torch.sigmoid(self.logits(tracklets))
+        if self.config.output == "binary":
+            return torch.round(probability)
+        return probability
+
+    def score(self, tracklets: np.ndarray) -> np.ndarray:
+        """S(T) for raw numpy tracklets, for use at action-selection time.
+
+        Normalises each tracklet to its first point (idempotent, so already-normalised input is
+        fine), runs in eval mode without gradients in float32, and restores the previous
+        train/eval mode afterwards.
+
+        Args:
+            tracklets: ``(B, 16, 4)`` or ``(16, 4)`` tracklets, world or normalised frame.
+
+        Returns:
+            ``(B,)`` (or scalar-shaped ``()``) float32 probabilities, or 0/1 in binary mode.
+        """
+        array = np.asarray(tracklets)
+        single = array.ndim == 2
+        if single:
+            array = array[None]
+        if array.ndim != 3 or array.shape[-1] != self.config.input_size:
+            raise ValueError(
+                f"tracklets must have shape (B, L, {self.config.input_size}), got {array.shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise ValueError("tracklets contain NaN or inf; refusing to score them")
+        inputs = torch.from_numpy(normalize(array).astype(np.float32, copy=False))
+        was_training = self.training
+        if was_training:  # toggling modes walks every submodule: skip it when already in eval
+            self.eval()
+        try:
+            with torch.inference_mode():
+                out = self.forward(inputs).numpy()
+        finally:
+            if was_training:
+                self.train()
+        return out[0] if single else out
+
+
+def _sidecar_path(path: Path) -> Path:
+    return path.with_suffix(".json")
+
+
+def save_social_module(module: SocialModule, path: str | Path) -> Path:
+    """Write ``path`` (safetensors weights) and its ``.json`` sidecar (config + checks).
+
+    Args:
+        module: the module to save.
+        path: target ``.safetensors`` path; the sidecar is the same path with ``.json``.
+
+    Returns:
+        The weights path.
+    """
+    path = Path(path)
+    if path.suffix != ".safetensors":
+        raise ValueError(f"weights path must end in .safetensors, got {path}")
+    tensors = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+    payload = safetensors_save(tensors)
+    sidecar = {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "config": module.config.to_dict(),
+        "tensors": {k: list(v.shape) for k, v in sorted(tensors.items())},
+        "weights_sha256": hashlib.sha256(payload).hexdigest(),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(payload)
+    _sidecar_path(path).write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
+    """Load a module saved by :func:`save_social_module`, validating everything.
+
+    Checks: both files exist; the sidecar is JSON with exactly the expected keys, a known
+    format/version and a valid config; the weights' SHA-256 matches the sidecar (tampering);
+    the safetensors header parses; tensor names match the architecture exactly (no missing, no
+    extra) and every shape matches. Nothing is unpickled (safetensors holds raw tensors only).
+
+    Args:
+        path: the ``.safetensors`` file (default: the bundled pretrained module).
+
+    Returns:
+        The module in eval mode.
+
+    Raises:
+        CheckpointError: with a message naming what is wrong.
+    """
+    path = Path(path)
+    sidecar_path = _sidecar_path(path)
+    for p in (path, sidecar_path):
+        if not p.is_file():
+            raise CheckpointError(f"social-module checkpoint file not found: {p}")
+    try:
+        sidecar = json.loads(sidecar_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{sidecar_path} is not valid JSON: {exc}") from exc
+    expected = {"format", "version", "config", "tensors", "weights_sha256"}
+    if not isinstance(sidecar, dict) or set(sidecar) != expected:
+        got = sorted(sidecar) if isinstance(sidecar, dict) else type(sidecar).__name__
+        raise CheckpointError(f"{sidecar_path}: expected keys {sorted(expected)}, got {got}")
+    if sidecar["format"] != CHECKPOINT_FORMAT or sidecar["version"] != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"{sidecar_path}: unsupported format {sidecar['format']!r} version "
+            f"{sidecar['version']!r} (expected {CHECKPOINT_FORMAT!r} v{CHECKPOINT_VERSION})"
+        )
+    try:
+        config = SocialModuleConfig.from_dict(sidecar["config"])
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{sidecar_path}: invalid config: {exc}") from exc
+
+    payload = path.read_bytes()
+    digest = hashlib.sha256(payload).hexdigest()
+    if digest != sidecar["weights_sha256"]:
+        raise CheckpointError(
+            f"{path}: SHA-256 {digest} does not match the sidecar ({sidecar['weights_sha256']}); "
+            "the weights were modified or belong to another checkpoint"
+        )
+    try:
+        tensors = safetensors_load(payload)
+    except (SafetensorError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path} is not a valid safetensors file: {exc}") from exc
+
+    module = SocialModule(config)
+    reference = module.state_dict()
+    missing = sorted(set(reference) - set(tensors))
+    extra = sorted(set(tensors) - set(reference))
+    if missing or extra:
+        raise CheckpointError(
+            f"{path}: tensors do not match the {config.preset!r} architecture; "
+            f"missing {missing}, unexpected {extra}"
+        )
+    declared = {k: list(v) for k, v in sidecar["tensors"].items()}
+    for name, ref in reference.items():
+        shape = list(tensors[name].shape)
+        if shape != list(ref.shape) or declared.get(name) != shape:
+            raise CheckpointError(
+                f"{path}: tensor {name!r} has shape {shape}, the architecture needs "
+                f"{list(ref.shape)} (sidecar says {declared.get(name)})"
+            )
+        if tensors[name].dtype != ref.dtype:
+            raise CheckpointError(
+                f"{path}: tensor {name!r} has dtype {tensors[name].dtype}, expected {ref.dtype}"
+            )
+        if ref.is_floating_point() and not torch.isfinite(tensors[name]).all():
+            raise CheckpointError(f"{path}: tensor {name!r} contains NaN or inf")
+    module.load_state_dict(tensors, strict=True)
+    module.eval()
+    return module
+
+
+def load_bundled_social_module(output: str | None = None) -> SocialModule:
+    """The pretrained module shipped in ``socnav_agents/pretrained/`` (eval mode).
+
+    Args:
+        output: optionally switch the output mode (``"probability"`` or ``"binary"``).
+    """
+    module = load_social_module(PRETRAINED_WEIGHTS)
+    if output is not None:
+        if output not in OUTPUT_MODES:
+            raise ValueError(f"unknown output {output!r}; valid outputs: {list(OUTPUT_MODES)}")
+        module.config = dataclasses.replace(module.config, output=output)
+    return module

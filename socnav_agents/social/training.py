@@ -1,0 +1,296 @@
+"""Offline training and evaluation of the social module (SOCSARL-OL spec, section 3).
+
+Paper recipe (all defaults): binary cross-entropy, RMSProp with learning rate 0.001, batch 32,
+50 epochs, a random 70/30 train/validation split of the tracklets. The module returned is the
+one after the last epoch (no early stopping, as in the paper).
+
+Determinism: for a given seed, data split, initialisation and batch order come from one
+``torch.Generator`` and a seeded, *forked* global torch RNG (the caller's RNG state is left
+untouched); training runs with ``num_threads`` torch threads (default 1, restored afterwards)
+so that results are reproducible on the same machine and software.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from socnav_agents.social.datasets import TrackletDataset
+from socnav_agents.social.network import SocialModule, SocialModuleConfig
+
+OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
+    "rmsprop": torch.optim.RMSprop,
+    "adam": torch.optim.Adam,
+    "sgd": torch.optim.SGD,
+}
+"""Optimizer name → constructor (``rmsprop`` is the paper's)."""
+SPLITS = ("tracklet", "track")
+"""``tracklet``: random tracklets (paper). ``track``: whole human tracks (and their copies) go
+to one side, so no track is split between training and validation."""
+
+
+@dataclasses.dataclass
+class TrainingHistory:
+    """Per-epoch record of a training run.
+
+    Attributes:
+        epochs: one dict per epoch with ``epoch``, ``train_loss``, ``train_accuracy``,
+            ``val_loss`` and ``val_accuracy`` (the last two ``None`` without validation data).
+        n_train: training tracklets.
+        n_val: validation tracklets.
+        wall_time_s: duration of the whole run.
+        settings: the hyper-parameters used.
+    """
+
+    epochs: list[dict[str, float | None]]
+    n_train: int
+    n_val: int
+    wall_time_s: float
+    settings: dict[str, Any]
+
+    @property
+    def final_val_accuracy(self) -> float | None:
+        return self.epochs[-1]["val_accuracy"] if self.epochs else None
+
+
+@contextlib.contextmanager
+def _torch_threads(num_threads: int | None) -> Iterator[None]:
+    previous = torch.get_num_threads()
+    if num_threads is not None:
+        torch.set_num_threads(num_threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def split_indices(
+    dataset: TrackletDataset, val_fraction: float, generator: torch.Generator, split: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random train/validation indices (``split`` in :data:`SPLITS`)."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; valid: {list(SPLITS)}")
+    n = len(dataset)
+    if split == "tracklet":
+        order = torch.randperm(n, generator=generator).numpy()
+        n_val = int(round(val_fraction * n))
+        return np.sort(order[n_val:]), np.sort(order[:n_val])
+    keys = dataset.scene_ids.astype(np.int64) * (1 << 32) + dataset.track_ids
+    unique, inverse = np.unique(keys, return_inverse=True)
+    order = torch.randperm(len(unique), generator=generator).numpy()
+    val_groups = order[: int(round(val_fraction * len(unique)))]
+    is_val = np.isin(inverse, val_groups)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def _batches(n: int, batch_size: int, generator: torch.Generator | None, min_size: int):
+    order = torch.randperm(n, generator=generator) if generator is not None else torch.arange(n)
+    for start in range(0, n, batch_size):
+        batch = order[start : start + batch_size]
+        if len(batch) >= min_size:
+            yield batch
+
+
+@torch.no_grad()
+def _evaluate(module: SocialModule, x: torch.Tensor, y: torch.Tensor, batch_size: int = 4096):
+    module.eval()
+    loss_fn = nn.BCEWithLogitsLoss(reduction="sum")
+    loss, correct = 0.0, 0
+    for batch in _batches(len(x), batch_size, None, 1):
+        logits = module.logits(x[batch])
+        loss += float(loss_fn(logits, y[batch]))
+        correct += int(((logits > 0).float() == y[batch]).sum())
+    return loss / max(len(x), 1), correct / max(len(x), 1)
+
+
+def train_social_module(
+    dataset: TrackletDataset,
+    *,
+    config: SocialModuleConfig | None = None,
+    epochs: int = 50,
+    batch_size: int = 32,
+    lr: float = 1e-3,
+    optimizer: str = "rmsprop",
+    val_fraction: float = 0.3,
+    split: str = "tracklet",
+    seed: int = 0,
+    num_threads: int | None = 1,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+    module: SocialModule | None = None,
+) -> tuple[SocialModule, TrainingHistory]:
+    """Train network S on a :class:`TrackletDataset` with binary cross-entropy.
+
+    Args:
+        dataset: normalised tracklets with 0/1 labels.
+        config: architecture (default: the paper preset); ignored when ``module`` is given.
+        epochs: passes over the training set (50).
+        batch_size: mini-batch size (32).
+        lr: learning rate (0.001).
+        optimizer: a key of :data:`OPTIMIZERS` (``"rmsprop"``).
+        val_fraction: fraction held out for validation (0.3); 0 trains on everything.
+        split: ``"tracklet"`` (paper) or ``"track"`` (see :data:`SPLITS`).
+        seed: seed of the split, the initialisation and the batch order.
+        num_threads: torch threads during training (restored afterwards); None leaves them.
+        progress: show a tqdm bar over epochs (validation accuracy in its postfix).
+        log: optional callable receiving one line per epoch.
+        module: continue training this module instead of a fresh one.
+
+    Returns:
+        ``(module, history)``; the module is in eval mode.
+    """
+    if epochs < 1 or batch_size < 1 or not lr > 0:
+        raise ValueError("epochs and batch_size must be >= 1 and lr > 0")
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"unknown optimizer {optimizer!r}; valid: {sorted(OPTIMIZERS)}")
+    if len(dataset) < 2:
+        raise ValueError(f"need at least 2 tracklets to train, got {len(dataset)}")
+    started = time.perf_counter()
+    settings = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "lr": lr,
+        "optimizer": optimizer,
+        "val_fraction": val_fraction,
+        "split": split,
+        "seed": seed,
+    }
+    records: list[dict[str, float | None]] = []
+    with _torch_threads(num_threads), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        train_idx, val_idx = split_indices(dataset, val_fraction, generator, split)
+        x = torch.from_numpy(np.ascontiguousarray(dataset.tracklets, dtype=np.float32))
+        y = torch.from_numpy(dataset.labels.astype(np.float32))
+        x_train, y_train = x[train_idx], y[train_idx]
+        x_val, y_val = x[val_idx], y[val_idx]
+        if module is None:
+            module = SocialModule(config)
+        opt = OPTIMIZERS[optimizer](module.parameters(), lr=lr)
+        loss_fn = nn.BCEWithLogitsLoss()
+        # Batch norm cannot normalise a batch of one: such a trailing batch is skipped.
+        min_size = 2 if module.config.batch_norm else 1
+        bar = tqdm(range(1, epochs + 1), desc="train S", unit="epoch", disable=not progress)
+        for epoch in bar:
+            module.train()
+            total, correct, seen = 0.0, 0, 0
+            for batch in _batches(len(x_train), batch_size, generator, min_size):
+                logits = module.logits(x_train[batch])
+                loss = loss_fn(logits, y_train[batch])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                total += loss.item() * len(batch)
+                correct += int(((logits.detach() > 0).float() == y_train[batch]).sum())
+                seen += len(batch)
+            record: dict[str, float | None] = {
+                "epoch": epoch,
+                "train_loss": total / max(seen, 1),
+                "train_accuracy": correct / max(seen, 1),
+                "val_loss": None,
+                "val_accuracy": None,
+            }
+            if len(x_val):
+                record["val_loss"], record["val_accuracy"] = _evaluate(module, x_val, y_val)
+            records.append(record)
+            shown = {"loss": f"{record['train_loss']:.3f}"}
+            if record["val_accuracy"] is not None:
+                shown["val_acc"] = f"{record['val_accuracy']:.3f}"
+            bar.set_postfix(shown)
+            if log is not None:
+                line = (
+                    f"epoch {epoch:3d}/{epochs}  train loss {record['train_loss']:.4f}  "
+                    f"train acc {record['train_accuracy']:.4f}"
+                )
+                if record["val_accuracy"] is not None:
+                    line += (
+                        f"  val loss {record['val_loss']:.4f}  val acc {record['val_accuracy']:.4f}"
+                    )
+                log(line)
+        bar.close()
+    module.eval()
+    history = TrainingHistory(
+        records, len(train_idx), len(val_idx), time.perf_counter() - started, settings
+    )
+    return module, history
+
+
+def evaluate_social_module(module: SocialModule, dataset: TrackletDataset) -> dict[str, Any]:
+    """Binary accuracy (probability ≥ 0.5 ⇒ social) overall and per scene.
+
+    Returns:
+        ``{"accuracy", "n_tracklets", "per_file": {scene: {"accuracy", "n_tracklets"}}}``.
+    """
+    if len(dataset) == 0:
+        raise ValueError("cannot evaluate on an empty data set")
+    probs = np.concatenate(
+        [module.score(dataset.tracklets[i : i + 4096]) for i in range(0, len(dataset), 4096)]
+    )
+    if module.config.output == "binary":
+        predicted = probs.astype(np.int64)
+    else:
+        predicted = (probs >= 0.5).astype(np.int64)
+    correct = predicted == dataset.labels
+    per_file = {}
+    for index, name in enumerate(dataset.scene_names):
+        mask = dataset.scene_ids == index
+        if mask.any():
+            per_file[name] = {
+                "accuracy": float(correct[mask].mean()),
+                "n_tracklets": int(mask.sum()),
+            }
+    return {"accuracy": float(correct.mean()), "n_tracklets": len(dataset), "per_file": per_file}
+
+
+def leave_one_scene_out(
+    dataset: TrackletDataset,
+    *,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+    **train_kwargs: Any,
+) -> dict[str, dict[str, Any]]:
+    """Train on all scenes but one and test on the held-out one, for every scene.
+
+    Args:
+        dataset: the full data set (at least two scenes).
+        progress: tqdm bars during each training.
+        log: optional callable receiving one line per held-out scene.
+        **train_kwargs: passed to :func:`train_social_module` (same recipe as the shipped
+            module by default: the 70/30 split is applied to the training scenes).
+
+    Returns:
+        ``{scene: {"accuracy", "n_tracklets", "val_accuracy", "wall_time_s"}}`` (held-out
+        accuracy; ``val_accuracy`` is on the training scenes' validation split).
+    """
+    present = [n for i, n in enumerate(dataset.scene_names) if np.any(dataset.scene_ids == i)]
+    if len(present) < 2:
+        raise ValueError("leave-one-scene-out needs at least two scenes")
+    results = {}
+    for name in present:
+        held = dataset.scene_ids == dataset.scene_names.index(name)
+        module, history = train_social_module(
+            dataset.subset(~held), progress=progress, **train_kwargs
+        )
+        scores = evaluate_social_module(module, dataset.subset(held))
+        results[name] = {
+            "accuracy": scores["accuracy"],
+            "n_tracklets": scores["n_tracklets"],
+            "val_accuracy": history.final_val_accuracy,
+            "wall_time_s": history.wall_time_s,
+        }
+        if log is not None:
+            log(
+                f"held out {name}: accuracy {scores['accuracy']:.4f} "
+                f"({scores['n_tracklets']} tracklets)"
+            )
+    return results
