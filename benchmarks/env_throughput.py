@@ -21,7 +21,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pyrvo
-
 from _table import machine_line, markdown_table, write_report
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "env_throughput.md"

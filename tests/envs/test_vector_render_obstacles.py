@@ -53,12 +53,12 @@ def test_render_rgb_array_shape_and_content():
 def test_record_video_wrapper(tmp_path):
     pytest.importorskip("imageio_ffmpeg")
     env = gym.make(ENV, num_humans=3, render_mode="rgb_array")
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True)
     env.reset(seed=0)
     for _ in range(6):
         env.step(68)
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
 
 
