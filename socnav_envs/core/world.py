@@ -101,7 +101,11 @@ class World:
         robot_radii: np.ndarray | None = None,
         human_radii: np.ndarray | None = None,
     ) -> None:
-        """Start a new episode: a fresh pymunk space with one disc per robot and human."""
+        """Start a new episode with one disc per robot and human (robots first), at rest.
+
+        No pymunk state survives from the previous episode: pymunk spaces are built fresh from
+        these arrays for every step that needs contact resolution.
+        """
         robot_positions = np.asarray(robot_positions, dtype=np.float64).reshape(-1, 2)
         human_positions = np.asarray(human_positions, dtype=np.float64).reshape(-1, 2)
         self.num_robots = len(robot_positions)
