@@ -102,6 +102,8 @@ class RobotKinematics:
         self.max_angular_speed = self.max_rotation / self.time_step_s
         if kinematics == "holonomic":
             self._table = holonomic_action_velocities(self.v_pref)
+            # Every holonomic action moves (speeds > 0): its heading is its direction.
+            self._table_headings = np.arctan2(self._table[:, 1], self._table[:, 0])
         else:
             self._table = unicycle_action_table(self.v_pref, self.max_rotation)
 
@@ -174,10 +176,7 @@ class RobotKinematics:
         if self.action_type == "discrete":
             entries = self._table[arr]
             if self.kinematics == "holonomic":
-                vel = entries
-                speed = np.linalg.norm(vel, axis=1)
-                new_heading = np.where(speed > 0, np.arctan2(vel[:, 1], vel[:, 0]), heading)
-                return vel, new_heading
+                return entries, self._table_headings[arr]
             speed, rotation = entries[:, 0], entries[:, 1]
         elif self.kinematics == "holonomic":
             vel = square_to_disc(arr / self.v_pref) * self.v_pref
