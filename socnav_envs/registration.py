@@ -1,6 +1,8 @@
-"""Every ``gymnasium.register`` call of the family, with string entry points."""
+"""Every ``gymnasium.register`` call of the family (and the PettingZoo one), string entry points."""
 
 from __future__ import annotations
+
+import sys
 
 import gymnasium as gym
 
@@ -12,9 +14,42 @@ _ENTRY_POINTS = {
     "LongMultiGoal-v0": "socnav_envs.envs.scenarios:LongMultiGoalEnv",
 }
 
+#: PettingZoo ids -> module whose ``env`` (AEC) and ``parallel_env`` entry points they name.
+PETTINGZOO_IDS = {"socnav/multi_robot_v0": "socnav_envs.multi_robot_v0"}
+
 
 def register_envs() -> None:
-    """Register the family (idempotent). Time limits are enforced by the envs themselves."""
+    """Register the family (idempotent). Time limits are enforced by the envs themselves.
+
+    The PettingZoo ids are registered too when PettingZoo is already imported (importing it
+    only for this would double the package's import time); importing
+    :mod:`socnav_envs.multi_robot_v0` always registers them.
+    """
     for env_id, entry_point in _ENTRY_POINTS.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry_point, disable_env_checker=False)
+    if "pettingzoo" in sys.modules:
+        register_pettingzoo()
+
+
+def register_pettingzoo() -> bool:
+    """Register the multi-robot env in PettingZoo's registry (idempotent).
+
+    Returns ``False`` when the installed PettingZoo has no registry (before 1.28).
+    """
+    try:
+        from pettingzoo.env_registry.registration import (
+            aec_registry,
+            parallel_registry,
+            register,
+        )
+        from pettingzoo.env_registry.spec import EnvSpec
+    except ImportError:
+        return False
+    for env_id, module in PETTINGZOO_IDS.items():
+        key = EnvSpec(id=env_id).id  # the registry's normalised id (multi_robot-v0)
+        if key not in aec_registry:
+            register("aec", env_id, entry_point=f"{module}:env")
+        if key not in parallel_registry:
+            register("parallel", env_id, entry_point=f"{module}:parallel_env")
+    return True

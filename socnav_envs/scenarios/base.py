@@ -35,6 +35,24 @@ class Scenario(ABC):
         """Robot start (2,) and goals (k, 2). Fixed per scenario (the paper's protocol)."""
         return ROBOT_START.copy(), ROBOT_GOAL[None].copy()
 
+    def robot_routes(self, num_robots: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Start and goals of each of ``num_robots`` robots (the multi-robot env).
+
+        Robot 0 has :meth:`robot_route`; robot k has it rotated by 2πk/R about the arena
+        centre, so R robots cross the crowd (and each other) symmetrically: on the circle they
+        head for antipodes and meet in the middle. One robot gets exactly :meth:`robot_route`.
+        """
+        if num_robots < 1:
+            raise ValueError(f"num_robots={num_robots!r} must be >= 1")
+        start, goals = self.robot_route()
+        routes = [(start, goals)]
+        for k in range(1, num_robots):
+            angle = 2.0 * np.pi * k / num_robots
+            c, s = np.cos(angle), np.sin(angle)
+            rot = np.array([[c, -s], [s, c]])
+            routes.append((np.round(rot @ start, 12), np.round(goals @ rot.T, 12)))
+        return routes
+
     @abstractmethod
     def _sample_start(self, rng: np.random.Generator) -> np.ndarray: ...
 

@@ -1,0 +1,564 @@
+"""The multi-robot crowd-navigation env (PettingZoo ``ParallelEnv``) on the same simulator.
+
+The same :class:`~socnav_envs.core.world.World`, human policies, scenarios, observation rows,
+reward terms and metrics as :class:`~socnav_envs.envs.socnav_env.SocNavEnv`; the per-agent
+bookkeeping is :class:`~socnav_envs.envs.common.RouteProgress`, the very class the single-robot
+env uses. With ``num_robots=1`` an episode is bit-identical to the single-robot env's.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from socnav_envs.core.config import EnvConfig
+from socnav_envs.core.kinematics import RobotKinematics
+from socnav_envs.core.world import World
+from socnav_envs.envs.common import (
+    RouteProgress,
+    build_policies,
+    crowd_rows,
+    desired_velocities,
+    self_row,
+    walk_back,
+)
+from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
+from socnav_envs.observations import OBS_BOUND, dict_space, flatten
+from socnav_envs.scenarios import make_scenario
+
+TRAIL_LENGTH = 12
+#: Short scenario names of the multi-robot env -> the Gymnasium family's scenario registry.
+SCENARIO_ALIASES = {
+    "circle": "circle_crossing",
+    "square": "square_crossing",
+    "long_multi_goal": "long_multi_goal",
+}
+#: Columns of one body's row in :meth:`MultiRobotEnv.state`.
+STATE_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "is_robot", "is_agent")
+#: Policy name of learnable humans (the renderer's colour for them).
+LEARNED = "learned"
+
+
+class MultiRobotEnv(ParallelEnv):
+    """Several robots, each its own agent, cross a crowd of simulated humans.
+
+    ## Description
+    ``num_robots`` robots (agents ``robot_0`` … ``robot_{R-1}``) share one world with the crowd.
+    Robot 0 has the single-robot env's route ((0, −4) → (0, 4), or the multi-goal route);
+    robot k has it rotated by 2πk/R about the arena centre, so the robots cross the crowd and
+    each other. Humans (ORCA, social force, linear or static, alone or mixed) perceive every
+    robot (``robot_visible``). The physics, human models, scenarios, rewards and metrics are
+    the single-robot env's own code (:class:`~socnav_envs.envs.socnav_env.SocNavEnv`).
+    With ``learnable_humans`` some or all humans become agents too (``human_0`` …), driven by
+    actions instead of a human model; scripted humans avoid them like any other human.
+
+    ## Action Space
+    Robots: the single-robot env's (``Discrete(80)`` holonomic, ``Discrete(81)`` unicycle, or
+    the continuous Boxes). Learnable humans: holonomic at the human preferred speed (the same
+    ``Discrete(80)`` / Box as a holonomic robot when both speeds are 1 m/s). Actions of agents
+    that have already left are ignored; a missing action of a live agent, an unknown agent
+    name or an action outside the space raises ``ValueError``.
+
+    ## Observation Space
+    Per agent, the single-robot format over N = num_robots − 1 + max humans crowd slots plus a
+    type flag. ``Dict`` (default):
+
+    | key | shape | content (units) |
+    |---|---|---|
+    | ``robot`` | (9,) | this agent: px, py, vx, vy, radius, gx, gy, v_pref, θ (m, m/s, rad) |
+    | ``humans`` | (N, 5) | every other body: px, py, vx, vy, radius (zeros when padded) |
+    | ``mask`` | (N,) | 1 for a real entry, 0 for padding |
+    | ``is_robot`` | (N,) | 1 where the entry is another robot, 0 for a human |
+
+    A robot sees the other robots first (in index order), then every human; a learnable human
+    sees every robot, then the other humans. Agents that have left stay in the world (at rest)
+    and in the others' observations. ``robot``, ``humans`` and ``mask`` are exactly the
+    single-agent format, so :func:`socnav_envs.observations.joint_state` applies unchanged.
+    ``observation="flat"``: ``Box(9 + 7N)`` = robot, humans (row-major), mask, is_robot.
+
+    ## Rewards
+    Each agent gets the single-robot reward (``reward="paper"`` or ``"crowdnav"``) for its own
+    step: collision (touching a human, robot or obstacle), goal (d_plan/d_real of its segment)
+    and discomfort (d_min < d_c, with d_min its minimum edge-to-edge distance to any other body,
+    robots included). Learnable humans get the same terms towards their own goals. Terms in
+    ``info[agent]["rewards"]``.
+
+    ## Starting State
+    Robots at rest at their route starts, heading to their first goals; the scenario places the
+    humans away from every robot start and first goal. A learnable human's route is its sampled
+    goal, then back to its start and so on (when ``humans_return``), as many goals as the robot
+    route has (so it keeps walking as long as the robots); otherwise its one goal.
+
+    ## Episode End
+    An agent *terminates* when it collides or reaches its last goal and *truncates* at the time
+    limit (25 s per route goal); it then leaves ``agents`` (and stays in the world at rest,
+    still an obstacle). The episode ends when all agents have left. ``info[agent]`` holds the
+    single-agent step entries (``min_distance_m``, ``collision``, ``reached_goal``,
+    ``goal_index``, ``time_s``, ``rewards``), robots also ``collided_with_robot``; when the agent
+    leaves, ``metrics`` (the single-agent metrics) and ``is_success``. :meth:`state` is the
+    global view for centralised critics: one row per body (robots, then humans, padded to the
+    maximum) of :data:`STATE_FIELDS`, flattened.
+
+    ## Arguments
+    ``scenario`` (``"circle"`` (default), ``"square"``, ``"long_multi_goal"``, or the
+    Gymnasium family's names), ``num_robots`` (default 3), ``learnable_humans`` (``False``,
+    ``True`` = every human, or a count k: humans 0..k−1 are agents, the rest follow
+    ``human_policy``), every other :class:`~socnav_envs.core.config.EnvConfig` field as a
+    keyword (``num_humans``, ``human_policy``, ``robot_visible``, ``observation``, …) or
+    ``config=``; then ``render_mode`` (``"rgb_array"`` or ``"human"``).
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 4,
+        "name": "multi_robot_v0",
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        num_robots: int = 3,
+        learnable_humans: bool | int = False,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_robots, bool) or not isinstance(num_robots, int) or num_robots < 1:
+            raise ValueError(f"num_robots={num_robots!r} must be an int >= 1")
+        values = self._config_values(config, kwargs)
+        self.config = cfg = EnvConfig.from_dict(values)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not valid; allowed: "
+                f"{self.metadata['render_modes']} or None"
+            )
+        self.render_mode = render_mode
+        self.num_robots = num_robots
+        low, high = cfg.num_humans_range
+        if learnable_humans is True:
+            self.max_learnable = high
+        elif learnable_humans is False:
+            self.max_learnable = 0
+        elif isinstance(learnable_humans, int) and 0 <= learnable_humans <= low:
+            self.max_learnable = learnable_humans
+        else:
+            raise ValueError(
+                f"learnable_humans={learnable_humans!r} must be True, False or a count in "
+                f"[0, {low}] (the smallest number of humans)"
+            )
+        self.learnable_humans = learnable_humans
+        self.scenario = make_scenario(cfg)
+        self.routes = self.scenario.robot_routes(num_robots)
+        assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0))
+        for factory in HUMAN_POLICIES.values():
+            factory(cfg)  # fail now on a bad policy name or any policy's config
+        w = cfg.world
+        robot_kin = RobotKinematics(
+            w.kinematics, cfg.action_type, w.robot_v_pref_mps, w.time_step_s,
+            w.unicycle_max_rotation_rad,
+        )  # fmt: skip
+        human_kin = RobotKinematics("holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s)
+        self.possible_agents = [f"robot_{i}" for i in range(num_robots)] + [
+            f"human_{j}" for j in range(self.max_learnable)
+        ]
+        self._kinematics = {
+            a: robot_kin if a.startswith("robot") else human_kin for a in self.possible_agents
+        }
+        self.num_slots = n = max(num_robots - 1 + cfg.max_humans, 1)
+        self._observation_spaces = {a: self._obs_space(n) for a in self.possible_agents}
+        self._action_spaces = {
+            a: self._act_space(self._kinematics[a]) for a in self.possible_agents
+        }
+        self.state_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, ((num_robots + cfg.max_humans) * len(STATE_FIELDS),), np.float32
+        )
+        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
+        self.world = World(cfg.world, obstacles)
+        self.agents: list[str] = []
+        self.np_random, _ = seeding.np_random(None)
+        self._renderer = None
+        self._needs_reset = True
+
+    @staticmethod
+    def _config_values(config, kwargs) -> dict[str, Any]:
+        if isinstance(config, EnvConfig):
+            if kwargs:
+                raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
+            values = {f: getattr(config, f) for f in config.__dataclass_fields__}
+        elif isinstance(config, Mapping):
+            values = {**config, **kwargs}
+        elif config is None:
+            values = dict(kwargs)
+        else:
+            raise ValueError(f"config={config!r} must be an EnvConfig, a dict or None")
+        name = values.get("scenario", "circle")
+        if name not in SCENARIO_ALIASES and name not in SCENARIO_ALIASES.values():
+            raise ValueError(
+                f"scenario={name!r} is not valid; allowed: {', '.join(SCENARIO_ALIASES)}"
+            )
+        values["scenario"] = SCENARIO_ALIASES.get(name, name)
+        return values
+
+    def _obs_space(self, n: int) -> spaces.Space:
+        base = dict_space(n)
+        if self.config.observation == "dict":
+            return spaces.Dict({**base.spaces, "is_robot": spaces.MultiBinary(n)})
+        return spaces.Box(-OBS_BOUND, OBS_BOUND, (9 + 7 * n,), np.float32)
+
+    @staticmethod
+    def _act_space(kin: RobotKinematics) -> spaces.Space:
+        if kin.action_type == "discrete":
+            return spaces.Discrete(kin.num_discrete_actions)
+        low, high = kin.continuous_bounds
+        return spaces.Box(low.astype(np.float32), high.astype(np.float32))
+
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._action_spaces[agent]
+
+    @property
+    def num_learnable(self) -> int:
+        """Learnable humans in the current episode."""
+        return self._num_learnable
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        cfg = self.config
+        rng = self.np_random
+        R = self.num_robots
+        low, high = cfg.num_humans_range
+        num_humans = int(rng.integers(low, high + 1)) if high > low else low
+        if options and "num_humans" in options:
+            num_humans = int(options["num_humans"])
+            if not low <= num_humans <= high:
+                raise ValueError(
+                    f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
+                )
+        L = num_humans if self.learnable_humans is True else self.max_learnable
+        self._num_learnable = L
+        starts = np.array([s for s, _ in self.routes])
+        first_goals = np.array([g[0] for _, g in self.routes])
+        self.human_starts, self.human_goals = self.scenario.sample_humans(
+            num_humans, rng, starts, first_goals
+        )
+        headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
+        human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
+        self.world.reset(
+            np.vstack([starts, self.human_starts[:L]]),
+            np.concatenate([headings, human_headings]),
+            self.human_starts[L:],
+            robot_radii=np.concatenate(
+                [np.full(R, cfg.world.robot_radius_m), np.full(L, cfg.world.human_radius_m)]
+            ),
+        )
+        if isinstance(cfg.human_policy, tuple):
+            scripted = list(cfg.human_policy[L:])
+        else:
+            scripted = assign_policies(cfg.human_policy, num_humans - L, rng)
+        self.human_policy_names = [LEARNED] * L + scripted
+        self._policies = build_policies(cfg, scripted, self._crowd_state(), rng, offset=L)
+        limit = cfg.time_limit_per_goal_s
+        self.progress: dict[str, RouteProgress] = {}
+        self._body: dict[str, int] = {}
+        for i, (start, goals) in enumerate(self.routes):
+            name = f"robot_{i}"
+            self.progress[name] = RouteProgress(start, goals, limit * len(goals))
+            self._body[name] = i
+        num_goals = len(self.routes[0][1])
+        for j in range(L):
+            s, g = self.human_starts[j].copy(), self.human_goals[j].copy()
+            goals = np.array([g, s] * num_goals)[:num_goals] if cfg.humans_return else g[None]
+            self.progress[f"human_{j}"] = RouteProgress(s, goals, limit * num_goals)
+            self._body[f"human_{j}"] = R + j
+        self.agents = list(self.progress)
+        self.time_s = 0.0
+        self.steps = 0
+        self.last_rewards = dict.fromkeys(self.agents, 0.0)
+        self._last_info: dict[str, dict[str, Any]] = {}
+        self._trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
+        self._needs_reset = False
+        obs = {a: self._observation(a) for a in self.agents}
+        infos = {
+            a: {"num_humans": num_humans, "human_policies": tuple(self.human_policy_names)}
+            for a in self.agents
+        }
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    # ------------------------------------------------------------------------------ state
+    def _crowd_state(self) -> CrowdState:
+        w, cfg = self.world, self.config
+        R = self.num_robots
+        visible = cfg.robot_visible
+        return CrowdState(
+            positions=w.positions[R:],
+            velocities=w.velocities[R:],
+            goals=self.human_goals,
+            radii=w.radii[R:],
+            v_pref=np.full(len(w.positions) - R, cfg.world.human_v_pref_mps),
+            robot_position=w.positions[0],
+            robot_velocity=w.velocities[0],
+            robot_radius=float(w.radii[0]),
+            robot_visible=visible,
+            obstacles=w.obstacles,
+            time_step_s=cfg.world.time_step_s,
+            extra_agents_positions=w.positions[1:R] if visible else np.zeros((0, 2)),
+            extra_agents_velocities=w.velocities[1:R] if visible else np.zeros((0, 2)),
+            extra_agents_radii=w.radii[1:R] if visible else np.zeros(0),
+        )
+
+    def _observation(self, agent: str):
+        w, cfg = self.world, self.config
+        b = self._body[agent]
+        v_pref = cfg.world.robot_v_pref_mps if b < self.num_robots else cfg.world.human_v_pref_mps
+        goal = self.progress[agent].goal()
+        own = self_row(
+            w.positions[b], w.velocities[b], w.radii[b], goal, v_pref, w.robot_headings[b]
+        )
+        others = np.delete(np.arange(len(w.positions)), b)
+        humans, mask = crowd_rows(
+            self.num_slots, w.positions[others], w.velocities[others], w.radii[others]
+        )
+        is_robot = np.zeros(self.num_slots, dtype=np.int8)
+        is_robot[: len(others)] = others < self.num_robots
+        obs = {"robot": own, "humans": humans, "mask": mask, "is_robot": is_robot}
+        if cfg.observation == "dict":
+            return obs
+        return np.concatenate([flatten(obs), is_robot.astype(np.float32)])
+
+    def state(self) -> np.ndarray:
+        """Global view: per body (robots, then humans) px, py, vx, vy, radius, gx, gy,
+        is_robot, is_agent (1 while a live agent), padded with zero rows, flattened."""
+        if not hasattr(self, "progress"):
+            raise RuntimeError("call reset() before state()")
+        w = self.world
+        R = self.num_robots
+        m = len(w.positions)
+        rows = np.zeros((R + self.config.max_humans, len(STATE_FIELDS)), dtype=np.float32)
+        rows[:m, 0:2] = w.positions
+        rows[:m, 2:4] = w.velocities
+        rows[:m, 4] = w.radii
+        rows[R:m, 5:7] = self.human_goals
+        for agent, progress in self.progress.items():
+            rows[self._body[agent], 5:7] = progress.goal()
+        rows[:R, 7] = 1.0
+        for agent in self.agents:
+            rows[self._body[agent], 8] = 1.0
+        return rows.reshape(-1)
+
+    # ------------------------------------------------------------------------------ step
+    def _check_actions(self, actions: Mapping[str, Any]) -> None:
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions)}")
+        unknown = sorted(set(actions) - set(self.possible_agents))
+        if unknown:
+            raise ValueError(f"unknown agent(s) {unknown}; agents: {self.possible_agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"no action for live agent(s) {missing}; live: {self.agents}")
+
+    def step(self, actions: Mapping[str, Any]):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        self._check_actions(actions)
+        cfg, w = self.config, self.world
+        B = w.num_robots  # robots and learnable humans: the world's tracked bodies
+        velocities = np.zeros((B, 2))
+        headings = w.robot_headings.copy()
+        for agent in self.agents:
+            b = self._body[agent]
+            vel, heading = self._kinematics[agent].velocities(actions[agent], headings[b])
+            if len(vel) != 1:
+                raise ValueError(f"action of {agent} must be one action, got a batch of {len(vel)}")
+            velocities[b], headings[b] = vel[0], heading[0]
+        L = self._num_learnable
+        human_vel = desired_velocities(self._policies, self._crowd_state())[L:]
+        outcome = w.simulate(velocities[None], human_vel, headings[None])[0]
+        before = w.positions
+        time_s = self.time_s + cfg.world.time_step_s
+        steps = {}
+        for agent in self.agents:
+            b = self._body[agent]
+            steps[agent] = self.progress[agent].advance(
+                cfg,
+                before[b],
+                outcome.positions[b],
+                float(w.radii[b]),
+                bool(outcome.collided[b]),
+                float(min(outcome.min_human_distance[b], outcome.min_robot_distance[b])),
+                time_s,
+            )
+        w.commit(outcome)
+        R = self.num_robots
+        scripted_starts, scripted_goals = walk_back(
+            cfg.humans_return,
+            outcome.positions[R + L :],
+            self.human_starts[L:],
+            self.human_goals[L:],
+            w.radii[R + L :],
+        )
+        self.human_starts = np.concatenate([self.human_starts[:L], scripted_starts])
+        self.human_goals = np.concatenate([self.human_goals[:L], scripted_goals])
+        for agent, step in steps.items():
+            progress = self.progress[agent]
+            progress.commit(step, outcome.positions[self._body[agent]])
+            if agent.startswith("human"):  # the crowd sees a learnable human's current goal
+                self.human_goals[self._body[agent] - R] = progress.goal()
+        self.time_s = time_s
+        self.steps += 1
+        self._trail.append(outcome.positions.copy())
+        obs, rewards, terminated, truncated, infos = {}, {}, {}, {}, {}
+        for agent, step in steps.items():
+            b = self._body[agent]
+            obs[agent] = self._observation(agent)
+            rewards[agent] = step.reward
+            terminated[agent] = step.terminated
+            truncated[agent] = step.truncated
+            info = RouteProgress.info(step)
+            if b < R:
+                # With learnable humans the world tracks them like robots: then this flag means
+                # "touched another robot or a learnable human".
+                info["collided_with_robot"] = bool(outcome.collided_with_robot[b])
+            if step.terminated or step.truncated:
+                metrics = self.progress[agent].metrics(cfg)
+                info["metrics"] = metrics
+                info["is_success"] = metrics["success"]
+            infos[agent] = info
+        self.last_rewards = rewards
+        self._last_info = infos
+        self.agents = [a for a in self.agents if not (terminated[a] or truncated[a])]
+        if not self.agents:
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminated, truncated, infos
+
+    def episode_metrics(self) -> dict[str, dict[str, Any]]:
+        """Every agent's metrics so far (complete once the agent has left)."""
+        return {a: p.metrics(self.config) for a, p in self.progress.items()}
+
+    # ------------------------------------------------------------------------------ render
+    def render_state(self):
+        """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
+        from socnav_envs.rendering.state import RenderState
+
+        w = self.world
+        R = self.num_robots
+        robots = [f"robot_{i}" for i in range(R)]
+        live = len(self.agents)
+        return RenderState(
+            arena_half_size_m=self.scenario.arena_half_size_m,
+            robot_positions=w.positions[:R].copy(),
+            robot_radii=w.radii[:R].copy(),
+            robot_headings=w.robot_headings[:R].copy(),
+            robot_routes=tuple(
+                np.vstack([self.progress[a].route_start[None], self.progress[a].route_goals])
+                for a in robots
+            ),
+            robot_goal_index=np.array([self.progress[a].goal_index for a in robots]),
+            robot_collided=np.array([self.progress[a].collided for a in robots]),
+            robot_names=tuple(robots),
+            human_positions=w.positions[R:].copy(),
+            human_radii=w.radii[R:].copy(),
+            human_policies=tuple(self.human_policy_names),
+            human_goals=self.human_goals.copy(),
+            trails=np.array(self._trail),
+            discomfort_dist_m=self.config.discomfort_dist_m,
+            obstacles=w.obstacles,
+            time_s=self.time_s,
+            step=self.steps,
+            text={
+                "agents": f"{live}/{len(self.progress)} active",
+                "reward": " ".join(f"{self.last_rewards.get(a, 0.0):+.2f}" for a in robots),
+            },
+        )
+
+    def render(self):
+        if self.render_mode is None:
+            from gymnasium import logger
+
+            logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        if not hasattr(self, "progress"):
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from socnav_envs.rendering.renderer import Renderer
+
+            self._renderer = Renderer()
+        state = self.render_state()
+        if self.render_mode == "rgb_array":
+            return self._renderer.render(state)
+        self._renderer.show(state)
+        return None
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_renderer"}
+
+    def __setstate__(self, values: dict) -> None:
+        self.__dict__.update(values)
+        self._renderer = None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def record_episode(
+    env: MultiRobotEnv,
+    path: str | os.PathLike,
+    policy: Callable[[str, Any], Any] | None = None,
+    seed: int | None = None,
+    max_steps: int = 1000,
+    fps: float | None = None,
+) -> dict[str, Any]:
+    """Run one episode of a ``render_mode="rgb_array"`` env and write its frames to ``path``.
+
+    Args:
+        env: the parallel env.
+        path: ``.mp4`` or ``.gif`` (needs the ``video`` extra).
+        policy: ``policy(agent, observation) -> action``; random actions when ``None``.
+        seed: reset seed (also seeds the random actions).
+        max_steps: stop after this many steps.
+        fps: frames per second (default: the env's ``render_fps``).
+
+    Returns:
+        ``{"path", "frames", "steps", "metrics"}`` (metrics per agent).
+    """
+    from socnav_envs.rendering.video import write_video
+
+    if env.render_mode != "rgb_array":
+        raise ValueError(f"record_episode needs render_mode='rgb_array', got {env.render_mode!r}")
+    obs, _ = env.reset(seed=seed)
+    if policy is None:
+        for k, agent in enumerate(env.possible_agents):
+            env.action_space(agent).seed(None if seed is None else seed + k)
+    frames = [env.render()]
+    steps = 0
+    while env.agents and steps < max_steps:
+        actions = {
+            a: env.action_space(a).sample() if policy is None else policy(a, obs[a])
+            for a in env.agents
+        }
+        obs, *_ = env.step(actions)
+        frames.append(env.render())
+        steps += 1
+    out = write_video(frames, path, fps=fps or env.metadata["render_fps"])
+    return {"path": out, "frames": len(frames), "steps": steps, "metrics": env.episode_metrics()}
