@@ -1,0 +1,51 @@
+"""The benchmark runner: any policy against SOCSARL-OL on the paper's protocol.
+
+>>> from socnav_agents.benchmark import run_benchmark
+>>> results = run_benchmark(["my_pkg.nav:make_policy", "socsarl-ol"], scenarios=["quick"])
+
+Command line: ``socnav-bench --help`` (docs/benchmark.md).
+"""
+
+from socnav_agents.benchmark.bench import check_policy, run_benchmark
+from socnav_agents.benchmark.policies import (
+    BUILTIN_POLICIES,
+    DEFAULT_POLICIES,
+    REFERENCE_POLICY,
+    BenchPolicy,
+    PolicyError,
+    PolicySpec,
+    build_policy,
+    parse_policy_spec,
+)
+from socnav_agents.benchmark.runner import run_episodes
+from socnav_agents.benchmark.scenarios import SCENARIO_GROUPS, SCENARIOS, Scenario, get_scenarios
+from socnav_agents.benchmark.stats import (
+    bootstrap_mean_interval,
+    mcnemar_exact,
+    paired_test,
+    summarize,
+    wilson_interval,
+)
+
+__all__ = [
+    "BUILTIN_POLICIES",
+    "DEFAULT_POLICIES",
+    "REFERENCE_POLICY",
+    "SCENARIOS",
+    "SCENARIO_GROUPS",
+    "BenchPolicy",
+    "PolicyError",
+    "PolicySpec",
+    "Scenario",
+    "bootstrap_mean_interval",
+    "build_policy",
+    "check_policy",
+    "get_scenarios",
+    "mcnemar_exact",
+    "paired_test",
+    "parse_policy_spec",
+    "run_benchmark",
+    "run_episodes",
+    "summarize",
+    "wilson_interval",
+]

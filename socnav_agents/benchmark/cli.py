@@ -1,0 +1,145 @@
+"""``socnav-bench`` (also ``python -m socnav_agents.benchmark``): the benchmark's command line."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+
+from socnav_agents.benchmark.policies import (
+    BUILTIN_POLICIES,
+    DEFAULT_POLICIES,
+    REFERENCE_POLICY,
+    PolicyError,
+)
+from socnav_agents.benchmark.scenarios import (
+    EPISODES,
+    QUICK_EPISODES,
+    SCENARIO_GROUPS,
+    format_scenario_list,
+)
+
+EPILOG = f"""\
+policy specs ([LABEL=]SPEC):
+  built-in names     {", ".join(BUILTIN_POLICIES)}
+  entry point        package.module:factory  or  path/to/file.py:factory
+                     (factory(env=...) or factory() -> object with predict(obs, deterministic=True)
+                     or a callable obs -> action)
+  SB3 model          sb3:ALGO:path/to/model.zip   e.g.  ppo=sb3:PPO:ppo_flat.zip
+
+examples:
+  socnav-bench --quick
+  socnav-bench --policies mine=my_pkg.nav:make_policy socsarl-ol --scenarios paper
+  socnav-bench --list
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="socnav-bench",
+        description="Benchmark robot navigation policies against SOCSARL-OL on the paper's "
+        "protocol (paired episodes, 95 %% intervals, McNemar tests).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--policies",
+        "-p",
+        nargs="+",
+        metavar="SPEC",
+        default=None,
+        help=f"policies to run (default: {' '.join(DEFAULT_POLICIES)}; defaults whose modules or "
+        "weights are missing are skipped with a warning)",
+    )
+    p.add_argument(
+        "--scenarios",
+        "-s",
+        nargs="+",
+        metavar="NAME",
+        default=None,
+        help=f"scenario or group names (groups: {', '.join(SCENARIO_GROUPS)}; default: all, or "
+        "quick with --quick)",
+    )
+    p.add_argument(
+        "--episodes",
+        "-n",
+        type=int,
+        default=None,
+        help=f"episodes per scenario, the first seeds of each (default {EPISODES}; "
+        f"{QUICK_EPISODES} with --quick)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"short run: scenarios {' '.join(SCENARIO_GROUPS['quick'])}, "
+        f"{QUICK_EPISODES} episodes each",
+    )
+    p.add_argument(
+        "--out", "-o", default=None, help="output folder (default results/bench[-quick])"
+    )
+    p.add_argument("--workers", "-j", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument(
+        "--address", default=None, help="address of an existing Ray cluster (--backend ray)"
+    )
+    p.add_argument(
+        "--reference",
+        default=REFERENCE_POLICY,
+        help=f"label of the policy for the paired tests (default {REFERENCE_POLICY})",
+    )
+    p.add_argument("--no-video", action="store_true", help="skip the mp4s")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``socnav-bench``; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.list:
+        print(format_scenario_list())
+        return 0
+    if args.address and args.backend != "ray":
+        parser.error("--address needs --backend ray")
+    scenarios = args.scenarios or (["quick"] if args.quick else ["all"])
+    episodes = args.episodes or (QUICK_EPISODES if args.quick else None)
+    out = args.out or ("results/bench-quick" if args.quick else "results/bench")
+    argv_list = list(sys.argv[1:] if argv is None else argv)
+    command = "socnav-bench " + " ".join(shlex.quote(a) for a in argv_list)
+    from socnav_agents.benchmark.bench import run_benchmark
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
+    try:
+        payload = run_benchmark(
+            policies=args.policies,
+            scenarios=scenarios,
+            episodes=episodes,
+            out_dir=out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            reference=args.reference,
+            videos=not args.no_video,
+            plots=not args.no_plots,
+            progress=not args.no_progress,
+            command=command,
+            log=log,
+        )
+    except (PolicyError, ValueError, RuntimeError) as e:
+        print(f"socnav-bench: error: {e}", file=sys.stderr)
+        return 2
+    print(open(f"{out}/results.md", encoding="utf-8").read().split("\n## Other metrics")[0])
+    print(
+        f"wrote {out}/results.json, results.csv, episodes.csv, results.md, plots"
+        f"{', videos/' if payload['videos'] else ''} in {payload['run']['wall_time_s']:.1f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

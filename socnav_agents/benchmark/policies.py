@@ -1,0 +1,327 @@
+"""Policy specs: built-in names, Python entry points and saved SB3 models.
+
+A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
+
+* a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``goal-seeking``, ``sarl``, ``socsarl``,
+  ``socsarl-ol`` — the baselines of :mod:`socnav_agents.baselines` and the bundled weights of
+  :func:`socnav_agents.load_pretrained`, imported only when used;
+* a Python entry point ``package.module:factory`` or ``path/to/file.py:factory``: the factory is
+  called with ``env=`` (the scenario's env) if it takes an ``env`` argument, else with no
+  arguments, and returns an object with ``predict(obs, deterministic=True) -> (action, state)``
+  or a plain callable ``obs -> action``;
+* a saved Stable-Baselines3 model ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:ppo.zip``).
+
+A policy whose ``observation_space`` is a ``Box`` (an SB3 model trained with
+``observation="flat"``) gets the flat vector; every other policy gets the env's ``Dict``
+observation. A policy with a ``reset()`` method has it called at every episode start (policies
+that adapt online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of
+the policy spec, the scenario and the seed). Every action is checked against the env's action
+space.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import re
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+
+class PolicyError(ValueError):
+    """A policy spec that cannot be resolved, built or run."""
+
+
+#: Built-in policy names -> how to build them (see :func:`build_policy_object`).
+BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
+    "orca": ("baseline", "ORCAPolicy"),
+    "goal-seeking": ("baseline", "GoalSeekingPolicy"),
+    "sarl": ("pretrained", "sarl"),
+    "socsarl": ("pretrained", "socsarl"),
+    "socsarl-ol": ("pretrained", "socsarl-ol"),
+}
+#: Names in tables and plots.
+DISPLAY_NAMES = {
+    "orca": "ORCA",
+    "goal-seeking": "goal-seeking",
+    "sarl": "SARL",
+    "socsarl": "SOCSARL",
+    "socsarl-ol": "SOCSARL-OL",
+}
+#: The policies of a bare ``socnav-bench``; the ones that cannot be built are skipped with a
+#: warning (an explicit ``--policies`` fails instead).
+DEFAULT_POLICIES = ("socsarl-ol", "sarl", "orca")
+#: The reference of the paired tests.
+REFERENCE_POLICY = "socsarl-ol"
+
+_LABEL_RE = re.compile(r"^([A-Za-z0-9_.+-]+)=(.+)$")
+_SB3_HINT = "expected sb3:ALGO:path/to/model.zip, e.g. sb3:PPO:ppo_flat.zip"
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A parsed policy spec.
+
+    Attributes:
+        spec: the spec without its label (``"sarl"``, ``"pkg.mod:make"``, ``"sb3:PPO:/abs.zip"``);
+            file paths are made absolute so that any worker can resolve them.
+        label: the name in results (``LABEL=`` prefix, else the spec as given).
+        kind: ``"builtin"``, ``"entry_point"`` or ``"sb3"``.
+    """
+
+    spec: str
+    label: str
+    kind: str
+
+    @property
+    def display(self) -> str:
+        return DISPLAY_NAMES.get(self.label, self.label)
+
+
+def parse_policy_spec(text: str) -> PolicySpec:
+    """Parse ``[LABEL=]SPEC`` (see the module docstring).
+
+    Raises:
+        PolicyError: an empty spec, an unknown built-in name, a malformed entry point or SB3 spec,
+            or a missing file.
+    """
+    text = str(text).strip()
+    label = None
+    m = _LABEL_RE.match(text)
+    if m and not text.startswith("sb3:"):
+        label, text = m.group(1), m.group(2)
+    if not text:
+        raise PolicyError("empty policy spec")
+    if text.startswith("sb3:"):
+        parts = text.split(":", 2)
+        if len(parts) != 3 or not parts[1] or not parts[2]:
+            raise PolicyError(f"bad SB3 policy spec {text!r}: {_SB3_HINT}")
+        path = Path(parts[2]).expanduser()
+        if not path.exists() and path.with_suffix(".zip").exists():
+            path = path.with_suffix(".zip")
+        if not path.is_file():
+            raise PolicyError(f"SB3 model file not found: {parts[2]!r} (spec {text!r})")
+        return PolicySpec(f"sb3:{parts[1]}:{path.resolve()}", label or text, "sb3")
+    if ":" in text:
+        target, _, attr = text.rpartition(":")
+        if not target or not attr or not all(p.isidentifier() for p in attr.split(".")):
+            raise PolicyError(
+                f"bad entry point {text!r}: expected package.module:factory or "
+                "path/to/file.py:factory"
+            )
+        if target.endswith(".py"):
+            path = Path(target).expanduser()
+            if not path.is_file():
+                raise PolicyError(f"policy file not found: {target!r} (spec {text!r})")
+            return PolicySpec(f"{path.resolve()}:{attr}", label or text, "entry_point")
+        return PolicySpec(text, label or text, "entry_point")
+    if text not in BUILTIN_POLICIES:
+        raise PolicyError(
+            f"unknown policy {text!r}; built-in policies: {', '.join(BUILTIN_POLICIES)}; or an "
+            "entry point package.module:factory / file.py:factory, or sb3:ALGO:model.zip"
+        )
+    return PolicySpec(text, label or text, "builtin")
+
+
+def _accepts(fn: Callable, name: str) -> bool:
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
+
+
+def _import_target(target: str):
+    if target.endswith(".py"):
+        digest = hashlib.sha1(target.encode()).hexdigest()[:8]
+        mod_name = f"_socnav_bench_{Path(target).stem}_{digest}"
+        if mod_name in sys.modules:
+            return sys.modules[mod_name]
+        spec = importlib.util.spec_from_file_location(mod_name, target)
+        if spec is None or spec.loader is None:
+            raise PolicyError(f"cannot import {target!r}")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[mod_name]
+            raise
+        return module
+    return importlib.import_module(target)
+
+
+def _build_builtin(name: str, env: Any) -> Any:
+    source, key = BUILTIN_POLICIES[name]
+    if source == "baseline":
+        try:
+            baselines = importlib.import_module("socnav_agents.baselines")
+            cls = getattr(baselines, key)
+        except (ImportError, AttributeError) as e:
+            raise PolicyError(
+                f"policy {name!r} needs socnav_agents.baselines.{key}, not available: {e}"
+            ) from e
+        return cls(env=env)
+    try:
+        load_pretrained = importlib.import_module("socnav_agents").load_pretrained
+    except (ImportError, AttributeError) as e:
+        raise PolicyError(
+            f"policy {name!r} needs socnav_agents.load_pretrained, not available: {e}"
+        ) from e
+    try:
+        if _accepts(load_pretrained, "env"):
+            return load_pretrained(key, env=env)
+        return load_pretrained(key)
+    except Exception as e:  # noqa: BLE001 - reported with the policy's name
+        raise PolicyError(
+            f"policy {name!r}: socnav_agents.load_pretrained({key!r}) failed: "
+            f"{type(e).__name__}: {e}"
+        ) from e
+
+
+def _build_sb3(spec: str) -> Any:
+    _, algo, path = spec.split(":", 2)
+    cls = None
+    for mod_name in ("stable_baselines3", "sb3_contrib"):
+        try:
+            cls = getattr(importlib.import_module(mod_name), algo, None)
+        except ImportError:
+            continue
+        if cls is not None:
+            break
+    if cls is None or not hasattr(cls, "load"):
+        raise PolicyError(
+            f"unknown SB3 algorithm {algo!r} in {spec!r}: expected one of stable_baselines3's "
+            "(A2C, DDPG, DQN, PPO, SAC, TD3) or sb3_contrib's classes"
+        )
+    try:
+        return cls.load(path, device="cpu")
+    except Exception as e:  # noqa: BLE001 - reported with the spec
+        raise PolicyError(f"cannot load SB3 model {spec!r}: {type(e).__name__}: {e}") from e
+
+
+def build_policy_object(spec: PolicySpec, env: Any) -> Any:
+    """The raw policy object of ``spec`` for ``env`` (a fresh instance)."""
+    if spec.kind == "builtin":
+        return _build_builtin(spec.spec, env)
+    if spec.kind == "sb3":
+        return _build_sb3(spec.spec)
+    target, _, attr = spec.spec.rpartition(":")
+    try:
+        obj: Any = _import_target(target)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as e:
+        raise PolicyError(f"cannot resolve entry point {spec.spec!r}: {e}") from e
+    if hasattr(obj, "predict") and not inspect.isclass(obj):
+        return obj
+    if not callable(obj):
+        raise PolicyError(f"entry point {spec.spec!r} is not callable (got {type(obj).__name__})")
+    return obj(env=env) if _accepts(obj, "env") else obj()
+
+
+def _space_hint(space: spaces.Space) -> str:
+    if isinstance(space, spaces.Discrete):
+        return f"an integer in [{space.start}, {space.start + space.n})"
+    if isinstance(space, spaces.Box):
+        return (
+            f"a float array of shape {space.shape} within [{space.low.tolist()}, "
+            f"{space.high.tolist()}]"
+        )
+    return f"an element of {space}"
+
+
+class BenchPolicy:
+    """A policy object adapted to one scenario's env: ``reset()`` and ``act(obs) -> action``.
+
+    Args:
+        spec: the parsed spec (for messages).
+        obj: the object of :func:`build_policy_object`.
+        env: the env the policy acts in.
+        scenario: the scenario's name (for messages).
+    """
+
+    def __init__(self, spec: PolicySpec, obj: Any, env: Any, scenario: str = "") -> None:
+        self.spec = spec
+        self.obj = obj
+        self.env = env
+        self.scenario = scenario
+        self.action_space = env.action_space
+        predict = getattr(obj, "predict", None)
+        if callable(predict):
+            extra = {"env": env} if _accepts(predict, "env") else {}
+            self._fn = lambda obs: predict(obs, deterministic=True, **extra)[0]
+        elif callable(obj):
+            self._fn = obj
+        else:
+            raise PolicyError(
+                f"policy {spec.label!r} built a {type(obj).__name__}, which has no "
+                "predict(obs, deterministic=True) and is not callable"
+            )
+        reset = getattr(obj, "reset", None)
+        self._reset = reset if callable(reset) and not isinstance(obj, type) else None
+        self.flat = False
+        own = getattr(obj, "observation_space", None)
+        if isinstance(own, spaces.Box) and isinstance(env.observation_space, spaces.Dict):
+            from socnav_envs.observations import flat_size
+
+            n = env.observation_space["mask"].shape[0]
+            if own.shape != (flat_size(n),):
+                raise PolicyError(
+                    f"policy {spec.label!r} expects flat observations of shape {own.shape}, but "
+                    f"scenario {scenario!r} gives ({flat_size(n)},) (9 + 6 x {n} humans): train "
+                    "it on an env with the same maximum number of humans"
+                )
+            self.flat = True
+
+    def reset(self) -> None:
+        """Start a new episode (calls the policy's own ``reset()`` if it has one)."""
+        if self._reset is not None:
+            self._reset()
+
+    def act(self, obs: Any) -> Any:
+        """The policy's action for ``obs``, checked against the env's action space."""
+        if self.flat:
+            from socnav_envs.observations import flatten
+
+            obs = flatten(obs)
+        return self.check_action(self._fn(obs))
+
+    def check_action(self, action: Any) -> Any:
+        """``action`` as the env wants it, or a :class:`PolicyError` naming the expected space."""
+        space = self.action_space
+        a = np.asarray(action)
+        ok = False
+        if isinstance(space, spaces.Discrete):
+            if a.size == 1 and np.issubdtype(a.dtype, np.integer):
+                value = int(a.reshape(()))
+                ok = space.start <= value < space.start + space.n
+                if ok:
+                    return value
+        elif isinstance(space, spaces.Box):
+            if a.shape == space.shape and np.issubdtype(a.dtype, np.number):
+                a = a.astype(space.dtype)
+                ok = bool(np.all(np.isfinite(a))) and space.contains(a)
+                if ok:
+                    return a
+        elif space.contains(action):
+            return action
+        raise PolicyError(
+            f"policy {self.spec.label!r} returned the action {action!r} "
+            f"({type(action).__name__}, dtype {a.dtype}, shape {a.shape}) in scenario "
+            f"{self.scenario!r}, which does not fit the env's action space {space}: expected "
+            f"{_space_hint(space)}"
+        )
+
+
+def build_policy(spec: PolicySpec, env: Any, scenario: str = "") -> BenchPolicy:
+    """A fresh :class:`BenchPolicy` of ``spec`` acting in ``env``."""
+    return BenchPolicy(spec, build_policy_object(spec, env), env, scenario)

@@ -1,0 +1,318 @@
+"""Output files: ``results.json``, ``results.csv``, ``episodes.csv``, ``results.md`` and plots.
+
+Every file is written to a temporary file in the output folder and renamed into place, so a
+reader sees either the previous complete file or the new complete one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from socnav_agents.benchmark.policies import DISPLAY_NAMES
+from socnav_agents.benchmark.runner import METRIC_KEYS
+from socnav_agents.benchmark.stats import MEAN_METRICS, RATE_METRICS
+
+RESULTS_VERSION = 1
+PLOT_SUCCESS = "bench_success_collision.png"
+PLOT_TIME = "bench_time_vs_extra_distance.png"
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _nan_to_none(obj: Any) -> Any:
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _nan_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_nan_to_none(v) for v in obj]
+    return obj
+
+
+def write_json(path: Path, payload: dict[str, Any]) -> Path:
+    """Strict JSON (NaN -> null)."""
+    text = json.dumps(_nan_to_none(payload), indent=1, default=_json_default, allow_nan=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def summary_columns() -> list[str]:
+    cols = ["scenario", "policy", "episodes"]
+    for k in RATE_METRICS:
+        cols += [k, f"{k}_ci_low", f"{k}_ci_high"]
+    for k in MEAN_METRICS:
+        cols += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n"]
+    cols += [
+        "reference",
+        "success_b",
+        "success_c",
+        "success_diff",
+        "success_p",
+        "collision_b",
+        "collision_c",
+        "collision_diff",
+        "collision_p",
+    ]
+    return cols
+
+
+def _fmt_csv(v: Any) -> Any:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def write_csvs(out: Path, rows: Sequence[dict], paired: Sequence[dict], episodes) -> None:
+    """``results.csv`` (one row per scenario x policy) and ``episodes.csv`` (one per episode)."""
+    pmap = {(p["scenario"], p["policy"]): p for p in paired}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(summary_columns())
+    for r in rows:
+        line = [r["scenario"], r["policy"], r["episodes"]]
+        for k in RATE_METRICS:
+            line += [r[k]["rate"], *r[k]["ci95"]]
+        for k in MEAN_METRICS:
+            line += [r[k]["mean"], *r[k]["ci95"], r[k]["n"]]
+        p = pmap.get((r["scenario"], r["policy"]))
+        if p is None:
+            line += [""] * 9
+        else:
+            line.append(p["reference"])
+            for k in ("success", "collision"):
+                line += [p[k]["b"], p[k]["c"], p[k]["difference"], p[k]["p_value"]]
+        w.writerow([_fmt_csv(v) for v in line])
+    atomic_write_text(out / "results.csv", buf.getvalue())
+    buf = io.StringIO()
+    cols = ["scenario", "policy", "seed", *METRIC_KEYS, "steps"]
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for e in episodes:
+        w.writerow([_fmt_csv(e[c]) for c in cols])
+    atomic_write_text(out / "episodes.csv", buf.getvalue())
+
+
+def _rate(m: dict) -> str:
+    if m["rate"] is None or not math.isfinite(m["rate"]):
+        return "–"
+    lo, hi = m["ci95"]
+    return f"{m['rate']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def _mean(m: dict, digits: int = 2) -> str:
+    if not m["n"] or not math.isfinite(m["mean"]):
+        return "–"
+    lo, hi = m["ci95"]
+    return f"{m['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _p(p: float) -> str:
+    return "<0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def markdown_table(
+    rows: Sequence[dict],
+    paired: Sequence[dict],
+    scenarios: dict[str, dict],
+    reference: str | None,
+    reference_note: str | None = None,
+) -> str:
+    """The paper's table layout (scenario | method | success | collision | time | extra distance),
+    then the other metrics and the paired tests."""
+    name = lambda p: DISPLAY_NAMES.get(p, p)  # noqa: E731
+    lines = [
+        "# Benchmark results",
+        "",
+        "Values are rates or means with their 95 % interval (Wilson for rates, bootstrap for "
+        "means). Time, extra-distance ratio (d_plan / d_real) and path length are over successful "
+        "episodes; discomfort frequency and minimum distance over all episodes.",
+        "",
+        "| scenario | method | success | collision | time (s) | extra-distance ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['scenario']} | {name(r['policy'])} | {_rate(r['success'])} | "
+            f"{_rate(r['collision'])} | {_mean(r['time_s'])} | "
+            f"{_mean(r['extra_distance_ratio'], 3)} |"
+        )
+    lines += [
+        "",
+        "## Other metrics",
+        "",
+        "| scenario | method | episodes | timeout | path length (m) | discomfort frequency | "
+        "min distance (m) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['scenario']} | {name(r['policy'])} | {r['episodes']} | {_rate(r['timeout'])} | "
+            f"{_mean(r['path_length_m'])} | {_mean(r['discomfort_frequency'], 3)} | "
+            f"{_mean(r['min_distance_m'])} |"
+        )
+    lines += ["", f"## Paired tests against {name(reference) if reference else 'a reference'}", ""]
+    if paired:
+        lines += [
+            "Exact McNemar tests on the same seeds. b: episodes only the reference succeeded "
+            "(collided), c: only the method; difference = method − reference rate.",
+            "",
+            "| scenario | method | success b / c | success difference | success p | "
+            "collision b / c | collision difference | collision p |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p in paired:
+            s, c = p["success"], p["collision"]
+            lines.append(
+                f"| {p['scenario']} | {name(p['policy'])} | {s['b']} / {s['c']} | "
+                f"{s['difference']:+.3f} | {_p(s['p_value'])} | {c['b']} / {c['c']} | "
+                f"{c['difference']:+.3f} | {_p(c['p_value'])} |"
+            )
+    else:
+        lines.append(reference_note or "No paired tests.")
+    lines += ["", "## Scenarios", ""]
+    for s in scenarios.values():
+        lines.append(f"* `{s['name']}`: {s['description']} (`{s['env_id']}`, seeds {s['seeds']})")
+    return "\n".join(lines) + "\n"
+
+
+def _style(policies: Sequence[str]):
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10"]
+    return {p: cmap(i % 10) for i, p in enumerate(policies)}
+
+
+def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
+    """Success and collision rates with Wilson intervals, grouped by scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    colors = _style(policies)
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    x = np.arange(len(scenarios))
+    width = 0.8 / max(1, len(policies))
+    fig, axes = plt.subplots(2, 1, figsize=(max(6.0, 1.4 * len(scenarios) + 2), 6.5), sharex=True)
+    for ax, key in zip(axes, ("success", "collision")):
+        for j, pol in enumerate(policies):
+            vals = [by[(s, pol)][key] for s in scenarios]
+            rate = np.array([v["rate"] for v in vals], dtype=float)
+            lo = np.array([v["ci95"][0] for v in vals], dtype=float)
+            hi = np.array([v["ci95"][1] for v in vals], dtype=float)
+            ax.bar(
+                x + (j - (len(policies) - 1) / 2) * width,
+                rate,
+                width,
+                yerr=[rate - lo, hi - rate],
+                capsize=2,
+                color=colors[pol],
+                label=DISPLAY_NAMES.get(pol, pol),
+            )
+        ax.set_ylabel(f"{key} rate")
+        ax.set_ylim(0, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=min(5, len(policies)), loc="lower left")
+    axes[0].set_title("Success and collision rates (95 % Wilson intervals)")
+    axes[1].set_xticks(x, scenarios, rotation=30, ha="right", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_time_distance(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
+    """Mean time vs. extra-distance ratio of successful episodes, one panel per scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = _style(policies)
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    n = len(scenarios)
+    cols = min(3, n)
+    nrows = math.ceil(n / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows), squeeze=False)
+    for ax, scen in zip(axes.flat, scenarios):
+        for pol in policies:
+            r = by[(scen, pol)]
+            t, d = r["time_s"], r["extra_distance_ratio"]
+            if not t["n"]:
+                continue
+            ax.errorbar(
+                d["mean"],
+                t["mean"],
+                xerr=[[d["mean"] - d["ci95"][0]], [d["ci95"][1] - d["mean"]]],
+                yerr=[[t["mean"] - t["ci95"][0]], [t["ci95"][1] - t["mean"]]],
+                fmt="o",
+                capsize=2,
+                color=colors[pol],
+                label=DISPLAY_NAMES.get(pol, pol),
+            )
+        ax.set_title(scen, fontsize=9)
+        ax.set_xlabel("extra-distance ratio d_plan / d_real")
+        ax.set_ylabel("time of successes (s)")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    handles, labels = [], []
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc="upper center", ncol=min(5, len(labels)), fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def representative_seed(episodes: Sequence[dict]) -> tuple[int, str]:
+    """The seed of the median-time success (lower median, then lowest seed), else the first
+    episode; and why it was chosen."""
+    succ = sorted((e["time_s"], e["seed"]) for e in episodes if e["success"])
+    if succ:
+        return succ[(len(succ) - 1) // 2][1], "median-time success"
+    return min(e["seed"] for e in episodes), "first episode (no success)"
