@@ -1,0 +1,144 @@
+"""Train 3 robots with one shared PPO policy: PettingZoo -> SuperSuit -> Stable-Baselines3.
+
+Parameter sharing: every robot is one slot of an SB3 ``VecEnv`` (SuperSuit's
+``pettingzoo_env_to_vec_env_v1``), so one ``MlpPolicy`` on the ``"flat"`` observation drives all
+of them. Robots that have left keep a slot with zero observations and zero reward until the
+episode ends (``PadLeftAgents`` below; SuperSuit's ``black_death_v3`` 3.11 only ends an episode
+when every agent is both terminated and truncated, so it steps an env that has ended).
+
+The paper's reward is sparse (nothing until a goal is reached), which PPO from scratch cannot
+find in a few minutes; the example adds a potential-based progress term
+``progress_coef * (d_goal before - d_goal after)`` (it leaves the optimal policy unchanged).
+
+Run (about 3 minutes on 2 CPU cores)::
+
+    python examples/multi_robot_ppo_sb3.py              # 150k agent steps
+    python examples/multi_robot_ppo_sb3.py --tiny       # a smoke test, seconds
+
+It prints the robots' success rate with the untrained policy and after training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import supersuit as ss
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+from stable_baselines3 import PPO
+from stable_baselines3.common.utils import set_random_seed
+
+from socnav_envs import multi_robot_v0
+
+ENV_KWARGS = {
+    "num_robots": 3,
+    "num_humans": 3,
+    "scenario": "circle",
+    "observation": "flat",
+    "human_policy": "orca",
+}
+
+
+class PadLeftAgents(BaseParallelWrapper):
+    """Keep every agent present until the episode ends (zero obs / reward once it has left),
+    and add the progress-shaping term to the reward."""
+
+    def __init__(self, env, progress_coef: float = 1.0) -> None:
+        super().__init__(env)
+        self.progress_coef = progress_coef
+
+    def _goal_distance(self, agent: str) -> float:
+        env = self.env.unwrapped
+        body = env._body[agent]
+        return float(np.linalg.norm(env.world.positions[body] - env.progress[agent].goal()))
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.env.possible_agents)
+        self._dist = {a: self._goal_distance(a) for a in self.env.agents}
+        return obs, infos
+
+    def step(self, actions):
+        live = list(self.env.agents)
+        obs, rew, term, trunc, infos = self.env.step({a: actions[a] for a in live})
+        for a in live:
+            if not infos[a].get("reached_goal"):  # a reached goal resets the distance
+                rew[a] += self.progress_coef * (self._dist[a] - self._goal_distance(a))
+            self._dist[a] = self._goal_distance(a)
+        done = not self.env.agents
+        for a in self.agents:
+            if a not in obs:
+                obs[a] = np.zeros(self.observation_space(a).shape, np.float32)
+                rew[a], infos[a] = 0.0, {}
+            term[a] = done and term.get(a, True)
+            trunc[a] = done and trunc.get(a, False)
+        if done:
+            self.agents = []
+        return obs, rew, term, trunc, infos
+
+
+def make_vec_env(num_envs: int):
+    env = PadLeftAgents(multi_robot_v0.parallel_env(**ENV_KWARGS))
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    vec = ss.concat_vec_envs_v1(vec, num_envs, num_cpus=0, base_class="stable_baselines3")
+    return vec
+
+
+def success_rate(model: PPO | None, episodes: int, seed: int) -> float:
+    """Fraction of robots that reach their goal, over ``episodes`` episodes (seeds seed..)."""
+    env = multi_robot_v0.parallel_env(**ENV_KWARGS)
+    rng = np.random.default_rng(seed)
+    successes = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        while env.agents:
+            if model is None:
+                actions = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
+            else:
+                batch = np.stack([obs[a] for a in env.agents])
+                acts, _ = model.predict(batch, deterministic=True)
+                actions = dict(zip(env.agents, acts.tolist()))
+            obs, _, _, _, infos = env.step(actions)
+            successes += [info["is_success"] for info in infos.values() if "is_success" in info]
+    return float(np.mean(successes))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timesteps", type=int, default=150_000, help="agent steps to train")
+    parser.add_argument("--envs", type=int, default=4, help="parallel envs (x3 robots each)")
+    parser.add_argument("--episodes", type=int, default=30, help="evaluation episodes")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tiny", action="store_true", help="smoke test: a few hundred steps")
+    args = parser.parse_args()
+    if args.tiny:
+        args.timesteps, args.envs, args.episodes = 256, 1, 2
+
+    set_random_seed(args.seed)  # PPO(seed=) would call the SuperSuit VecEnv's missing seed()
+    vec = make_vec_env(args.envs)
+    model = PPO(
+        "MlpPolicy",
+        vec,
+        n_steps=256 if not args.tiny else 64,
+        batch_size=256 if not args.tiny else 64,
+        learning_rate=3e-4,
+        gamma=0.98,
+        ent_coef=0.01,
+        device="cpu",
+        verbose=0,
+    )
+    before = success_rate(model, args.episodes, seed=10_000)
+    random = success_rate(None, args.episodes, seed=10_000)
+    start = time.perf_counter()
+    model.learn(total_timesteps=args.timesteps)
+    seconds = time.perf_counter() - start
+    after = success_rate(model, args.episodes, seed=10_000)
+    vec.close()
+    print(f"trained {args.timesteps} agent steps in {seconds:.0f} s")
+    print(f"success before (untrained policy): {before:.2f}   (random actions: {random:.2f})")
+    print(f"success after: {after:.2f}   over {args.episodes} episodes x 3 robots")
+
+
+if __name__ == "__main__":
+    main()
