@@ -282,6 +282,8 @@ def plot_time_distance(path: Path, rows: Sequence[dict], policies, scenarios) ->
                 color=colors[pol],
                 label=DISPLAY_NAMES.get(pol, pol),
             )
+        if not any(by[(scen, pol)]["time_s"]["n"] for pol in policies):
+            ax.text(0.5, 0.5, "no successful episode", ha="center", transform=ax.transAxes)
         ax.set_title(scen, fontsize=9)
         ax.set_xlabel("extra-distance ratio d_plan / d_real")
         ax.set_ylabel("time of successes (s)")

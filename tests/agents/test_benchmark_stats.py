@@ -1,0 +1,101 @@
+"""Confidence intervals and paired tests of the benchmark on hand-made inputs."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from socnav_agents.benchmark.stats import (
+    bootstrap_mean_interval,
+    mcnemar_exact,
+    paired_test,
+    summarize,
+    summarize_group,
+    wilson_interval,
+)
+
+
+@pytest.mark.parametrize("k,n", [(8, 10), (0, 20), (20, 20), (1, 3), (128, 250)])
+def test_wilson_matches_scipy(k, n):
+    ref = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(ref.low, abs=1e-12)
+    assert hi == pytest.approx(ref.high, abs=1e-12)
+
+
+def test_wilson_known_value_and_edge_cases():
+    assert wilson_interval(8, 10) == pytest.approx((0.49016247, 0.94331785), abs=1e-8)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError, match="within"):
+        wilson_interval(11, 10)
+
+
+@pytest.mark.parametrize("b,c", [(1, 9), (5, 5), (0, 7), (3, 12), (40, 25)])
+def test_mcnemar_exact_matches_binomial_test(b, c):
+    ref = stats.binomtest(min(b, c), b + c, 0.5).pvalue
+    assert mcnemar_exact(b, c) == pytest.approx(ref, rel=1e-12)
+
+
+def test_mcnemar_known_values():
+    assert mcnemar_exact(1, 9) == 0.021484375  # 2 * 11 / 1024
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(5, 5) == 1.0
+
+
+def test_bootstrap_interval():
+    assert bootstrap_mean_interval([3.0] * 10) == (3.0, 3.0)
+    assert bootstrap_mean_interval([2.5]) == (2.5, 2.5)
+    assert all(math.isnan(v) for v in bootstrap_mean_interval([]))
+    x = np.random.default_rng(1).normal(10.0, 2.0, size=200)
+    lo, hi = bootstrap_mean_interval(x)
+    assert bootstrap_mean_interval(x) == (lo, hi)  # seeded: reproducible
+    assert lo < x.mean() < hi
+    # the normal-theory interval of the mean, mean ± 1.96 s / sqrt(n), agrees to ~5 %
+    half = 1.959964 * x.std(ddof=1) / np.sqrt(x.size)
+    assert lo == pytest.approx(x.mean() - half, abs=0.05 * half + 0.02)
+    assert hi == pytest.approx(x.mean() + half, abs=0.05 * half + 0.02)
+    ref = stats.bootstrap((x,), np.mean, method="percentile", n_resamples=2000, random_state=0)
+    assert lo == pytest.approx(ref.confidence_interval.low, abs=0.1)
+    assert hi == pytest.approx(ref.confidence_interval.high, abs=0.1)
+
+
+def _ep(seed, success, collision=False, time_s=10.0, policy="a", scenario="s"):
+    return {
+        "scenario": scenario,
+        "policy": policy,
+        "seed": seed,
+        "success": success,
+        "collision": collision,
+        "timeout": not (success or collision),
+        "time_s": time_s,
+        "path_length_m": 8.0,
+        "extra_distance_ratio": 0.9 if success else None,
+        "discomfort_frequency": 0.1,
+        "min_distance_m": 0.3,
+    }
+
+
+def test_paired_test_counts_discordant_pairs_on_common_seeds():
+    ref = [_ep(s, ok) for s, ok in enumerate([1, 1, 1, 0, 0, 1])]
+    other = [_ep(s, ok) for s, ok in enumerate([1, 0, 0, 1, 0, 1, 1])]  # seed 6: unpaired
+    t = paired_test(ref, other)
+    assert (t["n"], t["b"], t["c"]) == (6, 2, 1)
+    assert t["difference"] == pytest.approx(-1 / 6)
+    assert t["p_value"] == pytest.approx(1.0)
+
+
+def test_summarize_group_and_reference():
+    eps = [_ep(0, True, time_s=8.0), _ep(1, True, time_s=12.0), _ep(2, False, collision=True)]
+    g = summarize_group(eps)
+    assert g["success"]["rate"] == pytest.approx(2 / 3) and g["success"]["count"] == 2
+    assert g["collision"]["count"] == 1 and g["timeout"]["count"] == 0
+    assert g["time_s"]["mean"] == 10.0 and g["time_s"]["n"] == 2  # over successes only
+    assert g["extra_distance_ratio"]["mean"] == pytest.approx(0.9)
+    assert g["discomfort_frequency"]["n"] == 3  # over all episodes
+    both = eps + [_ep(s, True, policy="ref") for s in range(3)]
+    rows, paired = summarize(both, ["a", "ref"], ["s"], reference="ref")
+    assert [r["policy"] for r in rows] == ["a", "ref"]
+    assert len(paired) == 1 and paired[0]["success"]["b"] == 1
+    _, none = summarize(both, ["a", "ref"], ["s"], reference="socsarl-ol")
+    assert none == []
