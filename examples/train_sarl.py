@@ -1,0 +1,179 @@
+"""Train SARL on CircleCrossing-v0 (5 ORCA humans, robot visible) and export pickle-free weights.
+
+    python examples/train_sarl.py --out socnav_agents/pretrained/sarl
+
+Reads top to bottom: training envs (a SubprocVecEnv, the main process does the batched
+lookahead and the gradient steps), the model, an evaluation callback that records success vs
+wall time (the learning curve) and keeps the best weights, training, final evaluation, export.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+import socnav_envs  # noqa: F401  (registers the envs)
+from socnav_agents.common.evaluation import evaluate_policy_metrics
+from socnav_agents.sarl import SARL
+from socnav_agents.sarl.pretrained import save_pretrained
+
+EVAL_SEED = 1_000_000  # validation episodes; the 500 test episodes use seeds 0..499
+
+
+class CurveCallback(BaseCallback):
+    """Every ``eval_freq`` env steps: validation metrics -> logger ``eval/``, the curve, and a
+    copy of the best weights (highest success − collision, then lowest time)."""
+
+    def __init__(self, env_kwargs: dict, eval_freq: int, n_episodes: int, t0: float) -> None:
+        super().__init__()
+        self.eval_env = gym.make("CircleCrossing-v0", **env_kwargs)
+        self.eval_freq, self.n_episodes, self.t0 = eval_freq, n_episodes, t0
+        self.curve: list[dict] = []
+        self.best_key = None
+        self.best_state = None
+        self._next = 0
+
+    def _evaluate(self) -> None:
+        m = evaluate_policy_metrics(self.model, self.eval_env, self.n_episodes, seed=EVAL_SEED)
+        m.update(
+            wall_s=time.time() - self.t0,
+            timesteps=self.num_timesteps,
+            episodes=self.model._episode_num,
+        )
+        self.curve.append(m)
+        for k in ("success", "collision", "timeout", "time_s"):
+            self.logger.record(f"eval/{k}", m[k])
+        self.logger.record("eval/success_rate", m["success"])
+        key = (round(m["success"] - m["collision"], 3), -m["time_s"])
+        if self.best_key is None or key > self.best_key:
+            self.best_key = key
+            net = self.model.policy.value_net
+            self.best_state = {k: v.clone() for k, v in net.state_dict().items()}
+        print(
+            f"[eval] t={m['wall_s']:.0f}s steps={self.num_timesteps} eps={m['episodes']} "
+            f"success={m['success']:.3f} collision={m['collision']:.3f} "
+            f"time={m['time_s']:.2f}",
+            flush=True,
+        )
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next = self.num_timesteps + self.eval_freq
+            self._evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._evaluate()
+
+
+def plot_curve(curve: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = [c["wall_s"] / 60 for c in curve]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(t, [c["success"] for c in curve], "o-", label="success")
+    ax.plot(t, [c["collision"] for c in curve], "s-", label="collision")
+    ax.set_xlabel("wall time (min, imitation included)")
+    ax.set_ylabel("rate (validation episodes)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("SARL on CircleCrossing-v0, 5 ORCA humans")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", default="socnav_agents/pretrained/sarl", help="output path stem")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", type=int, default=300_000, help="RL env steps")
+    p.add_argument("--n-envs", type=int, default=4)
+    p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
+    p.add_argument("--il-episodes", type=int, default=1000)
+    p.add_argument("--il-epochs", type=int, default=50)
+    p.add_argument("--exploration-episodes", type=int, default=2000)
+    p.add_argument("--target-update-episodes", type=int, default=50)
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--optimizer", default="rmsprop")
+    p.add_argument("--train-freq", type=int, default=1)
+    p.add_argument("--gradient-steps", type=int, default=1)
+    p.add_argument("--eval-freq", type=int, default=20_000)
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--test-episodes", type=int, default=500)
+    p.add_argument("--curve", default="docs/img/sarl_learning_curve.png")
+    p.add_argument("--log", default=None, help="write the learning curve JSON here")
+    args = p.parse_args(argv)
+
+    torch.set_num_threads(1)
+    t0 = time.time()
+    env_kwargs = {"num_humans": 5, "human_policy": "orca", "robot_visible": True}
+    vec_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
+    venv = make_vec_env(
+        "CircleCrossing-v0",
+        n_envs=args.n_envs,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=vec_cls,
+    )
+    model = SARL(
+        "SarlPolicy",
+        venv,
+        seed=args.seed,
+        verbose=1,
+        il_episodes=args.il_episodes,
+        il_epochs=args.il_epochs,
+        exploration_episodes=args.exploration_episodes,
+        target_update_episodes=args.target_update_episodes,
+        batch_size=args.batch_size,
+        learning_rate=args.learning_rate,
+        optimizer=args.optimizer,
+        train_freq=args.train_freq,
+        gradient_steps=args.gradient_steps,
+    )
+    curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0)
+    model.learn(args.timesteps, callback=curve_cb, log_interval=200)
+    train_s = time.time() - t0
+    model.policy.value_net.load_state_dict(curve_cb.best_state)
+    model.policy.target_net.load_state_dict(curve_cb.best_state)
+
+    test_env = gym.make("CircleCrossing-v0", **env_kwargs)
+    test = evaluate_policy_metrics(model, test_env, args.test_episodes, seed=0)
+    print("[test]", json.dumps(test), flush=True)
+    record = {
+        "command": "python "
+        + " ".join(shlex.quote(a) for a in [sys.argv[0], *(argv or sys.argv[1:])]),
+        "seed": args.seed,
+        "env": "CircleCrossing-v0",
+        "env_kwargs": env_kwargs,
+        "rl_timesteps": model.num_timesteps,
+        "rl_episodes": model._episode_num,
+        "train_wall_s": round(train_s, 1),
+        "test_500": test,
+        "torch": torch.__version__,
+    }
+    out = save_pretrained(model, args.out, record)
+    print(f"wrote {out}", flush=True)
+    if args.log:
+        Path(args.log).write_text(json.dumps({"curve": curve_cb.curve, "record": record}, indent=1))
+    if args.curve:
+        plot_curve(curve_cb.curve, Path(args.curve))
+    venv.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""Agents for socially compliant navigation.
+
+``load_pretrained(name)`` returns a ready model from pickle-free weights bundled in the package.
+The registry :data:`PRETRAINED` maps each name to its loader; other modules add theirs with
+:func:`register_pretrained`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+
+def _load_sarl(**kwargs: Any) -> Any:
+    from socnav_agents.sarl.pretrained import load_sarl
+
+    return load_sarl(**kwargs)
+
+
+#: name -> loader(**kwargs) -> ready model.
+PRETRAINED: dict[str, Callable[..., Any]] = {"sarl": _load_sarl}
+
+
+def register_pretrained(name: str, loader: Callable[..., Any]) -> None:
+    """Add (or replace) a pretrained model loader under ``name``."""
+    PRETRAINED[name] = loader
+
+
+def load_pretrained(name: str, **kwargs: Any) -> Any:
+    """Load the bundled pretrained model ``name`` (e.g. ``"sarl"``).
+
+    Args:
+        name: a key of :data:`PRETRAINED`.
+        **kwargs: passed to the loader (e.g. ``env=`` to attach an env).
+
+    Raises:
+        ValueError: for an unknown name, listing the valid ones.
+    """
+    try:
+        loader = PRETRAINED[name]
+    except KeyError:
+        raise ValueError(
+            f"no pretrained model named {name!r}; valid names: {sorted(PRETRAINED)}"
+        ) from None
+    return loader(**kwargs)
+
+
+__all__ = ["PRETRAINED", "load_pretrained", "register_pretrained"]

@@ -1,0 +1,7 @@
+"""Non-learning robot policies in the SB3 ``predict`` API, for benchmarks and demonstrations."""
+
+from socnav_agents.baselines.policies import GoalSeekingPolicy, ORCAPolicy, RobotPolicy
+
+BASELINES = {"orca": ORCAPolicy, "goal_seeking": GoalSeekingPolicy}
+
+__all__ = ["BASELINES", "GoalSeekingPolicy", "ORCAPolicy", "RobotPolicy"]

@@ -1,0 +1,151 @@
+"""Baseline robot policies: ORCA (RVO2 through ``pyrvo``) and straight-to-goal.
+
+Both compute a desired world-frame velocity from the observation alone and turn it into an
+action of the env's own action space:
+
+* ``action_type="continuous"`` (holonomic): the exact velocity, through
+  :func:`socnav_envs.core.kinematics.disc_to_square`;
+* ``action_type="discrete"``: the discrete action whose velocity is nearest (Euclidean) to the
+  desired one, among :meth:`RobotKinematics.all_discrete_velocities` of the current heading.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pyrvo
+
+from socnav_agents.common.preprocessing import env_config, parse_observation
+from socnav_envs.core.config import EnvConfig, OrcaConfig
+from socnav_envs.core.kinematics import RobotKinematics, disc_to_square
+from socnav_envs.humans.orca import RADIUS_PAD_M
+from socnav_envs.humans.simple import goal_velocity
+
+
+class RobotPolicy:
+    """Base of the baselines: desired velocity -> action of the env's action space.
+
+    Args:
+        env: a socnav env (or ``VecEnv``) to read the configuration from; or ``None`` and
+            ``config`` / defaults.
+        config: an :class:`EnvConfig` (used when ``env`` is ``None``).
+    """
+
+    def __init__(self, env: Any = None, config: EnvConfig | None = None) -> None:
+        cfg = env_config(env) or config or EnvConfig()
+        self.config = cfg
+        w = cfg.world
+        self.time_step_s = w.time_step_s
+        self.kinematics = RobotKinematics(
+            w.kinematics,
+            cfg.action_type,
+            w.robot_v_pref_mps,
+            w.time_step_s,
+            w.unicycle_max_rotation_rad,
+        )
+        self._discrete = RobotKinematics(
+            w.kinematics,
+            "discrete",
+            w.robot_v_pref_mps,
+            w.time_step_s,
+            w.unicycle_max_rotation_rad,
+        )
+
+    def desired_velocity(self, robot: np.ndarray, humans: np.ndarray, mask: np.ndarray):
+        """World-frame velocity (2,) for one observation (robot (9,), humans (N, 5), mask)."""
+        raise NotImplementedError
+
+    def velocity_to_action(self, velocity: np.ndarray, heading: float):
+        v_pref = self.kinematics.v_pref
+        if self.config.action_type == "discrete":
+            vel, _ = self._discrete.all_discrete_velocities(heading)
+            return int(np.argmin(np.sum((vel - velocity) ** 2, axis=1)))
+        speed = float(np.linalg.norm(velocity))
+        if speed > v_pref:
+            velocity = velocity * (v_pref / speed)
+            speed = v_pref
+        if self.kinematics.kinematics == "holonomic":
+            return (disc_to_square(velocity / v_pref) * v_pref).astype(np.float32)
+        w_max = self.kinematics.max_angular_speed
+        turn = np.arctan2(velocity[1], velocity[0]) - heading if speed > 0 else 0.0
+        turn = (turn + np.pi) % (2 * np.pi) - np.pi
+        omega = float(np.clip(turn / self.time_step_s, -w_max, w_max))
+        return np.array([speed, omega], dtype=np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3's ``predict``: one action per observation (batched in, batched out)."""
+        obs, single = parse_observation(observation)
+        actions = []
+        for robot, humans, mask in zip(obs["robot"], obs["humans"], obs["mask"]):
+            vel = self.desired_velocity(robot, humans, mask)
+            actions.append(self.velocity_to_action(vel, float(robot[8])))
+        out = np.array(actions)
+        return (out[0] if single else out), state
+
+
+class GoalSeekingPolicy(RobotPolicy):
+    """Straight to the current goal at v_pref, ignoring the crowd."""
+
+    def desired_velocity(self, robot, humans, mask):
+        return goal_velocity(robot[None, 0:2], robot[None, 5:7], robot[None, 7], self.time_step_s)[
+            0
+        ]
+
+
+class ORCAPolicy(RobotPolicy):
+    """The robot driven by ORCA, as CrowdNav's ``orca`` robot policy.
+
+    Each call builds one RVO2 simulator holding the robot (preferred velocity straight to its
+    goal at v_pref) and the observed humans (preferred velocity = observed velocity), with the
+    human ORCA model's parameters and radius padding
+    (:data:`socnav_envs.humans.orca.RADIUS_PAD_M`), and returns the robot's new velocity.
+
+    Args:
+        env, config: as :class:`RobotPolicy`.
+        orca: ORCA parameters (default: the env's ``orca`` config, CrowdNav's values).
+        safety_space_m: extra radius around the robot.
+    """
+
+    def __init__(
+        self,
+        env: Any = None,
+        config: EnvConfig | None = None,
+        orca: OrcaConfig | None = None,
+        safety_space_m: float = 0.0,
+    ) -> None:
+        super().__init__(env, config)
+        self.orca = orca or self.config.orca
+        self.safety_space_m = float(safety_space_m)
+
+    def desired_velocity(self, robot, humans, mask):
+        o = self.orca
+        dt = self.time_step_s
+        sim = pyrvo.RVOSimulator()
+        sim.set_time_step(dt)
+        sim.set_agent_defaults(
+            o.neighbor_dist_m, o.max_neighbors, o.time_horizon_s, o.time_horizon_obst_s, 0.3, 1.0
+        )
+        pref = goal_velocity(robot[None, 0:2], robot[None, 5:7], robot[None, 7], dt)[0]
+        agents = [(robot[0:2], robot[2:4], pref, robot[4] + self.safety_space_m, robot[7])]
+        for h in humans[mask]:
+            agents.append((h[0:2], h[2:4], h[2:4], h[4], max(float(np.hypot(h[2], h[3])), 1.0)))
+        for p, v, pv, r, vmax in agents:
+            i = sim.add_agent(
+                (float(p[0]), float(p[1])),
+                o.neighbor_dist_m,
+                o.max_neighbors,
+                o.time_horizon_s,
+                o.time_horizon_obst_s,
+                float(r) + RADIUS_PAD_M,
+                float(vmax),
+            )
+            sim.set_agent_velocity(i, (float(v[0]), float(v[1])))
+            sim.set_agent_pref_velocity(i, (float(pv[0]), float(pv[1])))
+        for poly in self.config.obstacles:
+            sim.add_obstacle([(float(x), float(y)) for x, y in poly])
+        if self.config.obstacles:
+            sim.process_obstacles()
+        sim.do_step()
+        v = sim.get_agent_velocity(0)
+        return np.array([v.x, v.y], dtype=np.float64)

@@ -1,0 +1,358 @@
+"""SARL's value network and its one-step-lookahead policy (spec §2).
+
+The lookahead reuses the env's own code, so the two cannot drift apart: candidate velocities
+from :class:`~socnav_envs.core.kinematics.RobotKinematics`, the minimum edge distance over the
+step from :func:`~socnav_envs.core.metrics.min_distance_over_step`, the reward from
+:func:`~socnav_envs.rewards.step_reward` (the env's reward type) and the joint state from
+:func:`~socnav_envs.observations.joint_state`. All B x A candidates of a batch of B observations
+go through the value network in one forward pass of shape (B·A, N, 13).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from torch import nn
+
+from socnav_agents.common.preprocessing import parse_observation
+from socnav_envs.core.kinematics import RobotKinematics
+from socnav_envs.core.metrics import min_distance_over_step
+from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state
+from socnav_envs.rewards import REWARDS, StepEvents, step_reward
+
+
+def mlp(sizes: list[int], last_relu: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or last_relu:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class ValueNetwork(nn.Module):
+    """SARL with attention: V(joint state) -> (batch, 1).
+
+    ``e_i = MLP1(rh_i)`` (13 → 200 → 100, ReLU after each), ``h_i = MLP2(e_i)`` (100 → 100 →
+    50), ``e_m`` = masked mean of ``e_i``, ``α_i = ATT([e_i, e_m])`` (200 → 100 → 100 → 1),
+    ``w`` = softmax of α over real humans, ``c = Σ w_i h_i``, ``V = MLP3([self, c])``
+    (56 → 150 → 100 → 100 → 1). With no human at all (mask all zero) ``c = 0``.
+
+    Args:
+        mlp1_dims, mlp2_dims, attention_dims, mlp3_dims: hidden sizes (reference values).
+    """
+
+    def __init__(
+        self,
+        mlp1_dims: tuple[int, ...] = (200, 100),
+        mlp2_dims: tuple[int, ...] = (100, 50),
+        attention_dims: tuple[int, ...] = (100, 100, 1),
+        mlp3_dims: tuple[int, ...] = (150, 100, 100, 1),
+    ) -> None:
+        super().__init__()
+        self.mlp1 = mlp([JOINT_DIM, *mlp1_dims], last_relu=True)
+        self.mlp2 = mlp([mlp1_dims[-1], *mlp2_dims], last_relu=False)
+        self.attention = mlp([2 * mlp1_dims[-1], *attention_dims], last_relu=False)
+        self.mlp3 = mlp([SELF_DIM + mlp2_dims[-1], *mlp3_dims], last_relu=False)
+        self.last_weights: th.Tensor | None = None
+
+    def forward(self, states: th.Tensor, mask: th.Tensor | None = None) -> th.Tensor:
+        """``states`` float (B, N, 13), ``mask`` bool (B, N) (default: all real) -> (B, 1)."""
+        if states.dim() != 3 or states.shape[-1] != JOINT_DIM:
+            raise ValueError(
+                "value_net takes joint states of shape (batch, humans, 13); "
+                f"got {tuple(states.shape)}"
+            )
+        b, n, _ = states.shape
+        if mask is None:
+            mask = th.ones(b, n, dtype=th.bool, device=states.device)
+        maskf = mask.to(states.dtype).unsqueeze(-1)  # (B, N, 1)
+        e = self.mlp1(states)  # (B, N, 100)
+        h = self.mlp2(e)  # (B, N, 50)
+        count = maskf.sum(1).clamp(min=1.0)  # (B, 1)
+        e_m = (e * maskf).sum(1) / count  # (B, 100)
+        # ATT's first layer on [e_i, e_m] = W_e e_i + W_m e_m: the e_m half once per state.
+        first = self.attention[0]
+        d = e.shape[-1]
+        hidden = th.nn.functional.linear(e, first.weight[:, :d], first.bias)
+        hidden = hidden + th.nn.functional.linear(e_m, first.weight[:, d:]).unsqueeze(1)
+        scores = self.attention[2:](th.relu(hidden)).squeeze(-1)  # (B, N)
+        scores = scores.masked_fill(~mask, float("-inf"))
+        any_human = mask.any(dim=1, keepdim=True)
+        scores = th.where(any_human, scores, th.zeros_like(scores))
+        weights = th.softmax(scores, dim=1) * maskf.squeeze(-1)
+        self.last_weights = weights.detach()
+        c = th.bmm(weights.unsqueeze(1), h).squeeze(1)  # (B, 50)
+        return self.mlp3(th.cat([states[:, 0, :SELF_DIM], c], dim=-1))
+
+
+@dataclass
+class Lookahead:
+    """Everything the one-step lookahead computed for B observations x A candidate actions.
+
+    Attributes:
+        actions: (A,) candidate action indices.
+        velocities: (B, A, 2) candidate robot velocities (world frame, m/s).
+        next_positions: (B, A, 2) robot position after the step.
+        rewards: (B, A) R(s, a) (the env's reward function).
+        terminal: (B, A) collision or goal reached (no bootstrap).
+        values: (B, A) V(s'_a).
+        discounts: (B,) γ^(Δt·v_pref).
+        q_values: (B, A) R + discount · V · (1 − terminal).
+    """
+
+    actions: np.ndarray
+    velocities: np.ndarray
+    next_positions: np.ndarray
+    rewards: np.ndarray
+    terminal: np.ndarray
+    values: np.ndarray
+    discounts: np.ndarray
+    q_values: np.ndarray
+
+
+class SarlPolicy(BasePolicy):
+    """Value network plus one-step lookahead over every discrete action.
+
+    Args:
+        observation_space, action_space: the env's spaces (``Discrete`` actions).
+        lr_schedule: SB3 learning-rate schedule (builds ``self.optimizer``).
+        gamma: discount per second at v_pref (the step discount is γ^(Δt·v_pref)).
+        time_step_s: Δt of the lookahead (the env's).
+        kinematics: ``"holonomic"`` (80 actions) or ``"unicycle"`` (81).
+        v_pref_mps: robot preferred speed (the action table's scale).
+        unicycle_max_rotation_rad: unicycle rotation bound.
+        reward: the env's reward type (``"paper"`` or ``"crowdnav"``).
+        discomfort_dist_m: the env's d_c.
+        query_env: propagate humans with the env's real policies through ``peek`` instead of
+            constant velocity (the caller passes ``env``).
+        optimizer: ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9) or ``"adam"``.
+        net_arch: keyword arguments of :class:`ValueNetwork`.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any = None,
+        gamma: float = 0.9,
+        time_step_s: float = 0.25,
+        kinematics: str = "holonomic",
+        v_pref_mps: float = 1.0,
+        unicycle_max_rotation_rad: float = math.pi / 4,
+        reward: str = "paper",
+        discomfort_dist_m: float = 0.2,
+        query_env: bool = False,
+        optimizer: str = "rmsprop",
+        net_arch: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(observation_space, action_space)
+        if reward not in REWARDS:
+            raise ValueError(f"reward={reward!r} is not valid; allowed: {sorted(REWARDS)}")
+        if optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer={optimizer!r} is not valid; allowed: {sorted(OPTIMIZERS)}")
+        self.gamma = float(gamma)
+        self.time_step_s = float(time_step_s)
+        self.kinematics_name = kinematics
+        self.v_pref_mps = float(v_pref_mps)
+        self.unicycle_max_rotation_rad = float(unicycle_max_rotation_rad)
+        self.reward = reward
+        self.discomfort_dist_m = float(discomfort_dist_m)
+        self.query_env = bool(query_env)
+        self.optimizer_name = optimizer
+        self.net_arch = dict(net_arch or {})
+        self.kinematics = RobotKinematics(
+            kinematics, "discrete", v_pref_mps, time_step_s, unicycle_max_rotation_rad
+        )
+        self.num_actions = self.kinematics.num_discrete_actions
+        if isinstance(action_space, spaces.Discrete) and action_space.n != self.num_actions:
+            raise ValueError(
+                f"action space Discrete({action_space.n}) does not match the {kinematics} robot's "
+                f"{self.num_actions} discrete actions"
+            )
+        self.holonomic = kinematics == "holonomic"
+        self._table = self.kinematics.all_discrete_velocities(0.0)
+        self.value_net = ValueNetwork(**self.net_arch)
+        self.target_net = ValueNetwork(**self.net_arch)
+        self.target_net.load_state_dict(self.value_net.state_dict())
+        self.target_net.requires_grad_(False)
+        self.lr_schedule = lr_schedule
+        self.optimizer = OPTIMIZERS[optimizer](
+            self.value_net.parameters(), lr_schedule(1.0) if lr_schedule else 1e-3
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            gamma=self.gamma,
+            time_step_s=self.time_step_s,
+            kinematics=self.kinematics_name,
+            v_pref_mps=self.v_pref_mps,
+            unicycle_max_rotation_rad=self.unicycle_max_rotation_rad,
+            reward=self.reward,
+            discomfort_dist_m=self.discomfort_dist_m,
+            query_env=self.query_env,
+            optimizer=self.optimizer_name,
+            net_arch=self.net_arch,
+            lr_schedule=self.lr_schedule,
+        )
+        return data
+
+    # ------------------------------------------------------------------ values of states
+    def state_values(self, obs: Any, target: bool = False) -> np.ndarray:
+        """V of each observation (any layout, batched or not) -> float64 (B,)."""
+        batch, _ = parse_observation(obs)
+        states, mask = joint_state(batch, holonomic=self.holonomic)
+        net = self.target_net if target else self.value_net
+        with th.no_grad():
+            return net(th.from_numpy(states), th.from_numpy(mask)).squeeze(-1).double().numpy()
+
+    # ------------------------------------------------------------------ the lookahead
+    def candidate_velocities(self, robot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocities (B, A, 2) and headings (B, A) of every action from robots (B, 9)."""
+        b = robot.shape[0]
+        if self.holonomic:
+            vel, head = self._table
+            return np.broadcast_to(vel, (b, *vel.shape)), np.broadcast_to(head, (b, len(head)))
+        pairs = [self.kinematics.all_discrete_velocities(float(h)) for h in robot[:, 8]]
+        return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+    def lookahead(self, obs: Any, env: Any = None) -> Lookahead:
+        """Evaluate every candidate action of every observation (one value-net forward pass).
+
+        Args:
+            obs: an observation or a batch of them (either layout).
+            env: with ``query_env=True``: the env (or ``VecEnv``) that produced ``obs``; its
+                ``peek`` gives the next states and rewards.
+        """
+        batch, _ = parse_observation(obs)
+        if self.query_env:
+            return self._lookahead_env(batch, env)
+        robot, humans, mask = batch["robot"], batch["humans"], batch["mask"]
+        b, n = mask.shape
+        a = self.num_actions
+        dt = self.time_step_s
+        vel, heading = self.candidate_velocities(robot)  # (B, A, 2), (B, A)
+        pos = robot[:, None, 0:2]
+        next_pos = pos + vel * dt
+        hpos, hvel, hrad = humans[..., 0:2], humans[..., 2:4], humans[..., 4]
+        # Edge-to-edge minimum distance over the step, robot at v_a, humans at constant velocity.
+        centre = min_distance_over_step(
+            pos[:, :, None, :], vel[:, :, None, :], hpos[:, None], hvel[:, None], dt
+        )  # (B, A, N)
+        edge = centre - robot[:, 4, None, None] - hrad[:, None, :]
+        edge = np.where(mask[:, None, :], edge, np.inf)
+        d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
+        reached = np.linalg.norm(next_pos - robot[:, None, 5:7], axis=2) < robot[:, 4, None]
+        collision = d_min < 0
+        rewards = np.empty((b, a))
+        for i in range(b):
+            for j in range(a):
+                # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
+                events = StepEvents(
+                    collision=bool(collision[i, j]),
+                    reached_goal=bool(reached[i, j]),
+                    min_distance_m=float(d_min[i, j]),
+                    segment_ratio=1.0,
+                    discomfort_dist_m=self.discomfort_dist_m,
+                    time_step_s=dt,
+                )
+                rewards[i, j] = step_reward(self.reward, events)[0]
+        nxt_robot = np.empty((b, a, 9))
+        nxt_robot[..., 0:2] = next_pos
+        nxt_robot[..., 2:4] = vel
+        nxt_robot[..., 4:8] = robot[:, None, 4:8]
+        nxt_robot[..., 8] = heading
+        nxt_humans = humans.copy()
+        nxt_humans[..., 0:2] = hpos + hvel * dt
+        nxt = {
+            "robot": nxt_robot.reshape(b * a, 9),
+            "humans": np.broadcast_to(nxt_humans[:, None], (b, a, n, 5)).reshape(b * a, n, 5),
+            "mask": np.broadcast_to(mask[:, None], (b, a, n)).reshape(b * a, n),
+        }
+        terminal = collision | reached
+        return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
+
+    def _lookahead_env(self, batch: dict[str, np.ndarray], env: Any) -> Lookahead:
+        if env is None:
+            raise ValueError("query_env=True needs the env that produced the observation (env=...)")
+        b = batch["robot"].shape[0]
+        actions = np.arange(self.num_actions)
+        peeks = []
+        for i in range(b):
+            if hasattr(env, "env_method") and hasattr(env, "num_envs"):
+                peeks.append(env.env_method("peek", actions, indices=[i])[0])
+            else:
+                if b != 1:
+                    raise ValueError(f"a single env can only look ahead one observation, got {b}")
+                peeks.append(env.unwrapped.peek(actions))
+        parsed = [parse_observation(p[0])[0] for p in peeks]
+        nxt = {k: np.concatenate([p[k] for p in parsed]) for k in ("robot", "humans", "mask")}
+        rewards = np.stack([p[1] for p in peeks])
+        terminal = np.stack([p[2] for p in peeks])
+        vel, _ = self.candidate_velocities(batch["robot"])
+        next_pos = nxt["robot"][:, 0:2].reshape(b, -1, 2)
+        return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
+
+    def _finish(self, batch, nxt, rewards, terminal, vel, next_pos) -> Lookahead:
+        b = batch["robot"].shape[0]
+        a = self.num_actions
+        states, mask = joint_state(nxt, holonomic=self.holonomic)
+        with th.no_grad():
+            values = self.value_net(th.from_numpy(states), th.from_numpy(mask))
+        values = values.double().numpy().reshape(b, a)
+        discounts = self.gamma ** (self.time_step_s * batch["robot"][:, 7])
+        q = rewards + discounts[:, None] * values * (1.0 - terminal)
+        return Lookahead(
+            actions=np.arange(a),
+            velocities=np.asarray(vel),
+            next_positions=np.asarray(next_pos),
+            rewards=rewards,
+            terminal=np.asarray(terminal, dtype=bool),
+            values=values,
+            discounts=discounts,
+            q_values=q,
+        )
+
+    def action_values(self, obs: Any, env: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate actions (A,) and their Q = R + γ^(Δt·v_pref)·V(s'_a): (A,) or (B, A).
+
+        A wrapper adds its own term to ``q_values`` and takes the argmax (``select_actions``).
+        """
+        _, single = parse_observation(obs)
+        la = self.lookahead(obs, env)
+        return la.actions, (la.q_values[0] if single else la.q_values)
+
+    @staticmethod
+    def select_actions(actions: np.ndarray, q_values: np.ndarray) -> np.ndarray:
+        """Argmax over the last axis (first maximum on ties) -> action(s)."""
+        return actions[np.argmax(q_values, axis=-1)]
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True, env=None):
+        """Greedy action(s) of the lookahead: ``(action, state)`` as SB3's ``predict``."""
+        actions, q = self.action_values(observation, env)
+        return self.select_actions(actions, q), state
+
+    def _predict(self, observation: th.Tensor, deterministic: bool = True) -> th.Tensor:
+        obs = (
+            {k: v.cpu().numpy() for k, v in observation.items()}
+            if isinstance(observation, dict)
+            else observation.cpu().numpy()
+        )
+        return th.as_tensor(self.predict(obs)[0])
+
+    def forward(self, obs: Any, deterministic: bool = True):
+        return self._predict(obs, deterministic)
+
+
+OPTIMIZERS = {
+    "rmsprop": lambda params, lr: th.optim.RMSprop(params, lr=lr),
+    "sgd": lambda params, lr: th.optim.SGD(params, lr=lr, momentum=0.9),
+    "adam": lambda params, lr: th.optim.Adam(params, lr=lr),
+}

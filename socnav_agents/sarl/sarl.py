@@ -1,0 +1,481 @@
+"""SARL (Chen et al., 2019) as a Stable-Baselines3 algorithm: imitation warm start from ORCA
+demonstrations, then TD learning of the state value with a target network (spec §2)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import safe_mean
+
+from socnav_agents.baselines.policies import ORCAPolicy
+from socnav_agents.common.buffers import TransitionBuffer
+from socnav_agents.common.preprocessing import env_config, parse_observation
+from socnav_agents.sarl.policies import OPTIMIZERS, SarlPolicy
+from socnav_envs.observations import HUMAN_DIM, ROBOT_DIM, joint_state
+
+
+def _linear_eps(initial: float, final: float, episodes: int):
+    def eps(episode: int) -> float:
+        if episodes <= 0 or episode >= episodes:
+            return final
+        return initial + (final - initial) * episode / episodes
+
+    return eps
+
+
+class SARL(BaseAlgorithm):
+    """Socially Attentive RL: a value network V(s) and a one-step lookahead policy.
+
+    ``learn`` first runs the imitation warm start once (``il_episodes`` ORCA-driven episodes in
+    the training envs, value targets = their discounted returns, ``il_epochs`` epochs), then
+    ε-greedy TD learning: y = R + γ^(Δt·v_pref)·V'(s'), loss ½(V(s) − y)², V' refreshed every
+    ``target_update_episodes`` episodes. Demonstration transitions also seed the replay buffer.
+    Every training env of a ``VecEnv`` is looked ahead in one batched forward pass.
+
+    Args:
+        policy: ``"SarlPolicy"`` (or the class).
+        env: a socnav env, an env id or a ``VecEnv`` of them (``Discrete`` actions).
+        learning_rate: RL learning rate (paper 0.001).
+        gamma: discount per second at v_pref (paper 0.9); the step discount is γ^(Δt·v_pref).
+        buffer_size: replay buffer capacity (100 000).
+        batch_size: minibatch size (paper 128; reference 100).
+        optimizer: RL optimizer, ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9)
+            or ``"adam"``.
+        train_freq: gradient updates happen every ``train_freq`` vector-env steps.
+        gradient_steps: updates per training round.
+        learning_starts: transitions in the buffer before RL updates start.
+        exploration_initial_eps, exploration_final_eps, exploration_episodes: ε-greedy
+            schedule, linear over episodes (0.5 → 0.1 over 4 000).
+        target_update_episodes: episodes between target-network refreshes (50).
+        il_episodes: ORCA demonstration episodes (3 000; 0 disables imitation).
+        il_epochs: imitation epochs over the demonstrations (50).
+        il_learning_rate: imitation learning rate (0.01).
+        il_optimizer: imitation optimizer (``"sgd"``, the reference's; the paper is silent).
+        il_keep: demonstration episodes kept, ``"done"`` = reached the goal or collided (the
+            reference's), ``"all"`` also keeps timeouts.
+        max_grad_norm: gradient clipping (``None``: none, the reference's).
+        query_env: look ahead with the env's real human policies (``peek``) instead of
+            constant velocity.
+        policy_kwargs: extra :class:`SarlPolicy` keywords (e.g. ``net_arch``). Dynamics keys
+            (``time_step_s``, ``reward``, ...) default to the env's configuration.
+        stats_window_size, tensorboard_log, verbose, seed, device: as in SB3.
+    """
+
+    policy_aliases: ClassVar[dict[str, type]] = {"SarlPolicy": SarlPolicy}
+    policy: SarlPolicy
+
+    def __init__(
+        self,
+        policy: str | type[SarlPolicy] = "SarlPolicy",
+        env: Any = None,
+        learning_rate: float = 1e-3,
+        gamma: float = 0.9,
+        buffer_size: int = 100_000,
+        batch_size: int = 128,
+        optimizer: str = "rmsprop",
+        train_freq: int = 1,
+        gradient_steps: int = 1,
+        learning_starts: int = 0,
+        exploration_initial_eps: float = 0.5,
+        exploration_final_eps: float = 0.1,
+        exploration_episodes: int = 4000,
+        target_update_episodes: int = 50,
+        il_episodes: int = 3000,
+        il_epochs: int = 50,
+        il_learning_rate: float = 0.01,
+        il_optimizer: str = "sgd",
+        il_keep: str = "done",
+        max_grad_norm: float | None = None,
+        query_env: bool = False,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        for name, value in (("optimizer", optimizer), ("il_optimizer", il_optimizer)):
+            if value not in OPTIMIZERS:
+                raise ValueError(f"{name}={value!r} is not valid; allowed: {sorted(OPTIMIZERS)}")
+        if il_keep not in ("done", "all"):
+            raise ValueError(f"il_keep={il_keep!r} is not valid; allowed: 'done', 'all'")
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Discrete,),
+        )
+        self.gamma = gamma
+        self.buffer_size = buffer_size
+        self.batch_size = batch_size
+        self.optimizer = optimizer
+        self.train_freq = train_freq
+        self.gradient_steps = gradient_steps
+        self.learning_starts = learning_starts
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_episodes = exploration_episodes
+        self.target_update_episodes = target_update_episodes
+        self.il_episodes = il_episodes
+        self.il_epochs = il_epochs
+        self.il_learning_rate = il_learning_rate
+        self.il_optimizer = il_optimizer
+        self.il_keep = il_keep
+        self.max_grad_norm = max_grad_norm
+        self.query_env = query_env
+        self.imitation_done = False
+        self.replay_buffer: TransitionBuffer | None = None
+        self._n_updates = 0
+        self.exploration_rate = exploration_initial_eps
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up
+    def _policy_kwargs(self) -> dict[str, Any]:
+        kwargs: dict[str, Any] = {}
+        cfg = env_config(self.env)
+        if cfg is not None:
+            w = cfg.world
+            kwargs.update(
+                time_step_s=w.time_step_s,
+                kinematics=w.kinematics,
+                v_pref_mps=w.robot_v_pref_mps,
+                unicycle_max_rotation_rad=w.unicycle_max_rotation_rad,
+                reward=cfg.reward,
+                discomfort_dist_m=cfg.discomfort_dist_m,
+            )
+        kwargs.update(self.policy_kwargs or {})
+        kwargs.update(gamma=self.gamma, query_env=self.query_env, optimizer=self.optimizer)
+        return kwargs
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self._rng = np.random.default_rng(self.seed)
+        self.policy_kwargs = self._policy_kwargs()
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        ).to(self.device)
+        self._eps = _linear_eps(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_episodes
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "replay_buffer", "_rng", "_eps"]
+
+    @property
+    def num_slots(self) -> int:
+        space = self.observation_space
+        if isinstance(space, spaces.Dict):
+            return int(space["mask"].n if hasattr(space["mask"], "n") else space["mask"].shape[0])
+        return (space.shape[0] - ROBOT_DIM) // (HUMAN_DIM + 1)
+
+    def set_env(self, env: Any, force_reset: bool = True) -> None:
+        """Attach a new env. Any crowd size works (the value network is size agnostic), so
+        only the action space and the observation layout must match."""
+        env = self._wrap_env(env, self.verbose)
+        if env.action_space != self.action_space:
+            raise ValueError(
+                f"action space {env.action_space} differs from the model's {self.action_space}"
+            )
+        if isinstance(env.observation_space, spaces.Dict) != isinstance(
+            self.observation_space, spaces.Dict
+        ):
+            raise ValueError(
+                f"observation layout {env.observation_space} differs from the model's "
+                f"{self.observation_space} (Dict vs flat)"
+            )
+        self.observation_space = env.observation_space
+        self.policy.observation_space = env.observation_space
+        self.n_envs = env.num_envs
+        self.env = env
+        self._vec_normalize_env = None
+        if force_reset:
+            self._last_obs = None
+        if self.replay_buffer is not None and self.replay_buffer.num_slots != self.num_slots:
+            self.replay_buffer = None
+
+    @classmethod
+    def load(
+        cls,
+        path,
+        env=None,
+        device="cpu",
+        custom_objects=None,
+        print_system_info=False,
+        force_reset=True,
+        **kwargs,
+    ):
+        """SB3's ``load``; ``env`` may have another crowd size than the training env."""
+        model = super().load(
+            path,
+            env=None,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
+        if env is not None:
+            model.set_env(env, force_reset=force_reset)
+        return model
+
+    # ------------------------------------------------------------------ acting
+    def predict(self, observation, state=None, episode_start=None, deterministic=True, env=None):
+        """Greedy lookahead action(s), ``(action, state)`` as SB3. ``env``: with
+        ``query_env=True``, the env that produced ``observation`` (default: the model's)."""
+        if self.query_env and env is None:
+            env = self.env
+        return self.policy.predict(observation, state, episode_start, deterministic, env=env)
+
+    def _joint(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        batch, _ = parse_observation(obs)
+        return joint_state(batch, holonomic=self.policy.holonomic)
+
+    # ------------------------------------------------------------------ training
+    def _train_batches(self, n: int, optimizer: th.optim.Optimizer, targets=None) -> float:
+        """n gradient steps; TD targets from the buffer, or fixed ``targets`` (imitation)."""
+        net, target_net = self.policy.value_net, self.policy.target_net
+        losses = []
+        for _ in range(n):
+            if targets is None:
+                s, m, r, s2, m2, term, disc = self.replay_buffer.sample(self.batch_size, self._rng)
+                with th.no_grad():
+                    v2 = target_net(th.from_numpy(s2), th.from_numpy(m2)).squeeze(-1)
+                    y = th.from_numpy(r) + th.from_numpy(disc) * v2 * (1 - th.from_numpy(term))
+            else:
+                states, masks, values = targets
+                idx = self._rng.integers(0, len(values), size=self.batch_size)
+                s, m, y = states[idx], masks[idx], th.from_numpy(values[idx])
+            v = net(th.from_numpy(s), th.from_numpy(m)).squeeze(-1)
+            loss = 0.5 * th.mean((v - y) ** 2)
+            optimizer.zero_grad()
+            loss.backward()
+            if self.max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(net.parameters(), self.max_grad_norm)
+            optimizer.step()
+            losses.append(loss.item())
+        return float(np.mean(losses)) if losses else float("nan")
+
+    def _ensure_buffer(self) -> None:
+        if self.replay_buffer is None:
+            self.replay_buffer = TransitionBuffer(self.buffer_size, self.num_slots)
+
+    def _discounts(self, obs_batch: dict[str, np.ndarray]) -> np.ndarray:
+        return (self.gamma ** (self.policy.time_step_s * obs_batch["robot"][:, 7])).astype(
+            np.float32
+        )
+
+    def imitation(self, callback: BaseCallback | None = None) -> dict[str, float]:
+        """Imitation warm start: ORCA demonstrations -> discounted returns -> supervised V.
+
+        The robot follows :class:`ORCAPolicy` (its velocity mapped to the nearest discrete
+        action, since the training env is discrete). Returns imitation statistics.
+        """
+        self._ensure_buffer()
+        env = self.env
+        orca = ORCAPolicy(env)
+        n_envs = env.num_envs
+        obs = env.reset()
+        traj: list[list[tuple]] = [[] for _ in range(n_envs)]
+        states, masks, values = [], [], []
+        done_eps, kept, successes = 0, 0, 0
+        t0 = time.time()
+        while done_eps < self.il_episodes:
+            actions, _ = orca.predict(obs)
+            new_obs, rewards, dones, infos = env.step(actions)
+            batch, _ = parse_observation(obs)
+            s, m = joint_state(batch, holonomic=self.policy.holonomic)
+            disc = self._discounts(batch)
+            for i in range(n_envs):
+                nxt = infos[i]["terminal_observation"] if dones[i] else _index(new_obs, i)
+                traj[i].append((s[i], m[i], float(rewards[i]), nxt, float(disc[i])))
+                if dones[i]:
+                    done_eps += 1
+                    metrics = infos[i].get("metrics", {})
+                    successes += bool(metrics.get("success", False))
+                    keep = self.il_keep == "all" or not metrics.get("timeout", False)
+                    if keep and done_eps <= self.il_episodes:
+                        kept += 1
+                        self._store_demo(traj[i], infos[i], states, masks, values)
+                    traj[i] = []
+            obs = new_obs
+        self._last_obs = None  # the RL phase starts from fresh episodes
+        states_a = np.concatenate(states)
+        masks_a = np.concatenate(masks)
+        values_a = np.concatenate(values).astype(np.float32)
+        net = self.policy.value_net
+        opt = OPTIMIZERS[self.il_optimizer](net.parameters(), self.il_learning_rate)
+        steps_per_epoch = max(1, math.ceil(len(values_a) / self.batch_size))
+        loss = float("nan")
+        for epoch in range(self.il_epochs):
+            loss = self._train_batches(steps_per_epoch, opt, (states_a, masks_a, values_a))
+            if self.verbose >= 1:
+                print(f"imitation epoch {epoch + 1}/{self.il_epochs}: loss {loss:.5f}")
+        self.policy.target_net.load_state_dict(net.state_dict())
+        self.imitation_done = True
+        stats = {
+            "il/episodes": float(self.il_episodes),
+            "il/kept_episodes": float(kept),
+            "il/orca_success_rate": successes / max(1, done_eps),
+            "il/samples": float(len(values_a)),
+            "il/loss": loss,
+            "il/time_s": time.time() - t0,
+        }
+        for k, v in stats.items():
+            self.logger.record(k, v)
+        self.logger.dump(step=self.num_timesteps)
+        return stats
+
+    def _store_demo(self, traj, info, states, masks, values) -> None:
+        rewards = np.array([t[2] for t in traj])
+        disc = np.array([t[4] for t in traj])
+        ret = np.zeros(len(traj))
+        g = 0.0
+        for k in range(len(traj) - 1, -1, -1):
+            g = rewards[k] + disc[k] * g
+            ret[k] = g
+        states.append(np.stack([t[0] for t in traj]))
+        masks.append(np.stack([t[1] for t in traj]))
+        values.append(ret)
+        nxt_s, nxt_m = self._joint(_stack([t[3] for t in traj]))
+        term = np.zeros(len(traj), np.float32)
+        term[-1] = float(
+            not info.get("TimeLimit.truncated", False) and not info["metrics"]["timeout"]
+        )
+        self.replay_buffer.add(states[-1], masks[-1], rewards, nxt_s, nxt_m, term, disc)
+
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 100,
+        tb_log_name: str = "SARL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SARL:
+        """Imitation warm start (once), then ``total_timesteps`` env steps of TD learning.
+
+        ``log_interval`` counts episodes between logger dumps.
+        """
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        th.set_num_threads(1)
+        self._ensure_buffer()
+        if not self.imitation_done and self.il_episodes > 0:
+            self.imitation(callback)
+        if self._last_obs is None:
+            self._last_obs = self.env.reset()
+        env = self.env
+        n_envs = env.num_envs
+        policy = self.policy
+        loss = float("nan")
+        last_dump = self._episode_num
+        vec_steps = 0
+        keep_going = True
+        while self.num_timesteps < total_timesteps and keep_going:
+            callback.on_rollout_start()
+            self.exploration_rate = self._eps(self._episode_num)
+            obs = self._last_obs
+            batch, _ = parse_observation(obs)
+            actions, _ = policy.predict(batch, env=env if self.query_env else None)
+            explore = self._rng.random(n_envs) < self.exploration_rate
+            if np.any(explore):
+                random_actions = self._rng.integers(0, policy.num_actions, size=n_envs)
+                actions = np.where(explore, random_actions, actions)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += n_envs
+            vec_steps += 1
+            s, m = joint_state(batch, holonomic=policy.holonomic)
+            nxt = [
+                infos[i]["terminal_observation"] if dones[i] else _index(new_obs, i)
+                for i in range(n_envs)
+            ]
+            s2, m2 = self._joint(_stack(nxt))
+            term = np.array(
+                [
+                    dones[i] and not infos[i].get("TimeLimit.truncated", False)
+                    for i in range(n_envs)
+                ],
+                np.float32,
+            )
+            self.replay_buffer.add(s, m, rewards, s2, m2, term, self._discounts(batch))
+            self._update_info_buffer(infos, dones)
+            self._last_obs = new_obs
+            ended = int(np.sum(dones))
+            if ended:
+                before = self._episode_num
+                self._episode_num += ended
+                k = self.target_update_episodes
+                if k > 0 and self._episode_num // k > before // k:
+                    policy.target_net.load_state_dict(policy.value_net.state_dict())
+            callback.update_locals(locals())
+            keep_going = callback.on_step()
+            callback.on_rollout_end()
+            if vec_steps % self.train_freq == 0 and len(self.replay_buffer) >= max(
+                self.batch_size, self.learning_starts
+            ):
+                self._update_learning_rate(policy.optimizer)
+                loss = self._train_batches(self.gradient_steps, policy.optimizer)
+                self._n_updates += self.gradient_steps
+            if log_interval and self._episode_num - last_dump >= log_interval:
+                last_dump = self._episode_num
+                self._record_logs(loss)
+        callback.on_training_end()
+        return self
+
+    def _record_logs(self, loss: float) -> None:
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, 1e-9)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        if self.ep_info_buffer:
+            self.logger.record(
+                "rollout/ep_rew_mean", safe_mean([e["r"] for e in self.ep_info_buffer])
+            )
+            self.logger.record(
+                "rollout/ep_len_mean", safe_mean([e["l"] for e in self.ep_info_buffer])
+            )
+        if self.ep_success_buffer:
+            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+        self.logger.record("train/loss", loss)
+        self.logger.record("train/n_updates", self._n_updates)
+        self.logger.record(
+            "train/learning_rate", self.lr_schedule(self._current_progress_remaining)
+        )
+        self.logger.dump(step=self.num_timesteps)
+
+
+def _index(obs, i: int):
+    if isinstance(obs, dict):
+        return {k: v[i] for k, v in obs.items()}
+    return obs[i]
+
+
+def _stack(obs_list: list):
+    if isinstance(obs_list[0], dict):
+        return {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
+    return np.stack(obs_list)
+
+
+__all__ = ["SARL"]

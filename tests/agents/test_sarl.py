@@ -1,0 +1,209 @@
+"""SARL: value network, lookahead, learning, save/load, determinism, callbacks."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import TINY_NET, tiny_sarl_kwargs
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+from socnav_agents.common.evaluation import evaluate_policy_metrics
+from socnav_agents.sarl import SARL, SarlPolicy, ValueNetwork
+from socnav_envs.observations import flatten, joint_state
+
+
+def test_value_net_shapes_and_masking():
+    net = ValueNetwork()
+    x = torch.randn(4, 6, 13)
+    x[:, :, :6] = x[:, :1, :6]  # the robot's own 6 entries are the same in every slot
+    mask = torch.tensor([[1, 1, 1, 0, 0, 0]] * 4, dtype=torch.bool)
+    v = net(x, mask)
+    assert v.shape == (4, 1)
+    # Padded slots do not matter.
+    x2 = x.clone()
+    x2[:, 3:, 6:] = 99.0
+    torch.testing.assert_close(net(x2, mask), v)
+    # Attention is permutation invariant over humans.
+    perm = torch.tensor([2, 0, 1, 3, 4, 5])
+    torch.testing.assert_close(net(x[:, perm], mask[:, perm]), v, atol=1e-5, rtol=1e-5)
+
+
+def test_value_net_empty_crowd_is_finite():
+    net = ValueNetwork()
+    v = net(torch.randn(3, 2, 13), torch.zeros(3, 2, dtype=torch.bool))
+    assert torch.all(torch.isfinite(v))
+    env = gym.make("CircleCrossing-v0", num_humans=0)
+    policy = SarlPolicy(env.observation_space, env.action_space)
+    obs, _ = env.reset(seed=0)
+    _, q = policy.action_values(obs)
+    assert np.all(np.isfinite(q))
+
+
+def test_value_net_rejects_bad_shape():
+    with pytest.raises(ValueError, match="batch, humans, 13"):
+        ValueNetwork()(torch.randn(4, 12))
+
+
+def test_action_values_agree_with_predict_and_flat_obs():
+    env = gym.make("CircleCrossing-v0")
+    torch.manual_seed(0)
+    policy = SarlPolicy(env.observation_space, env.action_space)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        actions, q = policy.action_values(obs)
+        assert actions.shape == (80,) and q.shape == (80,)
+        action, _ = policy.predict(obs)
+        assert action == actions[np.argmax(q)]
+        assert policy.predict(flatten(obs))[0] == action
+        # Batched input gives batched output.
+        batch = {k: np.stack([v, v]) for k, v in obs.items()}
+        assert policy.predict(batch)[0].tolist() == [action, action]
+        obs, *_ = env.step(int(action))
+
+
+def test_lookahead_reward_matches_env_for_static_humans():
+    """Constant-velocity lookahead of standing humans == the env's own step (peek)."""
+    env = gym.make("CircleCrossing-v0", num_humans=5, human_policy="static")
+    policy = SarlPolicy(env.observation_space, env.action_space)
+    obs, _ = env.reset(seed=1)
+    la = policy.lookahead(obs)
+    _, rewards, terminated, _, infos = env.unwrapped.peek(np.arange(80))
+    d_env = np.array([i["min_distance_m"] for i in infos])
+    no_contact = d_env > 0.01
+    np.testing.assert_allclose(la.rewards[0][no_contact], rewards[no_contact], atol=1e-6)
+
+
+def test_query_env_uses_peek():
+    env = gym.make("CircleCrossing-v0")
+    policy = SarlPolicy(env.observation_space, env.action_space, query_env=True)
+    obs, _ = env.reset(seed=0)
+    la = policy.lookahead(obs, env)
+    _, rewards, terminated, _, _ = env.unwrapped.peek(np.arange(80))
+    np.testing.assert_array_equal(la.rewards[0], rewards)
+    with pytest.raises(ValueError, match="query_env"):
+        policy.lookahead(obs)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.zeros(10, np.float32),
+        np.zeros((2, 3, 39), np.float32),
+        {"robot": np.zeros(8), "humans": np.zeros((5, 5)), "mask": np.ones(5)},
+        {"robot": np.zeros(9), "humans": np.zeros((5, 4)), "mask": np.ones(5)},
+        {"robot": np.zeros(9), "humans": np.zeros((5, 5))},
+    ],
+)
+def test_predict_rejects_wrong_shapes(bad):
+    env = gym.make("CircleCrossing-v0")
+    policy = SarlPolicy(env.observation_space, env.action_space)
+    with pytest.raises(ValueError, match="expected|lacks"):
+        policy.predict(bad)
+
+
+def test_tiny_sarl_learns_one_human_and_beats_random(trained_tiny_sarl, one_human_env):
+    model = trained_tiny_sarl
+    assert model.imitation_done and model.num_timesteps >= 600
+    sarl = evaluate_policy_metrics(model, one_human_env, 10, seed=500)
+
+    class Random:
+        rng = np.random.default_rng(0)
+
+        def predict(self, obs, deterministic=True):
+            return int(self.rng.integers(80)), None
+
+    rand = evaluate_policy_metrics(Random(), one_human_env, 10, seed=500)
+    assert sarl["success"] >= 0.8
+    assert sarl["success"] > rand["success"]
+
+
+def test_save_load_round_trip(trained_tiny_sarl, tmp_path, one_human_env):
+    model = trained_tiny_sarl
+    model.save(tmp_path / "m.zip")
+    loaded = SARL.load(tmp_path / "m.zip", env=one_human_env)
+    obs, _ = one_human_env.reset(seed=7)
+    for _ in range(20):
+        a1, _ = model.predict(obs)
+        a2, _ = loaded.predict(obs)
+        assert a1 == a2
+        obs, _, term, trunc, _ = one_human_env.step(int(a1))
+        if term or trunc:
+            break
+    # Another crowd size is accepted (size-agnostic value network).
+    big = gym.make("CircleCrossing-v0", num_humans=10)
+    loaded.set_env(big)
+    obs, _ = big.reset(seed=0)
+    assert 0 <= int(loaded.predict(obs)[0]) < 80
+
+
+def test_seeded_trainings_give_identical_weights():
+    def train():
+        venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=1, env_kwargs={"num_humans": 1})
+        model = SARL(
+            "SarlPolicy",
+            venv,
+            **tiny_sarl_kwargs(
+                il_episodes=4, il_epochs=2, seed=1, policy_kwargs={"net_arch": TINY_NET}
+            ),
+        )
+        model.learn(120)
+        return model.policy.value_net.state_dict()
+
+    a, b = train(), train()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+
+
+def test_callbacks_and_logger_keys(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=2, env_kwargs={"num_humans": 1})
+    model = SARL(
+        "SarlPolicy",
+        venv,
+        **tiny_sarl_kwargs(il_episodes=4, il_epochs=1, policy_kwargs={"net_arch": TINY_NET}),
+    )
+    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
+    eval_env = gym.make("CircleCrossing-v0", num_humans=1)
+    callbacks = CallbackList(
+        [
+            EvalCallback(eval_env, n_eval_episodes=2, eval_freq=100, verbose=0),
+            CheckpointCallback(save_freq=100, save_path=str(tmp_path / "ckpt"), name_prefix="s"),
+        ]
+    )
+    model.learn(400, callback=callbacks, log_interval=1)
+    assert list((tmp_path / "ckpt").glob("s_*_steps.zip"))
+    header = (tmp_path / "log" / "progress.csv").read_text().splitlines()[0]
+    for key in ("rollout/ep_len_mean", "train/loss", "eval/mean_reward", "il/loss"):
+        assert key in header
+
+
+def test_joint_state_is_the_envs():
+    env = gym.make("CircleCrossing-v0")
+    obs, _ = env.reset(seed=0)
+    s, m = joint_state(obs)
+    net = ValueNetwork()
+    v = net(torch.from_numpy(s)[None], torch.from_numpy(m)[None])
+    policy = SarlPolicy(env.observation_space, env.action_space)
+    policy.value_net.load_state_dict(net.state_dict())
+    np.testing.assert_allclose(
+        policy.state_values(obs), v.detach().squeeze(-1).double().numpy(), rtol=1e-6
+    )
+
+
+def test_bad_hyperparameter_names():
+    env = gym.make("CircleCrossing-v0")
+    with pytest.raises(ValueError, match="allowed"):
+        SARL("SarlPolicy", env, optimizer="lbfgs")
+
+
+@pytest.mark.slow
+def test_short_training_improves_success():
+    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=0, env_kwargs={"num_humans": 1})
+    model = SARL("SarlPolicy", venv, **tiny_sarl_kwargs(il_episodes=0))
+    env = gym.make("CircleCrossing-v0", num_humans=1)
+    before = evaluate_policy_metrics(model, env, 20, seed=900)["success"]
+    model.learn(20_000)
+    after = evaluate_policy_metrics(model, env, 20, seed=900)["success"]
+    assert after > before
