@@ -11,9 +11,9 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
   or a plain callable ``obs -> action``;
 * a saved Stable-Baselines3 model ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:ppo.zip``).
 
-A policy whose ``observation_space`` is a ``Box`` (an SB3 model trained with
-``observation="flat"``) gets the flat vector; every other policy gets the env's ``Dict``
-observation. A policy with a ``reset()`` method has it called at every episode start (policies
+A policy whose ``observation_space`` is a ``Box`` of the scenario's flat size (an SB3 model
+trained with ``observation="flat"`` on up to 10 humans) gets the flat vector; every other policy
+gets the env's ``Dict`` observation (an SB3 model with a ``Box`` of another size is an error). A policy with a ``reset()`` method has it called at every episode start (policies
 that adapt online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of
 the policy spec, the scenario and the seed). Every action is checked against the env's action
 space.
@@ -274,13 +274,15 @@ class BenchPolicy:
             from socnav_envs.observations import flat_size
 
             n = env.observation_space["mask"].shape[0]
-            if own.shape != (flat_size(n),):
+            if own.shape == (flat_size(n),):
+                self.flat = True
+            elif spec.kind == "sb3":
                 raise PolicyError(
                     f"policy {spec.label!r} expects flat observations of shape {own.shape}, but "
                     f"scenario {scenario!r} gives ({flat_size(n)},) (9 + 6 x {n} humans): train "
                     "it on an env with the same maximum number of humans"
                 )
-            self.flat = True
+            # else: a size-agnostic policy (SARL trained on flat vectors) gets the Dict
 
     def reset(self) -> None:
         """Start a new episode (calls the policy's own ``reset()`` if it has one)."""
