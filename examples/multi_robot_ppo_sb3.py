@@ -113,7 +113,7 @@ def main() -> None:
     parser.add_argument("--tiny", action="store_true", help="smoke test: a few hundred steps")
     args = parser.parse_args()
     if args.tiny:
-        args.timesteps, args.envs, args.episodes = 256, 1, 2
+        args.timesteps, args.envs, args.episodes = 256, 1, 1
 
     set_random_seed(args.seed)  # PPO(seed=) would call the SuperSuit VecEnv's missing seed()
     vec = make_vec_env(args.envs)

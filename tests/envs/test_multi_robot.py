@@ -144,22 +144,22 @@ def test_other_robots_in_observation_with_type_flag():
     assert fo["robot_0"].shape == flat.observation_space("robot_0").shape == (9 + 7 * 6,)
 
 
-def test_humans_avoid_robots():
-    """A static-free ORCA human walking at a parked robot swerves around it."""
-    env = make(num_robots=2, num_humans=1, human_policy="orca", humans_return=False)
+@pytest.mark.parametrize("visible", [True, False])
+def test_humans_avoid_visible_robots(visible):
+    """An ORCA human walking at a (nearly) parked robot_1 swerves only if it sees robots."""
+    env = make(
+        num_robots=2, num_humans=1, humans_return=False, robot_visible=visible,
+        time_limit_per_goal_s=20.0,
+    )  # fmt: skip
     env.reset(seed=0)
-    env.human_starts = np.array([[4.0, 0.05]])
     env.human_goals = np.array([[-4.0, 0.05]])
-    env.world.reset([[0.0, 0.0], [0.0, 6.0]], [0.0, 0.0], env.human_starts)
-    env._policies = [type(p)(env.config.orca) for p in env._policies]
-    env._policies[0].reset(env._crowd_state(), np.array([0]), env.np_random)
+    env.world.reset([[0.0, -6.0], [0.0, 0.0]], [0.0, 0.0], [[4.0, 0.05]])
     closest = np.inf
     for _ in range(40):
-        env.step({a: 0 for a in env.agents} | {"robot_0": 0})
-        closest = min(closest, np.linalg.norm(env.world.positions[2] - env.world.positions[0]))
-        if not env.agents:
-            break
-    assert closest > 0.6  # never touched robot_0 (which crept along at 0.07 m/s)
+        env.step({a: 0 for a in env.agents})  # slowest speed, heading 0
+        closest = min(closest, np.linalg.norm(env.world.positions[2] - env.world.positions[1]))
+    assert (closest > 0.6) == visible  # 0.6 m: the two radii (touching)
+    assert env.world.positions[2, 0] < -1.0  # and the human got past
 
 
 def test_learnable_humans_are_agents_and_reach_their_goals():
@@ -262,6 +262,26 @@ def test_pettingzoo_registry():
     assert aec.agent_selection == "robot_0"
 
 
+def test_sb3_example_pipeline_in_process():
+    """The SB3 example's SuperSuit pipeline trains and evaluates (a few dozen steps)."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("supersuit")
+    import importlib.util
+
+    from stable_baselines3 import PPO
+
+    spec = importlib.util.spec_from_file_location("ex", ROOT / "examples/multi_robot_ppo_sb3.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    vec = example.make_vec_env(1)
+    assert vec.num_envs == 3  # one slot per robot
+    model = PPO("MlpPolicy", vec, n_steps=16, batch_size=48, n_epochs=1, device="cpu")
+    model.learn(total_timesteps=48)
+    assert 0.0 <= example.success_rate(model, episodes=1, seed=0) <= 1.0
+    vec.close()
+
+
+@pytest.mark.slow
 def test_sb3_example_tiny_run():
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("supersuit")
