@@ -29,11 +29,11 @@ from socnav_envs.envs.common import (
     self_row,
     walk_back,
 )
+from socnav_envs.envs.socnav_env import TRAIL_LENGTH
 from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
 from socnav_envs.observations import OBS_BOUND, dict_space, flatten
 from socnav_envs.scenarios import make_scenario
 
-TRAIL_LENGTH = 12
 #: Short scenario names of the multi-robot env -> the Gymnasium family's scenario registry.
 SCENARIO_ALIASES = {
     "circle": "circle_crossing",
