@@ -13,6 +13,7 @@ from typing import Any
 from socnav_agents.benchmark import report
 from socnav_agents.benchmark.policies import (
     DEFAULT_POLICIES,
+    FALLBACK_POLICY,
     REFERENCE_POLICY,
     PolicyError,
     PolicySpec,
@@ -51,7 +52,8 @@ def resolve_policies(
     specs: Sequence[str] | None, scenario: Scenario, log=print
 ) -> list[PolicySpec]:
     """Parse and check the specs; ``None`` means :data:`DEFAULT_POLICIES`, of which those that
-    cannot be built (weights or modules not there yet) are skipped with a warning."""
+    cannot be built (weights or modules not there yet) are skipped with a warning, and then
+    :data:`FALLBACK_POLICY` is added as a floor."""
     defaults = specs is None
     parsed = [parse_policy_spec(s) for s in (DEFAULT_POLICIES if defaults else specs)]
     if not parsed:
@@ -65,6 +67,11 @@ def resolve_policies(
                 raise
             log(f"warning: skipping default policy {spec.label!r}: {e}")
             continue
+        out.append(spec)
+    if defaults and len(out) < len(parsed) and FALLBACK_POLICY not in [s.label for s in out]:
+        spec = parse_policy_spec(FALLBACK_POLICY)
+        check_policy(spec, scenario)
+        log(f"note: adding {FALLBACK_POLICY!r} as a floor while default policies are missing")
         out.append(spec)
     if not out:
         raise PolicyError(

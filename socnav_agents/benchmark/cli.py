@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from socnav_agents.benchmark.policies import (
     BUILTIN_POLICIES,
     DEFAULT_POLICIES,
+    FALLBACK_POLICY,
     REFERENCE_POLICY,
     PolicyError,
 )
@@ -39,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="socnav-bench",
         description="Benchmark robot navigation policies against SOCSARL-OL on the paper's "
-        "protocol (paired episodes, 95 %% intervals, McNemar tests).",
+        "protocol (paired episodes, 95 % intervals, McNemar tests).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SPEC",
         default=None,
         help=f"policies to run (default: {' '.join(DEFAULT_POLICIES)}; defaults whose modules or "
-        "weights are missing are skipped with a warning)",
+        f"weights are missing are skipped with a warning, and {FALLBACK_POLICY} is added)",
     )
     p.add_argument(
         "--scenarios",

@@ -13,10 +13,10 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 
 A policy whose ``observation_space`` is a ``Box`` of the scenario's flat size (an SB3 model
 trained with ``observation="flat"`` on up to 10 humans) gets the flat vector; every other policy
-gets the env's ``Dict`` observation (an SB3 model with a ``Box`` of another size is an error). A policy with a ``reset()`` method has it called at every episode start (policies
-that adapt online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of
-the policy spec, the scenario and the seed). Every action is checked against the env's action
-space.
+gets the env's ``Dict`` observation (an SB3 model with a ``Box`` of another size is an error).
+A policy with a ``reset()`` method has it called at every episode start (policies that adapt
+online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of the
+policy spec, the scenario and the seed). Every action is checked against the env's action space.
 """
 
 from __future__ import annotations
@@ -59,6 +59,8 @@ DISPLAY_NAMES = {
 #: The policies of a bare ``socnav-bench``; the ones that cannot be built are skipped with a
 #: warning (an explicit ``--policies`` fails instead).
 DEFAULT_POLICIES = ("socsarl-ol", "sarl", "orca")
+#: Added to the defaults when some of them are missing, so that there is still a comparison.
+FALLBACK_POLICY = "goal-seeking"
 #: The reference of the paired tests.
 REFERENCE_POLICY = "socsarl-ol"
 
@@ -177,9 +179,12 @@ def _build_builtin(name: str, env: Any) -> Any:
             f"policy {name!r} needs socnav_agents.load_pretrained, not available: {e}"
         ) from e
     try:
-        if _accepts(load_pretrained, "env"):
+        try:
+            return load_pretrained(key)
+        except TypeError as e:  # a loader that needs the env
+            if "env" not in str(e):
+                raise
             return load_pretrained(key, env=env)
-        return load_pretrained(key)
     except Exception as e:  # noqa: BLE001 - reported with the policy's name
         raise PolicyError(
             f"policy {name!r}: socnav_agents.load_pretrained({key!r}) failed: "

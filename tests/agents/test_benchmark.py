@@ -182,3 +182,15 @@ def test_ray_backend_matches_local(tiny):
     ray_ = run_episodes(specs, [tiny], workers=2, backend="ray", progress=False)
     assert ray_ == local
     assert np.all([r["steps"] > 0 for r in ray_])
+
+
+def test_default_policies_fall_back(tiny, monkeypatch):
+    from socnav_agents.benchmark import bench
+
+    monkeypatch.setattr(bench, "DEFAULT_POLICIES", ("no_such_module_xyz:make", "orca"))
+    logs = []
+    specs = bench.resolve_policies(None, tiny, log=logs.append)
+    assert [s.label for s in specs] == ["orca", "goal-seeking"]
+    assert "skipping default policy 'no_such_module_xyz:make'" in logs[0]
+    with pytest.raises(PolicyError, match="cannot resolve entry point"):
+        bench.resolve_policies(["no_such_module_xyz:make", "orca"], tiny)  # explicit: an error
