@@ -184,11 +184,12 @@ def _videos(out: Path, specs, scens, records, workers: int, progress: bool) -> l
     except ImportError:
         warnings.warn('no videos: imageio is missing (pip install "socnav[video]")', stacklevel=2)
         return []
-    tasks, meta = [], []
+    tasks, meta, expected = [], [], []
     for scen in scens:
         for spec in specs:
             eps = [r for r in records if r["scenario"] == scen.name and r["policy"] == spec.label]
             seed, why = report.representative_seed(eps)
+            expected.append(next(r for r in eps if r["seed"] == seed))
             safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in spec.label)
             path = out / "videos" / f"{safe}__{scen.name}.mp4"
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -202,5 +203,14 @@ def _videos(out: Path, specs, scens, records, workers: int, progress: bool) -> l
                     "path": str(path.relative_to(out)),
                 }
             )
-    record_videos(tasks, workers, progress)
+    shown = record_videos(tasks, workers, progress)
+    for m, got, want in zip(meta, shown, expected):
+        # the rendered env must replay the benchmarked episode exactly
+        m["matches_episode"] = all(got[k] == want[k] for k in got)
+        if not m["matches_episode"]:
+            warnings.warn(
+                f"the video of {m['policy']} @ {m['scenario']} (seed {m['seed']}) differs from "
+                "the benchmarked episode: is the policy deterministic?",
+                stacklevel=2,
+            )
     return meta

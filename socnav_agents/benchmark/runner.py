@@ -117,8 +117,9 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     return out
 
 
-def record_video(task: VideoTask) -> str:
-    """Render one episode to ``task.path`` (a fresh env with ``render_mode="rgb_array"``)."""
+def record_video(task: VideoTask) -> dict[str, Any]:
+    """Render one episode to ``task.path`` (a fresh env with ``render_mode="rgb_array"``);
+    returns the episode's metrics (to check that the video shows the benchmarked episode)."""
     from socnav_envs.rendering import record_episode
 
     limit_torch_threads()
@@ -126,10 +127,10 @@ def record_video(task: VideoTask) -> str:
     try:
         policy = build_policy(task.policy, env, task.scenario.name)
         policy.reset()
-        record_episode(env, task.path, policy=policy.act, seed=task.seed)
+        info = record_episode(env, task.path, policy=policy.act, seed=task.seed)
     finally:
         env.close()
-    return task.path
+    return {k: _plain(info["metrics"].get(k)) for k in METRIC_KEYS}
 
 
 def make_tasks(
@@ -280,7 +281,9 @@ def run_episodes(
     return records
 
 
-def record_videos(tasks: Sequence[VideoTask], workers: int, progress: bool = True) -> list[str]:
+def record_videos(
+    tasks: Sequence[VideoTask], workers: int, progress: bool = True
+) -> list[dict[str, Any]]:
     """Render ``tasks`` on local processes (also with the Ray backend: the files are local)."""
     if not tasks:
         return []

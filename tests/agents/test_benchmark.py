@@ -123,6 +123,7 @@ def test_cli_third_party_policy_writes_every_output(tiny, tmp_path, capsys):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     videos = sorted(p.name for p in (out / "videos").iterdir())
     assert videos == ["mine__tiny-circle-v0.mp4", "orca__tiny-circle-v0.mp4"]
+    assert all(v["matches_episode"] for v in res["videos"])
     assert not list(out.glob(".*.tmp"))
     # the same run on one worker, in-process: identical results
     out1 = tmp_path / "one"
