@@ -19,7 +19,7 @@ from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
-from socnav_agents.benchmark.policies import BenchPolicy, PolicySpec, build_policy
+from socnav_agents.benchmark.policies import BenchPolicy, PolicyError, PolicySpec, build_policy
 from socnav_agents.benchmark.scenarios import Scenario
 
 BACKENDS = ("local", "ray")
@@ -110,7 +110,15 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     env, policy = _policy_for(task.policy, task.scenario)
     out = []
     for seed in task.seeds:
-        rec = run_episode(policy, env, seed)
+        try:
+            rec = run_episode(policy, env, seed)
+        except PolicyError:
+            raise
+        except Exception as e:  # noqa: BLE001 - re-raised with the episode that failed
+            raise RuntimeError(
+                f"episode failed: policy {task.policy.label!r}, scenario "
+                f"{task.scenario.name!r}, seed {seed}: {type(e).__name__}: {e}"
+            ) from e
         out.append(
             {"scenario": task.scenario.name, "policy": task.policy.label, "seed": seed, **rec}
         )

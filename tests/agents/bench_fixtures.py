@@ -56,3 +56,15 @@ def make_continuous():
 
 
 NOT_CALLABLE = 42
+
+
+def make_crashing():
+    """Raises on the third step of every episode."""
+
+    class Crashing(GoalSeeker):
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            if self.steps >= 2:
+                raise ZeroDivisionError("boom")
+            return super().predict(obs, state, episode_start, deterministic)
+
+    return Crashing()

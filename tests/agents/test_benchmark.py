@@ -195,3 +195,10 @@ def test_default_policies_fall_back(tiny, monkeypatch):
     assert "skipping default policy 'no_such_module_xyz:make'" in logs[0]
     with pytest.raises(PolicyError, match="cannot resolve entry point"):
         bench.resolve_policies(["no_such_module_xyz:make", "orca"], tiny)  # explicit: an error
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_crashing_policy_names_the_episode(tiny, workers):
+    spec = parse_policy_spec(f"{FIXTURES}:make_crashing")
+    with pytest.raises(RuntimeError, match=r"scenario 'tiny-circle-v0', seed [78]: ZeroDivisionError"):
+        run_episodes([spec], [tiny], episodes=2, workers=workers, progress=False)
