@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import signal
 import sys
 import time
 from pathlib import Path
@@ -34,8 +35,14 @@ class CurveCallback(BaseCallback):
     """Every ``eval_freq`` env steps: validation metrics -> logger ``eval/``, the curve, and a
     copy of the best weights (highest success − collision, then lowest time)."""
 
-    def __init__(self, env_kwargs: dict, eval_freq: int, n_episodes: int, t0: float) -> None:
+    def __init__(
+        self, env_kwargs: dict, eval_freq: int, n_episodes: int, t0: float, max_wall_s: float
+    ) -> None:
         super().__init__()
+        self.max_wall_s = max_wall_s
+        self.stop = False
+        signal.signal(signal.SIGTERM, self._request_stop)
+        signal.signal(signal.SIGINT, self._request_stop)
         self.eval_env = gym.make("CircleCrossing-v0", **env_kwargs)
         self.eval_freq, self.n_episodes, self.t0 = eval_freq, n_episodes, t0
         self.curve: list[dict] = []
@@ -66,11 +73,14 @@ class CurveCallback(BaseCallback):
             flush=True,
         )
 
+    def _request_stop(self, *_) -> None:
+        self.stop = True  # finish the step, evaluate, export
+
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
             self._next = self.num_timesteps + self.eval_freq
             self._evaluate()
-        return True
+        return not self.stop and time.time() - self.t0 < self.max_wall_s
 
     def _on_training_end(self) -> None:
         self._evaluate()
@@ -105,13 +115,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
     p.add_argument("--il-episodes", type=int, default=1000)
     p.add_argument("--il-epochs", type=int, default=50)
-    p.add_argument("--exploration-episodes", type=int, default=2000)
+    p.add_argument("--exploration-episodes", type=int, default=1000)
     p.add_argument("--target-update-episodes", type=int, default=50)
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--learning-rate", type=float, default=1e-3)
     p.add_argument("--optimizer", default="rmsprop")
     p.add_argument("--train-freq", type=int, default=1)
     p.add_argument("--gradient-steps", type=int, default=1)
+    p.add_argument("--max-wall-s", type=float, default=3300, help="stop RL after this")
     p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--test-episodes", type=int, default=500)
@@ -145,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
         train_freq=args.train_freq,
         gradient_steps=args.gradient_steps,
     )
-    curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0)
+    curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
     model.learn(args.timesteps, callback=curve_cb, log_interval=200)
     train_s = time.time() - t0
     model.policy.value_net.load_state_dict(curve_cb.best_state)

@@ -91,6 +91,61 @@ class ValueNetwork(nn.Module):
         c = th.bmm(weights.unsqueeze(1), h).squeeze(1)  # (B, 50)
         return self.mlp3(th.cat([states[:, 0, :SELF_DIM], c], dim=-1))
 
+    def _numpy_weights(self) -> list[np.ndarray]:
+        """Transposed float32 weights, re-exported whenever a parameter changed in place."""
+        params = list(self.parameters())
+        key = tuple(p._version for p in params) + tuple(p.data_ptr() for p in params)
+        if getattr(self, "_np_key", None) != key:
+            self._np_weights = [
+                p.detach().numpy().T.copy() if p.dim() == 2 else p.detach().numpy().copy()
+                for p in params
+            ]
+            self._np_key = key
+        return self._np_weights
+
+    def numpy_forward(self, states: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """The same function as :meth:`forward` in NumPy, for inference (B, N, 13) -> (B,).
+
+        The lookahead calls this: for its small matrices NumPy's BLAS call costs less than
+        torch's dispatch. A test checks it against :meth:`forward`.
+        """
+        w = self._numpy_weights()
+        it = iter(w)
+
+        def run(seq: nn.Sequential, h: np.ndarray, n_linear: int, last_relu: bool):
+            for i in range(n_linear):
+                h = h @ next(it) + next(it)
+                if i < n_linear - 1 or last_relu:
+                    np.maximum(h, 0.0, out=h)
+            return h
+
+        b, n, _ = states.shape
+        flat = states.reshape(b * n, JOINT_DIM)
+        n1, n2, na, n3 = (
+            sum(isinstance(m, nn.Linear) for m in seq)
+            for seq in (self.mlp1, self.mlp2, self.attention, self.mlp3)
+        )
+        e = run(self.mlp1, flat, n1, True)
+        h = run(self.mlp2, e, n2, False)
+        d = e.shape[-1]
+        maskf = mask.astype(np.float32)
+        count = np.maximum(maskf.sum(1, keepdims=True), 1.0)
+        e_m = np.einsum("bn,bnd->bd", maskf, e.reshape(b, n, d)) / count
+        a_w, a_b = next(it), next(it)
+        hidden = (e @ a_w[:d]).reshape(b, n, -1) + (e_m @ a_w[d:] + a_b)[:, None]
+        hidden = hidden.reshape(b * n, -1)
+        for _ in range(na - 1):
+            np.maximum(hidden, 0.0, out=hidden)
+            hidden = hidden @ next(it) + next(it)
+        scores = np.where(mask, hidden.reshape(b, n), -np.inf)
+        top = np.max(scores, axis=1, keepdims=True)
+        top = np.where(np.isfinite(top), top, 0.0)
+        ex = np.exp(scores - top)
+        weights = ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)
+        c = np.einsum("bn,bnk->bk", weights, h.reshape(b, n, -1))
+        z = np.concatenate([states[:, 0, :SELF_DIM], c.astype(np.float32)], axis=1)
+        return run(self.mlp3, z, n3, False)[:, 0]
+
 
 @dataclass
 class Lookahead:
@@ -304,9 +359,7 @@ class SarlPolicy(BasePolicy):
         b = batch["robot"].shape[0]
         a = self.num_actions
         states, mask = joint_state(nxt, holonomic=self.holonomic)
-        with th.no_grad():
-            values = self.value_net(th.from_numpy(states), th.from_numpy(mask))
-        values = values.double().numpy().reshape(b, a)
+        values = self.value_net.numpy_forward(states, mask).astype(np.float64).reshape(b, a)
         discounts = self.gamma ** (self.time_step_s * batch["robot"][:, 7])
         q = rewards + discounts[:, None] * values * (1.0 - terminal)
         return Lookahead(

@@ -207,3 +207,18 @@ def test_short_training_improves_success():
     model.learn(20_000)
     after = evaluate_policy_metrics(model, env, 20, seed=900)["success"]
     assert after > before
+
+
+def test_numpy_inference_matches_torch_forward():
+    net = ValueNetwork()
+    s = torch.randn(7, 4, 13)
+    s[:, :, :6] = s[:, :1, :6]
+    m = torch.tensor([[1, 1, 0, 0], [0, 0, 0, 0], [1, 1, 1, 1], [1, 0, 0, 0]] * 2)[:7].bool()
+    with torch.no_grad():
+        ref = net(s, m).squeeze(-1).numpy()
+    np.testing.assert_allclose(net.numpy_forward(s.numpy(), m.numpy()), ref, atol=1e-5)
+    # The NumPy copy follows in-place parameter updates (an optimizer step).
+    with torch.no_grad():
+        net.mlp3[-1].bias += 1.0
+        ref = net(s, m).squeeze(-1).numpy()
+    np.testing.assert_allclose(net.numpy_forward(s.numpy(), m.numpy()), ref, atol=1e-5)
