@@ -21,6 +21,7 @@ from socnav_agents.benchmark.policies import (
     parse_policy_spec,
 )
 from socnav_agents.benchmark.runner import (
+    METRIC_KEYS,
     VideoTask,
     default_workers,
     limit_torch_threads,
@@ -205,8 +206,9 @@ def _videos(out: Path, specs, scens, records, workers: int, progress: bool) -> l
             )
     shown = record_videos(tasks, workers, progress)
     for m, got, want in zip(meta, shown, expected):
+        m["cut_at_step"] = got["frames"] - 1 if got["cut"] else None
         # the rendered env must replay the benchmarked episode exactly
-        m["matches_episode"] = all(got[k] == want[k] for k in got)
+        m["matches_episode"] = got["cut"] or all(got[k] == want[k] for k in METRIC_KEYS)
         if not m["matches_episode"]:
             warnings.warn(
                 f"the video of {m['policy']} @ {m['scenario']} (seed {m['seed']}) differs from "

@@ -36,6 +36,8 @@ METRIC_KEYS = (
     "num_goals",
 )
 MAX_CHUNK = 10
+#: Videos stop after this many steps (100 s at 4 fps): a 68 m success fits, a timeout is cut.
+VIDEO_MAX_STEPS = 400
 
 
 @dataclass(frozen=True)
@@ -135,10 +137,14 @@ def record_video(task: VideoTask) -> dict[str, Any]:
     try:
         policy = build_policy(task.policy, env, task.scenario.name)
         policy.reset()
-        info = record_episode(env, task.path, policy=policy.act, seed=task.seed)
+        info = record_episode(
+            env, task.path, policy=policy.act, seed=task.seed, max_steps=VIDEO_MAX_STEPS
+        )
     finally:
         env.close()
-    return {k: _plain(info["metrics"].get(k)) for k in METRIC_KEYS}
+    if "metrics" not in info:  # cut at VIDEO_MAX_STEPS
+        return {"cut": True, "frames": info["frames"]}
+    return {"cut": False, **{k: _plain(info["metrics"].get(k)) for k in METRIC_KEYS}}
 
 
 def make_tasks(
