@@ -246,10 +246,18 @@ def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
         ax.set_ylabel(f"{key} rate")
         ax.set_ylim(0, 1.05)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=min(5, len(policies)), loc="lower left")
-    axes[0].set_title("Success and collision rates (95 % Wilson intervals)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.suptitle("Success and collision rates (95 % Wilson intervals)", fontsize=11)
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.955),
+        ncol=min(5, len(policies)),
+        fontsize=8,
+    )
     axes[1].set_xticks(x, scenarios, rotation=30, ha="right", fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.91))
     return _save(fig, path)
 
 
