@@ -83,11 +83,15 @@ def resolve_policies(
 
 
 def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
     out = {"python": platform.python_version()}
-    for name in ("numpy", "torch", "gymnasium", "pymunk", "stable_baselines3", "ray"):
-        mod = sys.modules.get(name)
-        if mod is not None:
-            out[name] = getattr(mod, "__version__", "?")
+    for name in ("numpy", "torch", "gymnasium", "pymunk", "pyrvo", "stable_baselines3", "ray"):
+        if name in sys.modules:
+            try:
+                out[name] = version(name.replace("_", "-"))
+            except PackageNotFoundError:
+                out[name] = getattr(sys.modules[name], "__version__", "?")
     return out
 
 
