@@ -125,12 +125,26 @@ def parse_policy_spec(text: str) -> PolicySpec:
                 raise PolicyError(f"policy file not found: {target!r} (spec {text!r})")
             return PolicySpec(f"{path.resolve()}:{attr}", label or text, "entry_point")
         return PolicySpec(text, label or text, "entry_point")
+    if text not in BUILTIN_POLICIES and text in _project_pretrained():
+        return PolicySpec(text, label or text, "builtin")
     if text not in BUILTIN_POLICIES:
+        names = [
+            *BUILTIN_POLICIES,
+            *(n for n in _project_pretrained() if n not in BUILTIN_POLICIES),
+        ]
         raise PolicyError(
-            f"unknown policy {text!r}; built-in policies: {', '.join(BUILTIN_POLICIES)}; or an "
+            f"unknown policy {text!r}; built-in policies: {', '.join(names)}; or an "
             "entry point package.module:factory / file.py:factory, or sb3:ALGO:model.zip"
         )
     return PolicySpec(text, label or text, "builtin")
+
+
+def _project_pretrained() -> tuple[str, ...]:
+    """Names of ``socnav_agents.PRETRAINED`` (models the project registers beyond the built-ins)."""
+    try:
+        return tuple(importlib.import_module("socnav_agents").PRETRAINED)
+    except (ImportError, AttributeError):
+        return ()
 
 
 def _accepts(fn: Callable, name: str) -> bool:
@@ -162,7 +176,7 @@ def _import_target(target: str):
 
 
 def _build_builtin(name: str, env: Any) -> Any:
-    source, key = BUILTIN_POLICIES[name]
+    source, key = BUILTIN_POLICIES.get(name, ("pretrained", name))
     if source == "baseline":
         try:
             baselines = importlib.import_module("socnav_agents.baselines")

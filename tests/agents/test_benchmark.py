@@ -200,5 +200,24 @@ def test_default_policies_fall_back(tiny, monkeypatch):
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_crashing_policy_names_the_episode(tiny, workers):
     spec = parse_policy_spec(f"{FIXTURES}:make_crashing")
-    with pytest.raises(RuntimeError, match=r"scenario 'tiny-circle-v0', seed [78]: ZeroDivisionError"):
+    with pytest.raises(
+        RuntimeError, match=r"scenario 'tiny-circle-v0', seed [78]: ZeroDivisionError"
+    ):
         run_episodes([spec], [tiny], episodes=2, workers=workers, progress=False)
+
+
+def test_project_pretrained_names_are_builtins(tiny, monkeypatch):
+    import socnav_agents
+
+    monkeypatch.setitem(socnav_agents.PRETRAINED, "my-goal", lambda **kw: _Goal())
+    spec = parse_policy_spec("my-goal")
+    assert spec.kind == "builtin"
+    pol = build_policy(spec, tiny.make_env())
+    assert pol.act(tiny.make_env().reset(seed=0)[0]) == 68
+
+
+class _Goal:
+    def predict(self, obs, deterministic=True):
+        from bench_fixtures import goal_action
+
+        return goal_action(obs), None
