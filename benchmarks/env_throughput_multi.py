@@ -15,6 +15,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -118,7 +119,9 @@ def main() -> None:
             f"`python benchmarks/env_throughput_multi.py` ({steps} env steps per row, seeded "
             f"random actions, {NUM_HUMANS} humans on the 4 m circle, episodes reset when they "
             "end; one process, no vectorisation).\n\n"
-            f"Machine: {machine_line()}.\n\n{table}\n\n"
+            f"Machine: {machine_line()}; 1-min load average at the end "
+            f"{os.getloadavg()[0]:.1f} (other jobs share the cores: treat as a lower bound)."
+            f"\n\n{table}\n\n"
             "An env step moves every live agent once; agents that have left stay in the world "
             "at rest, so the physics cost per step does not fall as agents leave.\n"
         )

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 import supersuit as ss
+import torch
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3 import PPO
 from stable_baselines3.common.utils import set_random_seed
@@ -115,6 +116,8 @@ def main() -> None:
     if args.tiny:
         args.timesteps, args.envs, args.episodes = 256, 1, 1
 
+    # A 64x64 MLP gains nothing from intra-op threads; on a small shared machine they cost 6x.
+    torch.set_num_threads(1)
     set_random_seed(args.seed)  # PPO(seed=) would call the SuperSuit VecEnv's missing seed()
     vec = make_vec_env(args.envs)
     model = PPO(
