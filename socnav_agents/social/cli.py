@@ -61,7 +61,9 @@ def _add_data_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--preferred-speed", choices=PREFERRED_SPEEDS, default=defaults.preferred_speed
     )
-    group.add_argument("--max-speed", type=float, default=defaults.max_speed_mps, help="m/s")
+    group.add_argument(
+        "--max-speed", type=float, default=None, help="m/s (default: v_pref / 2 m/s in match)"
+    )
     group.add_argument(
         "--v-pref", type=float, default=defaults.v_pref_mps, help="m/s, constant mode"
     )
@@ -82,6 +84,9 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--split", choices=SPLITS, default="tracklet")
     group.add_argument("--seed", type=int, default=0)
     group.add_argument("--threads", type=int, default=1, help="torch threads while training")
+    group.add_argument(
+        "--augment-rotation", action="store_true", help="random rotations (not in the paper)"
+    )
     group.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -117,6 +122,7 @@ def _train_kwargs(args: argparse.Namespace) -> dict:
         "split": args.split,
         "seed": args.seed,
         "num_threads": args.threads,
+        "augment_rotation": args.augment_rotation,
         "progress": not args.no_progress,
     }
 
@@ -146,27 +152,24 @@ def _cmd_train(args: argparse.Namespace) -> int:
     dataset = _dataset(args, log=_stderr)
     _print_counts(dataset)
     module, history = train_social_module(dataset, log=print, **_train_kwargs(args))
-    path = save_social_module(module, args.out)
+    record = {
+        "data": str(args.data),
+        "build": {k: v for k, v in dataset.info.items() if k != "scenes"},
+        "counts": dataset.counts(),
+        "settings": history.settings,
+        "n_train": history.n_train,
+        "n_val": history.n_val,
+        "final_val_accuracy": history.final_val_accuracy,
+        "wall_time_s": round(history.wall_time_s, 1),
+    }
+    path = save_social_module(module, args.out, metadata=record)
     print(
         f"trained on {history.n_train} tracklets, validated on {history.n_val}; "
         f"final val accuracy {history.final_val_accuracy}; wall time {history.wall_time_s:.1f} s"
     )
     print(f"wrote {path} and {path.with_suffix('.json')}")
     if args.history is not None:
-        args.history.write_text(
-            json.dumps(
-                {
-                    "settings": history.settings,
-                    "n_train": history.n_train,
-                    "n_val": history.n_val,
-                    "wall_time_s": history.wall_time_s,
-                    "epochs": history.epochs,
-                    "counts": dataset.counts(),
-                },
-                indent=2,
-            )
-            + "\n"
-        )
+        args.history.write_text(json.dumps({**record, "epochs": history.epochs}, indent=2) + "\n")
     return 0
 
 

@@ -232,12 +232,16 @@ def _sidecar_path(path: Path) -> Path:
     return path.with_suffix(".json")
 
 
-def save_social_module(module: SocialModule, path: str | Path) -> Path:
+def save_social_module(
+    module: SocialModule, path: str | Path, metadata: dict[str, Any] | None = None
+) -> Path:
     """Write ``path`` (safetensors weights) and its ``.json`` sidecar (config + checks).
 
     Args:
         module: the module to save.
         path: target ``.safetensors`` path; the sidecar is the same path with ``.json``.
+        metadata: optional JSON-serialisable provenance (training data, settings, accuracy),
+            stored in the sidecar under ``"metadata"`` and ignored when loading.
 
     Returns:
         The weights path.
@@ -254,6 +258,8 @@ def save_social_module(module: SocialModule, path: str | Path) -> Path:
         "tensors": {k: list(v.shape) for k, v in sorted(tensors.items())},
         "weights_sha256": hashlib.sha256(payload).hexdigest(),
     }
+    if metadata is not None:
+        sidecar["metadata"] = json.loads(json.dumps(metadata))  # fails early if not JSON
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(payload)
     _sidecar_path(path).write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
@@ -287,9 +293,14 @@ def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{sidecar_path} is not valid JSON: {exc}") from exc
     expected = {"format", "version", "config", "tensors", "weights_sha256"}
-    if not isinstance(sidecar, dict) or set(sidecar) != expected:
+    if not isinstance(sidecar, dict) or not expected <= set(sidecar) <= expected | {"metadata"}:
         got = sorted(sidecar) if isinstance(sidecar, dict) else type(sidecar).__name__
-        raise CheckpointError(f"{sidecar_path}: expected keys {sorted(expected)}, got {got}")
+        raise CheckpointError(
+            f"{sidecar_path}: expected keys {sorted(expected)} (and optionally 'metadata'), "
+            f"got {got}"
+        )
+    if not isinstance(sidecar["tensors"], dict):
+        raise CheckpointError(f"{sidecar_path}: 'tensors' must map tensor names to shapes")
     if sidecar["format"] != CHECKPOINT_FORMAT or sidecar["version"] != CHECKPOINT_VERSION:
         raise CheckpointError(
             f"{sidecar_path}: unsupported format {sidecar['format']!r} version "

@@ -23,13 +23,15 @@ One simulator per scene, "worlds" side by side:
     track starts or after it ends) is parked outside every world.
 
 Preferred velocity of a copy, option ``preferred_speed``:
-    * ``"match"`` (default): towards the current goal at the speed that reaches it when the
-      human did, ``|goal - p| / time_left``, capped at ``max_speed_mps``. The copy then moves
-      through the same way-points at the same times as the human, differing only in *how* it
-      gets there (straight ORCA motion vs. human motion), which is what S is meant to learn. The
-      paper does not state the copies' speed.
-    * ``"constant"``: CrowdNav's ORCA humans: ``v_pref`` towards the goal, slowing down inside
-      the last metre (``(goal - p) · v_pref / max(|goal - p|, 1 m)``).
+    * ``"constant"`` (default): the ORCA humans of CrowdNav, whose fork is the authors' code base
+      (the paper does not state the copies' speed): speed ``v_pref_mps`` = 1 m/s towards the
+      goal, slowing down inside the last metre (``(goal - p) · v_pref / max(|goal - p|, 1 m)``),
+      RVO2 speed limit ``v_pref``. A copy that is faster than its human waits near each goal; a
+      slower one lags behind and cuts towards the next goal.
+    * ``"match"``: towards the current goal at the speed that reaches it when the human did,
+      ``|goal - p| / time_left``, limited to ``max_speed_mps`` (2 m/s by default). The copy then
+      passes through the same way-points at the same times as the human and differs only in
+      *how* it gets there (a much harder classification problem, see docs/social.md).
 
 Defaults of the ORCA parameters are CrowdNav's (neighbor_dist 10 m, max_neighbors 10, time
 horizons 5 s, radius 0.3 m).
@@ -46,7 +48,8 @@ import pyrvo
 from socnav_agents.social.recordings import Scene, Track
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, finite_difference_velocities
 
-PREFERRED_SPEEDS = ("match", "constant")
+PREFERRED_SPEEDS = ("constant", "match")
+MATCH_MAX_SPEED_MPS = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +64,9 @@ class OrcaReplayConfig:
         time_horizon_s: RVO2 time horizon for agents.
         time_horizon_obst_s: RVO2 time horizon for obstacles (none are used).
         radius_m: radius of the copy and of every recorded human.
-        max_speed_mps: speed limit of the copy.
-        preferred_speed: ``"match"`` or ``"constant"`` (module docstring).
+        max_speed_mps: RVO2 speed limit of the copy; ``None``: ``v_pref_mps`` in ``"constant"``
+            mode (CrowdNav), 2 m/s in ``"match"`` mode.
+        preferred_speed: ``"constant"`` or ``"match"`` (module docstring).
         v_pref_mps: the preferred speed in ``"constant"`` mode.
     """
 
@@ -72,8 +76,8 @@ class OrcaReplayConfig:
     time_horizon_s: float = 5.0
     time_horizon_obst_s: float = 5.0
     radius_m: float = 0.3
-    max_speed_mps: float = 2.0
-    preferred_speed: str = "match"
+    max_speed_mps: float | None = None
+    preferred_speed: str = "constant"
     v_pref_mps: float = 1.0
 
     def __post_init__(self) -> None:
@@ -86,8 +90,17 @@ class OrcaReplayConfig:
         for name in ("neighbor_dist_m", "time_horizon_s", "time_horizon_obst_s", "radius_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if not self.max_speed_mps > 0 or not self.v_pref_mps > 0:
+        if not self.v_pref_mps > 0 or (
+            self.max_speed_mps is not None and not self.max_speed_mps > 0
+        ):
             raise ValueError("max_speed_mps and v_pref_mps must be positive")
+
+    @property
+    def speed_limit_mps(self) -> float:
+        """The RVO2 speed limit actually used."""
+        if self.max_speed_mps is not None:
+            return self.max_speed_mps
+        return self.v_pref_mps if self.preferred_speed == "constant" else MATCH_MAX_SPEED_MPS
 
     @classmethod
     def from_dict(cls, data: dict) -> OrcaReplayConfig:
@@ -144,7 +157,7 @@ def replay_scene(scene: Scene, config: OrcaReplayConfig | None = None) -> list[n
         config.time_horizon_s,
         config.time_horizon_obst_s,
         config.radius_m,
-        config.max_speed_mps,
+        config.speed_limit_mps,
     )
     n_parked = 0
 
@@ -232,7 +245,7 @@ def replay_scene(scene: Scene, config: OrcaReplayConfig | None = None) -> list[n
             if config.preferred_speed == "match":
                 due = _goal_step(local, n, config.goal_interval_steps)
                 time_left = max(due - local, 1) * scene.time_step_s
-                speed = min(distance / time_left, config.max_speed_mps)
+                speed = min(distance / time_left, config.speed_limit_mps)
                 pref = offset / distance * speed if distance > 1e-9 else np.zeros(2)
             else:
                 pref = offset * config.v_pref_mps / max(distance, 1.0)

@@ -101,6 +101,18 @@ def _batches(n: int, batch_size: int, generator: torch.Generator | None, min_siz
             yield batch
 
 
+def _rotate(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Rotate each ``(L, 4)`` tracklet about its first point by a random angle."""
+    angle = torch.rand(len(tracklets), generator=generator) * (2 * torch.pi)
+    c, s = torch.cos(angle)[:, None], torch.sin(angle)[:, None]
+    out = torch.empty_like(tracklets)
+    for i in (0, 2):  # (x, y) and (vx, vy)
+        a, b = tracklets[..., i], tracklets[..., i + 1]
+        out[..., i] = c * a - s * b
+        out[..., i + 1] = s * a + c * b
+    return out
+
+
 @torch.no_grad()
 def _evaluate(module: SocialModule, x: torch.Tensor, y: torch.Tensor, batch_size: int = 4096):
     module.eval()
@@ -128,6 +140,7 @@ def train_social_module(
     progress: bool = True,
     log: Callable[[str], None] | None = None,
     module: SocialModule | None = None,
+    augment_rotation: bool = False,
 ) -> tuple[SocialModule, TrainingHistory]:
     """Train network S on a :class:`TrackletDataset` with binary cross-entropy.
 
@@ -145,6 +158,9 @@ def train_social_module(
         progress: show a tqdm bar over epochs (validation accuracy in its postfix).
         log: optional callable receiving one line per epoch.
         module: continue training this module instead of a fresh one.
+        augment_rotation: rotate every training tracklet (positions and velocities) by a fresh
+            random angle each time it is drawn (not in the paper, default off). Both classes
+            are rotation-symmetric, so this only removes scene-specific walking directions.
 
     Returns:
         ``(module, history)``; the module is in eval mode.
@@ -164,6 +180,7 @@ def train_social_module(
         "val_fraction": val_fraction,
         "split": split,
         "seed": seed,
+        "augment_rotation": augment_rotation,
     }
     records: list[dict[str, float | None]] = []
     with _torch_threads(num_threads), torch.random.fork_rng(devices=[]):
@@ -185,7 +202,10 @@ def train_social_module(
             module.train()
             total, correct, seen = 0.0, 0, 0
             for batch in _batches(len(x_train), batch_size, generator, min_size):
-                logits = module.logits(x_train[batch])
+                inputs = x_train[batch]
+                if augment_rotation:
+                    inputs = _rotate(inputs, generator)
+                logits = module.logits(inputs)
                 loss = loss_fn(logits, y_train[batch])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()

@@ -42,7 +42,7 @@ def _brute_force_replay(scene: Scene, config: OrcaReplayConfig) -> list[np.ndarr
             config.time_horizon_s,
             config.time_horizon_obst_s,
             config.radius_m,
-            config.max_speed_mps,
+            config.speed_limit_mps,
         )
         v0 = finite_difference_velocities(track.positions)
         me = sim.add_agent(tuple(track.positions[0]))
@@ -68,8 +68,12 @@ def _brute_force_replay(scene: Scene, config: OrcaReplayConfig) -> list[np.ndarr
             due = min((local // 16 + 1) * 16, n - 1)
             offset = track.positions[due] - positions[-1]
             dist = np.linalg.norm(offset)
-            speed = min(dist / ((due - local) * 0.25), config.max_speed_mps)
-            sim.set_agent_pref_velocity(me, tuple(offset / dist * speed if dist > 1e-9 else (0, 0)))
+            if config.preferred_speed == "match":
+                speed = min(dist / ((due - local) * 0.25), config.speed_limit_mps)
+                pref = offset / dist * speed if dist > 1e-9 else np.zeros(2)
+            else:
+                pref = offset * config.v_pref_mps / max(dist, 1.0)
+            sim.set_agent_pref_velocity(me, tuple(pref))
             sim.do_step()
             p = sim.get_agent_position(me)
             positions.append(np.array([p.x, p.y]))
@@ -77,15 +81,27 @@ def _brute_force_replay(scene: Scene, config: OrcaReplayConfig) -> list[np.ndarr
     return out
 
 
-def test_lone_copy_reaches_the_human_way_points():
+def test_lone_copy_reaches_the_human_way_points_in_match_mode():
     t = np.arange(40)
     human = np.stack([0.1 * t + 0.02 * np.sin(t), 0.3 * np.sin(t / 6)], axis=1)
-    (copy,) = replay_scene(_scene(_track("a", 3, human)))
+    match = OrcaReplayConfig(preferred_speed="match")
+    (copy,) = replay_scene(_scene(_track("a", 3, human)), match)
     assert copy.shape == human.shape
     np.testing.assert_allclose(copy[0], human[0])
     np.testing.assert_allclose(copy[[16, 32, 39]], human[[16, 32, 39]], atol=1e-4)
     # Between way-points the copy moves straight at constant velocity (no neighbours).
     np.testing.assert_allclose(np.diff(copy[:17], n=2, axis=0), 0.0, atol=1e-4)
+
+
+def test_constant_mode_copy_walks_at_v_pref_and_waits_at_goals():
+    t = np.arange(48)
+    human = np.stack([0.125 * t, np.zeros(48)], axis=1)  # 0.5 m/s: the copy (1 m/s) is faster
+    (copy,) = replay_scene(_scene(_track("a", 0, human)))
+    speed = np.linalg.norm(np.diff(copy, axis=0), axis=1) / 0.25
+    assert speed.max() <= 1.0 + 1e-4
+    np.testing.assert_allclose(speed[:4], 1.0, atol=1e-4)  # full speed towards the first goal
+    assert speed[12:16].max() < 0.2  # ... then slows down near it before the goal moves on
+    np.testing.assert_allclose(copy[-1], human[-1], atol=0.05)
 
 
 def test_copy_avoids_recorded_human_which_does_not_react():
@@ -98,9 +114,10 @@ def test_copy_avoids_recorded_human_which_does_not_react():
     assert np.abs(copies[0][:, 1]).max() > 0.1  # it swerved
 
 
-def test_one_simulator_worlds_match_one_simulator_per_copy():
+@pytest.mark.parametrize("mode", ["constant", "match"])
+def test_one_simulator_worlds_match_one_simulator_per_copy(mode):
     scene = load_eth_ucy(DATA / "eth_small.txt")
-    config = OrcaReplayConfig()
+    config = OrcaReplayConfig(preferred_speed=mode)
     fast = replay_scene(scene, config)
     slow = _brute_force_replay(scene, config)
     for f, s in zip(fast, slow, strict=True):

@@ -1,0 +1,80 @@
+"""The bundled social module: pickle-free loading, tamper rejection, sane accuracy, latency."""
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from socnav_agents.social.datasets import build_dataset
+from socnav_agents.social.network import (
+    PRETRAINED_WEIGHTS,
+    CheckpointError,
+    load_bundled_social_module,
+    load_social_module,
+)
+from socnav_agents.social.tracklets import candidate_tracklets
+from socnav_agents.social.training import evaluate_social_module
+
+ETH_UCY = Path("/work/shared/data/eth_ucy")
+ZARA01_MIN_ACCURACY = 0.85
+"""Measured 0.909 on crowds_zara01 (70 % of it was in the training split) with the shipped
+weights; 0.897 when zara01 is held out entirely (leave-one-scene-out). Minus a margin."""
+
+
+def test_bundled_files_are_small_and_pickle_free():
+    sidecar = PRETRAINED_WEIGHTS.with_suffix(".json")
+    assert PRETRAINED_WEIGHTS.stat().st_size < 5_000_000
+    head = PRETRAINED_WEIGHTS.read_bytes()[:16]
+    assert not head.startswith(b"\x80")  # not a pickle stream
+    assert b"PK" not in head[:2]  # not a torch zip archive
+    assert json.loads(sidecar.read_text())["config"]["preset"] == "paper"
+    module = load_bundled_social_module()
+    assert not module.training and module.config.output == "probability"
+    assert load_bundled_social_module(output="binary").config.output == "binary"
+
+
+def test_tampered_copy_of_bundled_module_is_rejected(tmp_path):
+    copy = tmp_path / "social_module.safetensors"
+    shutil.copy(PRETRAINED_WEIGHTS, copy)
+    shutil.copy(PRETRAINED_WEIGHTS.with_suffix(".json"), copy.with_suffix(".json"))
+    load_social_module(copy)  # an exact copy loads
+    data = bytearray(copy.read_bytes())
+    data[len(data) // 2] ^= 0x01  # flip one bit of one weight
+    copy.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        load_social_module(copy)
+
+
+def test_score_of_80_candidates_is_fast():
+    module = load_bundled_social_module()
+    rng = np.random.default_rng(0)
+    history = np.cumsum(rng.normal(scale=0.1, size=(11, 4)), axis=0)
+    headings = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    speeds = (np.exp(np.arange(1, 6) / 5) - 1) / (np.e - 1)
+    velocities = (
+        speeds[:, None, None] * np.stack([np.cos(headings), np.sin(headings)], 1)
+    ).reshape(-1, 2)
+    tracklets = candidate_tracklets(history, velocities)
+    scores = module.score(tracklets)
+    assert scores.shape == (80,) and np.all((scores >= 0) & (scores <= 1))
+    for _ in range(10):
+        module.score(tracklets)
+    best = min(_timed(module.score, tracklets) for _ in range(30))
+    assert best < 0.01  # measured ~0.6 ms on one shared CPU core; generous bound for CI noise
+
+
+def _timed(fn, arg) -> float:
+    start = time.perf_counter()
+    fn(arg)
+    return time.perf_counter() - start
+
+
+@pytest.mark.skipif(not ETH_UCY.is_dir(), reason="ETH/UCY data not available")
+def test_bundled_module_accuracy_on_one_eth_ucy_file():
+    dataset = build_dataset(ETH_UCY / "crowds_zara01.txt")
+    result = evaluate_social_module(load_bundled_social_module(), dataset)
+    assert result["n_tracklets"] == 872
+    assert result["accuracy"] >= ZARA01_MIN_ACCURACY
