@@ -108,7 +108,7 @@ def episode_metrics(
     if success and travelled > 0:
         # d_plan runs straight through the points where each goal was reached (a goal counts
         # as reached within one robot radius), so d_plan <= d_real by the triangle inequality.
-        ratio = route_length(route_start, reach_points) / travelled
+        ratio = min(1.0, route_length(route_start, reach_points) / travelled)  # drop rounding
     dists = np.asarray(step_min_distances, dtype=np.float64)
     discomfort = float(np.mean(dists < discomfort_dist_m)) if dists.size else 0.0
     return EpisodeMetrics(

@@ -106,7 +106,9 @@ class RouteProgress:
         ratio = 1.0
         if reached:
             straight = float(np.linalg.norm(after - seg_start))
-            ratio = straight / seg_len if seg_len > 0 else 1.0
+            # <= 1 by the triangle inequality; min() only drops a last-bit rounding excess
+            # (1.0000000000000002 on a straight path).
+            ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
             goal_index += 1
             seg_start, seg_len = after.copy(), 0.0
         events = StepEvents(

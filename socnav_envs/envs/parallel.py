@@ -29,6 +29,7 @@ from socnav_envs.envs.common import (
     self_row,
     walk_back,
 )
+from socnav_envs.envs.render_mixin import RenderMixin
 from socnav_envs.envs.socnav_env import TRAIL_LENGTH
 from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
 from socnav_envs.observations import OBS_BOUND, dict_space, flatten
@@ -46,7 +47,7 @@ STATE_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "is_robot", "is_ag
 LEARNED = "learned"
 
 
-class MultiRobotEnv(ParallelEnv):
+class MultiRobotEnv(RenderMixin, ParallelEnv):
     """Several robots, each its own agent, cross a crowd of simulated humans.
 
     ## Description
@@ -186,7 +187,6 @@ class MultiRobotEnv(ParallelEnv):
         self.world = World(cfg.world, obstacles)
         self.agents: list[str] = []
         self.np_random, _ = seeding.np_random(None)
-        self._renderer = None
         self._needs_reset = True
 
     @staticmethod
@@ -489,36 +489,6 @@ class MultiRobotEnv(ParallelEnv):
                 "reward": " ".join(f"{self.last_rewards.get(a, 0.0):+.2f}" for a in robots),
             },
         )
-
-    def render(self):
-        if self.render_mode is None:
-            from gymnasium import logger
-
-            logger.warn("render() called without a render_mode; pass render_mode=...")
-            return None
-        if not hasattr(self, "progress"):
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from socnav_envs.rendering.renderer import Renderer
-
-            self._renderer = Renderer()
-        state = self.render_state()
-        if self.render_mode == "rgb_array":
-            return self._renderer.render(state)
-        self._renderer.show(state)
-        return None
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_renderer"}
-
-    def __setstate__(self, values: dict) -> None:
-        self.__dict__.update(values)
-        self._renderer = None
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 def record_episode(

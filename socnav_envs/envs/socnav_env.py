@@ -23,6 +23,7 @@ from socnav_envs.envs.common import (
     self_row,
     walk_back,
 )
+from socnav_envs.envs.render_mixin import RenderMixin
 from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
 from socnav_envs.observations import dict_space, flat_space, flatten
 from socnav_envs.scenarios import make_scenario
@@ -56,7 +57,7 @@ class _ProgressAttribute:
         setattr(env.progress, self.name, value)
 
 
-class SocNavEnv(gym.Env):
+class SocNavEnv(RenderMixin, gym.Env):
     """A robot crosses a crowd of simulated humans to reach its goal(s).
 
     ## Description
@@ -182,7 +183,6 @@ class SocNavEnv(gym.Env):
         self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
         obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
         self.world = World(cfg.world, obstacles)
-        self._renderer = None
         self._needs_reset = True
 
     def _config_values(self, config, kwargs) -> dict[str, Any]:
@@ -420,31 +420,3 @@ class SocNavEnv(gym.Env):
                 "goal": f"{min(self.goal_index + 1, num_goals)}/{num_goals}",
             },
         )
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
-            return None
-        if not hasattr(self, "route_goals"):
-            raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from socnav_envs.rendering.renderer import Renderer
-
-            self._renderer = Renderer()
-        state = self.render_state()
-        if self.render_mode == "rgb_array":
-            return self._renderer.render(state)
-        self._renderer.show(state)
-        return None
-
-    def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_renderer"}
-
-    def __setstate__(self, values: dict) -> None:
-        self.__dict__.update(values)
-        self._renderer = None
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
