@@ -232,8 +232,9 @@ def scene_tracklets(
     """Normalised human and copy tracklets of one scene.
 
     Returns:
-        ``(human, copies, track_ids_human, ...)``: ``(tracklets_h, tracklets_c, track_ids)``
-        where both tracklet arrays are ``(k, 16, 4)`` float64 with matching ``track_ids``.
+        ``(human, copies, track_ids)``: two ``(k, 16, 4)`` float64 arrays of normalised
+        tracklets, row ``r`` of ``copies`` cut from the copy of the human of row ``r``, and the
+        ``(k,)`` index of that human's track in ``scene.tracks``.
     """
     if copy_sampling not in COPY_SAMPLINGS:
         raise ValueError(f"unknown copy_sampling {copy_sampling!r}; valid: {list(COPY_SAMPLINGS)}")
