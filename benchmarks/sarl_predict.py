@@ -10,6 +10,12 @@ value-network forward pass. Prints a Markdown table and writes it to ``--out``.
 
 from __future__ import annotations
 
+import os
+
+# NumPy's OpenBLAS threads busy-wait: on a shared 2-core machine they make a small matmul
+# 10-20x slower. One thread, like torch below (must be set before NumPy is imported).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import platform
 import time
@@ -19,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import socnav_envs  # noqa: F401
+import socnav_envs  # noqa: F401,E402
 from socnav_agents import load_pretrained
 from socnav_envs.core.metrics import min_distance_over_step
 from socnav_envs.observations import joint_state
@@ -89,16 +95,20 @@ def main() -> None:
         agree = np.mean([naive_predict(policy, o) == model.predict(o)[0] for o in observations])
         for o in observations[:5]:  # warm-up
             model.predict(o)
+        policy.inference = "torch"
         batched = median_ms(lambda o: model.predict(o), observations, args.repeats)
+        policy.inference = "numpy"
+        batched_np = median_ms(lambda o: model.predict(o), observations, args.repeats)
+        policy.inference = "torch"
         naive = median_ms(lambda o: naive_predict(policy, o), observations, args.naive_repeats)
-        rows.append((n, batched, naive, naive / batched, agree))
+        rows.append((n, batched, batched_np, naive, naive / batched, agree))
     lines = [
-        "| humans | batched predict (ms, median) | naive 80-pass loop (ms, median) | speed-up "
-        "| same action |",
-        "|---|---|---|---|---|",
+        "| humans | batched predict, torch (ms, median) | batched, numpy inference (ms) "
+        "| naive 80-pass loop (ms, median) | speed-up (naive / batched torch) | same action |",
+        "|---|---|---|---|---|---|",
     ]
-    for n, b, nv, ratio, agree in rows:
-        lines.append(f"| {n} | {b:.3f} | {nv:.2f} | {ratio:.1f}x | {agree:.0%} |")
+    for n, b, bn, nv, ratio, agree in rows:
+        lines.append(f"| {n} | {b:.3f} | {bn:.3f} | {nv:.2f} | {ratio:.1f}x | {agree:.0%} |")
     table = "\n".join(lines)
     header = (
         "# SARL predict latency\n\n"

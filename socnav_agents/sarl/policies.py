@@ -189,6 +189,10 @@ class SarlPolicy(BasePolicy):
             constant velocity (the caller passes ``env``).
         optimizer: ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9) or ``"adam"``.
         net_arch: keyword arguments of :class:`ValueNetwork`.
+        inference: lookahead forward pass in ``"torch"`` (default; honours
+            ``torch.set_num_threads``) or ``"numpy"`` (less dispatch overhead; run with
+            ``OPENBLAS_NUM_THREADS=1`` on a busy machine, NumPy's multithreaded BLAS is
+            dramatically slower under CPU contention).
     """
 
     def __init__(
@@ -206,8 +210,12 @@ class SarlPolicy(BasePolicy):
         query_env: bool = False,
         optimizer: str = "rmsprop",
         net_arch: dict[str, Any] | None = None,
+        inference: str = "torch",
     ) -> None:
         super().__init__(observation_space, action_space)
+        if inference not in ("torch", "numpy"):
+            raise ValueError(f"inference={inference!r} is not valid; allowed: 'torch', 'numpy'")
+        self.inference = inference
         if reward not in REWARDS:
             raise ValueError(f"reward={reward!r} is not valid; allowed: {sorted(REWARDS)}")
         if optimizer not in OPTIMIZERS:
@@ -255,6 +263,7 @@ class SarlPolicy(BasePolicy):
             query_env=self.query_env,
             optimizer=self.optimizer_name,
             net_arch=self.net_arch,
+            inference=self.inference,
             lr_schedule=self.lr_schedule,
         )
         return data
@@ -359,7 +368,13 @@ class SarlPolicy(BasePolicy):
         b = batch["robot"].shape[0]
         a = self.num_actions
         states, mask = joint_state(nxt, holonomic=self.holonomic)
-        values = self.value_net.numpy_forward(states, mask).astype(np.float64).reshape(b, a)
+        if self.inference == "numpy":
+            values = self.value_net.numpy_forward(states, mask)
+        else:
+            with th.no_grad():
+                values = self.value_net(th.from_numpy(states), th.from_numpy(mask)).squeeze(-1)
+            values = values.numpy()
+        values = values.astype(np.float64).reshape(b, a)
         discounts = self.gamma ** (self.time_step_s * batch["robot"][:, 7])
         q = rewards + discounts[:, None] * values * (1.0 - terminal)
         return Lookahead(
