@@ -159,25 +159,28 @@ def run_benchmark(
         "episodes": records,
         "videos": [],
     }
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        if videos:
-            payload["videos"] = _videos(out, specs, scens, records, workers, progress)
-        report.write_csvs(out, rows, paired, records)
-        names = [s.name for s in scens]
-        if plots:
-            report.plot_rates(out / report.PLOT_SUCCESS, rows, labels, names)
-            report.plot_time_distance(out / report.PLOT_TIME, rows, labels, names)
-        md = report.markdown_table(rows, paired, scen_defs, payload["reference"], note)
-        report.atomic_write_text(out / "results.md", md)
     payload["run"] = {
         "command": command,
         "backend": backend,
         "workers": workers,
-        "wall_time_s": round(time.perf_counter() - t0, 2),
+        "episodes_wall_time_s": round(time.perf_counter() - t0, 2),
         "versions": _versions(),
     }
+    if out_dir is not None:
+        # The numbers first (a failing video or plot must not lose them), then the extras.
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        report.write_json(out / "results.json", payload)
+        report.write_csvs(out, rows, paired, records)
+        md = report.markdown_table(rows, paired, scen_defs, payload["reference"], note)
+        report.atomic_write_text(out / "results.md", md)
+        if videos:
+            payload["videos"] = _videos(out, specs, scens, records, workers, progress)
+        if plots:
+            names = [s.name for s in scens]
+            report.plot_rates(out / report.PLOT_SUCCESS, rows, labels, names)
+            report.plot_time_distance(out / report.PLOT_TIME, rows, labels, names)
+    payload["run"]["wall_time_s"] = round(time.perf_counter() - t0, 2)
     if out_dir is not None:
         report.write_json(Path(out_dir) / "results.json", payload)
     return payload

@@ -215,6 +215,15 @@ def _style(policies: Sequence[str]):
     return {p: cmap(i % 10) for i, p in enumerate(policies)}
 
 
+def _err(value, lo, hi):
+    """Error-bar lengths from an interval, never negative (a bootstrap interval of constant
+    values can sit 1 ulp above the mean)."""
+    import numpy as np
+
+    v, lo, hi = (np.asarray(a, dtype=float) for a in (value, lo, hi))
+    return [np.maximum(v - lo, 0.0), np.maximum(hi - v, 0.0)]
+
+
 def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
     """Success and collision rates with Wilson intervals, grouped by scenario."""
     import matplotlib
@@ -238,7 +247,7 @@ def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
                 x + (j - (len(policies) - 1) / 2) * width,
                 rate,
                 width,
-                yerr=[rate - lo, hi - rate],
+                yerr=_err(rate, lo, hi),
                 capsize=2,
                 color=colors[pol],
                 label=DISPLAY_NAMES.get(pol, pol),
@@ -283,8 +292,8 @@ def plot_time_distance(path: Path, rows: Sequence[dict], policies, scenarios) ->
             ax.errorbar(
                 d["mean"],
                 t["mean"],
-                xerr=[[d["mean"] - d["ci95"][0]], [d["ci95"][1] - d["mean"]]],
-                yerr=[[t["mean"] - t["ci95"][0]], [t["ci95"][1] - t["mean"]]],
+                xerr=_err([d["mean"]], [d["ci95"][0]], [d["ci95"][1]]),
+                yerr=_err([t["mean"]], [t["ci95"][0]], [t["ci95"][1]]),
                 fmt="o",
                 capsize=2,
                 color=colors[pol],

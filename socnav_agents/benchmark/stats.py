@@ -55,7 +55,7 @@ def bootstrap_mean_interval(
     x = np.asarray(values, dtype=np.float64)
     if x.size == 0:
         return (math.nan, math.nan)
-    if x.size == 1:
+    if np.all(x == x[0]):  # one value, or constant values (no resampling round-off)
         return (float(x[0]), float(x[0]))
     rng = np.random.default_rng(seed)
     means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)

@@ -99,3 +99,11 @@ def test_summarize_group_and_reference():
     assert len(paired) == 1 and paired[0]["success"]["b"] == 1
     _, none = summarize(both, ["a", "ref"], ["s"], reference="socsarl-ol")
     assert none == []
+
+
+def test_error_bars_are_never_negative():
+    from socnav_agents.benchmark.report import _err
+
+    lo, hi = _err([7.75, 0.5], [7.750000000000001, 0.4], [7.75, 0.7])
+    assert lo.tolist() == [0.0, pytest.approx(0.1)] and hi.tolist() == [0.0, pytest.approx(0.2)]
+    assert bootstrap_mean_interval([0.1 + 0.2] * 7) == (0.1 + 0.2, 0.1 + 0.2)
