@@ -17,8 +17,31 @@ def _load_sarl(**kwargs: Any) -> Any:
     return load_sarl(**kwargs)
 
 
+def _load_socsarl(**kwargs: Any) -> Any:
+    from socnav_agents.socsarl.pretrained import load_socsarl_fixed
+
+    return load_socsarl_fixed(**kwargs)
+
+
+def _load_socsarl_ol(**kwargs: Any) -> Any:
+    from socnav_agents.socsarl.pretrained import load_socsarl_online
+
+    return load_socsarl_online(**kwargs)
+
+
+def _load_social_module(**kwargs: Any) -> Any:
+    from socnav_agents.socsarl.pretrained import load_social
+
+    return load_social(**kwargs)
+
+
 #: name -> loader(**kwargs) -> ready model.
-PRETRAINED: dict[str, Callable[..., Any]] = {"sarl": _load_sarl}
+PRETRAINED: dict[str, Callable[..., Any]] = {
+    "sarl": _load_sarl,
+    "socsarl": _load_socsarl,
+    "socsarl-ol": _load_socsarl_ol,
+    "social_module": _load_social_module,
+}
 
 
 def register_pretrained(name: str, loader: Callable[..., Any]) -> None:

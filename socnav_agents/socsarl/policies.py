@@ -1,0 +1,390 @@
+"""SOCSARL and SOCSARL-OL: a value-based base policy plus the social module S (spec §3).
+
+:class:`SocialNavigationPolicy` wraps any base policy that exposes ``action_values(obs)``
+(SARL's :class:`~socnav_agents.sarl.policies.SarlPolicy`, or the :class:`~socnav_agents.sarl.SARL`
+model) and keeps SB3's ``predict`` API. At every step it
+
+1. appends the observed robot and human positions to the episode's state buffer;
+2. (SOCSARL-OL only) runs online context learning — snapshot every 16 steps, accuracy check
+   every 3 robot tracklets, retrain of S when it is wrong
+   (:class:`~socnav_agents.social.online.OnlineContextLearner`);
+3. asks the base for every candidate's Q(s, a) and velocity (one batched lookahead), builds the
+   candidate tracklets T(a) — the last 11 observed robot states plus 5 points predicted at
+   v_a — and returns ``argmax_a Q(s, a) + λ·S(T(a))``.
+
+Before 11 robot states exist the social term is 0 and the action is the base's.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import numpy as np
+import torch
+
+from socnav_agents.common.preprocessing import env_config, parse_observation
+from socnav_agents.social.network import OUTPUT_MODES, SocialModule, load_bundled_social_module
+from socnav_agents.social.online import (
+    AdaptationCheck,
+    AdaptationEvent,
+    OnlineContextLearner,
+    StateBuffer,
+)
+from socnav_agents.social.tracklets import (
+    OBSERVED_POINTS,
+    PREDICTED_POINTS,
+    SOCIAL_RHO_THRESHOLD,
+    TIME_STEP_S,
+    TRACKLET_LENGTH,
+    candidate_tracklets,
+)
+from socnav_envs.core.kinematics import RobotKinematics
+
+INFERENCE = ("numpy", "torch")
+
+
+class SocialNavigationPolicy:
+    """A base policy's Q plus λ·S(T(a)); SOCSARL (fixed S) or SOCSARL-OL (online S).
+
+    Args:
+        base: the navigation policy. Either exposes ``lookahead(obs, env)`` (SarlPolicy: gives
+            candidate velocities and Q in one pass), is a model with such a ``.policy`` (SARL),
+            or only ``action_values(obs) -> (actions, q)``; then the candidate velocities come
+            from ``kinematics`` (default: the holonomic robot of the env's action table).
+        social_module: network S (copied; the caller's module is never modified). Default: the
+            bundled module.
+        online: True = SOCSARL-OL (online context learning), False = SOCSARL (fixed S).
+        social_weight: λ (0.6, reference).
+        output: ``"probability"`` or ``"binary"`` S output in the combination; ``None`` keeps
+            the module's own (the bundled module: probability).
+        carry_over: keep S's adapted weights across episodes (default: restore the initial
+            weights at every episode start).
+        tracklet_length: points per tracklet and steps between snapshots (16).
+        observed_points: observed robot states in a candidate tracklet (11); the remaining
+            ``tracklet_length − observed_points`` are predicted at the candidate velocity.
+        check_every: M, robot tracklets between accuracy checks (3).
+        humans_factor: N = factor × (real humans in the observation) tracklets checked (3).
+        accuracy_threshold: retrain when binary accuracy < this (0.5).
+        rho_threshold: ρ-label rule, social iff ρ ≥ this (0.9).
+        retrain_lr: retrain learning rate (0.001).
+        retrain_optimizer: ``"rmsprop"`` (paper), ``"adam"`` or ``"sgd"``.
+        retrain_epochs: passes over the retrain set (1).
+        retrain_batch_size: ``None`` = the whole set per step (reference: one gradient step on
+            the whole set); an int = shuffled mini-batches.
+        orca_fallback_radius_m: the reference code's switch: when set and no real human is
+            within this centre distance (reference: 2 m), act with plain ORCA. ``None`` (default)
+            = off. The state buffer and online learning keep running while ORCA acts.
+        time_step_s: Δt of the tracklets, must equal the env's control step (0.25 s).
+        kinematics: :class:`RobotKinematics` giving candidate velocities for bases without
+            ``lookahead``; its discrete actions must be the base's ``actions``.
+        env: the env, for ``query_env`` bases and the ORCA fallback's configuration.
+        inference: S's forward pass at action selection, ``"numpy"`` (default, computes the 11
+            shared observed points once) or ``"torch"`` (:meth:`SocialModule.score`).
+        num_threads: torch threads during ``predict`` and retrains (1: small forwards are much
+            slower multi-threaded on a busy machine); ``None`` leaves torch's setting.
+        seed: seed of the torch.Generator used by the retrain (mini-batch order).
+        logger: optional SB3 ``Logger``; each retrain records ``social/*`` keys.
+
+    Attributes:
+        adaptation_events: every :class:`AdaptationEvent` (retrain) since construction, over all
+            episodes (each carries its ``episode`` index).
+        adaptation_checks: every :class:`AdaptationCheck` (accuracy check).
+        social_module: the live S (adapted online with ``online=True``).
+        last_social_term: (B, A) λ·S(T(a)) added at the last ``predict`` (zeros before 11 states).
+    """
+
+    def __init__(
+        self,
+        base: Any,
+        social_module: SocialModule | None = None,
+        online: bool = True,
+        social_weight: float = 0.6,
+        *,
+        output: str | None = None,
+        carry_over: bool = False,
+        tracklet_length: int = TRACKLET_LENGTH,
+        observed_points: int = OBSERVED_POINTS,
+        check_every: int = 3,
+        humans_factor: int = 3,
+        accuracy_threshold: float = 0.5,
+        rho_threshold: float = SOCIAL_RHO_THRESHOLD,
+        retrain_lr: float = 1e-3,
+        retrain_optimizer: str = "rmsprop",
+        retrain_epochs: int = 1,
+        retrain_batch_size: int | None = None,
+        orca_fallback_radius_m: float | None = None,
+        time_step_s: float = TIME_STEP_S,
+        kinematics: RobotKinematics | None = None,
+        env: Any = None,
+        inference: str = "numpy",
+        num_threads: int | None = 1,
+        seed: int = 0,
+        logger: Any = None,
+    ) -> None:
+        if inference not in INFERENCE:
+            raise ValueError(f"inference={inference!r} is not valid; allowed: {list(INFERENCE)}")
+        if output is not None and output not in OUTPUT_MODES:
+            raise ValueError(f"output={output!r} is not valid; allowed: {list(OUTPUT_MODES)}")
+        if not np.isfinite(social_weight):
+            raise ValueError(f"social_weight must be finite, got {social_weight}")
+        if not 1 <= observed_points < tracklet_length:
+            raise ValueError(
+                f"observed_points must be in [1, tracklet_length), got {observed_points} "
+                f"with tracklet_length={tracklet_length}"
+            )
+        if orca_fallback_radius_m is not None and not orca_fallback_radius_m > 0:
+            raise ValueError(
+                f"orca_fallback_radius_m must be > 0 or None, got {orca_fallback_radius_m}"
+            )
+        self.base = base
+        self._lookahead, self._policy = self._resolve_base(base)
+        base_dt = getattr(self._policy, "time_step_s", None)
+        if base_dt is not None and abs(float(base_dt) - float(time_step_s)) > 1e-9:
+            raise ValueError(
+                f"the base policy steps every {base_dt} s but tracklets are sampled every "
+                f"{time_step_s} s; the social module needs one state per tracklet point"
+            )
+        module = social_module if social_module is not None else load_bundled_social_module()
+        module = copy.deepcopy(module)
+        if output is not None:
+            module.config = dataclasses.replace(module.config, output=output)
+        module.eval()
+        self.social_module = module
+        self.online = bool(online)
+        self.social_weight = float(social_weight)
+        self.output = module.config.output
+        self.carry_over = bool(carry_over)
+        self.tracklet_length = int(tracklet_length)
+        self.observed_points = int(observed_points)
+        self.predicted_points = self.tracklet_length - self.observed_points
+        self.orca_fallback_radius_m = orca_fallback_radius_m
+        self.time_step_s = float(time_step_s)
+        self.kinematics = kinematics
+        self.env = env
+        self.inference = inference
+        self.num_threads = num_threads
+        self.seed = int(seed)
+        self.logger = logger
+        self.learner = OnlineContextLearner(
+            module,
+            tracklet_length=self.tracklet_length,
+            check_every=check_every,
+            humans_factor=humans_factor,
+            accuracy_threshold=accuracy_threshold,
+            rho_threshold=rho_threshold,
+            lr=retrain_lr,
+            optimizer=retrain_optimizer,
+            epochs=retrain_epochs,
+            batch_size=retrain_batch_size,
+            carry_over=carry_over,
+            time_step_s=time_step_s,
+            seed=seed,
+            num_threads=num_threads,
+            logger=logger,
+        )
+        from socnav_agents.socsarl.scoring import NumpySocialScorer
+
+        self._scorer = NumpySocialScorer(module)
+        self._buffers: list[StateBuffer] = []
+        self._orca = None
+        self._kinematics_cache: dict[tuple, RobotKinematics] = {}
+        self.last_social_term: np.ndarray | None = None
+        self.last_used_orca: np.ndarray | None = None
+        self.num_timesteps = 0
+
+    # ------------------------------------------------------------------ base plumbing
+    @staticmethod
+    def _resolve_base(base: Any):
+        if hasattr(base, "lookahead"):
+            return base.lookahead, base
+        policy = getattr(base, "policy", None)
+        if policy is not None and hasattr(policy, "lookahead"):
+            return policy.lookahead, policy
+        if hasattr(base, "action_values"):
+            return None, base
+        raise TypeError(
+            f"{type(base).__name__} cannot be wrapped: the base policy must expose "
+            "action_values(obs) -> (actions, q) (or lookahead(obs, env), as SarlPolicy does)"
+        )
+
+    @property
+    def adaptation_events(self) -> list[AdaptationEvent]:
+        return self.learner.events
+
+    @property
+    def adaptation_checks(self) -> list[AdaptationCheck]:
+        return self.learner.checks
+
+    @property
+    def initial_state(self) -> dict[str, torch.Tensor]:
+        """S's weights at construction (restored at every episode start unless carry_over)."""
+        return self.learner.initial_state
+
+    def _base_env(self, env: Any) -> Any:
+        if env is not None:
+            return env
+        if self.env is not None:
+            return self.env
+        return getattr(self.base, "env", None)
+
+    def _values(self, obs: Any, batch: dict[str, np.ndarray], env: Any):
+        """(actions (A,), q (B, A), velocities (B, A, 2)) of the base."""
+        if self._lookahead is not None:
+            la = self._lookahead(obs, self._base_env(env))
+            return la.actions, np.array(la.q_values, dtype=np.float64), la.velocities
+        actions, q = self.base.action_values(obs)
+        q = np.array(q, dtype=np.float64).reshape(len(batch["robot"]), -1)
+        velocities = np.stack([self._candidate_velocities(r, actions) for r in batch["robot"]])
+        return np.asarray(actions), q, velocities
+
+    def _candidate_velocities(self, robot: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        kin = self.kinematics
+        if kin is None:
+            key = (float(robot[7]),)
+            kin = self._kinematics_cache.get(key)
+            if kin is None:
+                kin = RobotKinematics("holonomic", "discrete", float(robot[7]), self.time_step_s)
+                self._kinematics_cache[key] = kin
+        vel, _ = kin.velocities(np.asarray(actions), float(robot[8]))
+        return vel
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self) -> None:
+        """Start a new episode: clear the state and tracklet buffers; restore S's initial
+        weights unless ``carry_over``. The benchmark runner calls it at every episode start;
+        ``predict(..., episode_start=...)`` calls it too."""
+        for buffer in self._buffers:
+            buffer.clear()
+        self.learner.reset()
+
+    def _buffer(self, i: int) -> StateBuffer:
+        while len(self._buffers) <= i:
+            self._buffers.append(StateBuffer(self.time_step_s, self.tracklet_length + 1))
+        return self._buffers[i]
+
+    # ------------------------------------------------------------------ acting
+    def social_term(
+        self, buffer: StateBuffer, velocities: np.ndarray, out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """λ·S(T(a)) for every candidate velocity (A, 2) of one robot; 0 before 11 states."""
+        a = len(velocities)
+        if len(buffer) < self.observed_points:
+            return np.zeros(a)
+        history = buffer.robot_history(self.observed_points)
+        if self.predicted_points == PREDICTED_POINTS and self.observed_points == OBSERVED_POINTS:
+            tracklets = candidate_tracklets(history, velocities, self.time_step_s)
+        else:
+            tracklets = _candidate_tracklets(
+                history, velocities, self.predicted_points, self.time_step_s
+            )
+        if self.inference == "numpy":
+            k = self.observed_points
+            scores = self._scorer.score_candidates(tracklets[0, :k], tracklets[:, k:])
+        else:
+            scores = self.social_module.score(tracklets)
+        return self.social_weight * scores.astype(np.float64)
+
+    def _orca_action(self, obs_i: dict[str, np.ndarray]):
+        if self._orca is None:
+            from socnav_agents.baselines.policies import ORCAPolicy
+
+            self._orca = ORCAPolicy(self._base_env(None))
+        return self._orca.predict(obs_i)[0]
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+        env: Any = None,
+    ):
+        """``argmax_a Q(s, a) + λ·S(T(a))``, as SB3's ``predict`` -> ``(action, state)``.
+
+        Args:
+            observation: one observation or a batch (Dict or flat layout). Online learning
+                adapts one module per policy, so ``online=True`` takes one env at a time.
+            state: passed through (the policy keeps its own per-episode state).
+            episode_start: bool or (B,) bools; where true, the episode restarts (``reset``)
+                before acting.
+            deterministic: accepted for API compatibility; the policy is greedy.
+            env: the env that produced ``observation`` (``query_env`` bases, ORCA fallback).
+        """
+        batch, single = parse_observation(observation)
+        b = len(batch["robot"])
+        if self.online and b != 1:
+            raise ValueError(
+                f"online=True adapts one social module per policy and takes one env at a time; "
+                f"got a batch of {b} observations (use one policy per env, or online=False)"
+            )
+        if episode_start is not None and np.any(np.asarray(episode_start, dtype=bool)):
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (b,))
+            if self.online:
+                self.reset()
+            else:
+                for i in np.flatnonzero(starts):
+                    self._buffer(int(i)).clear()
+        previous_threads = torch.get_num_threads()
+        if self.num_threads is not None and previous_threads != self.num_threads:
+            torch.set_num_threads(self.num_threads)
+        try:
+            for i in range(b):
+                buffer = self._buffer(i)
+                mask = batch["mask"][i]
+                buffer.append(batch["robot"][i, 0:2], batch["humans"][i, :, 0:2], mask)
+                if self.online:
+                    self.learner.after_step(buffer, int(mask.sum()))
+            actions, q, velocities = self._values(observation, batch, env)
+            term = np.zeros_like(q)
+            for i in range(b):
+                term[i] = self.social_term(self._buffer(i), velocities[i])
+            choice = actions[np.argmax(q + term, axis=-1)]
+        finally:
+            if self.num_threads is not None and previous_threads != self.num_threads:
+                torch.set_num_threads(previous_threads)
+        self.last_social_term = term
+        self.num_timesteps += b
+        if self.orca_fallback_radius_m is not None:
+            choice = self._apply_orca_fallback(batch, choice)
+        return (choice[0] if single else choice), state
+
+    def _apply_orca_fallback(self, batch: dict[str, np.ndarray], choice: np.ndarray):
+        out = list(choice)
+        used = np.zeros(len(out), dtype=bool)
+        for i in range(len(out)):
+            rel = batch["humans"][i, :, 0:2] - batch["robot"][i, None, 0:2]
+            near = np.linalg.norm(rel, axis=1) <= self.orca_fallback_radius_m
+            if not np.any(near & batch["mask"][i]):
+                obs_i = {k: v[i] for k, v in batch.items()}
+                out[i] = self._orca_action(obs_i)
+                used[i] = True
+        self.last_used_orca = used
+        return np.array(out)
+
+    def __repr__(self) -> str:
+        kind = "SOCSARL-OL" if self.online else "SOCSARL"
+        return (
+            f"SocialNavigationPolicy({kind}, base={type(self.base).__name__}, "
+            f"social_weight={self.social_weight}, output={self.output!r})"
+        )
+
+
+def _candidate_tracklets(
+    history: np.ndarray, velocities: np.ndarray, predicted: int, dt: float
+) -> np.ndarray:
+    """Candidate tracklets for a non-default observed/predicted split (same rule)."""
+    a = len(velocities)
+    out = np.empty((a, len(history) + predicted, 4))
+    out[:, : len(history)] = history
+    steps = np.arange(1, predicted + 1) * dt
+    out[:, len(history) :, :2] = history[-1, :2] + steps[None, :, None] * velocities[:, None]
+    out[:, len(history) :, 2:] = velocities[:, None]
+    return out
+
+
+def env_time_step(env: Any) -> float | None:
+    """The control step of a socnav env (``None`` if not one)."""
+    cfg = env_config(env)
+    return None if cfg is None else cfg.world.time_step_s

@@ -1,0 +1,67 @@
+"""Ready SOCSARL / SOCSARL-OL policies from the bundled weights (SARL + social module S)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from socnav_agents.social.network import load_bundled_social_module, load_social_module
+from socnav_agents.socsarl.policies import SocialNavigationPolicy
+
+
+def load_socsarl(
+    online: bool = True,
+    sarl_path: str | Path | None = None,
+    social_path: str | Path | None = None,
+    env: Any = None,
+    sarl_kwargs: dict[str, Any] | None = None,
+    **policy_kwargs: Any,
+) -> SocialNavigationPolicy:
+    """SOCSARL-OL (``online=True``) or SOCSARL around the bundled SARL and the bundled S.
+
+    Args:
+        online: online context learning on (SOCSARL-OL) or off (SOCSARL, fixed S).
+        sarl_path: SARL checkpoint stem (default: the bundled ``socnav_agents/pretrained/sarl``).
+        social_path: S ``.safetensors`` (default: the bundled ``social_module.safetensors``).
+        env: optional env attached to SARL (``query_env``) and used by the ORCA fallback.
+        sarl_kwargs: SARL hyper-parameters overriding the stored ones (e.g. ``query_env=True``).
+        **policy_kwargs: :class:`SocialNavigationPolicy` keywords (``social_weight``,
+            ``carry_over``, ``retrain_epochs``, ...).
+
+    Raises:
+        FileNotFoundError: the SARL weights are missing (not trained / not shipped yet).
+    """
+    from socnav_agents.sarl.pretrained import load_sarl
+
+    try:
+        base = load_sarl(sarl_path, env=env, **(sarl_kwargs or {}))
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(
+            f"SOCSARL needs SARL weights and they are missing ({exc}). Ship the bundled "
+            "socnav_agents/pretrained/sarl.{json,safetensors} (see examples/train_sarl.py) or "
+            "pass sarl_path= to a trained checkpoint"
+        ) from exc
+    module = load_social_module(social_path) if social_path else load_bundled_social_module()
+    return SocialNavigationPolicy(base, module, online=online, env=env, **policy_kwargs)
+
+
+def load_socsarl_fixed(**kwargs: Any) -> SocialNavigationPolicy:
+    """SOCSARL: the bundled SARL + the bundled S, no online learning."""
+    return load_socsarl(online=False, **kwargs)
+
+
+def load_socsarl_online(**kwargs: Any) -> SocialNavigationPolicy:
+    """SOCSARL-OL: the bundled SARL + the bundled S, adapted online."""
+    return load_socsarl(online=True, **kwargs)
+
+
+def load_social(path: str | Path | None = None, output: str | None = None):
+    """The bundled social module S (or the one at ``path``), eval mode."""
+    if path is None:
+        return load_bundled_social_module(output=output)
+    module = load_social_module(path)
+    if output is not None:
+        import dataclasses
+
+        module.config = dataclasses.replace(module.config, output=output)
+    return module
