@@ -138,6 +138,11 @@ class SocialNavigationPolicy:
             raise ValueError(
                 f"orca_fallback_radius_m must be > 0 or None, got {orca_fallback_radius_m}"
             )
+        env_dt = env_time_step(env)
+        if env_dt is not None and abs(env_dt - float(time_step_s)) > 1e-9:
+            raise ValueError(
+                f"the env steps every {env_dt} s but tracklets are sampled every {time_step_s} s"
+            )
         self.base = base
         self._lookahead, self._policy = self._resolve_base(base)
         base_dt = getattr(self._policy, "time_step_s", None)
@@ -265,20 +270,25 @@ class SocialNavigationPolicy:
         return self._buffers[i]
 
     # ------------------------------------------------------------------ acting
-    def social_term(
-        self, buffer: StateBuffer, velocities: np.ndarray, out: np.ndarray | None = None
-    ) -> np.ndarray:
-        """λ·S(T(a)) for every candidate velocity (A, 2) of one robot; 0 before 11 states."""
-        a = len(velocities)
-        if len(buffer) < self.observed_points:
-            return np.zeros(a)
+    def candidate_tracklets(self, buffer: StateBuffer | int, velocities: np.ndarray) -> np.ndarray:
+        """T(a) for every candidate velocity (A, 2): (A, tracklet_length, 4), world frame.
+
+        Args:
+            buffer: a state buffer, or the env index of one of this policy's buffers.
+            velocities: candidate robot velocities (m/s, world frame).
+        """
+        if isinstance(buffer, (int, np.integer)):
+            buffer = self._buffer(int(buffer))
         history = buffer.robot_history(self.observed_points)
         if self.predicted_points == PREDICTED_POINTS and self.observed_points == OBSERVED_POINTS:
-            tracklets = candidate_tracklets(history, velocities, self.time_step_s)
-        else:
-            tracklets = _candidate_tracklets(
-                history, velocities, self.predicted_points, self.time_step_s
-            )
+            return candidate_tracklets(history, velocities, self.time_step_s)
+        return _candidate_tracklets(history, velocities, self.predicted_points, self.time_step_s)
+
+    def social_term(self, buffer: StateBuffer, velocities: np.ndarray) -> np.ndarray:
+        """λ·S(T(a)) for every candidate velocity (A, 2) of one robot; 0 before 11 states."""
+        if len(buffer) < self.observed_points:
+            return np.zeros(len(velocities))
+        tracklets = self.candidate_tracklets(buffer, velocities)
         if self.inference == "numpy":
             k = self.observed_points
             scores = self._scorer.score_candidates(tracklets[0, :k], tracklets[:, k:])

@@ -1,0 +1,292 @@
+"""SOCSARL / SOCSARL-OL: the combination rule, the online loop, resets, loading."""
+
+from __future__ import annotations
+
+import dataclasses
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import TINY_NET
+
+import socnav_envs  # noqa: F401
+from socnav_agents import load_pretrained
+from socnav_agents.sarl import SARL
+from socnav_agents.social import SocialModule, load_bundled_social_module
+from socnav_agents.social.online import AdaptationEvent
+from socnav_agents.socsarl import NumpySocialScorer, SocialNavigationPolicy, load_socsarl
+
+DT = 0.25
+
+
+@pytest.fixture(scope="module")
+def tiny_sarl():
+    """An untrained tiny SARL: the wrapper's plumbing does not depend on its quality."""
+    env = gym.make("CircleCrossing-v0", num_humans=2)
+    return SARL("SarlPolicy", env, policy_kwargs={"net_arch": TINY_NET}, seed=0)
+
+
+def constant_module(bias: float = 2.0) -> SocialModule:
+    """Paper-preset S whose output is sigmoid(bias) for every tracklet."""
+    torch.manual_seed(0)
+    module = SocialModule()
+    last = module.head[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(bias)
+    return module.eval()
+
+
+def observation(t: int, zigzag: bool) -> dict[str, np.ndarray]:
+    """Step t of a constructed history: robot walking +y, 2 humans (straight or zigzag)."""
+    robot = np.array([0.0, -4.0 + 0.125 * t, 0.0, 0.5, 0.3, 0.0, 4.0, 1.0, 0.0])
+    humans = np.zeros((2, 5))
+    for i, x0 in enumerate((-2.0, 2.0)):
+        dx = 0.25 * (1 if t % 2 else -1) if zigzag else 0.0
+        humans[i] = [x0 + dx, 3.0 - 0.1 * t, 0.0, -0.4, 0.3]
+    return {"robot": robot, "humans": humans, "mask": np.ones(2)}
+
+
+def run(policy, steps: int, zigzag: bool, start: int = 0):
+    for t in range(start, start + steps):
+        policy.predict(observation(t, zigzag))
+
+
+def same_weights(a: dict, b: dict) -> bool:
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_wrong_social_module_triggers_exactly_one_retrain_that_helps(tiny_sarl):
+    # S says "social" (0.73) everywhere; zigzagging humans have rho < 0.9 -> label 0: wrong.
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(1.0), online=True, retrain_epochs=50)
+    run(policy, 100, zigzag=True)
+    assert len(policy.adaptation_checks) == 2  # steps 48 and 96 (3 robot tracklets each)
+    (event,) = policy.adaptation_events
+    assert event.step == 48 and event.time_s == 48 * DT
+    assert event.accuracy_before == 0.0 and event.accuracy_after == 1.0
+    assert event.train_accuracy_after > event.train_accuracy_before
+    assert event.loss_after < event.loss_before
+    assert event.num_checked == 6  # N = 3 x 2 humans
+    assert (event.num_human_tracklets, event.num_robot_tracklets, event.data_size) == (6, 3, 9)
+    assert not policy.adaptation_checks[1].retrained  # the retrained S is right afterwards
+
+
+def test_reference_one_gradient_step_lowers_the_loss(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(), online=True)
+    run(policy, 48, zigzag=True)
+    (event,) = policy.adaptation_events
+    assert event.gradient_steps == 1 and event.loss_after < event.loss_before
+
+
+def test_right_social_module_triggers_no_retrain(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(), online=True)
+    run(policy, 100, zigzag=False)  # straight humans: rho = 1 -> social, S agrees
+    assert [c.accuracy for c in policy.adaptation_checks] == [1.0, 1.0]
+    assert policy.adaptation_events == []
+
+
+def test_offline_socsarl_never_adapts(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(), online=False)
+    before = {k: v.clone() for k, v in policy.social_module.state_dict().items()}
+    run(policy, 100, zigzag=True)
+    assert policy.adaptation_events == [] and policy.adaptation_checks == []
+    assert same_weights(before, policy.social_module.state_dict())
+
+
+@pytest.mark.parametrize("carry_over", [False, True])
+def test_reset_restores_initial_weights_unless_carry_over(tiny_sarl, carry_over):
+    given = constant_module()
+    given_state = {k: v.clone() for k, v in given.state_dict().items()}
+    policy = SocialNavigationPolicy(
+        tiny_sarl, given, online=True, carry_over=carry_over, retrain_epochs=5
+    )
+    run(policy, 48, zigzag=True)
+    assert len(policy.adaptation_events) == 1
+    adapted = {k: v.clone() for k, v in policy.social_module.state_dict().items()}
+    assert not same_weights(adapted, policy.initial_state)
+    policy.reset()
+    now = policy.social_module.state_dict()
+    assert same_weights(now, adapted if carry_over else policy.initial_state)
+    assert same_weights(given.state_dict(), given_state)  # the caller's module is untouched
+    # episode_start in predict resets as well, and events keep their episode index
+    run(policy, 48, zigzag=True)
+    policy.predict(observation(0, True), episode_start=np.array([True]))
+    assert len(policy._buffers[0]) == 1
+    assert [e.episode for e in policy.adaptation_events] == [0, 1]
+
+
+def test_social_weight_zero_picks_the_base_actions(tiny_sarl):
+    env = gym.make("CircleCrossing-v0", num_humans=2)
+    policy = SocialNavigationPolicy(tiny_sarl, social_weight=0.0, online=True)
+    obs, _ = env.reset(seed=3)
+    policy.reset()
+    for _ in range(30):
+        action, _ = policy.predict(obs, deterministic=True)
+        assert action == tiny_sarl.predict(obs, deterministic=True)[0]
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert np.all(policy.last_social_term == 0.0)
+
+
+def test_social_term_is_zero_before_eleven_states(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(), online=False)
+    for t in range(10):
+        action, _ = policy.predict(observation(t, False))
+        assert np.all(policy.last_social_term == 0.0)
+        assert action == tiny_sarl.predict(observation(t, False))[0]
+    policy.predict(observation(10, False))
+    np.testing.assert_allclose(policy.last_social_term, 0.6 / (1 + np.exp(-2.0)), rtol=1e-5)
+
+
+def test_candidate_tracklets_match_step_by_step_propagation(tiny_sarl):
+    env = gym.make("CircleCrossing-v0", num_humans=0)
+    policy = SocialNavigationPolicy(tiny_sarl, online=False)
+    obs, _ = env.reset(seed=0)
+    positions = [obs["robot"][:2].copy()]
+    for t in range(11):
+        policy.predict(obs)
+        if t < 10:
+            obs, *_ = env.step(3 * 16 + (t % 4))
+            positions.append(obs["robot"][:2].copy())
+    velocities = tiny_sarl.policy.lookahead(obs).velocities[0]
+    tracklets = policy.candidate_tracklets(0, velocities)
+    assert tracklets.shape == (80, 16, 4)
+    observed = np.array(positions)
+    np.testing.assert_allclose(tracklets[:, :11, :2], np.broadcast_to(observed, (80, 11, 2)))
+    np.testing.assert_allclose(tracklets[0, 1:11, 2:], np.diff(observed, axis=0) / DT, atol=1e-9)
+    for a in (0, 37, 79):  # the env itself, stepped 5 times with action a
+        sim = gym.make("CircleCrossing-v0", num_humans=0)
+        o, _ = sim.reset(seed=0)
+        for t in range(10):
+            o, *_ = sim.step(3 * 16 + (t % 4))
+        prev = o["robot"][:2].copy()
+        for k in range(5):
+            o, *_ = sim.step(a)
+            np.testing.assert_allclose(tracklets[a, 11 + k, :2], o["robot"][:2], atol=1e-6)
+            np.testing.assert_allclose(
+                tracklets[a, 11 + k, 2:], (o["robot"][:2] - prev) / DT, atol=1e-5
+            )
+            prev = o["robot"][:2].copy()
+
+
+def test_numpy_scorer_matches_torch_module():
+    x = np.random.default_rng(0).normal(size=(80, 16, 4))
+    for module in (load_bundled_social_module(), SocialModule(preset="reference").eval()):
+        scorer = NumpySocialScorer(module)
+        np.testing.assert_allclose(scorer.probabilities(x), module.score(x), atol=1e-5)
+        shared = x.copy()
+        shared[:, :11] = x[0, :11]
+        np.testing.assert_allclose(
+            scorer.candidate_probabilities(shared[0, :11], shared[:, 11:]),
+            module.score(shared),
+            atol=1e-5,
+        )
+
+
+def test_binary_output_and_torch_inference_agree(tiny_sarl):
+    a = SocialNavigationPolicy(tiny_sarl, online=False, output="binary", inference="numpy")
+    b = SocialNavigationPolicy(tiny_sarl, online=False, output="binary", inference="torch")
+    for t in range(12):
+        assert a.predict(observation(t, True))[0] == b.predict(observation(t, True))[0]
+    assert set(np.unique(a.last_social_term)) <= {0.0, 0.6}
+    np.testing.assert_array_equal(a.last_social_term, b.last_social_term)
+
+
+def test_action_values_only_base_uses_env_kinematics(tiny_sarl):
+    class OnlyActionValues:
+        def action_values(self, obs):
+            return tiny_sarl.policy.action_values(obs)
+
+    full = SocialNavigationPolicy(tiny_sarl, online=False)
+    thin = SocialNavigationPolicy(OnlyActionValues(), online=False)
+    for t in range(14):
+        assert full.predict(observation(t, True))[0] == thin.predict(observation(t, True))[0]
+    np.testing.assert_allclose(full.last_social_term, thin.last_social_term)
+    with pytest.raises(TypeError, match="action_values"):
+        SocialNavigationPolicy(object())
+
+
+def test_orca_fallback_is_an_option(tiny_sarl):
+    from socnav_agents.baselines.policies import ORCAPolicy
+
+    obs = observation(0, False)  # humans 2 m away sideways, 7 m ahead: none within 1 m
+    policy = SocialNavigationPolicy(tiny_sarl, online=False, orca_fallback_radius_m=1.0)
+    assert policy.predict(obs)[0] == ORCAPolicy().predict(obs)[0]
+    assert policy.last_used_orca.tolist() == [True]
+
+
+def test_events_have_the_documented_fields_and_reach_the_logger(tiny_sarl):
+    class Recorder:
+        def __init__(self):
+            self.records, self.dumps = {}, []
+
+        def record(self, key, value):
+            self.records[key] = value
+
+        def dump(self, step):
+            self.dumps.append(step)
+
+    logger = Recorder()
+    policy = SocialNavigationPolicy(tiny_sarl, constant_module(), online=True, logger=logger)
+    run(policy, 48, zigzag=True)
+    (event,) = policy.adaptation_events
+    documented = {
+        "episode", "step", "total_step", "time_s", "accuracy_before", "accuracy_after",
+        "train_accuracy_before", "train_accuracy_after", "loss_before", "loss_after",
+        "num_checked", "num_human_tracklets", "num_robot_tracklets", "data_size",
+        "gradient_steps", "duration_s",
+    }  # fmt: skip
+    assert {f.name for f in dataclasses.fields(AdaptationEvent)} == documented
+    assert set(event.to_dict()) == documented and event.duration_s > 0
+    assert logger.records["social/accuracy_before"] == 0.0 and logger.dumps == [48]
+
+
+def test_online_rejects_batches_and_bad_options(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, online=True)
+    batch = {k: np.stack([v, v]) for k, v in observation(0, False).items()}
+    with pytest.raises(ValueError, match="one env at a time"):
+        policy.predict(batch)
+    actions, _ = SocialNavigationPolicy(tiny_sarl, online=False).predict(batch)
+    assert actions.shape == (2,)
+    with pytest.raises(ValueError, match="inference"):
+        SocialNavigationPolicy(tiny_sarl, inference="jax")
+    with pytest.raises(ValueError, match="output"):
+        SocialNavigationPolicy(tiny_sarl, output="logit")
+
+
+def test_seeded_runs_are_deterministic(tiny_sarl):
+    def events():
+        p = SocialNavigationPolicy(
+            tiny_sarl, constant_module(), retrain_epochs=3, retrain_batch_size=4, seed=7
+        )
+        run(p, 48, zigzag=True)
+        return [(e.loss_after, e.accuracy_after) for e in p.adaptation_events]
+
+    assert events() == events()
+
+
+def test_bundled_social_module_loads_without_pickle(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("unpickling is not allowed")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(torch, "load", refuse)
+    module = load_pretrained("social_module")
+    assert isinstance(module, SocialModule) and not module.training
+    assert load_pretrained("social_module", output="binary").config.output == "binary"
+
+
+def test_pretrained_socsarl_loaders(tmp_path):
+    online = load_pretrained("socsarl-ol")
+    fixed = load_pretrained("socsarl", social_weight=0.3)
+    assert online.online and not fixed.online and fixed.social_weight == 0.3
+    env = gym.make("CircleCrossing-v0", num_humans=3)
+    obs, _ = env.reset(seed=0)
+    online.reset()
+    assert env.action_space.contains(int(online.predict(obs, deterministic=True)[0]))
+    with pytest.raises(FileNotFoundError, match="SOCSARL needs SARL weights"):
+        load_socsarl(sarl_path=tmp_path / "missing")
