@@ -221,3 +221,13 @@ class _Goal:
         from bench_fixtures import goal_action
 
         return goal_action(obs), None
+
+
+def test_progress_is_reported_per_chunk():
+    import time
+
+    from socnav_agents.benchmark.runner import _run_local
+
+    seen = []
+    _run_local(time.sleep, [0.01, 1.5], 2, lambda item, res: seen.append(time.monotonic()))
+    assert seen[1] - seen[0] > 0.5  # the quick item was reported before the slow one ended
