@@ -18,12 +18,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 COLLISION_PENALTY = -0.25
 
 
 @dataclass(frozen=True)
 class StepEvents:
     """What happened to one robot during one step.
+
+    Fields are scalars for one step, or arrays (broadcast together) for a batch of candidates.
 
     Attributes:
         collision: contact with a human, robot or obstacle.
@@ -34,49 +38,61 @@ class StepEvents:
         time_step_s: Δt.
     """
 
-    collision: bool
-    reached_goal: bool
-    min_distance_m: float
-    segment_ratio: float
+    collision: bool | np.ndarray
+    reached_goal: bool | np.ndarray
+    min_distance_m: float | np.ndarray
+    segment_ratio: float | np.ndarray
     discomfort_dist_m: float
     time_step_s: float
 
 
-def _terms(collision: float, goal: float, discomfort: float) -> dict[str, float]:
-    return {"collision": collision, "goal": goal, "discomfort": discomfort}
+def paper_reward(ev: StepEvents) -> dict[str, np.ndarray]:
+    collision = np.asarray(ev.collision, dtype=bool)
+    goal = ~collision & np.asarray(ev.reached_goal, dtype=bool)
+    near = ~collision & ~goal & (np.asarray(ev.min_distance_m) < ev.discomfort_dist_m)
+    return {
+        "collision": np.where(collision, COLLISION_PENALTY, 0.0),
+        "goal": np.where(goal, ev.segment_ratio, 0.0),
+        "discomfort": np.where(near, -0.1 + np.asarray(ev.min_distance_m) / 2.0, 0.0),
+    }
 
 
-def paper_reward(ev: StepEvents) -> dict[str, float]:
-    if ev.collision:
-        return _terms(COLLISION_PENALTY, 0.0, 0.0)
-    if ev.reached_goal:
-        return _terms(0.0, float(ev.segment_ratio), 0.0)
-    if ev.min_distance_m < ev.discomfort_dist_m:
-        return _terms(0.0, 0.0, -0.1 + ev.min_distance_m / 2.0)
-    return _terms(0.0, 0.0, 0.0)
+def crowdnav_reward(ev: StepEvents) -> dict[str, np.ndarray]:
+    collision = np.asarray(ev.collision, dtype=bool)
+    goal = ~collision & np.asarray(ev.reached_goal, dtype=bool)
+    d_min = np.asarray(ev.min_distance_m)
+    near = ~collision & ~goal & (d_min < ev.discomfort_dist_m)
+    return {
+        "collision": np.where(collision, COLLISION_PENALTY, 0.0),
+        "goal": np.where(goal, 1.0, 0.0),
+        "discomfort": np.where(near, (d_min - ev.discomfort_dist_m) * 0.5 * ev.time_step_s, 0.0),
+    }
 
 
-def crowdnav_reward(ev: StepEvents) -> dict[str, float]:
-    if ev.collision:
-        return _terms(COLLISION_PENALTY, 0.0, 0.0)
-    if ev.reached_goal:
-        return _terms(0.0, 1.0, 0.0)
-    if ev.min_distance_m < ev.discomfort_dist_m:
-        return _terms(0.0, 0.0, (ev.min_distance_m - ev.discomfort_dist_m) * 0.5 * ev.time_step_s)
-    return _terms(0.0, 0.0, 0.0)
-
-
-REWARDS: dict[str, Callable[[StepEvents], dict[str, float]]] = {
+REWARDS: dict[str, Callable[[StepEvents], dict[str, np.ndarray]]] = {
     "paper": paper_reward,
     "crowdnav": crowdnav_reward,
 }
 
 
-def step_reward(name: str, events: StepEvents) -> tuple[float, dict[str, float]]:
-    """Total reward and its named terms."""
+def _terms_fn(name: str) -> Callable[[StepEvents], dict[str, np.ndarray]]:
     try:
-        fn = REWARDS[name]
+        return REWARDS[name]
     except KeyError:
         raise ValueError(f"reward={name!r} is not valid; allowed: {sorted(REWARDS)}") from None
-    terms = fn(events)
+
+
+def step_reward(name: str, events: StepEvents) -> tuple[float, dict[str, float]]:
+    """Total reward and its named terms for one step (scalar events)."""
+    terms = {k: float(v) for k, v in _terms_fn(name)(events).items()}
     return float(sum(terms.values())), terms
+
+
+def step_rewards(name: str, events: StepEvents) -> np.ndarray:
+    """Total rewards for a batch: ``events`` fields may be arrays (broadcast together).
+
+    The same formulas as :func:`step_reward` (the lookahead of the agents scores every
+    candidate action with it), so ``step_rewards(...)[i]`` equals the scalar reward exactly.
+    """
+    terms = _terms_fn(name)(events)
+    return terms["collision"] + terms["goal"] + terms["discomfort"]

@@ -3,7 +3,7 @@
 The lookahead reuses the env's own code, so the two cannot drift apart: candidate velocities
 from :class:`~socnav_envs.core.kinematics.RobotKinematics`, the minimum edge distance over the
 step from :func:`~socnav_envs.core.metrics.min_distance_over_step`, the reward from
-:func:`~socnav_envs.rewards.step_reward` (the env's reward type) and the joint state from
+:func:`~socnav_envs.rewards.step_rewards` (the env's reward type) and the joint state from
 :func:`~socnav_envs.observations.joint_state`. All B x A candidates of a batch of B observations
 go through the value network in one forward pass of shape (B·A, N, 13).
 """
@@ -24,7 +24,7 @@ from socnav_agents.common.preprocessing import parse_observation
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.metrics import min_distance_over_step
 from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state
-from socnav_envs.rewards import REWARDS, StepEvents, step_reward
+from socnav_envs.rewards import REWARDS, StepEvents, step_rewards
 
 
 def mlp(sizes: list[int], last_relu: bool) -> nn.Sequential:
@@ -315,19 +315,16 @@ class SarlPolicy(BasePolicy):
         d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
         reached = np.linalg.norm(next_pos - robot[:, None, 5:7], axis=2) < robot[:, 4, None]
         collision = d_min < 0
-        rewards = np.empty((b, a))
-        for i in range(b):
-            for j in range(a):
-                # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
-                events = StepEvents(
-                    collision=bool(collision[i, j]),
-                    reached_goal=bool(reached[i, j]),
-                    min_distance_m=float(d_min[i, j]),
-                    segment_ratio=1.0,
-                    discomfort_dist_m=self.discomfort_dist_m,
-                    time_step_s=dt,
-                )
-                rewards[i, j] = step_reward(self.reward, events)[0]
+        # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
+        events = StepEvents(
+            collision=collision,
+            reached_goal=reached,
+            min_distance_m=d_min,
+            segment_ratio=1.0,
+            discomfort_dist_m=self.discomfort_dist_m,
+            time_step_s=dt,
+        )
+        rewards = step_rewards(self.reward, events)
         nxt_robot = np.empty((b, a, 9))
         nxt_robot[..., 0:2] = next_pos
         nxt_robot[..., 2:4] = vel
