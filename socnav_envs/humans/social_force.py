@@ -60,8 +60,10 @@ class SocialForceConfig:
         wrap_interaction_angle: wrap the angle between ``D`` and the line of centres into
             (-pi, pi], as Moussaïd et al. define it. ``pysocialforce`` 1.1.2 takes the raw
             difference of two ``atan2`` values (range (-2 pi, 2 pi)), which switches the force
-            off when the two directions straddle the negative x axis; the default ``False``
-            reproduces that.
+            off when the two directions straddle the negative x axis, so its crowds ignore
+            each other (and the robot) for some headings of the world frame. The default
+            ``True`` is the published model; ``False`` reproduces pysocialforce exactly (the
+            validation test uses it).
         obstacle_strength_mps2: amplitude of the obstacle force per sampled point
             (``obstacle_force.factor``).
         obstacle_sigma_m: decay length of the obstacle force (``obstacle_force.sigma``).
@@ -82,7 +84,7 @@ class SocialForceConfig:
     interaction_gamma_m: float = 0.35
     interaction_n_per_m: float = 2.0
     interaction_n_prime_per_m: float = 3.0
-    wrap_interaction_angle: bool = False
+    wrap_interaction_angle: bool = True
     obstacle_strength_mps2: float = 10.0
     obstacle_sigma_m: float = 0.2
     obstacle_threshold_m: float = 3.0

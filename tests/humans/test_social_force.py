@@ -161,7 +161,9 @@ def test_matches_pysocialforce(pysocialforce_sandbox, with_obstacles, step_width
         obstacles=obstacles,
         time_step_s=step_width_s,
     )
-    ours = rollout(state, SocialForceConfig(max_speed_multiplier=1.0), steps)
+    # pysocialforce's unwrapped interaction angle (see SocialForceConfig) for a bit-level match.
+    pysf = SocialForceConfig(max_speed_multiplier=1.0, wrap_interaction_angle=False)
+    ours = rollout(state, pysf, steps)
 
     assert ours.shape == reference.shape
     np.testing.assert_allclose(ours, reference, rtol=0.0, atol=AGREEMENT_TOL_M)
@@ -177,7 +179,7 @@ def test_matches_pysocialforce(pysocialforce_sandbox, with_obstacles, step_width
 
 CONFIGS = [
     SocialForceConfig(),
-    SocialForceConfig(wrap_interaction_angle=True, stop_distance_m=0.0, goal_threshold_m=0.0),
+    SocialForceConfig(wrap_interaction_angle=False, stop_distance_m=0.0, goal_threshold_m=0.0),
 ]
 DEGENERATE = {
     "coincident-same-velocity": make_state([[0, 0], [0, 0]], [[0.5, 0], [0.5, 0]], [[5, 0]] * 2),
@@ -347,8 +349,8 @@ def test_velocities_is_pure(config):
 
 def test_wrapped_angle_changes_the_model():
     state = make_state(CROSSING[:, 0:2], CROSSING[:, 2:4], CROSSING[:, 4:6])
-    raw = make_policy(state).velocities(state)
-    wrapped = make_policy(state, SocialForceConfig(wrap_interaction_angle=True)).velocities(state)
+    raw = make_policy(state, SocialForceConfig(wrap_interaction_angle=False)).velocities(state)
+    wrapped = make_policy(state).velocities(state)
     assert np.abs(raw - wrapped).max() > 1e-3
 
 
