@@ -19,6 +19,7 @@ from pathlib import Path
 
 from socnav_agents.social.datasets import (
     COPY_SAMPLINGS,
+    DROP_STATIONARY_PAIRS_M_DEFAULT,
     LABEL_POLARITIES,
     DatasetError,
     TrackletDataset,
@@ -36,8 +37,10 @@ from socnav_agents.social.network import (
 from socnav_agents.social.orca_replay import PREFERRED_SPEEDS, OrcaReplayConfig
 from socnav_agents.social.recordings import RecordingError
 from socnav_agents.social.training import (
+    KEEP_BEST_DEFAULT,
     OPTIMIZERS,
     SPLITS,
+    STANDARDIZE_INPUTS_DEFAULT,
     evaluate_social_module,
     leave_one_scene_out,
     train_social_module,
@@ -67,6 +70,24 @@ def _add_data_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--v-pref", type=float, default=defaults.v_pref_mps, help="m/s, constant mode"
     )
+    group.add_argument(
+        "--v-pref-range",
+        type=float,
+        nargs=2,
+        metavar=("LOW", "HIGH"),
+        default=list(defaults.v_pref_range_mps),
+        help="m/s, uniform per copy in sampled mode",
+    )
+    group.add_argument(
+        "--replay-seed", type=int, default=defaults.seed, help="seed of the sampled speeds"
+    )
+    group.add_argument(
+        "--drop-stationary-pairs",
+        type=float,
+        default=DROP_STATIONARY_PAIRS_M_DEFAULT or 0.0,
+        metavar="M",
+        help="drop human/copy tracklet pairs that both move <= M metres (0: keep all)",
+    )
     group.add_argument("--neighbor-dist", type=float, default=defaults.neighbor_dist_m, help="m")
     group.add_argument("--max-neighbors", type=int, default=defaults.max_neighbors)
     group.add_argument("--time-horizon", type=float, default=defaults.time_horizon_s, help="s")
@@ -87,6 +108,18 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--augment-rotation", action="store_true", help="random rotations (not in the paper)"
     )
+    group.add_argument(
+        "--standardize-inputs",
+        action=argparse.BooleanOptionalAction,
+        default=STANDARDIZE_INPUTS_DEFAULT,
+        help="fixed input scale from the training split, stored with the weights",
+    )
+    group.add_argument(
+        "--keep-best",
+        action=argparse.BooleanOptionalAction,
+        default=KEEP_BEST_DEFAULT,
+        help="keep the epoch with the best validation accuracy (else the last)",
+    )
     group.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -101,6 +134,8 @@ def _dataset(args: argparse.Namespace, log=None) -> TrackletDataset:
         max_speed_mps=args.max_speed,
         preferred_speed=args.preferred_speed,
         v_pref_mps=args.v_pref,
+        v_pref_range_mps=tuple(args.v_pref_range),
+        seed=args.replay_seed,
     )
     return build_dataset(
         args.data,
@@ -108,6 +143,7 @@ def _dataset(args: argparse.Namespace, log=None) -> TrackletDataset:
         copy_sampling=args.copy_sampling,
         label_polarity=args.label_polarity,
         log=log,
+        drop_stationary_pairs_m=args.drop_stationary_pairs or None,
     )
 
 
@@ -123,6 +159,8 @@ def _train_kwargs(args: argparse.Namespace) -> dict:
         "seed": args.seed,
         "num_threads": args.threads,
         "augment_rotation": args.augment_rotation,
+        "standardize_inputs": args.standardize_inputs,
+        "keep_best": args.keep_best,
         "progress": not args.no_progress,
     }
 
@@ -160,12 +198,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
         "n_train": history.n_train,
         "n_val": history.n_val,
         "final_val_accuracy": history.final_val_accuracy,
+        "best_epoch": history.best_epoch,
+        "last_val_accuracy": history.last_val_accuracy,
         "wall_time_s": round(history.wall_time_s, 1),
     }
     path = save_social_module(module, args.out, metadata=record)
     print(
         f"trained on {history.n_train} tracklets, validated on {history.n_val}; "
-        f"final val accuracy {history.final_val_accuracy}; wall time {history.wall_time_s:.1f} s"
+        f"val accuracy {history.final_val_accuracy} (epoch {history.best_epoch}; last epoch "
+        f"{history.last_val_accuracy}); wall time {history.wall_time_s:.1f} s"
     )
     print(f"wrote {path} and {path.with_suffix('.json')}")
     if args.history is not None:
@@ -190,7 +231,23 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _cmd_loso(args: argparse.Namespace) -> int:
     dataset = _dataset(args, log=_stderr)
-    results = leave_one_scene_out(dataset, log=_stderr, **_train_kwargs(args))
+    test_dataset = None
+    if args.test_data is not None:
+        if args.test_data.suffix.lower() != ".npz":
+            raise ValueError(
+                f"--test-data must be a data set (.npz) from build, got {args.test_data}"
+            )
+        test_dataset = load_dataset(args.test_data)
+        missing = sorted(set(dataset.scene_names) - set(test_dataset.scene_names))
+        if missing:
+            raise ValueError(f"--test-data lacks the scene(s) {missing}")
+    results = leave_one_scene_out(
+        dataset,
+        log=_stderr,
+        test_dataset=test_dataset,
+        scenes=args.held_out,
+        **_train_kwargs(args),
+    )
     if args.json:
         print(json.dumps(results, indent=2, sort_keys=True))
         return 0
@@ -202,6 +259,10 @@ def _cmd_loso(args: argparse.Namespace) -> int:
         )
     mean = sum(r["accuracy"] for r in results.values()) / len(results)
     print(f"{'mean':<20} {mean:>8.4f}")
+    if test_dataset is not None:
+        print(f"(held-out scenes from {args.test_data}; as in --data:)")
+        for name, r in results.items():
+            print(f"{name:<20} {r['accuracy_own_data']:>8.4f} {r['n_tracklets_own_data']:>9d}")
     return 0
 
 
@@ -232,6 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("loso", help="leave-one-scene-out accuracy")
     _add_data_options(p)
     _add_training_options(p)
+    p.add_argument(
+        "--test-data",
+        type=Path,
+        default=None,
+        help="take each held-out scene from this .npz (e.g. built without dropping pairs)",
+    )
+    p.add_argument("--held-out", nargs="+", default=None, metavar="SCENE", help="only these folds")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_cmd_loso)
     return parser

@@ -19,6 +19,15 @@ Pipeline (SOCSARL-OL spec, section 3, "Offline initialisation"), per recording:
       behaviour. For 100 Hz THOR-Magni this step is a no-op in effect.
     * ``"simulated"``: the copy's simulator positions as they are.
 
+``drop_stationary_pairs_m`` (our choice, not in the paper):
+    A human who stands still for 4 s has a copy that also stands still (its goal 4 s ahead is
+    where the human is), so the two tracklets are nearly identical (a few cm apart) but carry
+    opposite labels: they teach S nothing and cap its accuracy. With a threshold ``d`` (metres),
+    a human tracklet and the copy tracklet cut at the same time from its copy are both removed
+    when *both* paths (sum of the 15 segment lengths, 3.75 s) are at most ``d``. A standing
+    human whose copy moves (or vice versa) is kept. ``None`` or 0 keeps everything (paper).
+    Counts per scene are recorded in ``info["scenes"][name]["dropped_stationary_pairs"]``.
+
 Re-exports the recording loaders for convenience (``load_eth_ucy``, ``load_thor_magni``).
 """
 
@@ -52,7 +61,11 @@ __all__ = [
     "load_eth_ucy",
     "load_thor_magni",
     "scene_tracklets",
+    "stationary_pairs",
 ]
+
+DROP_STATIONARY_PAIRS_M_DEFAULT: float | None = None
+"""Default path threshold (m) of ``build_dataset(drop_stationary_pairs_m=...)``."""
 
 COPY_SAMPLINGS = ("as_recorded", "simulated")
 LABEL_POLARITIES = ("paper", "reference")
@@ -256,6 +269,32 @@ def scene_tracklets(
     )
 
 
+def stationary_pairs(human: np.ndarray, copies: np.ndarray, max_path_m: float) -> np.ndarray:
+    """Rows where both the human tracklet and its copy's tracklet move at most ``max_path_m``.
+
+    Args:
+        human: ``(k, L, 4)`` human tracklets.
+        copies: ``(k, L, 4)`` copy tracklets, row ``r`` cut from the copy of row ``r``'s human.
+        max_path_m: path-length threshold in metres (sum of the ``L - 1`` segment lengths).
+
+    Returns:
+        ``(k,)`` boolean mask.
+    """
+    human, copies = np.asarray(human), np.asarray(copies)
+    if human.shape != copies.shape or human.ndim != 3:
+        raise ValueError(
+            f"human and copies must be (k, L, 4) arrays of one shape, got {human.shape} and "
+            f"{copies.shape}"
+        )
+    if not max_path_m >= 0:
+        raise ValueError(f"max_path_m must be >= 0, got {max_path_m}")
+
+    def path(t: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.diff(t[:, :, :2], axis=1), axis=-1).sum(axis=1)
+
+    return (path(human) <= max_path_m) & (path(copies) <= max_path_m)
+
+
 def build_dataset(
     data: str | Path | list[str | Path],
     *,
@@ -264,6 +303,7 @@ def build_dataset(
     label_polarity: str = "paper",
     loader_kwargs: dict[str, Any] | None = None,
     log=None,
+    drop_stationary_pairs_m: float | None = DROP_STATIONARY_PAIRS_M_DEFAULT,
 ) -> TrackletDataset:
     """Build the offline data set from recordings.
 
@@ -275,6 +315,8 @@ def build_dataset(
         label_polarity: ``"paper"`` (humans 1) or ``"reference"`` (humans 0).
         loader_kwargs: extra keyword arguments for the recording loaders (e.g. ``min_points``).
         log: optional callable receiving one line of text per scene.
+        drop_stationary_pairs_m: remove human/copy tracklet pairs that both move at most this
+            far (module docstring); ``None`` or 0 keeps all.
 
     Raises:
         RecordingError: a recording is missing, malformed or yields no trajectory.
@@ -299,6 +341,16 @@ def build_dataset(
         if scene.name in names:
             raise RecordingError(f"two recordings are named {scene.name!r}; rename one")
         human, copies, ids = scene_tracklets(scene, replay, copy_sampling)
+        n_dropped = 0
+        if drop_stationary_pairs_m:
+            standing = stationary_pairs(human, copies, drop_stationary_pairs_m)
+            n_dropped = int(standing.sum())
+            human, copies, ids = human[~standing], copies[~standing], ids[~standing]
+            if len(human) == 0:
+                raise RecordingError(
+                    f"{path}: every tracklet pair is stationary "
+                    f"(drop_stationary_pairs_m={drop_stationary_pairs_m})"
+                )
         tracklets = np.concatenate([human, copies]).astype(np.float32)
         labels = np.concatenate(
             [np.full(len(human), human_label), np.full(len(copies), 1 - human_label)]
@@ -310,18 +362,23 @@ def build_dataset(
             "skipped_short": scene.n_skipped_short,
             "social": int((labels == 1).sum()),
             "non_social": int((labels == 0).sum()),
+            "dropped_stationary_pairs": n_dropped,
         }
         if log is not None:
             c = per_scene[scene.name]
-            log(
+            line = (
                 f"{scene.name}: {c['tracks']} tracks ({c['skipped_short']} too short, skipped), "
                 f"social {c['social']}, non-social {c['non_social']}"
             )
+            if drop_stationary_pairs_m:
+                line += f", {n_dropped} stationary pairs dropped"
+            log(line)
     info = {
-        "replay": dataclasses.asdict(replay),
+        "replay": json.loads(json.dumps(dataclasses.asdict(replay))),  # tuples -> lists
         "copy_sampling": copy_sampling,
         "label_polarity": label_polarity,
         "loader_kwargs": loader_kwargs or {},
+        "drop_stationary_pairs_m": drop_stationary_pairs_m,
         "scenes": per_scene,
     }
     tracklets, labels, scene_ids, track_ids = (np.concatenate(a) for a in zip(*parts, strict=True))

@@ -17,6 +17,12 @@ preset         GRU layers  GRU dropout  batch norm
 Output modes: ``"probability"`` (the sigmoid, default) or ``"binary"`` (the rounded 0/1 class of
 the reference code).
 
+Input scale (our choice; the paper does not specify input scaling): a fixed per-feature divisor
+``input_scale`` (a ``(4,)`` buffer, stored with the weights) applied inside :meth:`logits`, so
+callers always pass raw normalised tracklets in metres and m/s. All ones (no scaling) for a fresh
+module and for checkpoints written before the buffer existed; :func:`input_scale_from_tracklets`
+computes it from a training set (one RMS shared by ``x, y`` and one by ``v_x, v_y``).
+
 Checkpoints are a ``.safetensors`` file (weights) plus a ``.json`` sidecar (the config, the
 tensor names and shapes and the weights' SHA-256), both validated on load; nothing is unpickled.
 """
@@ -49,6 +55,10 @@ CHECKPOINT_VERSION = 1
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 PRETRAINED_WEIGHTS = PRETRAINED_DIR / "social_module.safetensors"
 """The bundled module shipped with the package (trained on ETH/UCY, see docs/social.md)."""
+
+
+INPUT_SCALE_BUFFER = "input_scale"
+"""Name of the input-scale buffer; optional in checkpoints (absent = ones, format v1 before it)."""
 
 
 class CheckpointError(ValueError):
@@ -175,15 +185,37 @@ class SocialModule(nn.Module):
             width = size
         layers.append(nn.Linear(width, 1))
         self.head = nn.Sequential(*layers)
+        self.register_buffer(INPUT_SCALE_BUFFER, torch.ones(config.input_size))
+
+    def set_input_scale(self, scale: np.ndarray | torch.Tensor | None) -> None:
+        """Set the fixed per-feature input divisor (``None``: ones, i.e. no scaling).
+
+        Raises:
+            ValueError: wrong shape, or a non-finite or non-positive entry.
+        """
+        if scale is None:
+            value = torch.ones(self.config.input_size)
+        else:
+            value = torch.as_tensor(np.asarray(scale, dtype=np.float32))
+        if value.shape != (self.config.input_size,):
+            raise ValueError(
+                f"input scale must have shape ({self.config.input_size},), got {tuple(value.shape)}"
+            )
+        if not (torch.isfinite(value).all() and (value > 0).all()):
+            raise ValueError(f"input scale must be finite and positive, got {value.tolist()}")
+        self.input_scale.copy_(value)
 
     def logits(self, tracklets: torch.Tensor) -> torch.Tensor:
-        """``(B, L, input_size)`` normalised tracklets → ``(B,)`` logits."""
+        """``(B, L, input_size)`` normalised raw tracklets → ``(B,)`` logits.
+
+        The fixed input scale (module docstring) is applied here, so callers pass metres/m/s.
+        """
         if tracklets.ndim != 3 or tracklets.shape[-1] != self.config.input_size:
             raise ValueError(
                 f"expected tracklets of shape (B, L, {self.config.input_size}), "
                 f"got {tuple(tracklets.shape)}"
             )
-        _, hidden = self.gru(tracklets)
+        _, hidden = self.gru(tracklets / self.input_scale)
         return self.head(hidden[-1]).squeeze(-1)
 
     def forward(self, tracklets: torch.Tensor) -> torch.Tensor:
@@ -226,6 +258,29 @@ class SocialModule(nn.Module):
             if was_training:
                 self.train()
         return out[0] if single else out
+
+
+def input_scale_from_tracklets(tracklets: np.ndarray | torch.Tensor) -> np.ndarray:
+    """Per-feature input scale of a training set: ``(s_p, s_p, s_v, s_v)`` (float32).
+
+    ``s_p`` is the root mean square of the normalised positions ``(x, y)`` over every point of
+    every tracklet, ``s_v`` that of the velocities ``(v_x, v_y)``. One value per pair (not per
+    axis) keeps S's input rotation-symmetric: scaling x and y differently would make the scale
+    depend on the scenes' dominant walking directions.
+
+    Raises:
+        ValueError: not ``(N, L, 4)``, empty, non-finite, or all-zero positions or velocities.
+    """
+    array = np.asarray(tracklets, dtype=np.float64)
+    if array.ndim != 3 or array.shape[-1] != 4 or array.shape[0] == 0:
+        raise ValueError(f"expected non-empty tracklets of shape (N, L, 4), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError("tracklets contain NaN or inf")
+    position = float(np.sqrt(np.mean(array[..., :2] ** 2)))
+    velocity = float(np.sqrt(np.mean(array[..., 2:] ** 2)))
+    if not (position > 0 and velocity > 0):
+        raise ValueError("cannot compute an input scale: positions or velocities are all zero")
+    return np.array([position, position, velocity, velocity], dtype=np.float32)
 
 
 def _sidecar_path(path: Path) -> Path:
@@ -325,6 +380,13 @@ def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
 
     module = SocialModule(config)
     reference = module.state_dict()
+    if INPUT_SCALE_BUFFER not in tensors and INPUT_SCALE_BUFFER not in sidecar["tensors"]:
+        # Checkpoints written before the input scale existed: no scaling (ones).
+        tensors = {**tensors, INPUT_SCALE_BUFFER: reference[INPUT_SCALE_BUFFER].clone()}
+        sidecar["tensors"] = {
+            **sidecar["tensors"],
+            INPUT_SCALE_BUFFER: list(reference[INPUT_SCALE_BUFFER].shape),
+        }
     missing = sorted(set(reference) - set(tensors))
     extra = sorted(set(tensors) - set(reference))
     if missing or extra:
@@ -346,6 +408,8 @@ def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
             )
         if ref.is_floating_point() and not torch.isfinite(tensors[name]).all():
             raise CheckpointError(f"{path}: tensor {name!r} contains NaN or inf")
+    if not (tensors[INPUT_SCALE_BUFFER] > 0).all():
+        raise CheckpointError(f"{path}: input scale must be positive")
     module.load_state_dict(tensors, strict=True)
     module.eval()
     return module

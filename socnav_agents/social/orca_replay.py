@@ -28,6 +28,10 @@ Preferred velocity of a copy, option ``preferred_speed``:
       goal, slowing down inside the last metre (``(goal - p) · v_pref / max(|goal - p|, 1 m)``),
       RVO2 speed limit ``v_pref``. A copy that is faster than its human waits near each goal; a
       slower one lags behind and cuts towards the next goal.
+    * ``"sampled"``: as ``"constant"``, but each copy draws its own preferred speed (and speed
+      limit, unless ``max_speed_mps`` is set) uniformly from ``v_pref_range_mps`` — (0.5, 1.5)
+      m/s, CrowdNav's ``randomize_attributes`` range — with ``numpy.random.default_rng(seed)``,
+      one draw per track in track order. Copies then no longer share one speed.
     * ``"match"``: towards the current goal at the speed that reaches it when the human did,
       ``|goal - p| / time_left``, limited to ``max_speed_mps`` (2 m/s by default). The copy then
       passes through the same way-points at the same times as the human and differs only in
@@ -48,7 +52,7 @@ import pyrvo
 from socnav_agents.social.recordings import Scene, Track
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, finite_difference_velocities
 
-PREFERRED_SPEEDS = ("constant", "match")
+PREFERRED_SPEEDS = ("constant", "sampled", "match")
 MATCH_MAX_SPEED_MPS = 2.0
 
 
@@ -68,6 +72,8 @@ class OrcaReplayConfig:
             mode (CrowdNav), 2 m/s in ``"match"`` mode.
         preferred_speed: ``"constant"`` or ``"match"`` (module docstring).
         v_pref_mps: the preferred speed in ``"constant"`` mode.
+        v_pref_range_mps: ``(low, high)`` of the uniform preferred speed in ``"sampled"`` mode.
+        seed: seed of the ``"sampled"`` speeds.
     """
 
     goal_interval_steps: int = TRACKLET_LENGTH
@@ -79,6 +85,8 @@ class OrcaReplayConfig:
     max_speed_mps: float | None = None
     preferred_speed: str = "constant"
     v_pref_mps: float = 1.0
+    v_pref_range_mps: tuple[float, float] = (0.5, 1.5)
+    seed: int = 0
 
     def __post_init__(self) -> None:
         if self.preferred_speed not in PREFERRED_SPEEDS:
@@ -94,13 +102,26 @@ class OrcaReplayConfig:
             self.max_speed_mps is not None and not self.max_speed_mps > 0
         ):
             raise ValueError("max_speed_mps and v_pref_mps must be positive")
+        low, high = (float(v) for v in self.v_pref_range_mps)
+        if not 0 < low <= high:
+            raise ValueError(f"v_pref_range_mps must be 0 < low <= high, got {(low, high)}")
+        object.__setattr__(self, "v_pref_range_mps", (low, high))
 
     @property
     def speed_limit_mps(self) -> float:
         """The RVO2 speed limit actually used."""
         if self.max_speed_mps is not None:
             return self.max_speed_mps
+        if self.preferred_speed == "sampled":
+            return self.v_pref_range_mps[1]
         return self.v_pref_mps if self.preferred_speed == "constant" else MATCH_MAX_SPEED_MPS
+
+    def copy_speeds_mps(self, n_tracks: int) -> np.ndarray:
+        """Preferred speed of each of ``n_tracks`` copies (one draw per track in sampled mode)."""
+        if self.preferred_speed == "sampled":
+            low, high = self.v_pref_range_mps
+            return np.random.default_rng(self.seed).uniform(low, high, size=n_tracks)
+        return np.full(n_tracks, self.v_pref_mps)
 
     @classmethod
     def from_dict(cls, data: dict) -> OrcaReplayConfig:
@@ -142,6 +163,8 @@ def replay_scene(scene: Scene, config: OrcaReplayConfig | None = None) -> list[n
     dt = scene.time_step_s
     tracks: tuple[Track, ...] = scene.tracks
     velocities = [finite_difference_velocities(t.positions, dt) for t in tracks]
+    v_prefs = config.copy_speeds_mps(len(tracks))
+    sampled = config.preferred_speed == "sampled"
     all_xy = np.concatenate([t.positions for t in tracks])
     low, high = all_xy.min(axis=0), all_xy.max(axis=0)
     centre = (low + high) / 2
@@ -200,6 +223,9 @@ def replay_scene(scene: Scene, config: OrcaReplayConfig | None = None) -> list[n
             track = tracks[i]
             slot = new_slot()
             copy_agent = sim.add_agent(to_world(track.positions[0], slot))
+            if sampled:
+                limit = config.max_speed_mps if config.max_speed_mps is not None else v_prefs[i]
+                sim.set_agent_max_speed(copy_agent, float(limit))
             sim.set_agent_velocity(
                 copy_agent, (float(velocities[i][0, 0]), float(velocities[i][0, 1]))
             )
@@ -248,7 +274,7 @@ def replay_scene(scene: Scene, config: OrcaReplayConfig | None = None) -> list[n
                 speed = min(distance / time_left, config.speed_limit_mps)
                 pref = offset / distance * speed if distance > 1e-9 else np.zeros(2)
             else:
-                pref = offset * config.v_pref_mps / max(distance, 1.0)
+                pref = offset * float(v_prefs[world.copy_index]) / max(distance, 1.0)
             sim.set_agent_pref_velocity(world.copy_agent, (float(pref[0]), float(pref[1])))
 
         sim.do_step()

@@ -2,7 +2,10 @@
 
 Paper recipe (all defaults): binary cross-entropy, RMSProp with learning rate 0.001, batch 32,
 50 epochs, a random 70/30 train/validation split of the tracklets. The module returned is the
-one after the last epoch (no early stopping, as in the paper).
+one after the last epoch (no early stopping, as in the paper; ``keep_best=True`` returns the
+best validation epoch instead). Options beyond the paper (``standardize_inputs``,
+``keep_best``, ``augment_rotation``) are off by default: none raised held-out accuracy on
+ETH/UCY (docs/social.md).
 
 Determinism: for a given seed, data split, initialisation and batch order come from one
 ``torch.Generator`` and a seeded, *forked* global torch RNG (the caller's RNG state is left
@@ -24,7 +27,11 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from socnav_agents.social.datasets import TrackletDataset
-from socnav_agents.social.network import SocialModule, SocialModuleConfig
+from socnav_agents.social.network import (
+    SocialModule,
+    SocialModuleConfig,
+    input_scale_from_tracklets,
+)
 
 OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
     "rmsprop": torch.optim.RMSprop,
@@ -32,6 +39,10 @@ OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
     "sgd": torch.optim.SGD,
 }
 """Optimizer name → constructor (``rmsprop`` is the paper's)."""
+STANDARDIZE_INPUTS_DEFAULT = False
+"""Default of ``train_social_module(standardize_inputs=...)`` (see docs/social.md)."""
+KEEP_BEST_DEFAULT = False
+"""Default of ``train_social_module(keep_best=...)`` (see docs/social.md)."""
 SPLITS = ("tracklet", "track")
 """``tracklet``: random tracklets (paper). ``track``: whole human tracks (and their copies) go
 to one side, so no track is split between training and validation."""
@@ -48,6 +59,7 @@ class TrainingHistory:
         n_val: validation tracklets.
         wall_time_s: duration of the whole run.
         settings: the hyper-parameters used.
+        best_epoch: the (1-based) epoch whose module was returned.
     """
 
     epochs: list[dict[str, float | None]]
@@ -55,9 +67,20 @@ class TrainingHistory:
     n_val: int
     wall_time_s: float
     settings: dict[str, Any]
+    best_epoch: int | None = None
 
     @property
     def final_val_accuracy(self) -> float | None:
+        """Validation accuracy of the module returned (the kept epoch; the last by default)."""
+        if not self.epochs:
+            return None
+        if self.best_epoch is not None:
+            return self.epochs[self.best_epoch - 1]["val_accuracy"]
+        return self.epochs[-1]["val_accuracy"]
+
+    @property
+    def last_val_accuracy(self) -> float | None:
+        """Validation accuracy after the last epoch."""
         return self.epochs[-1]["val_accuracy"] if self.epochs else None
 
 
@@ -141,6 +164,8 @@ def train_social_module(
     log: Callable[[str], None] | None = None,
     module: SocialModule | None = None,
     augment_rotation: bool = False,
+    standardize_inputs: bool = STANDARDIZE_INPUTS_DEFAULT,
+    keep_best: bool = KEEP_BEST_DEFAULT,
 ) -> tuple[SocialModule, TrainingHistory]:
     """Train network S on a :class:`TrackletDataset` with binary cross-entropy.
 
@@ -161,6 +186,16 @@ def train_social_module(
         augment_rotation: rotate every training tracklet (positions and velocities) by a fresh
             random angle each time it is drawn (not in the paper, default off). Both classes
             are rotation-symmetric, so this only removes scene-specific walking directions.
+        standardize_inputs: for a *fresh* module, set its fixed input scale
+            (:func:`~socnav_agents.social.network.input_scale_from_tracklets`) from the training
+            split before training; it is saved with the weights and applied inside the module.
+            Not in the paper (which does not say how inputs are scaled). A given ``module``
+            keeps its own scale (retraining never changes what the inputs mean).
+        keep_best: return the module of the epoch with the highest validation accuracy
+            (earliest on ties; ``history.best_epoch``) instead of the last one. Needs
+            validation data (ignored with ``val_fraction=0``). The paper does not say which
+            epoch it kept; with its learning rate and batch norm validation accuracy swings by
+            several points between consecutive epochs (docs/social.md).
 
     Returns:
         ``(module, history)``; the module is in eval mode.
@@ -181,6 +216,8 @@ def train_social_module(
         "split": split,
         "seed": seed,
         "augment_rotation": augment_rotation,
+        "standardize_inputs": standardize_inputs,
+        "keep_best": keep_best,
     }
     records: list[dict[str, float | None]] = []
     with _torch_threads(num_threads), torch.random.fork_rng(devices=[]):
@@ -193,10 +230,13 @@ def train_social_module(
         x_val, y_val = x[val_idx], y[val_idx]
         if module is None:
             module = SocialModule(config)
+            if standardize_inputs:
+                module.set_input_scale(input_scale_from_tracklets(x_train))
         opt = OPTIMIZERS[optimizer](module.parameters(), lr=lr)
         loss_fn = nn.BCEWithLogitsLoss()
         # Batch norm cannot normalise a batch of one: such a trailing batch is skipped.
         min_size = 2 if module.config.batch_norm else 1
+        best: tuple[float, int, dict[str, torch.Tensor]] | None = None
         bar = tqdm(range(1, epochs + 1), desc="train S", unit="epoch", disable=not progress)
         for epoch in bar:
             module.train()
@@ -222,6 +262,9 @@ def train_social_module(
             }
             if len(x_val):
                 record["val_loss"], record["val_accuracy"] = _evaluate(module, x_val, y_val)
+                if keep_best and (best is None or record["val_accuracy"] > best[0]):
+                    state = {k: v.detach().clone() for k, v in module.state_dict().items()}
+                    best = (record["val_accuracy"], epoch, state)
             records.append(record)
             shown = {"loss": f"{record['train_loss']:.3f}"}
             if record["val_accuracy"] is not None:
@@ -238,9 +281,13 @@ def train_social_module(
                     )
                 log(line)
         bar.close()
+    best_epoch = epochs
+    if best is not None:
+        module.load_state_dict(best[2])
+        best_epoch = best[1]
     module.eval()
     history = TrainingHistory(
-        records, len(train_idx), len(val_idx), time.perf_counter() - started, settings
+        records, len(train_idx), len(val_idx), time.perf_counter() - started, settings, best_epoch
     )
     return module, history
 
@@ -277,6 +324,8 @@ def leave_one_scene_out(
     *,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    test_dataset: TrackletDataset | None = None,
+    scenes: list[str] | tuple[str, ...] | None = None,
     **train_kwargs: Any,
 ) -> dict[str, dict[str, Any]]:
     """Train on all scenes but one and test on the held-out one, for every scene.
@@ -285,29 +334,49 @@ def leave_one_scene_out(
         dataset: the full data set (at least two scenes).
         progress: tqdm bars during each training.
         log: optional callable receiving one line per held-out scene.
+        test_dataset: take the held-out scene from this data set instead (matched by scene
+            name), e.g. the full data set when ``dataset`` had its stationary pairs dropped, so
+            that held-out accuracy is measured on every tracklet of the scene.
+        scenes: hold out only these scenes (default: every scene), e.g. to run the folds in
+            parallel processes.
         **train_kwargs: passed to :func:`train_social_module` (same recipe as the shipped
             module by default: the 70/30 split is applied to the training scenes).
 
     Returns:
         ``{scene: {"accuracy", "n_tracklets", "val_accuracy", "wall_time_s"}}`` (held-out
-        accuracy; ``val_accuracy`` is on the training scenes' validation split).
+        accuracy; ``val_accuracy`` is on the training scenes' validation split); with
+        ``test_dataset`` also ``accuracy_own_data`` / ``n_tracklets_own_data``, the held-out
+        scene as it is in ``dataset``.
     """
     present = [n for i, n in enumerate(dataset.scene_names) if np.any(dataset.scene_ids == i)]
     if len(present) < 2:
         raise ValueError("leave-one-scene-out needs at least two scenes")
+    if scenes is not None:
+        unknown = sorted(set(scenes) - set(present))
+        if unknown:
+            raise ValueError(f"unknown scene(s) {unknown}; scenes: {present}")
+        present = [n for n in present if n in scenes]
     results = {}
     for name in present:
         held = dataset.scene_ids == dataset.scene_names.index(name)
         module, history = train_social_module(
             dataset.subset(~held), progress=progress, **train_kwargs
         )
-        scores = evaluate_social_module(module, dataset.subset(held))
+        own = evaluate_social_module(module, dataset.subset(held))
+        scores = (
+            own
+            if test_dataset is None
+            else evaluate_social_module(module, test_dataset.scene(name))
+        )
         results[name] = {
             "accuracy": scores["accuracy"],
             "n_tracklets": scores["n_tracklets"],
             "val_accuracy": history.final_val_accuracy,
             "wall_time_s": history.wall_time_s,
         }
+        if test_dataset is not None:
+            results[name]["accuracy_own_data"] = own["accuracy"]
+            results[name]["n_tracklets_own_data"] = own["n_tracklets"]
         if log is not None:
             log(
                 f"held out {name}: accuracy {scores['accuracy']:.4f} "

@@ -30,7 +30,12 @@ def test_bundled_files_are_small_and_pickle_free():
     head = PRETRAINED_WEIGHTS.read_bytes()[:16]
     assert not head.startswith(b"\x80")  # not a pickle stream
     assert b"PK" not in head[:2]  # not a torch zip archive
-    assert json.loads(sidecar.read_text())["config"]["preset"] == "paper"
+    meta = json.loads(sidecar.read_text())
+    assert meta["config"]["preset"] == "paper"
+    # The shipped recipe is the paper's (docs/social.md): no epoch selection, no pairs dropped.
+    assert meta["metadata"]["settings"]["keep_best"] is False
+    assert meta["metadata"]["settings"]["standardize_inputs"] is False
+    assert meta["metadata"]["build"]["drop_stationary_pairs_m"] is None
     module = load_bundled_social_module()
     assert not module.training and module.config.output == "probability"
     assert load_bundled_social_module(output="binary").config.output == "binary"
