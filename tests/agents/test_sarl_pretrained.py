@@ -14,7 +14,7 @@ from socnav_agents.sarl.pretrained import PRETRAINED_DIR
 #: Actions of the bundled weights on CircleCrossing-v0 (5 ORCA humans), reset(seed=0), the
 #: first 20 steps. After retraining, re-record in tests/agents with
 #: ``python -c "from test_sarl_pretrained import rollout; print(rollout())"``.
-RECORDED_ACTIONS = [68, 72, 71, 72, 72, 72, 72, 72, 71, 71, 70, 70, 70, 70, 70, 70, 70, 70, 70, 70]
+RECORDED_ACTIONS = [77, 65, 65, 65, 66, 66, 67, 70, 71, 70, 65, 53, 3, 70, 70, 37, 70, 55, 69, 70]
 
 
 def rollout(model=None, steps=20):
