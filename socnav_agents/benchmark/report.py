@@ -10,8 +10,6 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,30 +17,13 @@ from typing import Any
 from socnav_agents.benchmark.policies import DISPLAY_NAMES
 from socnav_agents.benchmark.runner import METRIC_KEYS
 from socnav_agents.benchmark.stats import MEAN_METRICS, RATE_METRICS
+from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
 RESULTS_VERSION = 1
 PLOT_SUCCESS = "bench_success_collision.png"
 PLOT_TIME = "bench_time_vs_extra_distance.png"
 
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    return atomic_write_bytes(path, text.encode("utf-8"))
+__all__ = ["atomic_write_bytes", "atomic_write_text"]  # re-exported for bench.py
 
 
 def _json_default(value: Any) -> Any:

@@ -9,6 +9,7 @@ from typing import Any
 from gymnasium import spaces
 from safetensors.torch import load_file, save_file
 
+from socnav_envs.core.atomic import atomic_path, atomic_write_text
 from socnav_envs.observations import dict_space, flat_space
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
@@ -49,7 +50,8 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
     state = {
         k: v.detach().clone().contiguous() for k, v in model.policy.value_net.state_dict().items()
     }
-    save_file(state, str(path.with_suffix(".safetensors")))
+    with atomic_path(path.with_suffix(".safetensors")) as tmp:
+        save_file(state, str(tmp))
     obs_space = model.observation_space
     kwargs = {
         k: v for k, v in model.policy_kwargs.items() if k not in ("gamma", "query_env", "optimizer")
@@ -66,7 +68,7 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
         "record": record or {},
     }
     out = path.with_suffix(".json")
-    out.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(out, json.dumps(config, indent=2, sort_keys=True) + "\n")
     return out
 
 

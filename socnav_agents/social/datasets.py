@@ -50,6 +50,7 @@ from socnav_agents.social.recordings import (
     recording_files,
 )
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, cut_tracklets, normalize
+from socnav_envs.core.atomic import atomic_path
 
 __all__ = [
     "COPY_SAMPLINGS",
@@ -139,9 +140,8 @@ class TrackletDataset:
     def save(self, path: str | Path) -> Path:
         """Write an uncompressed ``.npz`` (no pickled objects)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         header = {"format": DATASET_FORMAT, "version": DATASET_VERSION, "info": self.info}
-        with path.open("wb") as handle:
+        with atomic_path(path) as tmp, tmp.open("wb") as handle:
             np.savez(
                 handle,
                 tracklets=self.tracklets,

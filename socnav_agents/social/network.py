@@ -43,6 +43,7 @@ from safetensors.torch import save as safetensors_save
 from torch import nn
 
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, normalize
+from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"num_layers": 1, "gru_dropout": 0.0, "batch_norm": True},
@@ -315,9 +316,8 @@ def save_social_module(
     }
     if metadata is not None:
         sidecar["metadata"] = json.loads(json.dumps(metadata))  # fails early if not JSON
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(payload)
-    _sidecar_path(path).write_text(json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
+    atomic_write_bytes(path, payload)
+    atomic_write_text(_sidecar_path(path), json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
     return path
 
 

@@ -12,12 +12,13 @@ Example:
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from socnav_envs.core.atomic import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 _INSTALL_HINT = 'writing videos needs imageio and imageio-ffmpeg: pip install "socnav[video]"'
@@ -65,21 +66,12 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike, fps: floa
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise FileNotFoundError(f"directory {str(directory)!r} for {str(path)!r} does not exist")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{suffix}", dir=directory)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         if suffix == ".mp4":
-            _write_mp4(iio2, frames, tmp_name, fps)
+            _write_mp4(iio2, frames, str(tmp), fps)
         else:
             # pillow takes the frame duration in milliseconds; loop=0 loops forever
-            iio3.imwrite(
-                tmp_name, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0
-            )
-        os.replace(tmp_name, path)
-    except BaseException:
-        if os.path.exists(tmp_name):
-            os.remove(tmp_name)
-        raise
+            iio3.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
     return path
 
 
