@@ -179,6 +179,20 @@ class RouteProgress:
 
 
 # ---------------------------------------------------------------------------------- crowd
+def sample_num_humans(cfg: EnvConfig, rng: np.random.Generator, options: dict | None) -> int:
+    """This episode's crowd size: drawn from ``cfg.num_humans`` (inclusive range), or
+    ``options["num_humans"]`` when given (it must lie in the range)."""
+    low, high = cfg.num_humans_range
+    num_humans = int(rng.integers(low, high + 1)) if high > low else low
+    if options and "num_humans" in options:
+        num_humans = int(options["num_humans"])
+        if not low <= num_humans <= high:
+            raise ValueError(
+                f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
+            )
+    return num_humans
+
+
 def build_policies(
     cfg: EnvConfig,
     names: Sequence[str],

@@ -26,6 +26,7 @@ from socnav_envs.envs.common import (
     build_policies,
     crowd_rows,
     desired_velocities,
+    sample_num_humans,
     self_row,
     walk_back,
 )
@@ -242,14 +243,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         cfg = self.config
         rng = self.np_random
         R = self.num_robots
-        low, high = cfg.num_humans_range
-        num_humans = int(rng.integers(low, high + 1)) if high > low else low
-        if options and "num_humans" in options:
-            num_humans = int(options["num_humans"])
-            if not low <= num_humans <= high:
-                raise ValueError(
-                    f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
-                )
+        num_humans = sample_num_humans(cfg, rng, options)
         L = num_humans if self.learnable_humans is True else self.max_learnable
         self._num_learnable = L
         starts = np.array([s for s, _ in self.routes])

@@ -20,6 +20,7 @@ from socnav_envs.envs.common import (
     build_policies,
     crowd_rows,
     desired_velocities,
+    sample_num_humans,
     self_row,
     walk_back,
 )
@@ -215,14 +216,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         super().reset(seed=seed)
         cfg = self.config
         rng = self.np_random
-        low, high = cfg.num_humans_range
-        num_humans = int(rng.integers(low, high + 1)) if high > low else low
-        if options and "num_humans" in options:
-            num_humans = int(options["num_humans"])
-            if not low <= num_humans <= high:
-                raise ValueError(
-                    f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
-                )
+        num_humans = sample_num_humans(cfg, rng, options)
         start, goals = self.scenario.robot_route()
         self.progress = RouteProgress(start, goals, cfg.time_limit_per_goal_s * len(goals))
         self.human_starts, self.human_goals = self.scenario.sample_humans(
