@@ -29,6 +29,7 @@ from socnav_agents.social.datasets import (
 from socnav_agents.social.network import (
     PRESETS,
     PRETRAINED_WEIGHTS,
+    ROTATIONS,
     CheckpointError,
     SocialModuleConfig,
     load_social_module,
@@ -97,6 +98,12 @@ def _add_data_options(parser: argparse.ArgumentParser) -> None:
 def _add_training_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("training (paper values by default)")
     group.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    group.add_argument(
+        "--rotation",
+        choices=list(ROTATIONS),
+        default="none",
+        help="also rotate each tracklet to its observed heading (default none: the spec)",
+    )
     group.add_argument("--epochs", type=int, default=50)
     group.add_argument("--batch-size", type=int, default=32)
     group.add_argument("--lr", type=float, default=1e-3)
@@ -149,7 +156,7 @@ def _dataset(args: argparse.Namespace, log=None) -> TrackletDataset:
 
 def _train_kwargs(args: argparse.Namespace) -> dict:
     return {
-        "config": SocialModuleConfig.from_preset(args.preset),
+        "config": SocialModuleConfig.from_preset(args.preset, rotation=args.rotation),
         "epochs": args.epochs,
         "batch_size": args.batch_size,
         "lr": args.lr,

@@ -42,7 +42,12 @@ from safetensors.torch import load as safetensors_load
 from safetensors.torch import save as safetensors_save
 from torch import nn
 
-from socnav_agents.social.tracklets import TRACKLET_LENGTH, normalize
+from socnav_agents.social.tracklets import (
+    OBSERVED_POINTS,
+    STATIONARY_PATH_M,
+    TRACKLET_LENGTH,
+    normalize,
+)
 from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -60,6 +65,9 @@ PRETRAINED_WEIGHTS = PRETRAINED_DIR / "social_module.safetensors"
 
 INPUT_SCALE_BUFFER = "input_scale"
 """Name of the input-scale buffer; optional in checkpoints (absent = ones, format v1 before it)."""
+
+
+ROTATIONS = ("none", "heading")
 
 
 class CheckpointError(ValueError):
@@ -80,6 +88,10 @@ class SocialModuleConfig:
         batch_norm: batch normalisation after each hidden fully connected layer (paper yes).
         output: ``"probability"`` (sigmoid) or ``"binary"`` (rounded to 0/1).
         sequence_length: points per tracklet the module was trained on (16).
+        rotation: ``"none"`` (the spec: tracklets are only translated to their first point) or
+            ``"heading"``: each tracklet is also rotated so that the direction from its first
+            to its 11th point (the end of a robot candidate's observed part) lies along +x,
+            making S blind to the recording's world frame (see docs/social.md).
     """
 
     preset: str = "paper"
@@ -91,8 +103,11 @@ class SocialModuleConfig:
     batch_norm: bool = True
     output: str = "probability"
     sequence_length: int = TRACKLET_LENGTH
+    rotation: str = "none"
 
     def __post_init__(self) -> None:
+        if self.rotation not in ROTATIONS:
+            raise ValueError(f"unknown rotation {self.rotation!r}; valid: {list(ROTATIONS)}")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; valid presets: {sorted(PRESETS)}")
         if self.output not in OUTPUT_MODES:
@@ -216,6 +231,8 @@ class SocialModule(nn.Module):
                 f"expected tracklets of shape (B, L, {self.config.input_size}), "
                 f"got {tuple(tracklets.shape)}"
             )
+        if self.config.rotation == "heading":
+            tracklets = _heading_frame(tracklets)
         _, hidden = self.gru(tracklets / self.input_scale)
         return self.head(hidden[-1]).squeeze(-1)
 
@@ -282,6 +299,22 @@ def input_scale_from_tracklets(tracklets: np.ndarray | torch.Tensor) -> np.ndarr
     if not (position > 0 and velocity > 0):
         raise ValueError("cannot compute an input scale: positions or velocities are all zero")
     return np.array([position, position, velocity, velocity], dtype=np.float32)
+
+
+def _heading_frame(x: torch.Tensor) -> torch.Tensor:
+    """Torch twin of :func:`~socnav_agents.social.tracklets.heading_rotation` +
+    :func:`~socnav_agents.social.tracklets.rotate_tracklets` for (B, L, 4) tracklets."""
+    d = x[:, OBSERVED_POINTS - 1, 0:2] - x[:, 0, 0:2]
+    norm = torch.hypot(d[:, 0], d[:, 1])
+    moving = norm > STATIONARY_PATH_M
+    safe = torch.where(moving, norm, torch.ones_like(norm))
+    c = torch.where(moving, d[:, 0] / safe, torch.ones_like(norm))[:, None]
+    s = torch.where(moving, -d[:, 1] / safe, torch.zeros_like(norm))[:, None]
+    out = torch.empty_like(x)
+    for k in (0, 2):
+        out[..., k] = c * x[..., k] - s * x[..., k + 1]
+        out[..., k + 1] = s * x[..., k] + c * x[..., k + 1]
+    return out
 
 
 def _sidecar_path(path: Path) -> Path:

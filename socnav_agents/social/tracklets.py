@@ -108,6 +108,37 @@ def cut_tracklets(
     return states[: count * length].reshape(count, length, 4)
 
 
+def heading_rotation(observed: np.ndarray, first: int = 0, last: int = OBSERVED_POINTS - 1):
+    """Cosine and sine of the rotation that turns each tracklet's observed heading onto +x.
+
+    The heading is the direction from point ``first`` to point ``last`` (the observed part of a
+    robot candidate tracklet, so every candidate of one state shares it); a displacement under
+    ``STATIONARY_PATH_M`` keeps the world frame.
+
+    Args:
+        observed: ``(..., L, >=2)`` points.
+
+    Returns:
+        ``(cos, sin)`` arrays of shape ``(...)`` to apply with :func:`rotate_tracklets`.
+    """
+    d = np.asarray(observed)[..., last, 0:2] - np.asarray(observed)[..., first, 0:2]
+    norm = np.hypot(d[..., 0], d[..., 1])
+    moving = norm > STATIONARY_PATH_M
+    safe = np.where(moving, norm, 1.0)
+    return np.where(moving, d[..., 0] / safe, 1.0), np.where(moving, -d[..., 1] / safe, 0.0)
+
+
+def rotate_tracklets(tracklets: np.ndarray, cos: np.ndarray, sin: np.ndarray) -> np.ndarray:
+    """Rotate positions and velocities of ``(..., L, 4)`` tracklets by the angle (cos, sin)."""
+    t = np.asarray(tracklets)
+    c, s = np.asarray(cos)[..., None], np.asarray(sin)[..., None]
+    out = np.empty_like(t)
+    for k in (0, 2):
+        out[..., k] = c * t[..., k] - s * t[..., k + 1]
+        out[..., k + 1] = s * t[..., k] + c * t[..., k + 1]
+    return out
+
+
 def normalize(tracklets: np.ndarray) -> np.ndarray:
     """Translate every tracklet so that its own first point is at the origin.
 

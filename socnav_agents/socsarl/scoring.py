@@ -14,7 +14,12 @@ import numpy as np
 from torch import nn
 
 from socnav_agents.social.network import SocialModule
-from socnav_agents.social.tracklets import normalize
+from socnav_agents.social.tracklets import (
+    OBSERVED_POINTS,
+    heading_rotation,
+    normalize,
+    rotate_tracklets,
+)
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -101,8 +106,10 @@ class NumpySocialScorer:
     def probabilities(self, tracklets: np.ndarray) -> np.ndarray:
         """(B, L, 4) raw tracklets → (B,) float32 probabilities (normalised here)."""
         self._refresh()
-        x = normalize(np.asarray(tracklets, dtype=np.float64)).astype(np.float32)
-        _, finals = self._run_gru(x, None)
+        x = normalize(np.asarray(tracklets, dtype=np.float64))
+        if self.module.config.rotation == "heading":
+            x = rotate_tracklets(x, *heading_rotation(x))
+        _, finals = self._run_gru(x.astype(np.float32), None)
         return self._head_forward(finals[-1])
 
     def candidate_probabilities(self, prefix: np.ndarray, suffixes: np.ndarray) -> np.ndarray:
@@ -124,6 +131,16 @@ class NumpySocialScorer:
         pre[:, :2] -= origin
         suf = np.array(suffixes, dtype=np.float64)
         suf[..., :2] -= origin
+        if self.module.config.rotation == "heading":
+            # The heading comes from the observed points, which the prefix holds.
+            if len(pre) < OBSERVED_POINTS:
+                raise ValueError(
+                    f"rotation='heading' needs the {OBSERVED_POINTS} observed points in the "
+                    f"prefix, got {len(pre)}"
+                )
+            cos, sin = heading_rotation(pre)
+            pre = rotate_tracklets(pre, cos, sin)
+            suf = rotate_tracklets(suf, cos, sin)
         _, h0 = self._run_gru(pre[None].astype(np.float32), None)
         _, finals = self._run_gru(suf.astype(np.float32), h0)
         return self._head_forward(finals[-1])
