@@ -14,6 +14,7 @@ outcome at a time.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +29,11 @@ from socnav_envs.rewards import StepEvents, step_reward
 
 #: Truncation tolerance on the time limit (floating-point sums of Δt).
 TIME_LIMIT_EPS_S = 1e-9
+
+
+def _length(v: np.ndarray) -> float:
+    """Length of one 2-vector (``math.hypot``: no numpy call overhead on the step's hot path)."""
+    return math.hypot(float(v[0]), float(v[1]))
 
 
 @dataclass(frozen=True)
@@ -99,13 +105,13 @@ class RouteProgress:
             min_distance_m: minimum edge-to-edge distance to any other body over the step.
             time_s: episode time at the end of the step.
         """
-        seg_len = self.segment_length + float(np.linalg.norm(after - before))
+        seg_len = self.segment_length + _length(after - before)
         goal_index = self.goal_index
-        reached = bool(np.linalg.norm(after - self.route_goals[goal_index]) < radius_m)
+        reached = _length(after - self.route_goals[goal_index]) < radius_m
         seg_start = self.segment_start
         ratio = 1.0
         if reached:
-            straight = float(np.linalg.norm(after - seg_start))
+            straight = _length(after - seg_start)
             # <= 1 by the triangle inequality; min() only drops a last-bit rounding excess
             # (1.0000000000000002 on a straight path).
             ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
@@ -237,7 +243,8 @@ def walk_back(
     """
     if not enabled or len(positions) == 0:
         return starts, goals
-    arrived = np.linalg.norm(positions - goals, axis=1) < radii
+    d = positions - goals
+    arrived = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < radii
     if not np.any(arrived):
         return starts, goals
     new_starts, new_goals = starts.copy(), goals.copy()
