@@ -200,13 +200,17 @@ def test_bad_hyperparameter_names():
 
 @pytest.mark.slow
 def test_short_training_improves_success():
-    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=0, env_kwargs={"num_humans": 1})
-    model = SARL("SarlPolicy", venv, **tiny_sarl_kwargs(il_episodes=0))
-    env = gym.make("CircleCrossing-v0", num_humans=1)
-    before = evaluate_policy_metrics(model, env, 20, seed=900)["success"]
-    model.learn(20_000)
-    after = evaluate_policy_metrics(model, env, 20, seed=900)["success"]
-    assert after > before
+    # A short but complete training (imitation warm start, then TD learning) on the paper's
+    # scenario, 5 ORCA humans, against the same network untrained. (TD learning alone from a
+    # random network does not find the sparse goal reward in a few thousand steps.)
+    kwargs = {"num_humans": 5}
+    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=0, env_kwargs=kwargs)
+    model = SARL("SarlPolicy", venv, **tiny_sarl_kwargs(il_episodes=50, exploration_episodes=50))
+    env = gym.make("CircleCrossing-v0", **kwargs)
+    before = evaluate_policy_metrics(model, env, 30, seed=900)["success"]
+    model.learn(6_000)
+    after = evaluate_policy_metrics(model, env, 30, seed=900)["success"]
+    assert after >= before + 0.5 and after >= 0.7, (before, after)
 
 
 def test_numpy_inference_matches_torch_forward():
