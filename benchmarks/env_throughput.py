@@ -86,19 +86,25 @@ def pyrvo_floor(num_humans: int, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def best_of(repeats: int, measure, *args) -> float:
+    """The highest rate of ``repeats`` runs: the least disturbed by other jobs on the machine."""
+    return max(measure(*args) for _ in range(repeats))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer steps; do not write docs")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per figure (best is kept)")
     args = parser.parse_args()
     steps = 300 if args.quick else args.steps
     rows = []
     for n in (5, 10, 20, 50):
-        floor = pyrvo_floor(n, steps * 2)
+        floor = best_of(args.repeats, pyrvo_floor, n, steps * 2)
         for policy in ("orca", "social_force"):
             k = max(200, steps * 10 // max(n, 10))
-            single = env_rate(n, policy, k)
-            vec = vector_rate(n, policy, k)
+            single = best_of(args.repeats, env_rate, n, policy, k)
+            vec = best_of(args.repeats, vector_rate, n, policy, k)
             ratio = f"{floor / single:.1f}x" if policy == "orca" else "-"
             rows.append([n, policy, f"{single:,.0f}", f"{vec:,.0f}", f"{floor:,.0f}", ratio])
             print(rows[-1], flush=True)
@@ -121,7 +127,8 @@ def main() -> None:
             "random robot actions, resets included. *bare pyrvo*: one RVO2 simulator with the "
             "same number of agents (humans + robot), setting preferred velocities, stepping and "
             "reading velocities — the floor of any ORCA crowd. The ratio is measured in the same "
-            "run. Machines are shared: compare ratios, not absolute figures, across runs.\n"
+            "run. Each figure is the best of `--repeats` runs (3), the one least disturbed by "
+            "other jobs. Machines are shared: compare ratios, not absolute figures, across runs.\n"
         )
         write_report(OUT, text)
         print(f"wrote {OUT}")
