@@ -453,15 +453,10 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
         from socnav_envs.rendering.state import RenderState
 
-        w = self.world
-        R = self.num_robots
-        robots = [f"robot_{i}" for i in range(R)]
+        robots = [f"robot_{i}" for i in range(self.num_robots)]
         live = len(self.agents)
         return RenderState(
-            arena_half_size_m=self.scenario.arena_half_size_m,
-            robot_positions=w.positions[:R].copy(),
-            robot_radii=w.radii[:R].copy(),
-            robot_headings=w.robot_headings[:R].copy(),
+            **self._scene_fields(self.num_robots),
             robot_routes=tuple(
                 np.vstack([self.progress[a].route_start[None], self.progress[a].route_goals])
                 for a in robots
@@ -469,15 +464,6 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
             robot_goal_index=np.array([self.progress[a].goal_index for a in robots]),
             robot_collided=np.array([self.progress[a].collided for a in robots]),
             robot_names=tuple(robots),
-            human_positions=w.positions[R:].copy(),
-            human_radii=w.radii[R:].copy(),
-            human_policies=tuple(self.human_policy_names),
-            human_goals=self.human_goals.copy(),
-            trails=np.array(self._trail),
-            discomfort_dist_m=self.config.discomfort_dist_m,
-            obstacles=w.obstacles,
-            time_s=self.time_s,
-            step=self.steps,
             text={
                 "agents": f"{live}/{len(self.progress)} active",
                 "reward": " ".join(f"{self.last_rewards.get(a, 0.0):+.2f}" for a in robots),

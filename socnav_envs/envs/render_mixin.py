@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from gymnasium import logger
 
 
@@ -17,6 +18,31 @@ class RenderMixin:
     """
 
     _renderer: Any = None
+
+    def _scene_fields(self, num_robots: int) -> dict[str, Any]:
+        """The :class:`RenderState` fields both envs fill alike: arena, bodies, trails, time.
+
+        The robots are the world's first ``num_robots`` bodies, everything after them is drawn
+        as a human (learnable humans too, which the world tracks like robots); routes, goals,
+        names and text are each env's own.
+        """
+        w = self.world
+        r = num_robots
+        return {
+            "arena_half_size_m": self.scenario.arena_half_size_m,
+            "robot_positions": w.positions[:r].copy(),
+            "robot_radii": w.radii[:r].copy(),
+            "robot_headings": w.robot_headings[:r].copy(),
+            "human_positions": w.positions[r:].copy(),
+            "human_radii": w.radii[r:].copy(),
+            "human_policies": tuple(self.human_policy_names),
+            "human_goals": self.human_goals.copy(),
+            "trails": np.array(self._trail),
+            "discomfort_dist_m": self.config.discomfort_dist_m,
+            "obstacles": w.obstacles,
+            "time_s": self.time_s,
+            "step": self.steps,
+        }
 
     def render(self):
         if self.render_mode is None:

@@ -387,27 +387,14 @@ class SocNavEnv(RenderMixin, gym.Env):
         """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
         from socnav_envs.rendering.state import RenderState
 
-        w = self.world
         d_min = self.step_min_distances[-1] if self.step_min_distances else float("inf")
         num_goals = len(self.route_goals)
         return RenderState(
-            arena_half_size_m=self.scenario.arena_half_size_m,
-            robot_positions=w.positions[:1].copy(),
-            robot_radii=w.radii[:1].copy(),
-            robot_headings=w.robot_headings.copy(),
+            **self._scene_fields(1),
             robot_routes=(np.vstack([self.route_start[None], self.route_goals]),),
             robot_goal_index=np.array([self.goal_index]),
             robot_collided=np.array([self.collided]),
             robot_names=("robot",),
-            human_positions=w.positions[1:].copy(),
-            human_radii=w.radii[1:].copy(),
-            human_policies=tuple(self.human_policy_names),
-            human_goals=self.human_goals.copy(),
-            trails=np.array(self._trail),
-            discomfort_dist_m=self.config.discomfort_dist_m,
-            obstacles=w.obstacles,
-            time_s=self.time_s,
-            step=self.steps,
             text={
                 "reward": f"{self.last_reward:+.3f}",
                 "min dist": "-" if not np.isfinite(d_min) else f"{d_min:.2f} m",
