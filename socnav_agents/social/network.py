@@ -49,6 +49,7 @@ from socnav_agents.social.tracklets import (
     normalize,
 )
 from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
+from socnav_envs.core.config import config_from_dict
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"num_layers": 1, "gru_dropout": 0.0, "batch_norm": True},
@@ -141,13 +142,7 @@ class SocialModuleConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SocialModuleConfig:
         """Build from a dict, rejecting unknown keys (typos) with the list of valid ones."""
-        valid = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - valid
-        if unknown:
-            raise ValueError(
-                f"unknown SocialModuleConfig key(s) {sorted(unknown)}; valid keys: {sorted(valid)}"
-            )
-        return cls(**data)
+        return config_from_dict(cls, data)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)

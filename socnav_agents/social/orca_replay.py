@@ -51,6 +51,7 @@ import pyrvo
 
 from socnav_agents.social.recordings import Scene, Track
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, finite_difference_velocities
+from socnav_envs.core.config import config_from_dict
 
 PREFERRED_SPEEDS = ("constant", "sampled", "match")
 MATCH_MAX_SPEED_MPS = 2.0
@@ -125,13 +126,7 @@ class OrcaReplayConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> OrcaReplayConfig:
-        valid = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - valid
-        if unknown:
-            raise ValueError(
-                f"unknown OrcaReplayConfig key(s) {sorted(unknown)}; valid: {sorted(valid)}"
-            )
-        return cls(**data)
+        return config_from_dict(cls, data)
 
 
 @dataclasses.dataclass
