@@ -128,23 +128,25 @@ def joint_state(obs, holonomic: bool = True) -> tuple[np.ndarray, np.ndarray]:
     dx, dy = gx - px, gy - py
     rot = np.arctan2(dy, dx)
     cos, sin = np.cos(rot), np.sin(rot)
-    d_g = np.hypot(dx, dy)
-    rvx = vx * cos + vy * sin
-    rvy = -vx * sin + vy * cos
-    rtheta = np.zeros_like(theta) if holonomic else theta - rot
+    # Filled column by column (computed in float64, stored as float32): the lookahead calls
+    # this on every candidate, so it avoids stacking temporaries.
+    out = np.empty((*robot.shape[:-1], humans.shape[-2], JOINT_DIM), np.float32)
+    out[..., 0] = np.hypot(dx, dy)[..., None]
+    out[..., 1] = v_pref[..., None]
+    out[..., 2] = 0.0 if holonomic else (theta - rot)[..., None]
+    out[..., 3] = r[..., None]
+    out[..., 4] = (vx * cos + vy * sin)[..., None]
+    out[..., 5] = (vy * cos - vx * sin)[..., None]
     c, s = cos[..., None], sin[..., None]
     hx = humans[..., 0] - px[..., None]
     hy = humans[..., 1] - py[..., None]
-    hpx = hx * c + hy * s
-    hpy = -hx * s + hy * c
-    hvx = humans[..., 2] * c + humans[..., 3] * s
-    hvy = -humans[..., 2] * s + humans[..., 3] * c
-    hr = humans[..., 4]
-    dist = np.hypot(hx, hy)
-    n = humans.shape[-2]
-    self_part = np.stack([d_g, v_pref, rtheta, r, rvx, rvy], axis=-1)
-    self_part = np.broadcast_to(self_part[..., None, :], (*self_part.shape[:-1], n, SELF_DIM))
-    human_part = np.stack([hpx, hpy, hvx, hvy, hr, dist, r[..., None] + hr], axis=-1)
-    human_part = np.where(mask[..., None], human_part, 0.0)
-    states = np.concatenate([self_part, human_part], axis=-1)
-    return states.astype(np.float32), mask
+    hvx, hvy, hr = humans[..., 2], humans[..., 3], humans[..., 4]
+    out[..., 6] = hx * c + hy * s
+    out[..., 7] = hy * c - hx * s
+    out[..., 8] = hvx * c + hvy * s
+    out[..., 9] = hvy * c - hvx * s
+    out[..., 10] = hr
+    out[..., 11] = np.hypot(hx, hy)
+    out[..., 12] = r[..., None] + hr
+    out[..., SELF_DIM:][~mask] = 0.0
+    return out, mask

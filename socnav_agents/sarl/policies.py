@@ -20,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
+from socnav_agents.common.blas import one_blas_thread
 from socnav_agents.common.preprocessing import parse_observation
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.metrics import min_distance_over_step
@@ -91,60 +92,74 @@ class ValueNetwork(nn.Module):
         c = th.bmm(weights.unsqueeze(1), h).squeeze(1)  # (B, 50)
         return self.mlp3(th.cat([states[:, 0, :SELF_DIM], c], dim=-1))
 
-    def _numpy_weights(self) -> list[np.ndarray]:
-        """Transposed float32 weights, re-exported whenever a parameter changed in place."""
-        params = list(self.parameters())
+    def _numpy_layers(self) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+        """(W^T, b) float32 pairs per block, re-exported whenever a parameter changed in place."""
+        params = self.__dict__.get("_np_params")
+        if params is None:
+            params = self.__dict__["_np_params"] = list(self.parameters())
         key = tuple(p._version for p in params) + tuple(p.data_ptr() for p in params)
-        if getattr(self, "_np_key", None) != key:
-            self._np_weights = [
-                p.detach().numpy().T.copy() if p.dim() == 2 else p.detach().numpy().copy()
-                for p in params
-            ]
-            self._np_key = key
-        return self._np_weights
+        if self.__dict__.get("_np_key") != key:
+            self._np_layers = {
+                name: [
+                    (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                    for m in seq
+                    if isinstance(m, nn.Linear)
+                ]
+                for name, seq in (
+                    ("mlp1", self.mlp1),
+                    ("mlp2", self.mlp2),
+                    ("attention", self.attention),
+                    ("mlp3", self.mlp3),
+                )
+            }
+            self.__dict__["_np_key"] = key
+        return self._np_layers
 
     def numpy_forward(self, states: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """The same function as :meth:`forward` in NumPy, for inference (B, N, 13) -> (B,).
 
         The lookahead calls this: for its small matrices NumPy's BLAS call costs less than
-        torch's dispatch. A test checks it against :meth:`forward`.
+        torch's dispatch. Two exact rewrites save work: MLP2's last layer is linear and the
+        attention weights sum to one, so it runs once on ``Σ w_i h_i`` instead of once per
+        human; ATT's last bias shifts every score equally, which the softmax ignores. A test
+        checks it against :meth:`forward`.
         """
-        w = self._numpy_weights()
-        it = iter(w)
-
-        def run(seq: nn.Sequential, h: np.ndarray, n_linear: int, last_relu: bool):
-            for i in range(n_linear):
-                h = h @ next(it) + next(it)
-                if i < n_linear - 1 or last_relu:
-                    np.maximum(h, 0.0, out=h)
-            return h
-
+        layers = self._numpy_layers()
         b, n, _ = states.shape
-        flat = states.reshape(b * n, JOINT_DIM)
-        n1, n2, na, n3 = (
-            sum(isinstance(m, nn.Linear) for m in seq)
-            for seq in (self.mlp1, self.mlp2, self.attention, self.mlp3)
-        )
-        e = run(self.mlp1, flat, n1, True)
-        h = run(self.mlp2, e, n2, False)
+        e = _dense(states.reshape(b * n, JOINT_DIM), layers["mlp1"], relu_last=True)
+        *mlp2_hidden, (w2, b2) = layers["mlp2"]
+        g = _dense(e, mlp2_hidden, relu_last=True)
         d = e.shape[-1]
         maskf = mask.astype(np.float32)
         count = np.maximum(maskf.sum(1, keepdims=True), 1.0)
-        e_m = np.einsum("bn,bnd->bd", maskf, e.reshape(b, n, d)) / count
-        a_w, a_b = next(it), next(it)
-        hidden = (e @ a_w[:d]).reshape(b, n, -1) + (e_m @ a_w[d:] + a_b)[:, None]
-        hidden = hidden.reshape(b * n, -1)
-        for _ in range(na - 1):
+        e_m = np.matmul(maskf[:, None, :], e.reshape(b, n, d))[:, 0] / count
+        attention = layers["attention"]
+        a_w, a_b = attention[0]
+        hidden = (e @ a_w[:d]).reshape(b, n, -1)
+        hidden += (e_m @ a_w[d:] + a_b)[:, None]
+        if len(attention) > 1:
             np.maximum(hidden, 0.0, out=hidden)
-            hidden = hidden @ next(it) + next(it)
+            hidden = _dense(hidden.reshape(b * n, -1), attention[1:-1], relu_last=True)
+            hidden = hidden @ attention[-1][0]
         scores = np.where(mask, hidden.reshape(b, n), -np.inf)
         top = np.max(scores, axis=1, keepdims=True)
-        top = np.where(np.isfinite(top), top, 0.0)
+        top[~np.isfinite(top)] = 0.0
         ex = np.exp(scores - top)
-        weights = ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)
-        c = np.einsum("bn,bnk->bk", weights, h.reshape(b, n, -1))
-        z = np.concatenate([states[:, 0, :SELF_DIM], c.astype(np.float32)], axis=1)
-        return run(self.mlp3, z, n3, False)[:, 0]
+        weights = (ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)).astype(np.float32)
+        pooled = np.matmul(weights[:, None, :], g.reshape(b, n, -1))[:, 0]
+        c = pooled @ w2 + b2 * mask.any(axis=1, keepdims=True)
+        z = np.concatenate([states[:, 0, :SELF_DIM], c], axis=1)
+        return _dense(z, layers["mlp3"], relu_last=False)[:, 0]
+
+
+def _dense(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], relu_last: bool):
+    """Linear layers with ReLU between them (and after the last one if ``relu_last``)."""
+    for i, (w, bias) in enumerate(layers):
+        h = h @ w
+        h += bias
+        if i < len(layers) - 1 or relu_last:
+            np.maximum(h, 0.0, out=h)
+    return h
 
 
 @dataclass
@@ -189,10 +204,11 @@ class SarlPolicy(BasePolicy):
             constant velocity (the caller passes ``env``).
         optimizer: ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9) or ``"adam"``.
         net_arch: keyword arguments of :class:`ValueNetwork`.
-        inference: lookahead forward pass in ``"torch"`` (default; honours
-            ``torch.set_num_threads``) or ``"numpy"`` (less dispatch overhead; run with
-            ``OPENBLAS_NUM_THREADS=1`` on a busy machine, NumPy's multithreaded BLAS is
-            dramatically slower under CPU contention).
+        inference: the lookahead's forward pass: ``"numpy"`` (default; for these small
+            matrices it has less dispatch overhead than torch, see
+            ``docs/benchmarks/sarl_predict.md``; ``OPENBLAS_NUM_THREADS`` sets its threads) or
+            ``"torch"`` (honours ``torch.set_num_threads``). Both compute the same function
+            (to float32 rounding); training's gradient steps always run in torch.
     """
 
     def __init__(
@@ -210,7 +226,7 @@ class SarlPolicy(BasePolicy):
         query_env: bool = False,
         optimizer: str = "rmsprop",
         net_arch: dict[str, Any] | None = None,
-        inference: str = "torch",
+        inference: str = "numpy",
     ) -> None:
         super().__init__(observation_space, action_space)
         if inference not in ("torch", "numpy"):
@@ -295,7 +311,9 @@ class SarlPolicy(BasePolicy):
             env: with ``query_env=True``: the env (or ``VecEnv``) that produced ``obs``; its
                 ``peek`` gives the next states and rewards.
         """
-        batch, _ = parse_observation(obs)
+        return self._lookahead(parse_observation(obs)[0], env)
+
+    def _lookahead(self, batch: dict[str, np.ndarray], env: Any = None) -> Lookahead:
         if self.query_env:
             return self._lookahead_env(batch, env)
         robot, humans, mask = batch["robot"], batch["humans"], batch["mask"]
@@ -313,7 +331,8 @@ class SarlPolicy(BasePolicy):
         edge = centre - robot[:, 4, None, None] - hrad[:, None, :]
         edge = np.where(mask[:, None, :], edge, np.inf)
         d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
-        reached = np.linalg.norm(next_pos - robot[:, None, 5:7], axis=2) < robot[:, 4, None]
+        to_goal = robot[:, None, 5:7] - next_pos
+        reached = np.hypot(to_goal[..., 0], to_goal[..., 1]) < robot[:, 4, None]
         collision = d_min < 0
         # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
         events = StepEvents(
@@ -366,7 +385,8 @@ class SarlPolicy(BasePolicy):
         a = self.num_actions
         states, mask = joint_state(nxt, holonomic=self.holonomic)
         if self.inference == "numpy":
-            values = self.value_net.numpy_forward(states, mask)
+            with one_blas_thread():
+                values = self.value_net.numpy_forward(states, mask)
         else:
             with th.no_grad():
                 values = self.value_net(th.from_numpy(states), th.from_numpy(mask)).squeeze(-1)
@@ -390,8 +410,8 @@ class SarlPolicy(BasePolicy):
 
         A wrapper adds its own term to ``q_values`` and takes the argmax (``select_actions``).
         """
-        _, single = parse_observation(obs)
-        la = self.lookahead(obs, env)
+        batch, single = parse_observation(obs)
+        la = self._lookahead(batch, env)
         return la.actions, (la.q_values[0] if single else la.q_values)
 
     @staticmethod

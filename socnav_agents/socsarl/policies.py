@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from socnav_agents.common.blas import one_blas_thread
 from socnav_agents.common.preprocessing import env_config, parse_observation
 from socnav_agents.social.network import OUTPUT_MODES, SocialModule, load_bundled_social_module
 from socnav_agents.social.online import (
@@ -291,7 +292,8 @@ class SocialNavigationPolicy:
         tracklets = self.candidate_tracklets(buffer, velocities)
         if self.inference == "numpy":
             k = self.observed_points
-            scores = self._scorer.score_candidates(tracklets[0, :k], tracklets[:, k:])
+            with one_blas_thread():
+                scores = self._scorer.score_candidates(tracklets[0, :k], tracklets[:, k:])
         else:
             scores = self.social_module.score(tracklets)
         return self.social_weight * scores.astype(np.float64)

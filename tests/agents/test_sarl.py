@@ -213,8 +213,13 @@ def test_short_training_improves_success():
     assert after >= before + 0.5 and after >= 0.7, (before, after)
 
 
-def test_numpy_inference_matches_torch_forward():
-    net = ValueNetwork()
+@pytest.mark.parametrize(
+    "net_arch",
+    [{}, {"mlp2_dims": (50,), "attention_dims": (1,)}, {"attention_dims": (64, 32, 16, 1)}],
+)
+def test_numpy_inference_matches_torch_forward(net_arch):
+    torch.manual_seed(0)
+    net = ValueNetwork(**net_arch)
     s = torch.randn(7, 4, 13)
     s[:, :, :6] = s[:, :1, :6]
     m = torch.tensor([[1, 1, 0, 0], [0, 0, 0, 0], [1, 1, 1, 1], [1, 0, 0, 0]] * 2)[:7].bool()
@@ -226,3 +231,18 @@ def test_numpy_inference_matches_torch_forward():
         net.mlp3[-1].bias += 1.0
         ref = net(s, m).squeeze(-1).numpy()
     np.testing.assert_allclose(net.numpy_forward(s.numpy(), m.numpy()), ref, atol=1e-5)
+
+
+def test_numpy_inference_runs_with_one_blas_thread():
+    from threadpoolctl import threadpool_info
+
+    from socnav_agents.common.blas import one_blas_thread
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    assert before, "NumPy's BLAS is not visible to threadpoolctl"
+    with one_blas_thread():
+        assert blas_threads() == [1] * len(before)
+    assert blas_threads() == before
