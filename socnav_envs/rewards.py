@@ -46,36 +46,53 @@ class StepEvents:
     time_step_s: float
 
 
-def paper_reward(ev: StepEvents) -> dict[str, np.ndarray]:
-    collision = np.asarray(ev.collision, dtype=bool)
-    goal = ~collision & np.asarray(ev.reached_goal, dtype=bool)
-    near = ~collision & ~goal & (np.asarray(ev.min_distance_m) < ev.discomfort_dist_m)
+def _is_batch(*values) -> bool:
+    return any(isinstance(v, np.ndarray) for v in values)
+
+
+def _and_not(a, b):
+    """``a and not b``: element-wise for arrays, plain Python for one step (no numpy overhead)."""
+    if _is_batch(a, b):
+        return np.asarray(a, dtype=bool) & ~np.asarray(b, dtype=bool)
+    return bool(a) and not bool(b)
+
+
+def _select(condition, value):
+    """``value`` where ``condition`` holds, else 0.0 (element-wise for arrays)."""
+    if _is_batch(condition, value):
+        return np.where(condition, value, 0.0)
+    return float(value) if condition else 0.0
+
+
+def paper_reward(ev: StepEvents) -> dict[str, float | np.ndarray]:
+    d_min = ev.min_distance_m
+    goal = _and_not(ev.reached_goal, ev.collision)
+    near = _and_not(_and_not(d_min < ev.discomfort_dist_m, ev.collision), goal)
     return {
-        "collision": np.where(collision, COLLISION_PENALTY, 0.0),
-        "goal": np.where(goal, ev.segment_ratio, 0.0),
-        "discomfort": np.where(near, -0.1 + np.asarray(ev.min_distance_m) / 2.0, 0.0),
+        "collision": _select(ev.collision, COLLISION_PENALTY),
+        "goal": _select(goal, ev.segment_ratio),
+        "discomfort": _select(near, -0.1 + d_min / 2.0),
     }
 
 
-def crowdnav_reward(ev: StepEvents) -> dict[str, np.ndarray]:
-    collision = np.asarray(ev.collision, dtype=bool)
-    goal = ~collision & np.asarray(ev.reached_goal, dtype=bool)
-    d_min = np.asarray(ev.min_distance_m)
-    near = ~collision & ~goal & (d_min < ev.discomfort_dist_m)
+def crowdnav_reward(ev: StepEvents) -> dict[str, float | np.ndarray]:
+    d_min = ev.min_distance_m
+    goal = _and_not(ev.reached_goal, ev.collision)
+    near = _and_not(_and_not(d_min < ev.discomfort_dist_m, ev.collision), goal)
     return {
-        "collision": np.where(collision, COLLISION_PENALTY, 0.0),
-        "goal": np.where(goal, 1.0, 0.0),
-        "discomfort": np.where(near, (d_min - ev.discomfort_dist_m) * 0.5 * ev.time_step_s, 0.0),
+        "collision": _select(ev.collision, COLLISION_PENALTY),
+        "goal": _select(goal, 1.0),
+        "discomfort": _select(near, (d_min - ev.discomfort_dist_m) * 0.5 * ev.time_step_s),
     }
 
 
-REWARDS: dict[str, Callable[[StepEvents], dict[str, np.ndarray]]] = {
+REWARDS: dict[str, Callable[[StepEvents], dict[str, float | np.ndarray]]] = {
     "paper": paper_reward,
     "crowdnav": crowdnav_reward,
 }
 
 
-def _terms_fn(name: str) -> Callable[[StepEvents], dict[str, np.ndarray]]:
+def _terms_fn(name: str) -> Callable[[StepEvents], dict[str, float | np.ndarray]]:
     try:
         return REWARDS[name]
     except KeyError:
@@ -95,4 +112,4 @@ def step_rewards(name: str, events: StepEvents) -> np.ndarray:
     candidate action with it), so ``step_rewards(...)[i]`` equals the scalar reward exactly.
     """
     terms = _terms_fn(name)(events)
-    return terms["collision"] + terms["goal"] + terms["discomfort"]
+    return np.asarray(terms["collision"] + terms["goal"] + terms["discomfort"], dtype=np.float64)

@@ -119,6 +119,9 @@ class World:
         self.radii = np.concatenate([robot_radii, human_radii]).astype(np.float64)
         self.robot_headings = np.asarray(robot_headings, dtype=np.float64).reshape(-1).copy()
         self._radius_sums = self.radii[:, None] + self.radii[None]
+        # Added to centre distances: edge gaps, with +inf on the diagonal (no self pairs).
+        self._gap_offset = -self._radius_sums
+        np.fill_diagonal(self._gap_offset, np.inf)
         self._no_contact = np.zeros(self.num_robots, dtype=bool)
         self._no_contact.flags.writeable = False
 
@@ -203,7 +206,8 @@ class World:
         dt = self.config.time_step_s
         rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, self.num_robots, 2)
         hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
-        if not (np.all(np.isfinite(rv)) and np.all(np.isfinite(hv))):
+        # One sum instead of two element-wise checks: NaN or inf anywhere makes it non-finite.
+        if not math.isfinite(float(rv.sum()) + float(hv.sum())):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
         batch = rv.shape[0]
         if robot_headings is None:
@@ -214,16 +218,14 @@ class World:
         pos = self.positions
         radii = self.radii
         margin = self.config.contact_margin_m
-        rsum = self._radius_sums
-        diag = np.arange(R)
+        offset = self._gap_offset
         if batch == 1:
             vel_all = np.concatenate([rv[0], hv])[None]
             v = vel_all[0]
             full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
-            full -= rsum
-            np.fill_diagonal(full, np.inf)
+            full += offset
             gaps = full[None, :R]
-            contact = np.array([full.min() < margin]) if len(full) > 1 else np.zeros(1, bool)
+            contact = np.array([full.min() < margin])
             if self._segments and self._near_wall(pos[R:], hv, radii[R:]):
                 contact[:] = True
         else:
@@ -232,15 +234,13 @@ class World:
             if self.num_humans > 1:
                 hp = pos[R:]
                 gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
-                gap -= rsum[R:, R:]
-                np.fill_diagonal(gap, np.inf)
+                gap += offset[R:, R:]
                 hh_contact = bool(gap.min() < margin)
             vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
             rd = min_distance_over_step(
                 pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
             )
-            gaps = rd - rsum[:R]  # (B, R, m)
-            gaps[:, diag, diag] = np.inf
+            gaps = rd + offset[:R]  # (B, R, m)
             contact = gaps.reshape(batch, -1).min(axis=1) < margin
             if hh_contact or self._near_wall(pos[R:], hv, radii[R:]):
                 contact[:] = True

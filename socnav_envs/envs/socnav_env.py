@@ -224,6 +224,8 @@ class SocNavEnv(RenderMixin, gym.Env):
         )
         first = goals[0] - start
         self.world.reset(start[None], [float(np.arctan2(first[1], first[0]))], self.human_starts)
+        self._human_v_pref = np.full(num_humans, cfg.world.human_v_pref_mps)
+        self._human_v_pref.flags.writeable = False
         self.human_policy_names = assign_policies(cfg.human_policy, num_humans, rng)
         self._policies = build_policies(cfg, self.human_policy_names, self._crowd_state(), rng)
         self.time_s = 0.0
@@ -243,13 +245,12 @@ class SocNavEnv(RenderMixin, gym.Env):
     # ------------------------------------------------------------------------------ state
     def _crowd_state(self) -> CrowdState:
         w = self.world
-        n = w.num_humans
         return CrowdState(
             positions=w.positions[1:],
             velocities=w.velocities[1:],
             goals=self.human_goals,
             radii=w.radii[1:],
-            v_pref=np.full(n, self.config.world.human_v_pref_mps),
+            v_pref=self._human_v_pref,
             robot_position=w.positions[0],
             robot_velocity=w.velocities[0],
             robot_radius=float(w.radii[0]),

@@ -15,6 +15,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+#: Shared empty defaults (read-only, so no state can leak between snapshots through them).
+_NO_XY = _read_only(np.zeros((0, 2)))
+_NO_RADII = _read_only(np.zeros(0))
+
+
 @dataclass(frozen=True)
 class CrowdState:
     """A read-only snapshot of everything a human policy may look at.
@@ -51,9 +61,9 @@ class CrowdState:
     robot_visible: bool
     obstacles: tuple[np.ndarray, ...] = ()
     time_step_s: float = 0.25
-    extra_agents_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    extra_agents_velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    extra_agents_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    extra_agents_positions: np.ndarray = field(default_factory=lambda: _NO_XY)
+    extra_agents_velocities: np.ndarray = field(default_factory=lambda: _NO_XY)
+    extra_agents_radii: np.ndarray = field(default_factory=lambda: _NO_RADII)
 
     @property
     def num_humans(self) -> int:

@@ -98,21 +98,25 @@ class OrcaPolicy(HumanPolicy):
                 f"expected {self._num_agents}"
             )
         idx = self.indices
-        pref = state.velocities.copy()
-        pref[idx] = goal_velocity(
-            state.positions[idx], state.goals[idx], state.v_pref[idx], state.time_step_s
-        )
+        if len(idx) == n:  # ORCA drives the whole crowd (the common case): no gather/scatter
+            pref = goal_velocity(state.positions, state.goals, state.v_pref, state.time_step_s)
+        else:
+            pref = state.velocities.copy()
+            pref[idx] = goal_velocity(
+                state.positions[idx], state.goals[idx], state.v_pref[idx], state.time_step_s
+            )
         set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
         set_pref = sim.set_agent_pref_velocity
+        # pyrvo takes [x, y] lists directly (cheaper than building tuples).
         rows = zip(state.positions.tolist(), state.velocities.tolist(), pref.tolist())
         for i, (p, v, pv) in enumerate(rows):
-            set_position(i, (p[0], p[1]))
-            set_velocity(i, (v[0], v[1]))
-            set_pref(i, (pv[0], pv[1]))
-        for k, (p, v) in enumerate(zip(agent_pos.tolist(), agent_vel.tolist())):
-            set_position(n + k, (p[0], p[1]))
-            set_velocity(n + k, (v[0], v[1]))
-            set_pref(n + k, (v[0], v[1]))
+            set_position(i, p)
+            set_velocity(i, v)
+            set_pref(i, pv)
+        for k, (p, v) in enumerate(zip(agent_pos.tolist(), agent_vel.tolist()), start=n):
+            set_position(k, p)
+            set_velocity(k, v)
+            set_pref(k, v)
         sim.do_step()
         get = sim.get_agent_velocity
         out = [(v.x, v.y) for v in map(get, idx.tolist())]
