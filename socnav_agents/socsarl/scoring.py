@@ -3,7 +3,8 @@
 Scoring 80 candidate tracklets is a 16-step GRU over a (80, 4) batch followed by a small
 fully connected stack: in torch, operator dispatch dominates (about 1 ms on one thread); in
 NumPy the same maths costs a fraction of that. :class:`NumpySocialScorer` re-exports the
-module's weights whenever a parameter or a batch-norm statistic changed (an online retrain), so
+module's weights (and its fixed input scale) whenever a parameter or a buffer changed (an online
+retrain), so
 it always computes exactly the module's current eval-mode function; a test checks it against
 :meth:`SocialModule.score`.
 """
@@ -46,9 +47,14 @@ class NumpySocialScorer:
         if key == self._key:
             return
         gru = self.module.gru
+        # The module divides its input by ``input_scale`` before the GRU (SocialModule.logits);
+        # folded into the first layer's input weights: (x / s) @ W.T == x @ (W.T / s[:, None]).
+        scale = self.module.input_scale.detach().numpy().astype(np.float32)
         self._gru_weights = []
         for layer in range(gru.num_layers):
             w_ih = getattr(gru, f"weight_ih_l{layer}").detach().numpy().T.copy()
+            if layer == 0:
+                w_ih = w_ih / scale[:, None]
             w_hh = getattr(gru, f"weight_hh_l{layer}").detach().numpy().T.copy()
             b_ih = getattr(gru, f"bias_ih_l{layer}").detach().numpy().copy()
             b_hh = getattr(gru, f"bias_hh_l{layer}").detach().numpy().copy()

@@ -186,6 +186,25 @@ def test_numpy_scorer_matches_torch_module():
         )
 
 
+def test_numpy_scorer_applies_the_module_input_scale():
+    # A module trained with a data-derived input scale (train's input-scale option) divides its
+    # input by it inside logits(); the NumPy mirror must too, also after the scale changes.
+    x = np.random.default_rng(1).normal(size=(80, 16, 4))
+    module = load_bundled_social_module()
+    scorer = NumpySocialScorer(module)
+    scorer.probabilities(x)  # cache the weights at scale 1
+    module.set_input_scale(np.array([2.0, 3.0, 0.5, 4.0]))
+    assert not np.allclose(module.score(x), load_bundled_social_module().score(x), atol=1e-3)
+    np.testing.assert_allclose(scorer.probabilities(x), module.score(x), atol=1e-5)
+    shared = x.copy()
+    shared[:, :11] = x[0, :11]
+    np.testing.assert_allclose(
+        scorer.candidate_probabilities(shared[0, :11], shared[:, 11:]),
+        module.score(shared),
+        atol=1e-5,
+    )
+
+
 def test_binary_output_and_torch_inference_agree(tiny_sarl):
     a = SocialNavigationPolicy(tiny_sarl, online=False, output="binary", inference="numpy")
     b = SocialNavigationPolicy(tiny_sarl, online=False, output="binary", inference="torch")
