@@ -301,4 +301,4 @@ def test_rllib_example_tiny_run():
         capture_output=True, text=True, cwd=ROOT, timeout=600,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "success" in out.stdout
+    assert "success before:" in out.stdout and "success after:" in out.stdout, out.stdout
