@@ -46,20 +46,16 @@ class StepEvents:
     time_step_s: float
 
 
-def _is_batch(*values) -> bool:
-    return any(isinstance(v, np.ndarray) for v in values)
-
-
 def _and_not(a, b):
     """``a and not b``: element-wise for arrays, plain Python for one step (no numpy overhead)."""
-    if _is_batch(a, b):
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.asarray(a, dtype=bool) & ~np.asarray(b, dtype=bool)
     return bool(a) and not bool(b)
 
 
 def _select(condition, value):
     """``value`` where ``condition`` holds, else 0.0 (element-wise for arrays)."""
-    if _is_batch(condition, value):
+    if isinstance(condition, np.ndarray) or isinstance(value, np.ndarray):
         return np.where(condition, value, 0.0)
     return float(value) if condition else 0.0
 
