@@ -222,10 +222,14 @@ def build_policies(
 
 def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np.ndarray:
     """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero."""
-    vel = np.zeros((state.num_humans, 2))
-    for policy in policies:
-        vel[policy.indices] = policy.velocities(state)
-    if not np.all(np.isfinite(vel)):
+    n = state.num_humans
+    if len(policies) == 1 and len(policies[0].indices) == n:  # one model drives everyone
+        vel = np.asarray(policies[0].velocities(state), dtype=np.float64).reshape(n, 2)
+    else:
+        vel = np.zeros((n, 2))
+        for policy in policies:
+            vel[policy.indices] = policy.velocities(state)
+    if not math.isfinite(float(vel.sum())):  # NaN or inf anywhere makes the sum non-finite
         raise FloatingPointError("a human policy returned a non-finite velocity")
     return vel
 
