@@ -7,8 +7,9 @@ episode ends (``PadLeftAgents`` below; SuperSuit's ``black_death_v3`` 3.11 only 
 when every agent is both terminated and truncated, so it steps an env that has ended).
 
 The paper's reward is sparse (nothing until a goal is reached), which PPO from scratch cannot
-find in a few minutes; the example adds a potential-based progress term
-``progress_coef * (d_goal before - d_goal after)`` (it leaves the optimal policy unchanged).
+find in a few minutes; training turns on the env's potential-based progress term
+(``progress_reward=1``: ``k * (d_goal before - d_goal after)`` per step, it leaves the optimal
+policy unchanged). Success is measured on the same env (the reward does not enter it).
 
 Run (about 3 minutes on 2 CPU cores)::
 
@@ -38,35 +39,21 @@ ENV_KWARGS = {
     "scenario": "circle",
     "observation": "flat",
     "human_policy": "orca",
+    "progress_reward": 1.0,
 }
 
 
 class PadLeftAgents(BaseParallelWrapper):
-    """Keep every agent present until the episode ends (zero obs / reward once it has left),
-    and add the progress-shaping term to the reward."""
-
-    def __init__(self, env, progress_coef: float = 1.0) -> None:
-        super().__init__(env)
-        self.progress_coef = progress_coef
-
-    def _goal_distance(self, agent: str) -> float:
-        env = self.env.unwrapped
-        body = env._body[agent]
-        return float(np.linalg.norm(env.world.positions[body] - env.progress[agent].goal()))
+    """Keep every agent present until the episode ends (zero obs / reward once it has left)."""
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
         self.agents = list(self.env.possible_agents)
-        self._dist = {a: self._goal_distance(a) for a in self.env.agents}
         return obs, infos
 
     def step(self, actions):
         live = list(self.env.agents)
         obs, rew, term, trunc, infos = self.env.step({a: actions[a] for a in live})
-        for a in live:
-            if not infos[a].get("reached_goal"):  # a reached goal resets the distance
-                rew[a] += self.progress_coef * (self._dist[a] - self._goal_distance(a))
-            self._dist[a] = self._goal_distance(a)
         done = not self.env.agents
         for a in self.agents:
             if a not in obs:

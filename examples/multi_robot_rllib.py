@@ -16,9 +16,9 @@ Two things it adds around the env (for training only; the evaluation uses the pl
   episode when every agent has left.
 * The paper's reward is sparse (nothing until a goal is reached): on it alone, an earlier
   version of this script learned in 20 iterations to avoid collisions but reached no goal. As
-  in ``multi_robot_ppo_sb3.py``, a potential-based progress term
-  ``progress_coef * (d_goal before - d_goal after)`` is added (``--progress-coef 0`` trains on
-  the env's reward alone).
+  in ``multi_robot_ppo_sb3.py``, training turns on the env's potential-based progress term
+  (``progress_reward``: ``k * (d_goal before - d_goal after)`` per step; ``--progress-reward 0``
+  trains on the paper's reward alone).
 
 Run::
 
@@ -59,30 +59,10 @@ POLICY = "shared"
 
 
 class SocNavRLlibEnv(ParallelPettingZooEnv):
-    """RLlib's ``ParallelPettingZooEnv`` that ends the episode when every agent has left, and
-    adds the progress-shaping term to each robot's reward."""
-
-    def __init__(self, env, progress_coef: float = 1.0) -> None:
-        super().__init__(env)
-        self.progress_coef = progress_coef
-
-    def _goal_distance(self, agent: str) -> float:
-        env = self.par_env.unwrapped
-        body = env._body[agent]
-        return float(np.linalg.norm(env.world.positions[body] - env.progress[agent].goal()))
-
-    def reset(self, *, seed=None, options=None):
-        obs, infos = super().reset(seed=seed, options=options)
-        self._dist = {a: self._goal_distance(a) for a in self.par_env.agents}
-        return obs, infos
+    """RLlib's ``ParallelPettingZooEnv`` that ends the episode when every agent has left."""
 
     def step(self, action_dict):
-        live = list(self.par_env.agents)
         obs, rewards, terminateds, truncateds, infos = self.par_env.step(action_dict)
-        for a in live:
-            if not infos[a].get("reached_goal"):  # a reached goal resets the distance
-                rewards[a] += self.progress_coef * (self._dist[a] - self._goal_distance(a))
-            self._dist[a] = self._goal_distance(a)
         done = not self.par_env.agents
         # The episode is terminated if all of the last agents terminated, truncated otherwise;
         # each agent's own flag stays as the env gave it (RLlib bootstraps truncated agents).
@@ -92,17 +72,14 @@ class SocNavRLlibEnv(ParallelPettingZooEnv):
 
 
 def env_creator(config: dict) -> SocNavRLlibEnv:
-    config = dict(config)
-    progress_coef = config.pop("progress_coef", 1.0)
-    env = multi_robot_v0.parallel_env(**{**ENV_KWARGS, **config})
-    return SocNavRLlibEnv(env, progress_coef=progress_coef)
+    return SocNavRLlibEnv(multi_robot_v0.parallel_env(**{**ENV_KWARGS, **config}))
 
 
 def build(args):
     register_env(ENV_NAME, env_creator)
     config = (
         PPOConfig()
-        .environment(ENV_NAME, env_config={"progress_coef": args.progress_coef})
+        .environment(ENV_NAME, env_config={"progress_reward": args.progress_reward})
         .env_runners(num_env_runners=args.env_runners)
         .multi_agent(
             policies={POLICY},
@@ -152,7 +129,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=4000, help="env steps per iteration")
     parser.add_argument("--env-runners", type=int, default=0, help="Ray sampling workers")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
-    parser.add_argument("--progress-coef", type=float, default=1.0, help="0: env reward only")
+    parser.add_argument(
+        "--progress-reward", type=float, default=1.0, help="the env's shaping term (0: off)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tiny", action="store_true", help="one iteration of 128 steps")
     args = parser.parse_args()

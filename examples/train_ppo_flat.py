@@ -9,8 +9,10 @@ Stable-Baselines3 agent would do. Then benchmark it against SOCSARL-OL:
     socnav-bench --policies ppo=sb3:PPO:results/ppo_flat.zip socsarl-ol sarl orca --quick
 
 The reward is CrowdNav's (``reward="crowdnav"``: +1 at the goal, -0.25 on collision, a small
-discomfort penalty), denser than the paper's for an agent without imitation learning. The
-benchmark measures the env's metrics, not the reward, so the choice does not favour anybody.
+discomfort penalty), denser than the paper's for an agent without imitation learning, plus the
+env's potential-based progress term (``progress_reward``, ``--progress-reward``, default 1;
+without it PPO learned to wait for the time limit: no goal in 200 k steps). The benchmark
+measures the env's metrics, not the reward, so the choice does not favour anybody.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--subproc", action="store_true", help="one process per env")
     p.add_argument("--out", default="results/ppo_flat.zip")
+    p.add_argument(
+        "--progress-reward", type=float, default=1.0, help="the env's shaping coefficient (0: off)"
+    )
     args = p.parse_args()
 
     torch.set_num_threads(1)
@@ -49,7 +54,7 @@ def main() -> None:
         ENV_ID,
         n_envs=args.n_envs,
         seed=args.seed,
-        env_kwargs=ENV_KWARGS,
+        env_kwargs={**ENV_KWARGS, "progress_reward": args.progress_reward},
         vec_env_cls=SubprocVecEnv if args.subproc else None,
     )
     model = PPO(

@@ -149,6 +149,11 @@ class SARL(BaseAlgorithm):
     def _policy_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {}
         cfg = env_config(self.env)
+        if cfg is not None and cfg.progress_reward:
+            raise ValueError(
+                f"SARL's lookahead scores candidates with the env's reward={cfg.reward!r} only; "
+                f"the env has progress_reward={cfg.progress_reward!r} (use 0 with SARL)"
+            )
         if cfg is not None:
             w = cfg.world
             kwargs.update(

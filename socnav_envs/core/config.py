@@ -130,6 +130,11 @@ class EnvConfig:
         observation: ``"dict"`` or ``"flat"`` (a Box for SB3 ``MlpPolicy``).
         action_type: ``"discrete"`` (80 holonomic / 81 unicycle actions) or ``"continuous"``.
         reward: ``"paper"`` (SOCSARL-OL) or ``"crowdnav"`` (original SARL).
+        progress_reward: coefficient k of an optional potential-based shaping term, reported as
+            ``info["rewards"]["progress"]``: k · (d_goal before − d_goal after) per step, with the
+            distances to the goal the agent heads for at the start of the step. 0 (default)
+            leaves the reward exactly the paper's / CrowdNav's; model-free learners (PPO) find
+            the sparse goal reward much faster with k ≈ 1.
         discomfort_dist_m: comfortable distance d_c.
         time_limit_per_goal_s: episode time limit per robot goal.
         circle_radius_m: radius of the circle-crossing crowd.
@@ -152,6 +157,7 @@ class EnvConfig:
     observation: str = "dict"
     action_type: str = "discrete"
     reward: str = "paper"
+    progress_reward: float = 0.0
     discomfort_dist_m: float = 0.2
     time_limit_per_goal_s: float = 25.0
     circle_radius_m: float = 4.0
@@ -210,6 +216,7 @@ class EnvConfig:
             _check_positive(name, getattr(self, name))
         _check_positive("square_width_m", self.square_width_m)
         _check_positive("start_noise_m", self.start_noise_m, allow_zero=True)
+        _check_positive("progress_reward", self.progress_reward, allow_zero=True)
         for flag in ("robot_visible", "humans_return"):
             if not isinstance(getattr(self, flag), bool):
                 raise ConfigError(f"{flag}={getattr(self, flag)!r} must be True or False")

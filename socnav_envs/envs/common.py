@@ -126,6 +126,11 @@ class RouteProgress:
             time_step_s=cfg.world.time_step_s,
         )
         reward, terms = step_reward(cfg.reward, events)
+        if cfg.progress_reward:
+            goal = self.route_goals[self.goal_index]
+            progress = cfg.progress_reward * (_length(before - goal) - _length(after - goal))
+            terms["progress"] = progress
+            reward += progress
         terminated = collision or goal_index >= self.num_goals
         truncated = (not terminated) and time_s >= self.time_limit_s - TIME_LIMIT_EPS_S
         return AgentStep(

@@ -98,7 +98,9 @@ class SocNavEnv(RenderMixin, gym.Env):
     a goal (straight-line segment length over distance travelled on it, ≤ 1); −0.1 + d_min/2
     when the minimum edge-to-edge robot–human distance over the step d_min < d_c = 0.2 m; else 0.
     ``reward="crowdnav"``: −0.25, +1, (d_min − d_c)·0.5·Δt. The terms are in
-    ``info["rewards"]`` (``collision``, ``goal``, ``discomfort``).
+    ``info["rewards"]`` (``collision``, ``goal``, ``discomfort``). Optional shaping
+    ``progress_reward=k`` (default 0, off) adds a ``progress`` term k·(d_goal before − d_goal
+    after), distances to the goal the robot heads for at the start of the step.
 
     ## Starting State
     Robot at (0, −4), heading to its first goal, at rest. Humans (``num_humans``, or a count
@@ -118,8 +120,9 @@ class SocNavEnv(RenderMixin, gym.Env):
     ## Arguments
     Every field of :class:`~socnav_envs.core.config.EnvConfig` as a keyword (``num_humans``,
     ``human_policy``, ``robot_visible``, ``humans_return``, ``observation``, ``action_type``,
-    ``reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``, ``circle_radius_m``,
-    ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``, ``obstacles``, ``world``,
+    ``reward``, ``progress_reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``,
+    ``circle_radius_m``, ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``,
+    ``obstacles``, ``world``,
     ``orca``, ``social_force``), or ``config=EnvConfig(...)``; then ``render_mode``
     (``"rgb_array"`` or ``"human"``). Unknown keys and invalid values raise ``ValueError``.
 

@@ -192,6 +192,12 @@ def test_joint_state_is_the_envs():
     )
 
 
+def test_sarl_refuses_an_env_with_progress_shaping():
+    env = gym.make("CircleCrossing-v0", progress_reward=1.0)
+    with pytest.raises(ValueError, match="progress_reward=1.0"):
+        SARL("SarlPolicy", env)
+
+
 def test_bad_hyperparameter_names():
     env = gym.make("CircleCrossing-v0")
     with pytest.raises(ValueError, match="allowed"):

@@ -127,6 +127,8 @@ def test_pickle_round_trip_mid_episode():
         ({"social_force": {"relaxation_s": 1}}, "relaxation_s"),
         ({"route": "square"}, "route"),
         ({"human_policy": ("orca", "linear"), "num_humans": 3}, "per-human list"),
+        ({"progress_reward": -1.0}, "progress_reward=-1.0 must be >= 0"),
+        ({"progress_reward": float("nan")}, "progress_reward=nan must be a finite number"),
     ],
 )
 def test_bad_config_raises_at_make(kwargs, message):
@@ -310,3 +312,21 @@ def test_walk_back():
         if np.array_equal(env.human_goals[0], start):
             break
     assert np.array_equal(env.human_goals[0], start) and np.array_equal(env.human_starts[0], goal)
+
+
+def test_progress_reward_term_is_the_goal_distance_gain():
+    k = 2.0
+    plain = make("CircleCrossing-v0", num_humans=0)
+    shaped = make("CircleCrossing-v0", num_humans=0, progress_reward=k)
+    for env in (plain, shaped):
+        env.reset(seed=3)
+    goal = np.asarray(shaped.unwrapped.route_goals[0], dtype=np.float64)
+    for action in (4, 20, 77, 4, 4):  # toward, sideways and away from the goal
+        before = np.asarray(shaped.unwrapped.world.positions[0]).copy()
+        _, r_plain, *_, info_plain = plain.step(action)
+        _, r_shaped, *_, info = shaped.step(action)
+        after = shaped.unwrapped.world.positions[0]
+        gain = np.linalg.norm(before - goal) - np.linalg.norm(after - goal)
+        assert info["rewards"]["progress"] == pytest.approx(k * gain, abs=1e-12)
+        assert "progress" not in info_plain["rewards"]  # off by default: the paper's terms only
+        assert r_shaped == pytest.approx(r_plain + k * gain, abs=1e-12)
