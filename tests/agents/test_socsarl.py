@@ -172,18 +172,22 @@ def test_candidate_tracklets_match_step_by_step_propagation(tiny_sarl):
             prev = o["robot"][:2].copy()
 
 
+def assert_scorer_matches(scorer, module, x):
+    """Full tracklets, and candidates sharing their 11 observed points, against the module."""
+    np.testing.assert_allclose(scorer.probabilities(x), module.score(x), atol=1e-5)
+    shared = x.copy()
+    shared[:, :11] = x[0, :11]
+    np.testing.assert_allclose(
+        scorer.candidate_probabilities(shared[0, :11], shared[:, 11:]),
+        module.score(shared),
+        atol=1e-5,
+    )
+
+
 def test_numpy_scorer_matches_torch_module():
     x = np.random.default_rng(0).normal(size=(80, 16, 4))
     for module in (load_bundled_social_module(), SocialModule(preset="reference").eval()):
-        scorer = NumpySocialScorer(module)
-        np.testing.assert_allclose(scorer.probabilities(x), module.score(x), atol=1e-5)
-        shared = x.copy()
-        shared[:, :11] = x[0, :11]
-        np.testing.assert_allclose(
-            scorer.candidate_probabilities(shared[0, :11], shared[:, 11:]),
-            module.score(shared),
-            atol=1e-5,
-        )
+        assert_scorer_matches(NumpySocialScorer(module), module, x)
 
 
 def test_numpy_scorer_applies_the_module_input_scale():
@@ -195,14 +199,7 @@ def test_numpy_scorer_applies_the_module_input_scale():
     scorer.probabilities(x)  # cache the weights at scale 1
     module.set_input_scale(np.array([2.0, 3.0, 0.5, 4.0]))
     assert not np.allclose(module.score(x), load_bundled_social_module().score(x), atol=1e-3)
-    np.testing.assert_allclose(scorer.probabilities(x), module.score(x), atol=1e-5)
-    shared = x.copy()
-    shared[:, :11] = x[0, :11]
-    np.testing.assert_allclose(
-        scorer.candidate_probabilities(shared[0, :11], shared[:, 11:]),
-        module.score(shared),
-        atol=1e-5,
-    )
+    assert_scorer_matches(scorer, module, x)
 
 
 def test_binary_output_and_torch_inference_agree(tiny_sarl):
