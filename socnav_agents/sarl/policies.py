@@ -206,8 +206,9 @@ class SarlPolicy(BasePolicy):
         net_arch: keyword arguments of :class:`ValueNetwork`.
         inference: the lookahead's forward pass: ``"numpy"`` (default; for these small
             matrices it has less dispatch overhead than torch, see
-            ``docs/benchmarks/sarl_predict.md``; ``OPENBLAS_NUM_THREADS`` sets its threads) or
-            ``"torch"`` (honours ``torch.set_num_threads``). Both compute the same function
+            ``docs/benchmarks/sarl_predict.md``; it runs with one BLAS thread,
+            :func:`~socnav_agents.common.blas.one_blas_thread`) or ``"torch"`` (honours
+            ``torch.set_num_threads``). Both compute the same function
             (to float32 rounding); training's gradient steps always run in torch.
     """
 
