@@ -374,7 +374,11 @@ class Renderer:
 
     def _draw_robot(self, surf, state: RenderState, i: int, half: float, scale: float) -> None:
         n_robots = len(state.robot_positions)
-        centre = self.to_pixels(state.robot_positions[i], half)
+        position = np.asarray(state.robot_positions[i], dtype=float)
+        if np.max(np.abs(position)) > half:
+            self._draw_offscreen_robot(surf, state, i, position, half)
+            return
+        centre = self.to_pixels(position, half)
         radius_m = float(state.robot_radii[i])
         radius = max(3, int(round(radius_m * scale)))
         colour = robot_colour(i)
@@ -399,6 +403,30 @@ class Renderer:
             cx, cy = centre
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy - d), (cx + d, cy + d), width)
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy + d), (cx + d, cy - d), width)
+
+    def _draw_offscreen_robot(self, surf, state, i: int, position: np.ndarray, half: float):
+        """A robot outside the view: an arrow on the arena's border pointing at it, labelled
+        with its position, so a video never silently loses the robot."""
+        colour = robot_colour(i)
+        angle = math.atan2(position[1], position[0])
+        edge = position * (0.95 * half / float(np.max(np.abs(position))))
+        tip = self.to_pixels(edge, half)
+        size = max(8, int(round(12 * self._ui_scale)))
+        c, s_ = math.cos(angle), -math.sin(angle)  # screen y points down
+        back = (tip[0] - c * size * 1.6, tip[1] - s_ * size * 1.6)
+        left = (back[0] - s_ * size * 0.8, back[1] + c * size * 0.8)
+        right = (back[0] + s_ * size * 0.8, back[1] - c * size * 0.8)
+        points = [tuple(map(float, tip)), left, right]
+        pygame.draw.polygon(surf, colour, points)
+        pygame.draw.polygon(surf, OUTLINE_COLOUR, points, 2)
+        text = f"{state.robot_names[i]} at ({position[0]:.1f}, {position[1]:.1f}) m"
+        label = self._text(text, self._font_px(13), TEXT_COLOUR)
+        gap = (int(round(back[0] - c * 4)), int(round(back[1] - s_ * 4)))  # inward of the arrow
+        if abs(c) >= abs(s_):
+            rect = label.get_rect(midright=gap) if c > 0 else label.get_rect(midleft=gap)
+        else:
+            rect = label.get_rect(midbottom=gap) if s_ > 0 else label.get_rect(midtop=gap)
+        surf.blit(label, rect.clamp(self._arena_rect))
 
     def _draw_text_box(self, surf, state: RenderState) -> None:
         font_px = self._font_px(17)

@@ -114,6 +114,19 @@ def test_to_pixels_maps_metres_with_y_up(renderer):
     assert abs(centre[0] - 320) <= 1 and abs(centre[1] - 320) <= 1
 
 
+def test_robot_outside_the_view_gets_a_marker_on_the_border(renderer):
+    inside = renderer.render(make_state(robot_positions=np.array([[0.0, 1.0]])))
+    outside = renderer.render(make_state(robot_positions=np.array([[20.0, 5.0]])))
+    # The marker: robot-coloured pixels near the right border, towards (20, 5); none when the
+    # robot is inside the view, at (0, 1).
+    col, row = renderer.to_pixels(np.array([0.95 * HALF, 0.95 * HALF * 5 / 20]), HALF)
+    patch = outside[row - 10 : row + 10, col - 25 : col + 2].reshape(-1, 3)
+    gold = np.array(ROBOT_COLOURS[0])
+    assert np.any(np.all(np.abs(patch.astype(int) - gold) <= 2, axis=1))
+    same = inside[row - 10 : row + 10, col - 25 : col + 2].reshape(-1, 3)
+    assert not np.any(np.all(np.abs(same.astype(int) - gold) <= 2, axis=1))
+
+
 def test_collision_marker_changes_pixels_near_robot(renderer):
     ok = renderer.render(make_state())
     hit = renderer.render(make_state(robot_collided=np.array([True])))
