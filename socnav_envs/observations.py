@@ -124,7 +124,7 @@ def joint_state(obs, holonomic: bool = True) -> tuple[np.ndarray, np.ndarray]:
     robot = np.asarray(o["robot"], dtype=np.float64)
     humans = np.asarray(o["humans"], dtype=np.float64)
     mask = np.asarray(o["mask"]).astype(bool)
-    px, py, vx, vy, r, gx, gy, v_pref, theta = np.moveaxis(robot, -1, 0)
+    px, py, vx, vy, r, gx, gy, v_pref, theta = (robot[..., k] for k in range(ROBOT_DIM))
     dx, dy = gx - px, gy - py
     rot = np.arctan2(dy, dx)
     cos, sin = np.cos(rot), np.sin(rot)

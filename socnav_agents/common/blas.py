@@ -4,22 +4,45 @@ The lookahead's matrices are a few hundred rows wide: one core multiplies them a
 two, and a multithreaded OpenBLAS whose threads spin-wait for a busy core made one SARL
 ``predict`` take 137 ms instead of 1.5–1.9 ms on a loaded 2-core machine (two processes
 predicting next to two busy loops; ``docs/agents.md``). The NumPy inference paths therefore
-run inside :func:`one_blas_thread`, which limits the BLAS libraries loaded in the process for
-the duration of the block only.
+run inside :func:`one_blas_thread`, which sets the BLAS libraries loaded in the process to one
+thread for the duration of the block only.
 """
 
 from __future__ import annotations
 
-from contextlib import AbstractContextManager
+from typing import Any
 
-_CONTROLLER = None
+_BLAS: list[Any] | None = None
 
 
-def one_blas_thread() -> AbstractContextManager:
-    """Context manager: BLAS (OpenBLAS, MKL, …) limited to one thread inside the block."""
-    global _CONTROLLER
-    if _CONTROLLER is None:
+def _blas_libraries() -> list[Any]:
+    """threadpoolctl's controllers of the BLAS libraries loaded now (found once)."""
+    global _BLAS
+    if _BLAS is None:
         from threadpoolctl import ThreadpoolController
 
-        _CONTROLLER = ThreadpoolController()  # scans the loaded libraries once
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+        _BLAS = list(ThreadpoolController().select(user_api="blas").lib_controllers)
+    return _BLAS
+
+
+class one_blas_thread:  # noqa: N801  (used like a function: ``with one_blas_thread():``)
+    """Context manager: BLAS (OpenBLAS, MKL, …) limited to one thread inside the block.
+
+    Calls the libraries' own thread setters directly (about 2 µs per block, a quarter of
+    ``threadpoolctl.threadpool_limits``), and only where a library uses more than one thread.
+    """
+
+    __slots__ = ("_restore",)
+
+    def __enter__(self) -> one_blas_thread:
+        self._restore = []
+        for lib in _blas_libraries():
+            threads = lib.get_num_threads()
+            if threads != 1:
+                lib.set_num_threads(1)
+                self._restore.append((lib, threads))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for lib, threads in self._restore:
+            lib.set_num_threads(threads)

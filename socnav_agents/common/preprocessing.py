@@ -7,6 +7,7 @@ value network is permutation invariant and size agnostic.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -57,7 +58,11 @@ def parse_observation(obs: Any) -> tuple[dict[str, np.ndarray], bool]:
             f"observation shapes robot={robot.shape}, humans={humans.shape} are not valid: "
             "expected robot (9,), humans (N, 5)"
         )
-    if not (np.all(np.isfinite(robot)) and np.all(np.isfinite(humans))):
+    # One sum first (NaN or inf anywhere makes it non-finite); the exact check only if it is
+    # not finite, so that an overflow of huge finite values is not mistaken for NaN.
+    if not math.isfinite(float(robot.sum()) + float(humans.sum())) and not (
+        np.all(np.isfinite(robot)) and np.all(np.isfinite(humans))
+    ):
         raise ValueError("observation contains NaN or inf")
     return {"robot": robot, "humans": humans, "mask": mask}, single
 

@@ -258,6 +258,8 @@ class SarlPolicy(BasePolicy):
             )
         self.holonomic = kinematics == "holonomic"
         self._table = self.kinematics.all_discrete_velocities(0.0)
+        for array in self._table:
+            array.flags.writeable = False  # handed out as views by candidate_velocities
         self.value_net = ValueNetwork(**self.net_arch)
         self.target_net = ValueNetwork(**self.net_arch)
         self.target_net.load_state_dict(self.value_net.state_dict())
@@ -300,6 +302,8 @@ class SarlPolicy(BasePolicy):
         b = robot.shape[0]
         if self.holonomic:
             vel, head = self._table
+            if b == 1:  # the common single observation: views, no broadcast_to machinery
+                return vel[None], head[None]
             return np.broadcast_to(vel, (b, *vel.shape)), np.broadcast_to(head, (b, len(head)))
         pairs = [self.kinematics.all_discrete_velocities(float(h)) for h in robot[:, 8]]
         return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
