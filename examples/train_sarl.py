@@ -123,6 +123,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--train-freq", type=int, default=1)
     p.add_argument("--gradient-steps", type=int, default=1)
     p.add_argument("--max-wall-s", type=float, default=3300, help="stop RL after this")
+    p.add_argument(
+        "--inference",
+        choices=["numpy", "torch"],
+        default="numpy",
+        help="the lookahead's forward pass while collecting experience (the shipped weights "
+        "were trained with torch, the default then; the two differ by float32 rounding, "
+        "which can flip near-tied argmaxes)",
+    )
     p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--test-episodes", type=int, default=500)
@@ -155,6 +163,7 @@ def main(argv: list[str] | None = None) -> None:
         optimizer=args.optimizer,
         train_freq=args.train_freq,
         gradient_steps=args.gradient_steps,
+        policy_kwargs={"inference": args.inference},
     )
     curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
     model.learn(args.timesteps, callback=curve_cb, log_interval=200)
