@@ -124,6 +124,8 @@ class World:
         np.fill_diagonal(self._gap_offset, np.inf)
         self._no_contact = np.zeros(self.num_robots, dtype=bool)
         self._no_contact.flags.writeable = False
+        self._no_distance = np.full(self.num_robots, np.inf)
+        self._no_distance.flags.writeable = False
 
     def _contact_space(self, idx: np.ndarray, vel: np.ndarray) -> tuple[pymunk.Space, list]:
         """A fresh space holding the bodies ``idx`` (with the static obstacles).
@@ -249,8 +251,8 @@ class World:
             if contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
                 outcomes.append(self._physics_step(vel_all[b], headings[b]))
                 continue
-            min_h = gaps[b, :, R:].min(axis=1) if self.num_humans else np.full(R, np.inf)
-            min_r = gaps[b, :, :R].min(axis=1) if R > 1 else np.full(R, np.inf)
+            min_h = gaps[b, :, R:].min(axis=1) if self.num_humans else self._no_distance
+            min_r = gaps[b, :, :R].min(axis=1) if R > 1 else self._no_distance
             outcomes.append(
                 StepOutcome(
                     positions=pos + vel_all[b] * dt,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -75,12 +76,16 @@ class Scenario(ABC):
         starts = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_starts, (-1, 2))]
         goals = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_goals, (-1, 2))]
         n_fixed_s, n_fixed_g = len(starts), len(goals)
+        # Plain-float copies for the distance checks (math.dist: no numpy call per pair).
+        start_xy = [tuple(map(float, p)) for p in starts]
+        goal_xy = [tuple(map(float, p)) for p in goals]
         for i in range(num_humans):
             for _ in range(MAX_SAMPLE_TRIES):
                 start = self._sample_start(rng)
                 goal = self._sample_goal(start, rng)
-                if all(np.linalg.norm(start - s) >= min_gap for s in starts) and all(
-                    np.linalg.norm(goal - g) >= min_gap for g in goals
+                s_xy, g_xy = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
+                if all(math.dist(s_xy, s) >= min_gap for s in start_xy) and all(
+                    math.dist(g_xy, g) >= min_gap for g in goal_xy
                 ):
                     break
             else:
@@ -90,6 +95,8 @@ class Scenario(ABC):
                 )
             starts.append(start)
             goals.append(goal)
+            start_xy.append(s_xy)
+            goal_xy.append(g_xy)
         return np.array(starts[n_fixed_s:]).reshape(-1, 2), np.array(goals[n_fixed_g:]).reshape(
             -1, 2
         )
