@@ -413,9 +413,9 @@ class Renderer:
         tip = self.to_pixels(edge, half)
         size = max(8, int(round(12 * self._ui_scale)))
         c, s_ = math.cos(angle), -math.sin(angle)  # screen y points down
-        back = (tip[0] - c * size * 1.6, tip[1] - s_ * size * 1.6)
-        left = (back[0] - s_ * size * 0.8, back[1] + c * size * 0.8)
-        right = (back[0] + s_ * size * 0.8, back[1] - c * size * 0.8)
+        back = (tip[0] - c * size * 2.0, tip[1] - s_ * size * 2.0)  # a narrow arrowhead
+        left = (back[0] - s_ * size * 0.6, back[1] + c * size * 0.6)
+        right = (back[0] + s_ * size * 0.6, back[1] - c * size * 0.6)
         points = [tuple(map(float, tip)), left, right]
         pygame.draw.polygon(surf, colour, points)
         pygame.draw.polygon(surf, OUTLINE_COLOUR, points, 2)
