@@ -60,10 +60,16 @@ def _select(condition, value):
     return float(value) if condition else 0.0
 
 
+def _exclusive_cases(ev: StepEvents):
+    """``(goal, near)``: the goal case unless a collision, discomfort unless either."""
+    goal = _and_not(ev.reached_goal, ev.collision)
+    near = _and_not(_and_not(ev.min_distance_m < ev.discomfort_dist_m, ev.collision), goal)
+    return goal, near
+
+
 def paper_reward(ev: StepEvents) -> dict[str, float | np.ndarray]:
     d_min = ev.min_distance_m
-    goal = _and_not(ev.reached_goal, ev.collision)
-    near = _and_not(_and_not(d_min < ev.discomfort_dist_m, ev.collision), goal)
+    goal, near = _exclusive_cases(ev)
     return {
         "collision": _select(ev.collision, COLLISION_PENALTY),
         "goal": _select(goal, ev.segment_ratio),
@@ -73,8 +79,7 @@ def paper_reward(ev: StepEvents) -> dict[str, float | np.ndarray]:
 
 def crowdnav_reward(ev: StepEvents) -> dict[str, float | np.ndarray]:
     d_min = ev.min_distance_m
-    goal = _and_not(ev.reached_goal, ev.collision)
-    near = _and_not(_and_not(d_min < ev.discomfort_dist_m, ev.collision), goal)
+    goal, near = _exclusive_cases(ev)
     return {
         "collision": _select(ev.collision, COLLISION_PENALTY),
         "goal": _select(goal, 1.0),

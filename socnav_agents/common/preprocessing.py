@@ -7,12 +7,12 @@ value network is permutation invariant and size agnostic.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.observations import HUMAN_DIM, ROBOT_DIM, as_dict_obs
 
@@ -58,11 +58,7 @@ def parse_observation(obs: Any) -> tuple[dict[str, np.ndarray], bool]:
             f"observation shapes robot={robot.shape}, humans={humans.shape} are not valid: "
             "expected robot (9,), humans (N, 5)"
         )
-    # One sum first (NaN or inf anywhere makes it non-finite); the exact check only if it is
-    # not finite, so that an overflow of huge finite values is not mistaken for NaN.
-    if not math.isfinite(float(robot.sum()) + float(humans.sum())) and not (
-        np.all(np.isfinite(robot)) and np.all(np.isfinite(humans))
-    ):
+    if not all_finite(robot, humans):
         raise ValueError("observation contains NaN or inf")
     return {"robot": robot, "humans": humans, "mask": mask}, single
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import WorldConfig
 from socnav_envs.core.metrics import min_distance_over_step, point_segment_distance
 
@@ -208,8 +209,7 @@ class World:
         dt = self.config.time_step_s
         rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, self.num_robots, 2)
         hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
-        # One sum instead of two element-wise checks: NaN or inf anywhere makes it non-finite.
-        if not math.isfinite(float(rv.sum()) + float(hv.sum())):
+        if not all_finite(rv, hv):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
         batch = rv.shape[0]
         if robot_headings is None:
@@ -347,8 +347,8 @@ class World:
                     with_robot[ia] = True
         # A touch that the solver resolved within one sub-step still counts as a collision.
         collided |= min_all.min(axis=1) < 0
-        min_h = min_all[:, R:].min(axis=1) if self.num_humans else np.full(R, np.inf)
-        min_r = min_all[:, :R].min(axis=1) if R > 1 else np.full(R, np.inf)
+        min_h = min_all[:, R:].min(axis=1) if self.num_humans else self._no_distance
+        min_r = min_all[:, :R].min(axis=1) if R > 1 else self._no_distance
         return StepOutcome(
             positions=track[-1].copy(),
             velocities=velocities,

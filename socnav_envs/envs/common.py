@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.metrics import episode_metrics
 from socnav_envs.humans import HUMAN_POLICIES, CrowdState, HumanPolicy
@@ -234,7 +235,7 @@ def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np
         vel = np.zeros((n, 2))
         for policy in policies:
             vel[policy.indices] = policy.velocities(state)
-    if not math.isfinite(float(vel.sum())):  # NaN or inf anywhere makes the sum non-finite
+    if not all_finite(vel):
         raise FloatingPointError("a human policy returned a non-finite velocity")
     return vel
 

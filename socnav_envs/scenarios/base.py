@@ -73,12 +73,10 @@ class Scenario(ABC):
         ``avoid_starts`` (the robots' starts); likewise goals among goals and ``avoid_goals``.
         """
         min_gap = 2 * max(self.human_radius_m, self.robot_radius_m) + self.discomfort_dist_m
-        starts = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_starts, (-1, 2))]
-        goals = [np.asarray(p, dtype=np.float64) for p in np.reshape(avoid_goals, (-1, 2))]
-        n_fixed_s, n_fixed_g = len(starts), len(goals)
-        # Plain-float copies for the distance checks (math.dist: no numpy call per pair).
-        start_xy = [tuple(map(float, p)) for p in starts]
-        goal_xy = [tuple(map(float, p)) for p in goals]
+        # Plain-float points for the distance checks (math.dist: no numpy call per pair).
+        start_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_starts, (-1, 2))]
+        goal_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_goals, (-1, 2))]
+        n_fixed_s, n_fixed_g = len(start_xy), len(goal_xy)
         for i in range(num_humans):
             for _ in range(MAX_SAMPLE_TRIES):
                 start = self._sample_start(rng)
@@ -93,10 +91,9 @@ class Scenario(ABC):
                     f"{self.name}: could not place human {i} of {num_humans} without overlap "
                     f"after {MAX_SAMPLE_TRIES} tries; use fewer humans or a larger arena"
                 )
-            starts.append(start)
-            goals.append(goal)
             start_xy.append(s_xy)
             goal_xy.append(g_xy)
-        return np.array(starts[n_fixed_s:]).reshape(-1, 2), np.array(goals[n_fixed_g:]).reshape(
-            -1, 2
+        return (
+            np.array(start_xy[n_fixed_s:], dtype=np.float64).reshape(-1, 2),
+            np.array(goal_xy[n_fixed_g:], dtype=np.float64).reshape(-1, 2),
         )

@@ -330,3 +330,12 @@ def test_progress_reward_term_is_the_goal_distance_gain():
         assert info["rewards"]["progress"] == pytest.approx(k * gain, abs=1e-12)
         assert "progress" not in info_plain["rewards"]  # off by default: the paper's terms only
         assert r_shaped == pytest.approx(r_plain + k * gain, abs=1e-12)
+
+
+def test_all_finite_is_exact_also_when_the_quick_sum_overflows():
+    from socnav_envs.core.checks import all_finite
+
+    assert all_finite(np.ones((3, 2)), np.zeros(0))
+    assert all_finite(np.array([1e308, 1e308]))  # the sum overflows; the values are finite
+    assert not all_finite(np.ones(2), np.array([0.0, np.nan]))
+    assert not all_finite(np.array([np.inf, -np.inf]))
