@@ -149,12 +149,12 @@ class SARL(BaseAlgorithm):
     def _policy_kwargs(self) -> dict[str, Any]:
         kwargs: dict[str, Any] = {}
         cfg = env_config(self.env)
-        if cfg is not None and cfg.progress_reward:
-            raise ValueError(
-                f"SARL's lookahead scores candidates with the env's reward={cfg.reward!r} only; "
-                f"the env has progress_reward={cfg.progress_reward!r} (use 0 with SARL)"
-            )
         if cfg is not None:
+            if cfg.progress_reward:
+                raise ValueError(
+                    f"SARL's lookahead scores candidates with the env's reward={cfg.reward!r} "
+                    f"only; the env has progress_reward={cfg.progress_reward!r} (use 0 with SARL)"
+                )
             w = cfg.world
             kwargs.update(
                 time_step_s=w.time_step_s,
