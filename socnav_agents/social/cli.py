@@ -38,7 +38,10 @@ from socnav_agents.social.network import (
 from socnav_agents.social.orca_replay import PREFERRED_SPEEDS, OrcaReplayConfig
 from socnav_agents.social.recordings import RecordingError
 from socnav_agents.social.training import (
+    AUGMENT_REFLECTION_DEFAULT,
     KEEP_BEST_DEFAULT,
+    LR_SCHEDULE_DEFAULT,
+    LR_SCHEDULES,
     OPTIMIZERS,
     SPLITS,
     STANDARDIZE_INPUTS_DEFAULT,
@@ -89,6 +92,14 @@ def _add_data_options(parser: argparse.ArgumentParser) -> None:
         metavar="M",
         help="drop human/copy tracklet pairs that both move <= M metres (0: keep all)",
     )
+    group.add_argument(
+        "--tracklet-stride",
+        type=int,
+        default=None,
+        metavar="N",
+        help="points between tracklet starts (default 16: non-overlapping, the paper); "
+        "< 16 overlaps, for training data only",
+    )
     group.add_argument("--neighbor-dist", type=float, default=defaults.neighbor_dist_m, help="m")
     group.add_argument("--max-neighbors", type=int, default=defaults.max_neighbors)
     group.add_argument("--time-horizon", type=float, default=defaults.time_horizon_s, help="s")
@@ -127,6 +138,22 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
         default=KEEP_BEST_DEFAULT,
         help="keep the epoch with the best validation accuracy (else the last)",
     )
+    group.add_argument(
+        "--augment-reflection",
+        action=argparse.BooleanOptionalAction,
+        default=AUGMENT_REFLECTION_DEFAULT,
+        help="mirror training tracklets with probability 1/2 (not in the paper)",
+    )
+    group.add_argument(
+        "--lr-schedule",
+        choices=LR_SCHEDULES,
+        default=LR_SCHEDULE_DEFAULT,
+        help="constant (the paper) or cosine decay to 0 over the run",
+    )
+    group.add_argument("--weight-decay", type=float, default=0.0, help="L2 (default 0)")
+    group.add_argument(
+        "--label-smoothing", type=float, default=0.0, help="epsilon in [0, 0.5) (default 0)"
+    )
     group.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -151,6 +178,7 @@ def _dataset(args: argparse.Namespace, log=None) -> TrackletDataset:
         label_polarity=args.label_polarity,
         log=log,
         drop_stationary_pairs_m=args.drop_stationary_pairs or None,
+        tracklet_stride=args.tracklet_stride,
     )
 
 
@@ -168,6 +196,10 @@ def _train_kwargs(args: argparse.Namespace) -> dict:
         "augment_rotation": args.augment_rotation,
         "standardize_inputs": args.standardize_inputs,
         "keep_best": args.keep_best,
+        "augment_reflection": args.augment_reflection,
+        "lr_schedule": args.lr_schedule,
+        "weight_decay": args.weight_decay,
+        "label_smoothing": args.label_smoothing,
         "progress": not args.no_progress,
     }
 

@@ -28,6 +28,13 @@ Pipeline (SOCSARL-OL spec, section 3, "Offline initialisation"), per recording:
     human whose copy moves (or vice versa) is kept. ``None`` or 0 keeps everything (paper).
     Counts per scene are recorded in ``info["scenes"][name]["dropped_stationary_pairs"]``.
 
+``tracklet_stride`` (our choice, not in the paper, which cuts non-overlapping tracklets):
+    points between the starts of consecutive tracklets of one track; ``None`` (default) = 16,
+    non-overlapping. A smaller stride gives overlapping tracklets (more, correlated training
+    data): use it for *training* data only, with ``split="track"`` so that overlapping
+    tracklets do not land on both sides of the validation split, and evaluate held-out scenes
+    on a data set built with the default stride.
+
 Re-exports the recording loaders for convenience (``load_eth_ucy``, ``load_thor_magni``).
 """
 
@@ -241,8 +248,12 @@ def scene_tracklets(
     scene: Scene,
     replay: OrcaReplayConfig | None = None,
     copy_sampling: str = "as_recorded",
+    tracklet_stride: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Normalised human and copy tracklets of one scene.
+
+    ``tracklet_stride`` (points between tracklet starts, see
+    :func:`~socnav_agents.social.tracklets.cut_tracklets`): ``None`` = 16, non-overlapping.
 
     Returns:
         ``(human, copies, track_ids)``: two ``(k, 16, 4)`` float64 arrays of normalised
@@ -257,8 +268,8 @@ def scene_tracklets(
     for index, (track, copy) in enumerate(zip(scene.tracks, copies, strict=True)):
         if copy_sampling == "as_recorded":
             copy = _as_recorded(copy, track.start_step, dt, track.recorded_times_s)
-        h = cut_tracklets(track.positions, dt)
-        c = cut_tracklets(copy, dt)
+        h = cut_tracklets(track.positions, dt, stride=tracklet_stride)
+        c = cut_tracklets(copy, dt, stride=tracklet_stride)
         human.append(h)
         robot.append(c)
         ids.append(np.full(len(h), index, dtype=np.int32))
@@ -304,6 +315,7 @@ def build_dataset(
     loader_kwargs: dict[str, Any] | None = None,
     log=None,
     drop_stationary_pairs_m: float | None = DROP_STATIONARY_PAIRS_M_DEFAULT,
+    tracklet_stride: int | None = None,
 ) -> TrackletDataset:
     """Build the offline data set from recordings.
 
@@ -317,6 +329,8 @@ def build_dataset(
         log: optional callable receiving one line of text per scene.
         drop_stationary_pairs_m: remove human/copy tracklet pairs that both move at most this
             far (module docstring); ``None`` or 0 keeps all.
+        tracklet_stride: points between the starts of consecutive tracklets of a track
+            (module docstring); ``None`` (default) = 16, the paper's non-overlapping tracklets.
 
     Raises:
         RecordingError: a recording is missing, malformed or yields no trajectory.
@@ -340,7 +354,7 @@ def build_dataset(
         scene = load_scene(path, **(loader_kwargs or {}))
         if scene.name in names:
             raise RecordingError(f"two recordings are named {scene.name!r}; rename one")
-        human, copies, ids = scene_tracklets(scene, replay, copy_sampling)
+        human, copies, ids = scene_tracklets(scene, replay, copy_sampling, tracklet_stride)
         n_dropped = 0
         if drop_stationary_pairs_m:
             standing = stationary_pairs(human, copies, drop_stationary_pairs_m)
@@ -379,6 +393,7 @@ def build_dataset(
         "label_polarity": label_polarity,
         "loader_kwargs": loader_kwargs or {},
         "drop_stationary_pairs_m": drop_stationary_pairs_m,
+        "tracklet_stride": tracklet_stride,
         "scenes": per_scene,
     }
     tracklets, labels, scene_ids, track_ids = (np.concatenate(a) for a in zip(*parts, strict=True))

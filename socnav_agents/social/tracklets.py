@@ -78,24 +78,34 @@ def finite_difference_velocities(positions: np.ndarray, dt: float = TIME_STEP_S)
 
 
 def cut_tracklets(
-    positions: np.ndarray, dt: float = TIME_STEP_S, length: int = TRACKLET_LENGTH
+    positions: np.ndarray,
+    dt: float = TIME_STEP_S,
+    length: int = TRACKLET_LENGTH,
+    stride: int | None = None,
 ) -> np.ndarray:
-    """Cut a position track into non-overlapping ``(x, y, v_x, v_y)`` tracklets.
+    """Cut a position track into ``(x, y, v_x, v_y)`` tracklets, non-overlapping by default.
 
     Velocities are backward differences over the *whole* track (module docstring), then the
     track is cut from its first point into consecutive blocks of ``length`` points; a trailing
-    remainder shorter than ``length`` is dropped.
+    remainder shorter than ``length`` is dropped. With ``stride < length`` a tracklet starts
+    every ``stride`` points, so consecutive tracklets overlap (``stride == length``: the
+    non-overlapping blocks of the paper, the same result as ``stride=None``).
 
     Args:
         positions: ``(T, 2)`` positions in metres, sampled every ``dt`` seconds.
         dt: sampling period in seconds (0.25 s for the social module).
         length: points per tracklet (16).
+        stride: points between the starts of consecutive tracklets, ``1 ≤ stride ≤ length``;
+            ``None`` = ``length``.
 
     Returns:
-        ``(T // length, length, 4)`` float64 tracklets, **not** normalised (world frame).
+        ``(n, length, 4)`` float64 tracklets, **not** normalised (world frame), with
+        ``n = (T - length) // stride + 1`` (``T // length`` without a stride; 0 if ``T <
+        length``).
 
     Raises:
-        ValueError: wrong shape, non-finite values or a non-positive ``dt``.
+        ValueError: wrong shape, non-finite values, a non-positive ``dt`` or a stride outside
+            ``[1, length]``.
     """
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 2:
@@ -103,9 +113,20 @@ def cut_tracklets(
     if length < 2:
         raise ValueError(f"length must be at least 2, got {length}")
     _check_finite(positions, "positions")
+    if stride is not None and (
+        isinstance(stride, bool)
+        or not isinstance(stride, (int, np.integer))
+        or not 1 <= stride <= length
+    ):
+        raise ValueError(f"stride must be an integer in [1, {length}], got {stride!r}")
     states = np.concatenate([positions, finite_difference_velocities(positions, dt)], axis=1)
-    count = len(states) // length
-    return states[: count * length].reshape(count, length, 4)
+    if stride is None or stride == length:
+        count = len(states) // length
+        return states[: count * length].reshape(count, length, 4)
+    if len(states) < length:
+        return np.empty((0, length, 4))
+    starts = np.arange(0, len(states) - length + 1, stride)
+    return states[starts[:, None] + np.arange(length)[None, :]]
 
 
 def heading_rotation(observed: np.ndarray, first: int = 0, last: int = OBSERVED_POINTS - 1):

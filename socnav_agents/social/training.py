@@ -43,6 +43,15 @@ STANDARDIZE_INPUTS_DEFAULT = False
 """Default of ``train_social_module(standardize_inputs=...)`` (see docs/social.md)."""
 KEEP_BEST_DEFAULT = False
 """Default of ``train_social_module(keep_best=...)`` (see docs/social.md)."""
+AUGMENT_REFLECTION_DEFAULT = False
+"""Default of ``train_social_module(augment_reflection=...)`` (see docs/social.md)."""
+LR_SCHEDULE_DEFAULT = "constant"
+"""Default of ``train_social_module(lr_schedule=...)`` (see docs/social.md)."""
+LR_SCHEDULES = ("constant", "cosine")
+"""``constant``: the paper's fixed learning rate. ``cosine``: the learning rate falls from ``lr``
+to 0 along a half cosine over all optimiser steps of the run (our choice; the paper gives no
+schedule), so the last epoch is a converged module rather than a draw from the epoch-to-epoch
+spread."""
 SPLITS = ("tracklet", "track")
 """``tracklet``: random tracklets (paper). ``track``: whole human tracks (and their copies) go
 to one side, so no track is split between training and validation."""
@@ -54,7 +63,8 @@ class TrainingHistory:
 
     Attributes:
         epochs: one dict per epoch with ``epoch``, ``train_loss``, ``train_accuracy``,
-            ``val_loss`` and ``val_accuracy`` (the last two ``None`` without validation data).
+            ``val_loss`` and ``val_accuracy`` (these two ``None`` without validation data) and
+            ``lr``, the learning rate after the epoch's last step.
         n_train: training tracklets.
         n_val: validation tracklets.
         wall_time_s: duration of the whole run.
@@ -136,6 +146,22 @@ def _rotate(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor
     return out
 
 
+def _reflect(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Mirror each ``(L, 4)`` tracklet across the x axis (y, v_y negated) with probability 1/2.
+
+    A mirror image of a walk is as human (or as ORCA-like) as the walk itself; the reflection
+    commutes with translation to the first point, and mirroring then rotating to the heading
+    equals rotating then mirroring, so it is also a valid augmentation with
+    ``rotation="heading"`` (where random rotations are a no-op).
+    """
+    flip = torch.rand(len(tracklets), generator=generator) < 0.5
+    sign = torch.where(flip, -1.0, 1.0).to(tracklets.dtype)[:, None]
+    out = tracklets.clone()
+    out[..., 1] = out[..., 1] * sign
+    out[..., 3] = out[..., 3] * sign
+    return out
+
+
 @torch.no_grad()
 def _evaluate(module: SocialModule, x: torch.Tensor, y: torch.Tensor, batch_size: int = 4096):
     module.eval()
@@ -166,6 +192,10 @@ def train_social_module(
     augment_rotation: bool = False,
     standardize_inputs: bool = STANDARDIZE_INPUTS_DEFAULT,
     keep_best: bool = KEEP_BEST_DEFAULT,
+    augment_reflection: bool = AUGMENT_REFLECTION_DEFAULT,
+    lr_schedule: str = LR_SCHEDULE_DEFAULT,
+    weight_decay: float = 0.0,
+    label_smoothing: float = 0.0,
 ) -> tuple[SocialModule, TrainingHistory]:
     """Train network S on a :class:`TrackletDataset` with binary cross-entropy.
 
@@ -196,6 +226,13 @@ def train_social_module(
             validation data (ignored with ``val_fraction=0``). The paper does not say which
             epoch it kept; with its learning rate and batch norm validation accuracy swings by
             several points between consecutive epochs (docs/social.md).
+        augment_reflection: mirror each training tracklet across its x axis with probability
+            1/2, drawn afresh each time it is drawn (not in the paper).
+        lr_schedule: a key of :data:`LR_SCHEDULES` (``"constant"``, the paper's; ``"cosine"``
+            anneals to 0 over the run).
+        weight_decay: L2 weight decay of the optimiser (0, the paper's; not in the paper).
+        label_smoothing: ε in [0, 0.5): training targets become ``y (1 − ε) + ε / 2`` (0, the
+            paper's). Validation loss and accuracy use the true labels.
 
     Returns:
         ``(module, history)``; the module is in eval mode.
@@ -206,6 +243,12 @@ def train_social_module(
         raise ValueError(f"unknown optimizer {optimizer!r}; valid: {sorted(OPTIMIZERS)}")
     if len(dataset) < 2:
         raise ValueError(f"need at least 2 tracklets to train, got {len(dataset)}")
+    if lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: {list(LR_SCHEDULES)}")
+    if not 0.0 <= weight_decay < float("inf"):
+        raise ValueError(f"weight_decay must be a finite number >= 0, got {weight_decay}")
+    if not 0.0 <= label_smoothing < 0.5:
+        raise ValueError(f"label_smoothing must be in [0, 0.5), got {label_smoothing}")
     started = time.perf_counter()
     settings = {
         "epochs": epochs,
@@ -218,6 +261,10 @@ def train_social_module(
         "augment_rotation": augment_rotation,
         "standardize_inputs": standardize_inputs,
         "keep_best": keep_best,
+        "augment_reflection": augment_reflection,
+        "lr_schedule": lr_schedule,
+        "weight_decay": weight_decay,
+        "label_smoothing": label_smoothing,
     }
     records: list[dict[str, float | None]] = []
     with _torch_threads(num_threads), torch.random.fork_rng(devices=[]):
@@ -232,10 +279,21 @@ def train_social_module(
             module = SocialModule(config)
             if standardize_inputs:
                 module.set_input_scale(input_scale_from_tracklets(x_train))
-        opt = OPTIMIZERS[optimizer](module.parameters(), lr=lr)
+        opt = OPTIMIZERS[optimizer](module.parameters(), lr=lr, weight_decay=weight_decay)
         loss_fn = nn.BCEWithLogitsLoss()
         # Batch norm cannot normalise a batch of one: such a trailing batch is skipped.
         min_size = 2 if module.config.batch_norm else 1
+        steps_per_epoch = sum(
+            1
+            for start in range(0, len(x_train), batch_size)
+            if min(batch_size, len(x_train) - start) >= min_size
+        )
+        scheduler = None
+        if lr_schedule == "cosine":
+            scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
+                opt, T_max=max(steps_per_epoch * epochs, 1)
+            )
+        targets = y_train * (1.0 - label_smoothing) + 0.5 * label_smoothing
         best: tuple[float, int, dict[str, torch.Tensor]] | None = None
         bar = tqdm(range(1, epochs + 1), desc="train S", unit="epoch", disable=not progress)
         for epoch in bar:
@@ -245,11 +303,15 @@ def train_social_module(
                 inputs = x_train[batch]
                 if augment_rotation:
                     inputs = _rotate(inputs, generator)
+                if augment_reflection:
+                    inputs = _reflect(inputs, generator)
                 logits = module.logits(inputs)
-                loss = loss_fn(logits, y_train[batch])
+                loss = loss_fn(logits, targets[batch])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
+                if scheduler is not None:
+                    scheduler.step()
                 total += loss.item() * len(batch)
                 correct += int(((logits.detach() > 0).float() == y_train[batch]).sum())
                 seen += len(batch)
@@ -259,6 +321,7 @@ def train_social_module(
                 "train_accuracy": correct / max(seen, 1),
                 "val_loss": None,
                 "val_accuracy": None,
+                "lr": opt.param_groups[0]["lr"],
             }
             if len(x_val):
                 record["val_loss"], record["val_accuracy"] = _evaluate(module, x_val, y_val)

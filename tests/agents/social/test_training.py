@@ -64,6 +64,7 @@ def test_training_is_deterministic_and_leaves_global_state():
         "train_accuracy",
         "val_loss",
         "val_accuracy",
+        "lr",
     }
     assert not a.training
 
