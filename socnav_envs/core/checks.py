@@ -14,6 +14,9 @@ def all_finite(*arrays: np.ndarray) -> bool:
     arrays of a step that costs far less than element-wise checks. Only a non-finite total
     (which an overflow of huge finite values could also give) falls back to the exact check.
     """
-    if math.isfinite(sum(float(np.sum(a)) for a in arrays)):
+    total = 0.0
+    for a in arrays:
+        total += float(a.sum())  # the method: no np.sum dispatch on the hot path
+    if math.isfinite(total):
         return True
     return all(bool(np.all(np.isfinite(a))) for a in arrays)

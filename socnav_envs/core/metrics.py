@@ -15,18 +15,21 @@ def min_distance_over_step(
 
     ``p0, v`` (..., 2) and ``q0, w`` (..., 2) broadcast against each other.
     """
-    dx = q0[..., 0] - p0[..., 0]
-    dy = q0[..., 1] - p0[..., 1]
-    ux = w[..., 0] - v[..., 0]
-    uy = w[..., 1] - v[..., 1]
-    uu = ux * ux + uy * uy
-    # Time of closest approach; where the relative velocity is zero the numerator is zero too.
-    t = -(dx * ux + dy * uy) / np.where(uu > 0, uu, 1.0)
+    d = q0 - p0
+    u = w - v
+    dx, dy, ux, uy = d[..., 0], d[..., 1], u[..., 0], u[..., 1]
+    uu = ux * ux
+    uu += uy * uy
+    # Time of closest approach -(d·u)/|u|², clamped to [0, dt]; where the relative velocity is
+    # zero the numerator is zero too (0 / 1).
+    t = dx * ux
+    t += dy * uy
+    t /= np.where(uu > 0, -uu, 1.0)
     np.maximum(t, 0.0, out=t)
     np.minimum(t, dt, out=t)
-    cx = dx + ux * t
-    cy = dy + uy * t
-    return np.sqrt(cx * cx + cy * cy)
+    dx = dx + ux * t
+    dy = dy + uy * t
+    return np.hypot(dx, dy)
 
 
 def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,11 +13,21 @@ minimum distance of every pair of bodies under constant velocity is computed fir
   recorded by pymunk's collision handler, and the minimum distance is taken exactly within
   each sub-step.
 
+The servo runs inside pymunk's C step: the space has zero damping and each body is given the
+force ``m·v_desired/h`` before every sub-step of length ``h``, so pymunk's own velocity update
+(``v ← damping·v + f/m·h``, forces cleared after the step) sets ``v = v_desired`` (to the last
+bit when ``h`` is a power of two, within one rounding otherwise) just before it solves the
+contacts. States and forces move in and out through ``pymunk.batch`` (one call per sub-step
+for all bodies), so no Python runs per body per sub-step.
+
 A fresh pymunk ``Space`` (holding the bodies that may touch, and the static obstacles) is built
-for every step that needs contact resolution, so no contact cache, bias velocity or broad-phase
-history carries over and a step is a pure function of the array state. That makes
+for every step that needs contact resolution, so no contact cache or broad-phase history
+carries over and a step is a pure function of the array state. That makes
 :meth:`World.simulate` (used by the env's ``peek``) side-effect free and bit-identical to
-:meth:`World.step`.
+:meth:`World.step`. The bodies and shapes themselves are kept for the episode and re-added,
+as they carry nothing over: each space sets their position and velocity, pymunk clears forces
+after every step, and the solver's bias velocity that a body holds after its last sub-step is
+cleared by one more step of the bare bodies (:meth:`World._release`).
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
+import pymunk.batch as pb
 
 from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import WorldConfig
@@ -36,12 +47,10 @@ ROBOT_TYPE = 1
 HUMAN_TYPE = 2
 OBSTACLE_TYPE = 3
 COLLISION_SLOP_M = 1e-4
-
-
-def _velocity_servo(body: pymunk.Body, gravity, damping: float, dt: float) -> None:
-    """Controllers hold their desired velocity: pymunk calls this before solving contacts, so
-    the contact solver removes any approaching component before positions are integrated."""
-    body.velocity = body.desired
+_POSITION = pb.BodyFields.POSITION
+_VELOCITY = pb.BodyFields.VELOCITY
+_FORCE = pb.BodyFields.FORCE
+_STATE = _POSITION | _VELOCITY
 
 
 @dataclass(frozen=True)
@@ -92,6 +101,7 @@ class World:
         self.velocities = np.zeros((0, 2))
         self.radii = np.zeros(0)
         self.robot_headings = np.zeros(0)
+        self._pool = []
 
     # ----------------------------------------------------------------------------- set-up
     def reset(
@@ -127,39 +137,45 @@ class World:
         self._no_contact.flags.writeable = False
         self._no_distance = np.full(self.num_robots, np.inf)
         self._no_distance.flags.writeable = False
+        self._pool: list[tuple[pymunk.Body, pymunk.Circle] | None] = [None] * len(self.radii)
+        # Sub-step travel bound per pair: robot pairs (any pair with a robot), human pairs.
+        self._substep_bound = np.full(self._radius_sums.shape, self.config.max_substep_travel_m)
+        self._substep_bound[self.num_robots :, self.num_robots :] = (
+            self.config.human_substep_travel_m
+        )
 
-    def _contact_space(self, idx: np.ndarray, vel: np.ndarray) -> tuple[pymunk.Space, list]:
-        """A fresh space holding the bodies ``idx`` (with the static obstacles).
-
-        Built anew for every step that needs contact resolution, so no contact cache, bias
-        velocity or broad-phase history carries over from one step to the next.
-        """
-        space = pymunk.Space()
-        space.collision_slop = COLLISION_SLOP_M
-        space.iterations = 20
-        for a, b in self._segments:
-            wall = pymunk.Segment(space.static_body, tuple(a), tuple(b), 0.0)
-            wall.collision_type = OBSTACLE_TYPE
-            wall.friction = 0.0
-            space.add(wall)
-        for other in (ROBOT_TYPE, HUMAN_TYPE, OBSTACLE_TYPE):
-            space.on_collision(ROBOT_TYPE, other, begin=self._on_robot_contact)
-        bodies = []
-        for i in idx.tolist():
-            body = pymunk.Body(1.0, float("inf"))  # discs do not spin
-            body.position = (float(self.positions[i, 0]), float(self.positions[i, 1]))
-            v = (float(vel[i, 0]), float(vel[i, 1]))
-            body.velocity = v
-            body.desired = v  # type: ignore[attr-defined]
-            body.velocity_func = _velocity_servo
+    def _body(self, i: int) -> tuple[pymunk.Body, pymunk.Circle]:
+        """The pymunk body and disc of body ``i``, made on first use in an episode."""
+        pair = self._pool[i]
+        if pair is None:
+            body = pymunk.Body(1.0, float("inf"))  # unit mass; discs do not spin
             shape = pymunk.Circle(body, float(self.radii[i]))
             shape.collision_type = ROBOT_TYPE if i < self.num_robots else HUMAN_TYPE
             shape.friction = 0.0
             shape.elasticity = 0.0
             shape.body_index = i  # type: ignore[attr-defined]
-            space.add(body, shape)
-            bodies.append(body)
-        return space, bodies
+            pair = self._pool[i] = (body, shape)
+        return pair
+
+    def _contact_space(self, idx: np.ndarray) -> tuple[pymunk.Space, list]:
+        """A fresh space holding the bodies ``idx`` (in that order) and the static obstacles.
+
+        Built anew for every step that needs contact resolution, so no contact cache or
+        broad-phase history carries over from one step to the next.
+        """
+        space = pymunk.Space()
+        space.collision_slop = COLLISION_SLOP_M
+        space.iterations = 20
+        space.damping = 0.0  # the velocity servo: v = f/m·h at every sub-step
+        for a, b in self._segments:
+            wall = pymunk.Segment(space.static_body, tuple(a), tuple(b), 0.0)
+            wall.collision_type = OBSTACLE_TYPE
+            wall.friction = 0.0
+            space.add(wall)
+        space.on_collision(ROBOT_TYPE, None, begin=self._on_robot_contact)
+        objects = [part for i in idx.tolist() for part in self._body(i)]
+        space.add(*objects)
+        return space, objects
 
     def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
         a, b = arbiter.shapes
@@ -167,6 +183,25 @@ class World:
         ib = getattr(b, "body_index", -1)
         self._contacts.add((ia, ib))
         self._contacts.add((ib, ia))
+
+    def _release(self, space: pymunk.Space, objects: list) -> None:
+        """Free the bodies of a finished step for the next step's space.
+
+        After its last sub-step a body still holds the contact solver's bias velocity (its
+        position correction), which pymunk clears only in the body's next position update and
+        cannot reset otherwise. So the shapes (and with them every contact) go first, one more
+        step of the bare bodies clears it, and then the bodies go; the next space sets their
+        position and velocity anew.
+        """
+        space.remove(*objects[1::2])
+        space.step(1.0)
+        space.remove(*objects[0::2])
+
+    def __getstate__(self) -> dict:
+        # pymunk bodies are rebuilt on demand: a pickled world holds only arrays.
+        state = dict(self.__dict__)
+        state["_pool"] = [None] * len(self._pool)
+        return state
 
     # ----------------------------------------------------------------------------- stepping
     @property
@@ -222,30 +257,41 @@ class World:
         margin = self.config.contact_margin_m
         offset = self._gap_offset
         if batch == 1:
-            vel_all = np.concatenate([rv[0], hv])[None]
-            v = vel_all[0]
+            # One candidate (a step): every pair at once, no per-candidate bookkeeping.
+            v = np.concatenate([rv[0], hv])
             full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
             full += offset
-            gaps = full[None, :R]
-            contact = np.array([full.min() < margin])
-            if self._segments and self._near_wall(pos[R:], hv, radii[R:]):
-                contact[:] = True
-        else:
-            # Human-human pairs do not depend on the candidate: check them once.
-            hh_contact = False
-            if self.num_humans > 1:
-                hp = pos[R:]
-                gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
-                gap += offset[R:, R:]
-                hh_contact = bool(gap.min() < margin)
-            vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
-            rd = min_distance_over_step(
-                pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
-            )
-            gaps = rd + offset[:R]  # (B, R, m)
-            contact = gaps.reshape(batch, -1).min(axis=1) < margin
-            if hh_contact or self._near_wall(pos[R:], hv, radii[R:]):
-                contact[:] = True
+            if full.min() < margin or (self._segments and self._near_wall(pos, v, radii)):
+                return [self._physics_step(v, headings[0], full)]
+            return [
+                StepOutcome(
+                    positions=pos + v * dt,
+                    velocities=v,
+                    robot_headings=headings[0].copy(),
+                    min_human_distance=(
+                        full[:R, R:].min(axis=1) if self.num_humans else self._no_distance
+                    ),
+                    min_robot_distance=full[:R, :R].min(axis=1) if R > 1 else self._no_distance,
+                    collided=self._no_contact,
+                    collided_with_robot=self._no_contact,
+                    physics=False,
+                )
+            ]
+        # Human-human pairs do not depend on the candidate: check them once.
+        hh_contact = False
+        if self.num_humans > 1:
+            hp = pos[R:]
+            gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
+            gap += offset[R:, R:]
+            hh_contact = bool(gap.min() < margin)
+        vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
+        rd = min_distance_over_step(
+            pos[None, :R, None], rv[:, :, None], pos[None, None], vel_all[:, None], dt
+        )
+        gaps = rd + offset[:R]  # (B, R, m)
+        contact = gaps.reshape(batch, -1).min(axis=1) < margin
+        if hh_contact or self._near_wall(pos[R:], hv, radii[R:]):
+            contact[:] = True
         outcomes = []
         for b in range(batch):
             if contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
@@ -277,60 +323,80 @@ class World:
                 return True
         return False
 
-    def _contact_plan(self, vel: np.ndarray) -> tuple[int, np.ndarray]:
+    def _contact_plan(self, vel: np.ndarray, touch_gap: np.ndarray) -> tuple[int, np.ndarray]:
         """Sub-step count and the bodies that take part in contact resolution.
 
-        A body is simulated by pymunk when it may come within ``contact_margin_m`` of another
-        body (or a wall) during the step, or of such a body after being pushed (a push moves a
-        body at most by the pusher's travel). Every other body flies free, exactly. Sub-steps
-        are chosen so that no pair that touches in free flight closes by more than
-        ``max_substep_travel_m`` (robot pairs) or ``human_substep_travel_m`` (human pairs) per
-        sub-step.
+        ``touch_gap`` (m, m) is every pair's minimum edge-to-edge distance over the step in
+        free flight (+inf on the diagonal). A body is simulated by pymunk when it may come
+        within ``contact_margin_m`` of another body (or a wall) during the step, or of such a
+        body after being pushed (a push moves a body at most by the pusher's travel). Every
+        other body flies free, exactly. Sub-steps are chosen so that no pair that touches in
+        free flight closes by more than ``max_substep_travel_m`` (robot pairs) or
+        ``human_substep_travel_m`` (human pairs) per sub-step.
         """
         cfg = self.config
-        pos, dt, R = self.positions, cfg.time_step_s, self.num_robots
-        closing = np.linalg.norm(vel[:, None] - vel[None], axis=-1)
-        gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - self._radius_sums
-        near = gap < closing * dt + cfg.contact_margin_m
-        np.fill_diagonal(near, False)
-        touch = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
-        touch = (touch - self._radius_sums < cfg.contact_margin_m) & near
-        bound = np.full(touch.shape, cfg.max_substep_travel_m)
-        bound[R:, R:] = cfg.human_substep_travel_m
-        max_rate = float(np.where(touch, closing / bound, 0.0).max()) if touch.any() else 0.0
+        pos, dt, margin = self.positions, cfg.time_step_s, cfg.contact_margin_m
+        touch = touch_gap < margin
+        dv = vel[:, None] - vel[None]
+        closing = np.hypot(dv[..., 0], dv[..., 1])
+        max_rate = float((closing[touch] / self._substep_bound[touch]).max(initial=0.0))
         active = touch.any(axis=1)
-        speed = np.linalg.norm(vel, axis=1)
+        speed = np.hypot(vel[:, 0], vel[:, 1])
         for a, b in self._segments:  # bodies close on a wall at their own speed
-            wall = (
-                point_segment_distance(pos, a, b) - self.radii < speed * dt + cfg.contact_margin_m
-            )
+            wall = point_segment_distance(pos, a, b) - self.radii < speed * dt + margin
             active |= wall
             if wall.any():
                 max_rate = max(max_rate, float(speed[wall].max()) / cfg.max_substep_travel_m)
         if active.any():
             push = float(speed[active].max()) * dt
-            reach = gap < closing * dt + push + cfg.contact_margin_m
-            np.fill_diagonal(reach, False)
-            active |= reach[:, active].any(axis=1)
+            dp = pos[:, None] - pos[active][None]
+            gap = np.hypot(dp[..., 0], dp[..., 1]) - self._radius_sums[:, active]
+            # (A body's own column marks only bodies that are active already.)
+            active |= (gap < closing[:, active] * dt + push + margin).any(axis=1)
         return max(1, math.ceil(max_rate * dt)), active
 
-    def _physics_step(self, vel: np.ndarray, headings: np.ndarray) -> StepOutcome:
+    def _physics_step(
+        self, vel: np.ndarray, headings: np.ndarray, touch_gap: np.ndarray | None = None
+    ) -> StepOutcome:
+        """Integrate a step with contacts; ``touch_gap``: the free-flight gaps (see
+        :meth:`_contact_plan`), computed here when not given."""
         dt = self.config.time_step_s
         R = self.num_robots
-        substeps, active = self._contact_plan(vel)
-        active[:R] = True  # robot tracks give the exact minimum distances
+        if touch_gap is None:
+            pos = self.positions
+            touch_gap = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
+            touch_gap += self._gap_offset
+        substeps, active = self._contact_plan(vel, touch_gap)
+        if not active.any():  # (only a wall check can flag a step with no body near one)
+            active[:R] = True
         idx = np.flatnonzero(active)
         self._contacts = set()
-        space, bodies = self._contact_space(idx, vel)
+        space, objects = self._contact_space(idx)
         h = dt / substeps
         # Free flyers move straight; pymunk moves the rest, recording each sub-step.
         frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
         track = self.positions[None] + frac * (vel * dt)[None]
-        for k in range(1, substeps + 1):
+        v, n = vel[idx], len(idx)
+        # pymunk.batch reads one record per body of the space, dynamic bodies first (in the
+        # order added), then the static body holding the walls, which is left at rest at the
+        # origin. The arrays stay referenced here while pymunk reads them.
+        pad = np.zeros((1 if self._segments else 0, 2))
+        start = np.hstack([np.vstack([self.positions[idx], pad]), np.vstack([v, pad])]).ravel()
+        push = np.vstack([v / h, pad]).ravel()  # unit mass
+        state, forces, out = pb.Buffer(), pb.Buffer(), pb.Buffer()
+        state.set_float_buf(start)
+        pb.set_space_bodies(space, _STATE, state)
+        forces.set_float_buf(push)
+        for _ in range(substeps):
+            pb.set_space_bodies(space, _FORCE, forces)  # pymunk clears forces after a step
             space.step(h)
-            track[k, idx] = [tuple(body.position) for body in bodies]
+            pb.get_space_bodies(space, _POSITION, out)  # appends this sub-step's positions
+        track[1:, idx] = np.frombuffer(out.float_buf()).reshape(substeps, -1, 2)[:, :n]
+        out.clear()
+        pb.get_space_bodies(space, _VELOCITY, out)
         velocities = vel.copy()
-        velocities[idx] = [tuple(body.velocity) for body in bodies]
+        velocities[idx] = np.frombuffer(out.float_buf()).reshape(-1, 2)[:n]
+        self._release(space, objects)
         # Exact minimum distances within each sub-step (constant velocity over a sub-step).
         seg_vel = np.diff(track, axis=0) / h
         d = min_distance_over_step(

@@ -12,9 +12,11 @@ def goal_velocity(
 ) -> np.ndarray:
     """Velocity straight to the goal at ``v_pref``, slowing to land on the goal in one step."""
     delta = goals - positions
-    dist = np.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
-    speed = np.minimum(v_pref, dist / dt)
-    scale = np.divide(speed, dist, out=np.zeros_like(dist), where=dist > 0)
+    dist = np.hypot(delta[:, 0], delta[:, 1])
+    # speed / dist = min(v_pref, dist / dt) / dist; a human on its goal (dist 0, delta 0) gets
+    # a finite scale (the floor keeps v_pref / dist finite) and so a zero velocity.
+    scale = v_pref / np.maximum(dist, 1e-300)
+    np.minimum(scale, 1.0 / dt, out=scale)
     return delta * scale[:, None]
 
 
