@@ -157,11 +157,14 @@ class World:
             pair = self._pool[i] = (body, shape)
         return pair
 
-    def _contact_space(self, idx: np.ndarray) -> tuple[pymunk.Space, list]:
+    def _contact_space(self, idx: np.ndarray, start: np.ndarray) -> tuple[pymunk.Space, list]:
         """A fresh space holding the bodies ``idx`` (in that order) and the static obstacles.
 
         Built anew for every step that needs contact resolution, so no contact cache or
-        broad-phase history carries over from one step to the next.
+        broad-phase history carries over from one step to the next. ``start`` holds the
+        bodies' ``pymunk.batch`` state records (position, velocity; see :meth:`_physics_step`);
+        it is set before the shapes go in, so that the broad phase indexes every shape where
+        its body is now, not where a pooled body was last.
         """
         space = pymunk.Space()
         space.collision_slop = COLLISION_SLOP_M
@@ -174,7 +177,11 @@ class World:
             space.add(wall)
         space.on_collision(ROBOT_TYPE, None, begin=self._on_robot_contact)
         objects = [part for i in idx.tolist() for part in self._body(i)]
-        space.add(*objects)
+        space.add(*objects[0::2])
+        state = pb.Buffer()
+        state.set_float_buf(start)
+        pb.set_space_bodies(space, _STATE, state)
+        space.add(*objects[1::2])
         return space, objects
 
     def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
@@ -371,11 +378,7 @@ class World:
             active[:R] = True
         idx = np.flatnonzero(active)
         self._contacts = set()
-        space, objects = self._contact_space(idx)
         h = dt / substeps
-        # Free flyers move straight; pymunk moves the rest, recording each sub-step.
-        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
-        track = self.positions[None] + frac * (vel * dt)[None]
         v, n = vel[idx], len(idx)
         # pymunk.batch reads one record per body of the space, dynamic bodies first (in the
         # order added), then the static body holding the walls, which is left at rest at the
@@ -383,10 +386,12 @@ class World:
         pad = np.zeros((1 if self._segments else 0, 2))
         start = np.hstack([np.vstack([self.positions[idx], pad]), np.vstack([v, pad])]).ravel()
         push = np.vstack([v / h, pad]).ravel()  # unit mass
-        state, forces, out = pb.Buffer(), pb.Buffer(), pb.Buffer()
-        state.set_float_buf(start)
-        pb.set_space_bodies(space, _STATE, state)
+        space, objects = self._contact_space(idx, start)
+        forces, out = pb.Buffer(), pb.Buffer()
         forces.set_float_buf(push)
+        # Free flyers move straight; pymunk moves the rest, recording each sub-step.
+        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+        track = self.positions[None] + frac * (vel * dt)[None]
         for _ in range(substeps):
             pb.set_space_bodies(space, _FORCE, forces)  # pymunk clears forces after a step
             space.step(h)

@@ -249,6 +249,25 @@ def test_robot_driven_into_human_never_overlaps_more_than_1cm():
     assert info["metrics"]["collision"]
 
 
+def test_pooled_pymunk_bodies_carry_nothing_from_one_contact_step_to_the_next():
+    # The world re-adds its pymunk bodies to each contact step's fresh space. A pickled copy
+    # starts without any, so every step must match the copy made just before it, bit for bit.
+    env = make("CircleCrossing-v0", num_humans=20, human_policy="orca").unwrapped
+    env.reset(seed=3)
+    contact_steps = 0
+    for t in range(80):
+        fresh = pickle.loads(pickle.dumps(env))
+        assert all(body is None for body in fresh.world._pool)
+        a, b = env.step(t % 80), fresh.step(t % 80)
+        assert np.array_equal(env.world.positions, fresh.world.positions)
+        assert np.array_equal(env.world.velocities, fresh.world.velocities)
+        assert a[1] == b[1] and a[4]["collision"] == b[4]["collision"]
+        contact_steps += any(body is not None for body in fresh.world._pool)
+        if a[2] or a[3]:
+            env.reset(seed=100 + t)
+    assert contact_steps >= 5
+
+
 def test_peek_has_no_side_effects_and_matches_step():
     env = make("CircleCrossing-v0", num_humans=6).unwrapped
     env.reset(seed=2)
