@@ -118,6 +118,5 @@ class OrcaPolicy(HumanPolicy):
             set_velocity(k, v)
             set_pref(k, v)
         sim.do_step()
-        get = sim.get_agent_velocity
-        out = [(v.x, v.y) for v in map(get, idx.tolist())]
-        return np.array(out, dtype=np.float64).reshape(len(idx), 2)
+        rows = map(pyrvo.Vector2.to_tuple, map(sim.get_agent_velocity, idx.tolist()))
+        return np.array(list(rows), dtype=np.float64).reshape(len(idx), 2)
