@@ -3,9 +3,12 @@
 Paper recipe (all defaults): binary cross-entropy, RMSProp with learning rate 0.001, batch 32,
 50 epochs, a random 70/30 train/validation split of the tracklets. The module returned is the
 one after the last epoch (no early stopping, as in the paper; ``keep_best=True`` returns the
-best validation epoch instead). Options beyond the paper (``standardize_inputs``,
-``keep_best``, ``augment_rotation``) are off by default: none raised held-out accuracy on
-ETH/UCY (docs/social.md).
+best validation epoch instead). Options beyond the paper, all off by default:
+``standardize_inputs``, ``keep_best`` (epoch selection on the validation split),
+``augment_rotation``, ``augment_reflection`` (mirror images), ``lr_schedule="cosine"``,
+``weight_decay`` and ``label_smoothing``; the data set adds ``tracklet_stride`` (overlapping
+training tracklets). Which of them raise leave-one-scene-out accuracy on ETH/UCY, and which the
+bundled module uses, is recorded in docs/social.md.
 
 Determinism: for a given seed, data split, initialisation and batch order come from one
 ``torch.Generator`` and a seeded, *forked* global torch RNG (the caller's RNG state is left
