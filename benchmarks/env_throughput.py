@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import pickle
 import time
 from pathlib import Path
 
@@ -86,6 +87,100 @@ def pyrvo_floor(num_humans: int, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def _median_us(fn, calls: int) -> float:
+    """Median cost of one ``fn()`` call in microseconds (robust to other jobs' hiccups)."""
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e6
+
+
+def step_breakdown(num_humans: int, calls: int = 2000) -> dict[str, float]:
+    """Where one free-flight ORCA step goes (median µs), measured on one fixed state.
+
+    The state is taken a few steps into a seeded episode, at a step that needs no contact
+    resolution. ``human_velocities`` and ``world.simulate`` are pure functions of the state,
+    so they are timed by calling them again and again (RVO2's ``do_step`` inside the former on
+    its own); the whole ``step`` is timed on copies of the env unpickled from that state: four
+    steps each after one untimed step (which rebuilds the copy's RVO2 simulator).
+    """
+    env = gym.make("socnav_envs:CircleCrossing-v0", **crowd_kwargs(num_humans, "orca")).unwrapped
+    env.reset(seed=0)
+    action = 60
+    while True:
+        env.step(action)
+        rv, heading = env.kinematics.velocities(action, env.world.robot_headings[0])
+        hv = env.human_velocities()
+        if not env.world.simulate(rv[:, None], hv, heading[:, None])[0].physics:
+            break
+    policy = env._policies[0]
+
+    def desired():
+        env._human_velocities = None
+        env.human_velocities()
+
+    class TimedSimulator:
+        """The env's RVO2 simulator, timing only its ``do_step`` (the other calls forward)."""
+
+        def __init__(self, sim):
+            self.sim, self.times = sim, []
+
+        def __getattr__(self, name):
+            return getattr(self.sim, name)
+
+        def do_step(self):
+            t0 = time.perf_counter()
+            self.sim.do_step()
+            self.times.append(time.perf_counter() - t0)
+
+    orca_us = _median_us(desired, calls)
+    policy.sim = timed = TimedSimulator(policy.sim)
+    for _ in range(calls):
+        desired()
+    policy.sim = timed.sim
+    simulate_us = _median_us(lambda: env.world.simulate(rv[:, None], hv, heading[:, None]), calls)
+    env._human_velocities = None  # the copies compute their crowd's velocities in the step
+    snapshot = pickle.dumps(env)
+    steps = []
+    for _ in range(calls // 4):
+        copy = pickle.loads(snapshot)
+        copy.step(action)  # not timed: rebuilds the copy's RVO2 simulator, warms up
+        for _ in range(4):
+            t0 = time.perf_counter()
+            copy.step(action)
+            steps.append(time.perf_counter() - t0)
+    return {
+        "step": float(np.median(steps)) * 1e6,
+        "rvo2": float(np.median(timed.times)) * 1e6,
+        "orca": orca_us,
+        "simulate": simulate_us,
+    }
+
+
+def contact_share(num_humans: int, steps: int) -> tuple[float, float]:
+    """Fraction of random-action steps that need pymunk, and their mean cost (µs)."""
+    from socnav_envs.core.world import World
+
+    original = World._physics_step
+    spent = [0, 0.0]
+
+    def timed(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = original(self, *args, **kwargs)
+        spent[0] += 1
+        spent[1] += time.perf_counter() - t0
+        return out
+
+    World._physics_step = timed
+    try:
+        env_rate(num_humans, "orca", steps)
+    finally:
+        World._physics_step = original
+    return spent[0] / steps, (spent[1] / spent[0] * 1e6 if spent[0] else 0.0)
+
+
 def best_of(repeats: int, measure, *args) -> float:
     """The highest rate of ``repeats`` runs: the least disturbed by other jobs on the machine."""
     return max(measure(*args) for _ in range(repeats))
@@ -118,6 +213,38 @@ def main() -> None:
     ]
     table = markdown_table(header, rows)
     print(table)
+    parts = []
+    for n in (5, 10, 20):
+        b = step_breakdown(n, calls=200 if args.quick else 2000)
+        share, cost = contact_share(n, steps)
+        rest = b["step"] - b["orca"] - b["simulate"]
+        parts.append(
+            [
+                n,
+                f"{b['step']:.0f}",
+                f"{b['rvo2']:.0f}",
+                f"{b['orca'] - b['rvo2']:.0f}",
+                f"{b['simulate']:.0f}",
+                f"{rest:.0f}",
+                f"{share:.1%}",
+                f"{cost:.0f}",
+            ]
+        )
+        print(parts[-1], flush=True)
+    breakdown = markdown_table(
+        [
+            "humans",
+            "free-flight step (µs)",
+            "RVO2 `do_step`",
+            "ORCA sync (goal velocities, setters, read-back)",
+            "`world.simulate` (pair check, outcome)",
+            "rest (reward, walk-back, observation, bookkeeping)",
+            "steps needing pymunk (random actions)",
+            "µs per pymunk step",
+        ],
+        parts,
+    )
+    print(breakdown)
     if not args.quick:
         text = (
             "# Env throughput\n\n"
@@ -129,6 +256,13 @@ def main() -> None:
             "reading velocities — the floor of any ORCA crowd. The ratio is measured in the same "
             "run. Each figure is the best of `--repeats` runs (3), the one least disturbed by "
             "other jobs. Machines are shared: compare ratios, not absolute figures, across runs.\n"
+            "\n## Where a step goes (ORCA humans, one env)\n\n"
+            f"{breakdown}\n\n"
+            "Measured on one fixed free-flight state per crowd size (a few steps into seed 0): the "
+            "whole unwrapped `step`, RVO2's own `do_step` on the env's simulator, the ORCA policy "
+            "around it (the env's `human_velocities`, minus `do_step`), and `world.simulate`; the "
+            "rest is the difference. The last two columns come from a random-action run as in "
+            "the first table, timing every step that needed contact resolution.\n"
         )
         write_report(OUT, text)
         print(f"wrote {OUT}")

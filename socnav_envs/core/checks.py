@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+_SUM = np.add.reduce
+
 
 def all_finite(*arrays: np.ndarray) -> bool:
     """Whether every element of every array is finite (no NaN, no ±inf).
@@ -16,7 +18,7 @@ def all_finite(*arrays: np.ndarray) -> bool:
     """
     total = 0.0
     for a in arrays:
-        total += float(a.sum())  # the method: no np.sum dispatch on the hot path
+        total += float(_SUM(a, axis=None))  # the ufunc itself: no np.sum dispatch layers
     if math.isfinite(total):
         return True
     return all(bool(np.all(np.isfinite(a))) for a in arrays)

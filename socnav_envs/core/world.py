@@ -51,6 +51,7 @@ _POSITION = pb.BodyFields.POSITION
 _VELOCITY = pb.BodyFields.VELOCITY
 _FORCE = pb.BodyFields.FORCE
 _STATE = _POSITION | _VELOCITY
+_MIN = np.minimum.reduce  # the ufunc itself: no ndarray.min dispatch layers on the hot path
 
 
 @dataclass(frozen=True)
@@ -268,7 +269,9 @@ class World:
             v = np.concatenate([rv[0], hv])
             full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
             full += offset
-            if full.min() < margin or (self._segments and self._near_wall(pos, v, radii)):
+            if _MIN(full, axis=None) < margin or (
+                self._segments and self._near_wall(pos, v, radii)
+            ):
                 return [self._physics_step(v, headings[0], full)]
             return [
                 StepOutcome(
@@ -276,9 +279,9 @@ class World:
                     velocities=v,
                     robot_headings=headings[0].copy(),
                     min_human_distance=(
-                        full[:R, R:].min(axis=1) if self.num_humans else self._no_distance
+                        _MIN(full[:R, R:], axis=1) if self.num_humans else self._no_distance
                     ),
-                    min_robot_distance=full[:R, :R].min(axis=1) if R > 1 else self._no_distance,
+                    min_robot_distance=_MIN(full[:R, :R], axis=1) if R > 1 else self._no_distance,
                     collided=self._no_contact,
                     collided_with_robot=self._no_contact,
                     physics=False,

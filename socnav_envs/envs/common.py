@@ -254,8 +254,8 @@ def walk_back(
     if not enabled or len(positions) == 0:
         return starts, goals
     d = positions - goals
-    arrived = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) < radii
-    if not np.any(arrived):
+    arrived = np.hypot(d[:, 0], d[:, 1]) < radii
+    if not arrived.any():
         return starts, goals
     new_starts, new_goals = starts.copy(), goals.copy()
     new_starts[arrived], new_goals[arrived] = goals[arrived], starts[arrived]
