@@ -32,9 +32,10 @@ from socnav_envs.rewards import StepEvents, step_reward
 TIME_LIMIT_EPS_S = 1e-9
 
 
-def _length(v: np.ndarray) -> float:
-    """Length of one 2-vector (``math.hypot``: no numpy call overhead on the step's hot path)."""
-    return math.hypot(float(v[0]), float(v[1]))
+def _distance(a: Sequence[float], b: Sequence[float]) -> float:
+    """Distance between two points given as ``(x, y)`` floats (plain Python on the step's hot
+    path: no numpy call overhead)."""
+    return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
 @dataclass(frozen=True)
@@ -106,13 +107,14 @@ class RouteProgress:
             min_distance_m: minimum edge-to-edge distance to any other body over the step.
             time_s: episode time at the end of the step.
         """
-        seg_len = self.segment_length + _length(after - before)
+        b, a = before.tolist(), after.tolist()
+        seg_len = self.segment_length + _distance(a, b)
         goal_index = self.goal_index
-        reached = _length(after - self.route_goals[goal_index]) < radius_m
+        reached = _distance(a, self.route_goals[goal_index].tolist()) < radius_m
         seg_start = self.segment_start
         ratio = 1.0
         if reached:
-            straight = _length(after - seg_start)
+            straight = _distance(a, seg_start.tolist())
             # <= 1 by the triangle inequality; min() only drops a last-bit rounding excess
             # (1.0000000000000002 on a straight path).
             ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
@@ -128,8 +130,8 @@ class RouteProgress:
         )
         reward, terms = step_reward(cfg.reward, events)
         if cfg.progress_reward:
-            goal = self.route_goals[self.goal_index]
-            progress = cfg.progress_reward * (_length(before - goal) - _length(after - goal))
+            goal = self.route_goals[self.goal_index].tolist()
+            progress = cfg.progress_reward * (_distance(b, goal) - _distance(a, goal))
             terms["progress"] = progress
             reward += progress
         terminated = collision or goal_index >= self.num_goals
