@@ -20,8 +20,8 @@ from socnav_agents.social.training import evaluate_social_module
 
 ETH_UCY = Path("/work/shared/data/eth_ucy")
 ZARA01_MIN_ACCURACY = 0.85
-"""Measured 0.909 on crowds_zara01 (70 % of it was in the training split) with the shipped
-weights; 0.897 when zara01 is held out entirely (leave-one-scene-out). Minus a margin."""
+"""Measured 0.944 on crowds_zara01 (part of the training data) with the shipped weights; 0.936
+when zara01 is held out entirely (leave-one-scene-out, same recipe, seed 0). Minus a margin."""
 
 
 def test_bundled_files_are_small_and_pickle_free():
@@ -31,10 +31,18 @@ def test_bundled_files_are_small_and_pickle_free():
     assert not head.startswith(b"\x80")  # not a pickle stream
     assert b"PK" not in head[:2]  # not a torch zip archive
     meta = json.loads(sidecar.read_text())
-    assert meta["config"]["preset"] == "paper"
-    # The shipped recipe is the paper's (docs/social.md): no epoch selection, no pairs dropped.
-    assert meta["metadata"]["settings"]["keep_best"] is False
-    assert meta["metadata"]["settings"]["standardize_inputs"] is False
+    assert meta["config"]["preset"] == "paper" and meta["config"]["rotation"] == "heading"
+    assert meta["config"]["hidden_size"] == 16 and meta["config"]["fc_sizes"] == [80, 40, 20]
+    # The shipped recipe (docs/social.md): the paper's hyper-parameters, plus heading rotation,
+    # best-validation epoch, mirror augmentation and stride-8 training tracklets (track split).
+    settings = meta["metadata"]["settings"]
+    assert (settings["optimizer"], settings["lr"], settings["batch_size"]) == ("rmsprop", 1e-3, 32)
+    assert (settings["epochs"], settings["val_fraction"]) == (50, 0.3)
+    assert settings["lr_schedule"] == "constant" and settings["weight_decay"] == 0.0
+    assert settings["label_smoothing"] == 0.0 and settings["augment_rotation"] is False
+    assert settings["keep_best"] is True and settings["augment_reflection"] is True
+    assert settings["split"] == "track" and settings["standardize_inputs"] is False
+    assert meta["metadata"]["build"]["tracklet_stride"] == 8
     assert meta["metadata"]["build"]["drop_stationary_pairs_m"] is None
     module = load_bundled_social_module()
     assert not module.training and module.config.output == "probability"
