@@ -20,7 +20,7 @@ from socnav_agents.social.training import evaluate_social_module
 
 ETH_UCY = Path("/work/shared/data/eth_ucy")
 ZARA01_MIN_ACCURACY = 0.85
-"""Measured 0.944 on crowds_zara01 (part of the training data) with the shipped weights; 0.936
+"""Measured 0.962 on crowds_zara01 (part of the training data) with the shipped weights; 0.959
 when zara01 is held out entirely (leave-one-scene-out, same recipe, seed 0). Minus a margin."""
 
 
@@ -34,7 +34,7 @@ def test_bundled_files_are_small_and_pickle_free():
     assert meta["config"]["preset"] == "paper" and meta["config"]["rotation"] == "heading"
     assert meta["config"]["hidden_size"] == 16 and meta["config"]["fc_sizes"] == [80, 40, 20]
     # The shipped recipe (docs/social.md): the paper's hyper-parameters, plus heading rotation,
-    # best-validation epoch, mirror augmentation and stride-8 training tracklets (track split).
+    # best-validation epoch, mirror augmentation and stride-4 training tracklets (track split).
     settings = meta["metadata"]["settings"]
     assert (settings["optimizer"], settings["lr"], settings["batch_size"]) == ("rmsprop", 1e-3, 32)
     assert (settings["epochs"], settings["val_fraction"]) == (50, 0.3)
@@ -42,7 +42,7 @@ def test_bundled_files_are_small_and_pickle_free():
     assert settings["label_smoothing"] == 0.0 and settings["augment_rotation"] is False
     assert settings["keep_best"] is True and settings["augment_reflection"] is True
     assert settings["split"] == "track" and settings["standardize_inputs"] is False
-    assert meta["metadata"]["build"]["tracklet_stride"] == 8
+    assert meta["metadata"]["build"]["tracklet_stride"] == 4
     assert meta["metadata"]["build"]["drop_stationary_pairs_m"] is None
     module = load_bundled_social_module()
     assert not module.training and module.config.output == "probability"
