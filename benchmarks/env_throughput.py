@@ -214,6 +214,7 @@ def main() -> None:
     table = markdown_table(header, rows)
     print(table)
     parts = []
+    step_breakdown(5, calls=200)  # warm-up: the first measurement of a process runs slow
     for n in (5, 10, 20):
         b = step_breakdown(n, calls=200 if args.quick else 2000)
         share, cost = contact_share(n, steps)
