@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_training import _toy_dataset as toy_dataset  # same folder, on pytest's path
 
 from socnav_agents.social.cli import _train_kwargs, build_parser, main
 from socnav_agents.social.datasets import TrackletDataset, build_dataset
@@ -22,28 +23,8 @@ DATA = Path(__file__).parent / "data"
 
 
 def _toy_dataset(n_per_class: int = 48) -> TrackletDataset:
-    """Wiggly 'humans' (1) vs straight 1 m/s 'robots' (0), as in test_training.py."""
-    rng = np.random.default_rng(0)
-    tracklets, labels = [], []
-    t = np.arange(16) * 0.25
-    for label in (1, 0):
-        for _ in range(n_per_class):
-            heading = rng.uniform(0, 2 * np.pi)
-            direction = np.array([np.cos(heading), np.sin(heading)])
-            normal = np.array([-direction[1], direction[0]])
-            speed = rng.uniform(0.3, 1.6) if label else 1.0
-            side = 0.4 * np.sin(2 * t + rng.uniform(0, 6)) if label else np.zeros_like(t)
-            path = speed * t[:, None] * direction + side[:, None] * normal
-            tracklets.append(cut_tracklets(path)[0])
-            labels.append(label)
-    n = len(labels)
-    return TrackletDataset(
-        normalize(np.array(tracklets)).astype(np.float32),
-        np.array(labels, np.int8),
-        np.zeros(n, np.int32),
-        np.arange(n, dtype=np.int32),
-        ("toy",),
-    )
+    """The wiggly 'humans' (1) vs straight 'robots' (0) of test_training.py, one scene."""
+    return toy_dataset(n_per_class, scenes=1)
 
 
 def _track(n: int = 40) -> np.ndarray:
