@@ -235,13 +235,14 @@ class Renderer:
             self._draw_route(surf, state, i, half, scale)
         for j in range(len(state.human_positions)):
             self._draw_human(surf, state, j, half, scale)
-        for i in range(n_robots):
-            self._draw_robot(surf, state, i, half, scale)
+        off_view = [i for i in range(n_robots) if not self._draw_robot(surf, state, i, half, scale)]
         surf.set_clip(None)
 
         self._draw_text_box(surf, state)
         if self.show_legend:
             self._draw_legend(surf, state)
+        for i in off_view:  # last, so that no panel hides the marker
+            self._draw_offscreen_robot(surf, state, i, state.robot_positions[i], half)
         return surf
 
     def _background_for(self, half: float) -> pygame.Surface:
@@ -372,12 +373,12 @@ class Renderer:
         colour = human_colour(state.human_policies[j])
         _disc(surf, centre, radius, colour, _darken(colour, 0.45), outline_px=1)
 
-    def _draw_robot(self, surf, state: RenderState, i: int, half: float, scale: float) -> None:
+    def _draw_robot(self, surf, state: RenderState, i: int, half: float, scale: float) -> bool:
+        """Draw robot ``i``; ``False`` (nothing drawn) when it is outside the view."""
         n_robots = len(state.robot_positions)
         position = np.asarray(state.robot_positions[i], dtype=float)
         if np.max(np.abs(position)) > half:
-            self._draw_offscreen_robot(surf, state, i, position, half)
-            return
+            return False
         centre = self.to_pixels(position, half)
         radius_m = float(state.robot_radii[i])
         radius = max(3, int(round(radius_m * scale)))
@@ -403,10 +404,13 @@ class Renderer:
             cx, cy = centre
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy - d), (cx + d, cy + d), width)
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy + d), (cx + d, cy - d), width)
+        return True
 
     def _draw_offscreen_robot(self, surf, state, i: int, position: np.ndarray, half: float):
         """A robot outside the view: an arrow on the arena's border pointing at it, labelled
-        with its position, so a video never silently loses the robot."""
+        with its position, so a video never silently loses the robot. Drawn after the text
+        panels, on top of them."""
+        position = np.asarray(position, dtype=float)
         colour = robot_colour(i)
         angle = math.atan2(position[1], position[0])
         edge = position * (0.95 * half / float(np.max(np.abs(position))))
@@ -426,7 +430,9 @@ class Renderer:
             rect = label.get_rect(midright=gap) if c > 0 else label.get_rect(midleft=gap)
         else:
             rect = label.get_rect(midbottom=gap) if s_ > 0 else label.get_rect(midtop=gap)
-        surf.blit(label, rect.clamp(self._arena_rect))
+        rect = rect.clamp(self._arena_rect)
+        self._panel(surf, rect.inflate(6, 4))  # legible over whatever lies below
+        surf.blit(label, rect)
 
     def _draw_text_box(self, surf, state: RenderState) -> None:
         font_px = self._font_px(17)
