@@ -273,20 +273,7 @@ class World:
                 self._segments and self._near_wall(pos, v, radii)
             ):
                 return [self._physics_step(v, headings[0], full)]
-            return [
-                StepOutcome(
-                    positions=pos + v * dt,
-                    velocities=v,
-                    robot_headings=headings[0].copy(),
-                    min_human_distance=(
-                        _MIN(full[:R, R:], axis=1) if self.num_humans else self._no_distance
-                    ),
-                    min_robot_distance=_MIN(full[:R, :R], axis=1) if R > 1 else self._no_distance,
-                    collided=self._no_contact,
-                    collided_with_robot=self._no_contact,
-                    physics=False,
-                )
-            ]
+            return [self._free_flight(v, headings[0], full[:R])]
         # Human-human pairs do not depend on the candidate: check them once.
         hh_contact = False
         if self.num_humans > 1:
@@ -307,21 +294,30 @@ class World:
             if contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
                 outcomes.append(self._physics_step(vel_all[b], headings[b]))
                 continue
-            min_h = gaps[b, :, R:].min(axis=1) if self.num_humans else self._no_distance
-            min_r = gaps[b, :, :R].min(axis=1) if R > 1 else self._no_distance
-            outcomes.append(
-                StepOutcome(
-                    positions=pos + vel_all[b] * dt,
-                    velocities=vel_all[b].copy(),
-                    robot_headings=headings[b].copy(),
-                    min_human_distance=min_h,
-                    min_robot_distance=min_r,
-                    collided=self._no_contact,
-                    collided_with_robot=self._no_contact,
-                    physics=False,
-                )
-            )
+            outcomes.append(self._free_flight(vel_all[b].copy(), headings[b], gaps[b]))
         return outcomes
+
+    def _free_flight(
+        self, vel: np.ndarray, headings: np.ndarray, robot_gaps: np.ndarray
+    ) -> StepOutcome:
+        """The outcome of a step without contacts: ``p + v dt`` for every body.
+
+        ``vel`` (m, 2) becomes the outcome's velocities (pass an array of its own);
+        ``robot_gaps`` (R, m) are the robots' minimum edge gaps to every body over the step.
+        """
+        R = self.num_robots
+        return StepOutcome(
+            positions=self.positions + vel * self.config.time_step_s,
+            velocities=vel,
+            robot_headings=headings.copy(),
+            min_human_distance=(
+                _MIN(robot_gaps[:, R:], axis=1) if self.num_humans else self._no_distance
+            ),
+            min_robot_distance=_MIN(robot_gaps[:, :R], axis=1) if R > 1 else self._no_distance,
+            collided=self._no_contact,
+            collided_with_robot=self._no_contact,
+            physics=False,
+        )
 
     def _near_wall(self, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray) -> bool:
         if not self._segments or len(positions) == 0:
