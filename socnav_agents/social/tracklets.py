@@ -120,12 +120,7 @@ def cut_tracklets(
     ):
         raise ValueError(f"stride must be an integer in [1, {length}], got {stride!r}")
     states = np.concatenate([positions, finite_difference_velocities(positions, dt)], axis=1)
-    if stride is None or stride == length:
-        count = len(states) // length
-        return states[: count * length].reshape(count, length, 4)
-    if len(states) < length:
-        return np.empty((0, length, 4))
-    starts = np.arange(0, len(states) - length + 1, stride)
+    starts = np.arange(0, len(states) - length + 1, length if stride is None else stride)
     return states[starts[:, None] + np.arange(length)[None, :]]
 
 

@@ -286,13 +286,10 @@ def train_social_module(
         loss_fn = nn.BCEWithLogitsLoss()
         # Batch norm cannot normalise a batch of one: such a trailing batch is skipped.
         min_size = 2 if module.config.batch_norm else 1
-        steps_per_epoch = sum(
-            1
-            for start in range(0, len(x_train), batch_size)
-            if min(batch_size, len(x_train) - start) >= min_size
-        )
         scheduler = None
         if lr_schedule == "cosine":
+            # The loop's own batching (without shuffling, which does not change the count).
+            steps_per_epoch = sum(1 for _ in _batches(len(x_train), batch_size, None, min_size))
             scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(
                 opt, T_max=max(steps_per_epoch * epochs, 1)
             )
