@@ -94,6 +94,9 @@ class SocialNavigationPolicy:
         adaptation_checks: every :class:`AdaptationCheck` (accuracy check).
         social_module: the live S (adapted online with ``online=True``).
         last_social_term: (B, A) λ·S(T(a)) added at the last ``predict`` (zeros before 11 states).
+        last_base_q: (B, A) the base's Q(s, a) at the last ``predict``: the choice was
+            ``last_actions[argmax(last_base_q + last_social_term)]`` (before the ORCA fallback).
+        last_actions: (A,) the candidate actions of the last ``predict``.
     """
 
     def __init__(
@@ -197,6 +200,8 @@ class SocialNavigationPolicy:
         self._orca = None
         self._kinematics_cache: dict[tuple, RobotKinematics] = {}
         self.last_social_term: np.ndarray | None = None
+        self.last_base_q: np.ndarray | None = None
+        self.last_actions: np.ndarray | None = None
         self.last_used_orca: np.ndarray | None = None
         self.num_timesteps = 0
 
@@ -357,6 +362,8 @@ class SocialNavigationPolicy:
             if self.num_threads is not None and previous_threads != self.num_threads:
                 torch.set_num_threads(previous_threads)
         self.last_social_term = term
+        self.last_base_q = q
+        self.last_actions = actions
         self.num_timesteps += b
         if self.orca_fallback_radius_m is not None:
             choice = self._apply_orca_fallback(batch, choice)

@@ -141,6 +141,46 @@ def test_social_term_is_zero_before_eleven_states(tiny_sarl):
     np.testing.assert_allclose(policy.last_social_term, 0.6 / (1 + np.exp(-2.0)), rtol=1e-5)
 
 
+def test_last_base_q_and_social_term_give_the_choice(tiny_sarl):
+    policy = SocialNavigationPolicy(tiny_sarl, online=False)
+    for t in range(14):
+        obs = observation(t, zigzag=t % 3 == 0)
+        action, _ = policy.predict(obs)
+        actions, q = tiny_sarl.policy.action_values(obs)
+        np.testing.assert_array_equal(policy.last_actions, actions)
+        np.testing.assert_array_equal(policy.last_base_q[0], q)
+        both = policy.last_base_q[0] + policy.last_social_term[0]
+        assert action == policy.last_actions[np.argmax(both)]
+    assert np.ptp(policy.last_social_term) > 0.0  # the real S, on: the term varies
+
+
+def test_choice_breakdown_example_records_every_social_step(tmp_path, monkeypatch):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location(
+        "breakdown", root / "examples/socsarl_choice_breakdown.py"
+    )
+    example = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "breakdown", example)  # its dataclass looks itself up
+    spec.loader.exec_module(example)
+    out = tmp_path / "b.png"
+    rec = example.main(["--episodes", "1", "--max-steps", "30", "--plot", str(out)])
+    (episode,) = rec.episodes
+    assert episode["outcome"] in {"cut", "collision"}
+    if episode["outcome"] == "cut":  # the social term is on from the 11th state: steps 11..30
+        assert len(rec.follows_social) == len(rec.q_spread) == 20
+    summary = rec.summary()
+    assert 0.0 <= summary["choice = argmax λ·S"] <= 1.0
+    assert summary["spread of λ·S (median)"] > 0.0
+    assert -1.0 <= summary["cos(velocity, goal) (median)"] <= 1.0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit, match="unknown scenario 'nope'"):
+        example.main(["--scenario", "nope", "--plot", str(out)])
+
+
 def test_candidate_tracklets_match_step_by_step_propagation(tiny_sarl):
     env = gym.make("CircleCrossing-v0", num_humans=0)
     policy = SocialNavigationPolicy(tiny_sarl, online=False)
