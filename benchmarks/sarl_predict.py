@@ -6,6 +6,10 @@ Both run in this process on the same observations (CircleCrossing-v0, 5 and 10 O
 bundled weights, one torch thread). The naive loop is the reference implementation's way: for
 each of the 80 candidates, propagate, compute the reward and the joint state, and run one
 value-network forward pass. Prints a Markdown table and writes it to ``--out``.
+
+A second table splits the default ``predict`` into the value network's forward pass and, within
+it, the matrix products alone (the same products on arrays of the same shapes): the floor of any
+float32 implementation on this BLAS, with the multiply-adds they do and the rate achieved.
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from _table import markdown_table, write_report
 
 import socnav_envs  # noqa: F401,E402
 from socnav_agents import load_pretrained
+from socnav_agents.common.blas import one_blas_thread
 from socnav_envs.core.metrics import min_distance_over_step
 from socnav_envs.observations import joint_state
 from socnav_envs.rewards import StepEvents, step_reward
@@ -58,6 +64,60 @@ def naive_predict(policy, obs) -> int:
     return best
 
 
+def matmul_shapes(net, b: int, n: int) -> list[tuple[int, int, int]]:
+    """(rows, inner, cols) of the products of ``ValueNetwork.numpy_forward`` on B states x N
+    human slots: MLP1, MLP2's hidden layers, ATT's e_i half and ATT's other layers per human;
+    ATT's e_m half, MLP2's last layer (on the pooled sum) and MLP3 per state."""
+    layers = net._numpy_layers()
+    d = layers["mlp1"][-1][0].shape[1]
+    att_first = layers["attention"][0][0][:d]
+    per_human = [*layers["mlp1"], *layers["mlp2"][:-1], (att_first, None)]
+    per_human += layers["attention"][1:]
+    per_state = [(att_first, None), layers["mlp2"][-1], *layers["mlp3"]]
+    return [(b * n, *w.shape) for w, _ in per_human] + [(b, *w.shape) for w, _ in per_state]
+
+
+def matmul_floor_ms(shapes, repeats: int) -> float:
+    """Median time (ms) of the products alone, on random float32 arrays of those shapes."""
+    rng = np.random.default_rng(0)
+    pairs = [
+        (rng.standard_normal((m, k), np.float32), rng.standard_normal((k, c), np.float32))
+        for m, k, c in shapes
+    ]
+
+    def products(_):
+        for a, w in pairs:
+            a @ w
+
+    with one_blas_thread():
+        return median_ms(products, [None], repeats)
+
+
+def forward_ms(policy, observations, repeats: int) -> float:
+    """Median time (ms) of the value network's NumPy forward pass alone, on the joint states
+    that ``predict`` passes it for ``observations``."""
+    net = policy.value_net
+    captured = []
+    original = net.numpy_forward
+
+    def capture(states, mask):
+        captured.append((states, mask))
+        return original(states, mask)
+
+    net.numpy_forward = capture
+    try:
+        for o in observations:
+            policy.lookahead(o)
+    finally:
+        del net.numpy_forward
+
+    def forward(k):
+        with one_blas_thread():
+            original(*captured[k])
+
+    return median_ms(forward, list(range(len(captured))), repeats)
+
+
 def median_ms(fn, observations, repeats: int, blocks: int = 3) -> float:
     """Median latency (ms) of ``fn`` over ``repeats`` calls; the least disturbed of ``blocks``."""
     medians = []
@@ -81,7 +141,7 @@ def main() -> None:
     torch.set_num_threads(1)
     model = load_pretrained("sarl")
     policy = model.policy
-    rows = []
+    rows, split = [], []
     for n in (5, 10):
         env = gym.make("CircleCrossing-v0", num_humans=n)
         obs, _ = env.reset(seed=0)
@@ -101,6 +161,21 @@ def main() -> None:
         policy.inference = "numpy"
         naive = median_ms(lambda o: naive_predict(policy, o), observations, args.naive_repeats)
         rows.append((n, batched, batched_torch, naive, naive / batched, agree))
+        forward = forward_ms(policy, observations, args.repeats)
+        shapes = matmul_shapes(policy.value_net, policy.num_actions, n)
+        floor = matmul_floor_ms(shapes, args.repeats)
+        macs = sum(m * k * c for m, k, c in shapes)
+        split.append(
+            (
+                n,
+                f"{batched:.3f}",
+                f"{forward:.3f}",
+                f"{floor:.3f}",
+                f"{macs / 1e6:.1f}",
+                f"{2 * macs / floor / 1e6:.0f}",
+                f"{floor / batched:.0%}",
+            )
+        )
     lines = [
         "| humans | batched predict, default numpy inference (ms, median) "
         "| batched, torch inference (ms) | naive 80-pass loop (ms, median) "
@@ -122,9 +197,25 @@ def main() -> None:
         f"torch {torch.__version__}, numpy {np.__version__}, load average "
         f"{', '.join(f'{x:.2f}' for x in os.getloadavg())} at the end of the run.\n\n"
     )
-    print(table)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(header + table + "\n")
+    split_table = markdown_table(
+        (
+            "humans",
+            "predict (ms)",
+            "value-net forward (ms)",
+            "its matrix products alone (ms)",
+            "multiply-adds (M)",
+            "GFLOP/s of the products",
+            "products / predict",
+        ),
+        split,
+    )
+    split_text = (
+        "Where the default `predict` goes (same run; the forward pass timed on the inputs the "
+        "lookahead gave it, the products on random float32 arrays of the same shapes, one BLAS "
+        "thread). The products are the floor of any float32 implementation on this BLAS:\n\n"
+    )
+    print(table + "\n\n" + split_table)
+    write_report(Path(args.out), header + table + "\n\n" + split_text + split_table + "\n")
 
 
 if __name__ == "__main__":
