@@ -117,6 +117,8 @@ def _mean(m: dict, digits: int = 2) -> str:
     if not m["n"] or not math.isfinite(m["mean"]):
         return "–"
     lo, hi = m["ci95"]
+    if lo is None or not (math.isfinite(lo) and math.isfinite(hi)):  # one value: no interval
+        return f"{m['mean']:.{digits}f} (1 episode)"
     return f"{m['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
@@ -198,11 +200,11 @@ def _style(policies: Sequence[str]):
 
 def _err(value, lo, hi):
     """Error-bar lengths from an interval, never negative (a bootstrap interval of constant
-    values can sit 1 ulp above the mean)."""
+    values can sit 1 ulp above the mean), zero where there is no interval (one value)."""
     import numpy as np
 
     v, lo, hi = (np.asarray(a, dtype=float) for a in (value, lo, hi))
-    return [np.maximum(v - lo, 0.0), np.maximum(hi - v, 0.0)]
+    return [np.nan_to_num(np.maximum(v - lo, 0.0)), np.nan_to_num(np.maximum(hi - v, 0.0))]
 
 
 def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:

@@ -50,12 +50,13 @@ def bootstrap_mean_interval(
     seed: int = BOOTSTRAP_SEED,
     level: float = 0.95,
 ) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean; ``(nan, nan)`` when empty, ``(x, x)`` for one
-    value."""
+    """Percentile bootstrap interval of the mean; ``(nan, nan)`` for fewer than two values (one
+    value gives no interval: resampling it would claim a zero-width one), ``(x, x)`` for
+    constant values."""
     x = np.asarray(values, dtype=np.float64)
-    if x.size == 0:
+    if x.size < 2:
         return (math.nan, math.nan)
-    if np.all(x == x[0]):  # one value, or constant values (no resampling round-off)
+    if np.all(x == x[0]):  # constant values (no resampling round-off)
         return (float(x[0]), float(x[0]))
     rng = np.random.default_rng(seed)
     means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)

@@ -45,7 +45,7 @@ def test_mcnemar_known_values():
 
 def test_bootstrap_interval():
     assert bootstrap_mean_interval([3.0] * 10) == (3.0, 3.0)
-    assert bootstrap_mean_interval([2.5]) == (2.5, 2.5)
+    assert all(math.isnan(v) for v in bootstrap_mean_interval([2.5]))  # one value: none
     assert all(math.isnan(v) for v in bootstrap_mean_interval([]))
     x = np.random.default_rng(1).normal(10.0, 2.0, size=200)
     lo, hi = bootstrap_mean_interval(x)
@@ -101,9 +101,21 @@ def test_summarize_group_and_reference():
     assert none == []
 
 
+def test_a_mean_over_one_episode_has_no_interval_in_the_report():
+    from socnav_agents.benchmark.report import _mean
+
+    one = summarize_group([_ep(0, True, time_s=81.25), _ep(1, False, collision=True)])["time_s"]
+    assert one["n"] == 1 and all(math.isnan(v) for v in one["ci95"])
+    assert _mean(one) == "81.25 (1 episode)"
+    two = summarize_group([_ep(0, True, time_s=8.0), _ep(1, True, time_s=12.0)])["time_s"]
+    assert _mean(two).startswith("10.00 [")
+    assert _mean(summarize_group([_ep(0, False, collision=True)])["time_s"]) == "–"
+
+
 def test_error_bars_are_never_negative():
     from socnav_agents.benchmark.report import _err
 
     lo, hi = _err([7.75, 0.5], [7.750000000000001, 0.4], [7.75, 0.7])
     assert lo.tolist() == [0.0, pytest.approx(0.1)] and hi.tolist() == [0.0, pytest.approx(0.2)]
+    assert [b.tolist() for b in _err([81.25], [math.nan], [math.nan])] == [[0.0], [0.0]]
     assert bootstrap_mean_interval([0.1 + 0.2] * 7) == (0.1 + 0.2, 0.1 + 0.2)
