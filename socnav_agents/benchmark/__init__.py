@@ -6,7 +6,7 @@
 Command line: ``socnav-bench --help`` (docs/benchmark.md).
 """
 
-from socnav_agents.benchmark.bench import check_policy, run_benchmark
+from socnav_agents.benchmark.bench import check_policy, load_results, reanalyse, run_benchmark
 from socnav_agents.benchmark.policies import (
     BUILTIN_POLICIES,
     DEFAULT_POLICIES,
@@ -41,9 +41,11 @@ __all__ = [
     "build_policy",
     "check_policy",
     "get_scenarios",
+    "load_results",
     "mcnemar_exact",
     "paired_test",
     "parse_policy_spec",
+    "reanalyse",
     "run_benchmark",
     "run_episodes",
     "summarize",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import platform
 import sys
 import time
@@ -136,15 +138,7 @@ def run_benchmark(
     labels = [s.label for s in specs]
     workers = default_workers() if workers is None else int(workers)
     records = run_episodes(specs, scens, episodes, workers, backend, address, progress)
-    if reference is not None and reference not in labels:
-        note = (
-            f"The reference {reference!r} is not in this run, so there are no paired tests: add it "
-            f"to --policies, or pick one of {labels} with --reference."
-        )
-        log(f"note: {note}")
-    else:
-        note = None
-    rows, paired = summarize(records, labels, [s.name for s in scens], reference)
+    rows, paired, note = _analyse(records, labels, [s.name for s in scens], reference, log)
     scen_defs = {s.name: {**s.to_dict(), "episodes_run": len(s.seeds(episodes))} for s in scens}
     payload: dict[str, Any] = {
         "version": report.RESULTS_VERSION,
@@ -169,20 +163,132 @@ def run_benchmark(
     if out_dir is not None:
         # The numbers first (a failing video or plot must not lose them), then the extras.
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        report.write_json(out / "results.json", payload)
-        report.write_csvs(out, rows, paired, records)
-        md = report.markdown_table(rows, paired, scen_defs, payload["reference"], note)
-        report.atomic_write_text(out / "results.md", md)
+        _write_numbers(out, payload)
         if videos:
             payload["videos"] = _videos(out, specs, scens, records, workers, progress)
         if plots:
-            names = [s.name for s in scens]
-            report.plot_rates(out / report.PLOT_SUCCESS, rows, labels, names)
-            report.plot_time_distance(out / report.PLOT_TIME, rows, labels, names)
+            _write_plots(out, payload)
     payload["run"]["wall_time_s"] = round(time.perf_counter() - t0, 2)
     if out_dir is not None:
         report.write_json(Path(out_dir) / "results.json", payload)
+    return payload
+
+
+def _analyse(records, labels: list[str], names: list[str], reference: str | None, log):
+    """Summary rows, paired tests and the note on a missing reference (or ``None``)."""
+    note = None
+    if reference is not None and reference not in labels:
+        note = (
+            f"The reference {reference!r} is not in this run, so there are no paired tests: add it "
+            f"to --policies, or pick one of {labels} with --reference."
+        )
+        log(f"note: {note}")
+    rows, paired = summarize(records, labels, names, reference)
+    return rows, paired, note
+
+
+def _write_numbers(out: Path, payload: dict[str, Any]) -> None:
+    """results.json, results.csv, episodes.csv and results.md of ``payload`` into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    report.write_json(out / "results.json", payload)
+    report.write_csvs(out, payload["summary"], payload["paired"], payload["episodes"])
+    md = report.markdown_table(
+        payload["summary"],
+        payload["paired"],
+        payload["scenarios"],
+        payload["reference"],
+        payload["reference_note"],
+    )
+    report.atomic_write_text(out / "results.md", md)
+
+
+def _write_plots(out: Path, payload: dict[str, Any]) -> None:
+    labels = [p["label"] for p in payload["policies"]]
+    names = list(payload["scenarios"])
+    report.plot_rates(out / report.PLOT_SUCCESS, payload["summary"], labels, names)
+    report.plot_time_distance(out / report.PLOT_TIME, payload["summary"], labels, names)
+
+
+def load_results(path: str | Path) -> dict[str, Any]:
+    """An earlier run's ``results.json`` (or the folder holding it), checked.
+
+    Raises:
+        ValueError: a missing or unreadable file, another results version, or content that is
+            not a benchmark run's (missing keys, episodes of unknown policies or scenarios).
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "results.json"
+    try:
+        payload = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"no benchmark results at {path}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path} is not a readable results.json: {e}") from None
+    if not isinstance(payload, dict) or payload.get("version") != report.RESULTS_VERSION:
+        found = payload.get("version") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(
+            f"{path}: results version {found!r}, this socnav reads version {report.RESULTS_VERSION}"
+        )
+    keys = ("policies", "scenarios", "episodes", "videos", "run")
+    missing = [k for k in keys if k not in payload]
+    if missing:
+        raise ValueError(f"{path}: not a benchmark run's results, missing {missing}")
+    labels = {p.get("label") for p in payload["policies"] if isinstance(p, dict)}
+    needed = {"scenario", "policy", "seed", *METRIC_KEYS}
+    for i, ep in enumerate(payload["episodes"]):
+        if not isinstance(ep, dict) or not needed <= ep.keys():
+            have = sorted(ep) if isinstance(ep, dict) else type(ep).__name__
+            raise ValueError(f"{path}: episode {i} lacks {sorted(needed)} (has {have})")
+        if ep["policy"] not in labels or ep["scenario"] not in payload["scenarios"]:
+            raise ValueError(
+                f"{path}: episode {i} is of policy {ep['policy']!r} @ {ep['scenario']!r}, which "
+                f"the run does not list (policies {sorted(labels)})"
+            )
+    return payload
+
+
+def reanalyse(
+    results: str | Path,
+    reference: str | None = REFERENCE_POLICY,
+    out_dir: str | Path | None = None,
+    plots: bool = True,
+    command: str | None = None,
+    log=print,
+) -> dict[str, Any]:
+    """Recompute the statistics of an earlier run from its episodes, without running any.
+
+    For another ``reference`` of the paired tests, or the tables and plots of a newer socnav.
+    The episodes, scenarios, policies and ``run`` record are kept; the summary, the paired tests
+    and every output file are rewritten, in ``out_dir`` (default: the run's own folder).
+
+    Args:
+        results: the run's folder or its ``results.json`` (checked by :func:`load_results`).
+        reference: label of the policy the others are paired-tested against.
+        out_dir: where to write; the run's videos stay where they are (their paths in
+            ``results.json`` are made relative to ``out_dir``).
+        plots: write the PNG plots.
+        command: the command line, recorded in ``results.json`` under ``reanalysis``.
+    """
+    source = Path(results)
+    source_dir = source if source.is_dir() else source.parent
+    payload = load_results(source)
+    labels = [p["label"] for p in payload["policies"]]
+    records = payload["episodes"]
+    rows, paired, note = _analyse(records, labels, list(payload["scenarios"]), reference, log)
+    out = Path(out_dir) if out_dir is not None else source_dir
+    for video in payload["videos"]:
+        video["path"] = os.path.relpath(source_dir / video["path"], out)
+    payload.update(
+        summary=rows,
+        paired=paired,
+        reference=reference if note is None else None,
+        reference_note=note,
+        reanalysis={"source": str(source), "command": command, "versions": _versions()},
+    )
+    _write_numbers(out, payload)
+    if plots:
+        _write_plots(out, payload)
     return payload
 
 

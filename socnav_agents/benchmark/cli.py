@@ -33,6 +33,7 @@ examples:
   socnav-bench --quick
   socnav-bench --policies mine=my_pkg.nav:make_policy socsarl-ol --scenarios paper
   socnav-bench --list
+  socnav-bench --reanalyse results/bench --reference sarl
 """
 
 
@@ -93,6 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument(
+        "--reanalyse",
+        metavar="DIR",
+        default=None,
+        help="run nothing: recompute the statistics, tables and plots of an earlier run's "
+        "DIR/results.json (e.g. with another --reference), written to --out (default: DIR)",
+    )
     return p
 
 
@@ -105,15 +113,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.address and args.backend != "ray":
         parser.error("--address needs --backend ray")
+    if args.reanalyse is not None:
+        return _reanalyse(parser, args, argv)
     scenarios = args.scenarios or (["quick"] if args.quick else ["all"])
     episodes = args.episodes or (QUICK_EPISODES if args.quick else None)
     out = args.out or ("results/bench-quick" if args.quick else "results/bench")
-    argv_list = list(sys.argv[1:] if argv is None else argv)
-    command = "socnav-bench " + " ".join(shlex.quote(a) for a in argv_list)
+    command = _command(argv)
     from socnav_agents.benchmark.bench import run_benchmark
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr)
 
     try:
         payload = run_benchmark(
@@ -129,16 +135,66 @@ def main(argv: Sequence[str] | None = None) -> int:
             plots=not args.no_plots,
             progress=not args.no_progress,
             command=command,
-            log=log,
+            log=_log,
         )
     except (PolicyError, ValueError, RuntimeError) as e:
         print(f"socnav-bench: error: {e}", file=sys.stderr)
         return 2
-    print(open(f"{out}/results.md", encoding="utf-8").read().split("\n## Other metrics")[0])
+    _print_table(out)
     print(
         f"wrote {out}/results.json, results.csv, episodes.csv, results.md, plots"
         f"{', videos/' if payload['videos'] else ''} in {payload['run']['wall_time_s']:.1f} s"
     )
+    return 0
+
+
+def _command(argv: Sequence[str] | None) -> str:
+    argv_list = list(sys.argv[1:] if argv is None else argv)
+    return "socnav-bench " + " ".join(shlex.quote(a) for a in argv_list)
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+def _print_table(out: str) -> None:
+    print(open(f"{out}/results.md", encoding="utf-8").read().split("\n## Other metrics")[0])
+
+
+def _reanalyse(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) -> int:
+    """``--reanalyse DIR``: the statistics of an earlier run, recomputed; nothing is run."""
+    running = {
+        "--policies": args.policies is not None,
+        "--scenarios": args.scenarios is not None,
+        "--episodes": args.episodes is not None,
+        "--quick": args.quick,
+        "--workers": args.workers is not None,
+        "--backend": args.backend != "local",
+        "--no-video": args.no_video,
+    }
+    given = [flag for flag, on in running.items() if on]
+    if given:
+        parser.error(
+            f"--reanalyse runs no episode, so {', '.join(given)} cannot apply; it takes "
+            "--reference, --out and --no-plots"
+        )
+    from socnav_agents.benchmark.bench import reanalyse
+
+    out = args.out or args.reanalyse
+    try:
+        reanalyse(
+            args.reanalyse,
+            reference=args.reference,
+            out_dir=out,
+            plots=not args.no_plots,
+            command=_command(argv),
+            log=_log,
+        )
+    except ValueError as e:
+        print(f"socnav-bench: error: {e}", file=sys.stderr)
+        return 2
+    _print_table(out)
+    print(f"wrote {out}/results.json, results.csv, episodes.csv, results.md, plots (no run)")
     return 0
 
 

@@ -134,6 +134,47 @@ def test_cli_third_party_policy_writes_every_output(tiny, tmp_path, capsys):
         assert res1[key] == res[key]
 
 
+def test_reanalyse_recomputes_an_earlier_run_without_running(tiny, tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["-p", GOAL, "orca", "-s", tiny.name, "-j", "1", "-o", str(out), "--no-progress"]
+    assert cli.main([*argv, "--reference", "orca"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    # the same reference, elsewhere: the statistics are recomputed identically from the json
+    again = tmp_path / "again"
+    assert cli.main(["--reanalyse", str(out), "--reference", "orca", "-o", str(again)]) == 0
+    res2 = json.loads((again / "results.json").read_text())
+    for key in ("episodes", "summary", "paired", "scenarios", "policies", "run"):
+        assert res2[key] == res[key]
+    assert res2["reanalysis"]["source"] == str(out)
+    assert (again / "results.md").read_text() == (out / "results.md").read_text()
+    assert (again / "bench_success_collision.png").read_bytes()[:4] == b"\x89PNG"
+    assert all((again / v["path"]).is_file() for v in res2["videos"])  # the run's own mp4s
+    # another reference, in place: paired tests of orca against mine
+    assert cli.main(["--reanalyse", str(out), "--reference", GOAL.split("=")[0]]) == 0
+    res3 = json.loads((out / "results.json").read_text())
+    assert res3["reference"] == "mine" and [p["policy"] for p in res3["paired"]] == ["orca"]
+    assert res3["summary"] == res["summary"] and res3["episodes"] == res["episodes"]
+    assert "Paired tests against mine" in (out / "results.md").read_text()
+    capsys.readouterr()
+    # flags that only apply to a run are refused; bad files get a clear error
+    with pytest.raises(SystemExit):
+        cli.main(["--reanalyse", str(out), "-n", "3"])
+    assert "--episodes cannot apply" in capsys.readouterr().err
+    assert cli.main(["--reanalyse", str(tmp_path / "nope")]) == 2
+    assert "no benchmark results at" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for content, message in (
+        ("{not json", "not a readable results.json"),
+        (json.dumps({**res, "version": 99}), "results version 99, this socnav reads version 1"),
+        (json.dumps({**res, "episodes": [{"seed": 1}]}), "episode 0 lacks"),
+        (json.dumps({**res, "policies": res["policies"][:1]}), "which the run does not list"),
+    ):
+        (bad / "results.json").write_text(content)
+        assert cli.main(["--reanalyse", str(bad)]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_cli_reference_missing_and_errors(tiny, tmp_path, capsys):
     out = tmp_path / "b"
     argv = ["-p", f"{FIXTURES}:make_callable", "-s", tiny.name, "-n", "2", "-j", "1"]
