@@ -234,6 +234,10 @@ def load_results(path: str | Path) -> dict[str, Any]:
     missing = [k for k in keys if k not in payload]
     if missing:
         raise ValueError(f"{path}: not a benchmark run's results, missing {missing}")
+    shapes = {"policies": list, "scenarios": dict, "episodes": list, "videos": list}
+    wrong = [k for k, kind in shapes.items() if not isinstance(payload[k], kind)]
+    if wrong:
+        raise ValueError(f"{path}: {wrong} must be {[shapes[k].__name__ for k in wrong]}")
     labels = {p.get("label") for p in payload["policies"] if isinstance(p, dict)}
     needed = {"scenario", "policy", "seed", *METRIC_KEYS}
     for i, ep in enumerate(payload["episodes"]):
@@ -245,6 +249,20 @@ def load_results(path: str | Path) -> dict[str, Any]:
                 f"{path}: episode {i} is of policy {ep['policy']!r} @ {ep['scenario']!r}, which "
                 f"the run does not list (policies {sorted(labels)})"
             )
+        for key in METRIC_KEYS:
+            flag = key in ("success", "collision", "timeout")
+            value = ep[key]
+            ok = (
+                isinstance(value, bool)
+                if flag
+                else value is None
+                or (isinstance(value, (int, float)) and not isinstance(value, bool))
+            )
+            if not ok:
+                allowed = "true or false" if flag else "a number or null"
+                raise ValueError(f"{path}: episode {i} has {key}={value!r}; expected {allowed}")
+    if not all(isinstance(v, dict) and isinstance(v.get("path"), str) for v in payload["videos"]):
+        raise ValueError(f"{path}: every entry of 'videos' needs a 'path' string")
     return payload
 
 

@@ -169,6 +169,16 @@ def test_reanalyse_recomputes_an_earlier_run_without_running(tiny, tmp_path, cap
         (json.dumps({**res, "version": 99}), "results version 99, this socnav reads version 1"),
         (json.dumps({**res, "episodes": [{"seed": 1}]}), "episode 0 lacks"),
         (json.dumps({**res, "policies": res["policies"][:1]}), "which the run does not list"),
+        (json.dumps({**res, "episodes": {}}), "['episodes'] must be ['list']"),
+        (
+            json.dumps({**res, "episodes": [{**res["episodes"][0], "success": "yes"}]}),
+            "episode 0 has success='yes'; expected true or false",
+        ),
+        (
+            json.dumps({**res, "episodes": [{**res["episodes"][0], "time_s": "9"}]}),
+            "episode 0 has time_s='9'; expected a number or null",
+        ),
+        (json.dumps({**res, "videos": [{}]}), "needs a 'path' string"),
     ):
         (bad / "results.json").write_text(content)
         assert cli.main(["--reanalyse", str(bad)]) == 2
