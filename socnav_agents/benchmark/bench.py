@@ -209,6 +209,16 @@ def _write_plots(out: Path, payload: dict[str, Any]) -> None:
     report.plot_time_distance(out / report.PLOT_TIME, payload["summary"], labels, names)
 
 
+_FLAGS = ("success", "collision", "timeout")
+
+
+def _valid_metric(key: str, value: Any) -> bool:
+    """An episode flag is a bool; every other metric a number (not a bool) or None."""
+    if key in _FLAGS:
+        return isinstance(value, bool)
+    return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+
+
 def load_results(path: str | Path) -> dict[str, Any]:
     """An earlier run's ``results.json`` (or the folder holding it), checked.
 
@@ -250,17 +260,9 @@ def load_results(path: str | Path) -> dict[str, Any]:
                 f"the run does not list (policies {sorted(labels)})"
             )
         for key in METRIC_KEYS:
-            flag = key in ("success", "collision", "timeout")
-            value = ep[key]
-            ok = (
-                isinstance(value, bool)
-                if flag
-                else value is None
-                or (isinstance(value, (int, float)) and not isinstance(value, bool))
-            )
-            if not ok:
-                allowed = "true or false" if flag else "a number or null"
-                raise ValueError(f"{path}: episode {i} has {key}={value!r}; expected {allowed}")
+            if not _valid_metric(key, ep[key]):
+                allowed = "true or false" if key in _FLAGS else "a number or null"
+                raise ValueError(f"{path}: episode {i} has {key}={ep[key]!r}; expected {allowed}")
     if not all(isinstance(v, dict) and isinstance(v.get("path"), str) for v in payload["videos"]):
         raise ValueError(f"{path}: every entry of 'videos' needs a 'path' string")
     return payload
