@@ -181,6 +181,29 @@ def test_choice_breakdown_example_records_every_social_step(tmp_path, monkeypatc
         example.main(["--scenario", "nope", "--plot", str(out)])
 
 
+def test_variants_example_binary_output_adds_lambda_or_nothing():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples/socsarl_variants.py"
+    spec = importlib.util.spec_from_file_location("socsarl_variants", path)
+    variants = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(variants)
+    env = gym.make("CircleCrossing-v0", num_humans=5)
+    policy = variants.binary_output(env=env)
+    assert policy.output == "binary" and policy.online
+    obs, _ = env.reset(seed=0)
+    terms = []
+    for _ in range(14):
+        action, _ = policy.predict(obs, env=env)
+        terms.append(policy.last_social_term)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    values = set(np.unique(np.concatenate(terms)).tolist())
+    assert values <= {0.0, 0.6} and 0.6 in values  # λ·round(S): on from the 11th state
+
+
 def test_candidate_tracklets_match_step_by_step_propagation(tiny_sarl):
     env = gym.make("CircleCrossing-v0", num_humans=0)
     policy = SocialNavigationPolicy(tiny_sarl, online=False)
