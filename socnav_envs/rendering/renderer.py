@@ -238,11 +238,13 @@ class Renderer:
         off_view = [i for i in range(n_robots) if not self._draw_robot(surf, state, i, half, scale)]
         surf.set_clip(None)
 
-        self._draw_text_box(surf, state)
+        panels = [self._draw_text_box(surf, state)]
         if self.show_legend:
-            self._draw_legend(surf, state)
-        for i in off_view:  # last, so that no panel hides the marker
-            self._draw_offscreen_robot(surf, state, i, state.robot_positions[i], half)
+            panels.append(self._draw_legend(surf, state))
+        for i in off_view:  # last, and beside the panels, so that neither hides the other
+            self._draw_offscreen_robot(
+                surf, state, i, state.robot_positions[i], half, [p for p in panels if p]
+            )
         return surf
 
     def _background_for(self, half: float) -> pygame.Surface:
@@ -406,15 +408,42 @@ class Renderer:
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy + d), (cx + d, cy - d), width)
         return True
 
-    def _draw_offscreen_robot(self, surf, state, i: int, position: np.ndarray, half: float):
+    def marker_tip(self, position: np.ndarray, half: float, avoid=()) -> tuple[int, int]:
+        """Pixel where the off-view marker of a robot at ``position`` points from: where the ray
+        from the arena centre to the robot crosses the border (at 95 % of the half-size),
+        moved along the border past any rect of ``avoid`` (the text panels) that holds it."""
+        position = np.asarray(position, dtype=float)
+        edge = position * (0.95 * half / float(np.max(np.abs(position))))
+        x, y = (int(v) for v in self.to_pixels(edge, half))
+        margin = max(8, int(round(12 * self._ui_scale))) * 2
+        arena = self._arena_rect
+        for rect in avoid:
+            grown = rect.inflate(margin, margin)
+            if not grown.collidepoint(x, y):
+                continue
+            if abs(edge[1]) >= abs(edge[0]):  # on the top or bottom border: slide sideways
+                sides = sorted((grown.left - 1, grown.right), key=lambda v: abs(v - x))
+                x = next((v for v in sides if arena.left <= v < arena.right), x)
+            else:  # on the left or right border: slide up or down
+                sides = sorted((grown.top - 1, grown.bottom), key=lambda v: abs(v - y))
+                y = next((v for v in sides if arena.top <= v < arena.bottom), y)
+        return x, y
+
+    def _draw_offscreen_robot(
+        self, surf, state, i: int, position: np.ndarray, half: float, panels=()
+    ):
         """A robot outside the view: an arrow on the arena's border pointing at it, labelled
         with its position, so a video never silently loses the robot. Drawn after the text
-        panels, on top of them."""
+        panels and beside them (:meth:`marker_tip`), its label moved off them too."""
         position = np.asarray(position, dtype=float)
         colour = robot_colour(i)
-        angle = math.atan2(position[1], position[0])
-        edge = position * (0.95 * half / float(np.max(np.abs(position))))
-        tip = self.to_pixels(edge, half)
+        tip = self.marker_tip(position, half, panels)
+        scale = self.pixels_per_metre(half)
+        tip_m = (
+            (tip[0] - self._arena_rect.centerx) / scale,
+            (self._arena_rect.centery - tip[1]) / scale,
+        )
+        angle = math.atan2(position[1] - tip_m[1], position[0] - tip_m[0])  # at the robot
         size = max(8, int(round(12 * self._ui_scale)))
         c, s_ = math.cos(angle), -math.sin(angle)  # screen y points down
         back = (tip[0] - c * size * 2.0, tip[1] - s_ * size * 2.0)  # a narrow arrowhead
@@ -431,10 +460,22 @@ class Renderer:
         else:
             rect = label.get_rect(midbottom=gap) if s_ > 0 else label.get_rect(midtop=gap)
         rect = rect.clamp(self._arena_rect)
+        for panel in panels:  # beside, below or above a text panel it would cover
+            if not rect.colliderect(panel):
+                continue
+            moves = (
+                rect.move(panel.right + 4 - rect.left, 0),
+                rect.move(panel.left - 4 - rect.right, 0),
+                rect.move(0, panel.bottom + 4 - rect.top),
+                rect.move(0, panel.top - 4 - rect.bottom),
+            )
+            fits = [m for m in moves if self._arena_rect.contains(m)]
+            free = [m for m in fits if not any(m.colliderect(p) for p in panels)]
+            rect = (free or fits or [rect])[0]
         self._panel(surf, rect.inflate(6, 4))  # legible over whatever lies below
         surf.blit(label, rect)
 
-    def _draw_text_box(self, surf, state: RenderState) -> None:
+    def _draw_text_box(self, surf, state: RenderState) -> pygame.Rect:
         font_px = self._font_px(17)
         lines = [f"t = {state.time_s:.2f} s    step {state.step}"]
         lines += [f"{key}: {value}" for key, value in state.text.items()]
@@ -452,8 +493,9 @@ class Renderer:
         for lab in labels:
             surf.blit(lab, (box.left + pad, y))
             y += lab.get_height() + gap
+        return box
 
-    def _draw_legend(self, surf, state: RenderState) -> None:
+    def _draw_legend(self, surf, state: RenderState) -> pygame.Rect | None:
         n_robots = len(state.robot_positions)
         entries: list[tuple[str, Colour, Colour]] = [
             (state.robot_names[i], robot_colour(i), OUTLINE_COLOUR) for i in range(n_robots)
@@ -462,7 +504,7 @@ class Renderer:
             colour = human_colour(name)
             entries.append((name.replace("_", " "), colour, _darken(colour, 0.45)))
         if not entries:
-            return
+            return None
         font_px = self._font_px(14)
         labels = [self._text(name, font_px, TEXT_COLOUR) for name, _, _ in entries]
         pad = max(4, int(round(6 * self._ui_scale)))
@@ -478,6 +520,7 @@ class Renderer:
             cy = box.top + pad + k * row + row // 2
             _disc(surf, (box.left + pad + dot, cy), dot, fill, edge, outline_px=1)
             surf.blit(lab, lab.get_rect(midleft=(box.left + pad + 2 * dot + pad, cy)))
+        return box
 
     # ------------------------------------------------------------------ helpers
 

@@ -17,6 +17,7 @@ from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+import pygame  # noqa: E402
 import pytest  # noqa: E402
 
 from socnav_envs.rendering import Renderer, RenderState  # noqa: E402
@@ -125,6 +126,24 @@ def test_robot_outside_the_view_gets_a_marker_on_the_border(renderer):
     assert np.any(np.all(np.abs(patch.astype(int) - gold) <= 2, axis=1))
     same = inside[row - 10 : row + 10, col - 25 : col + 2].reshape(-1, 3)
     assert not np.any(np.all(np.abs(same.astype(int) - gold) <= 2, axis=1))
+
+
+def test_off_view_marker_and_label_stay_off_the_text_panels(renderer):
+    # (-11, 20): the ray from the centre leaves the view through the text box (top left)
+    frame = renderer.render(make_state(robot_positions=np.array([[-11.0, 20.0]])))
+    plain = renderer.render(make_state(robot_positions=np.array([[0.0, 1.0]])))
+    box = renderer._draw_text_box(pygame.Surface(frame.shape[1::-1]), make_state())
+    x, y = renderer.marker_tip(np.array([-11.0, 20.0]), HALF, [box])
+    assert not box.inflate(4, 4).collidepoint(x, y) and y < box.centery  # slid along the top
+    panel = np.s_[box.top : box.bottom, box.left : box.right]
+    gold = np.array(ROBOT_COLOURS[0])
+    assert not np.any(np.all(np.abs(frame[panel].astype(int) - gold) <= 2, axis=-1))
+    assert np.array_equal(frame[panel], plain[panel])  # the text box is untouched
+    near = frame[max(0, y - 30) : y + 30, x - 30 : x + 30].reshape(-1, 3)
+    assert np.any(np.all(np.abs(near.astype(int) - gold) <= 2, axis=1))  # the arrow is there
+    # a robot far to the left, at the text box's height: the marker goes below the box
+    x, y = renderer.marker_tip(np.array([-30.0, 4.0]), HALF, [box])
+    assert y >= box.bottom and x < box.centerx
 
 
 def test_collision_marker_changes_pixels_near_robot(renderer):
