@@ -154,18 +154,8 @@ def test_last_base_q_and_social_term_give_the_choice(tiny_sarl):
     assert np.ptp(policy.last_social_term) > 0.0  # the real S, on: the term varies
 
 
-def test_choice_breakdown_example_records_every_social_step(tmp_path, monkeypatch):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2]
-    spec = importlib.util.spec_from_file_location(
-        "breakdown", root / "examples/socsarl_choice_breakdown.py"
-    )
-    example = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "breakdown", example)  # its dataclass looks itself up
-    spec.loader.exec_module(example)
+def test_choice_breakdown_example_records_every_social_step(tmp_path, load_example):
+    example = load_example("socsarl_choice_breakdown")
     out = tmp_path / "b.png"
     rec = example.main(["--episodes", "1", "--max-steps", "30", "--plot", str(out)])
     (episode,) = rec.episodes
@@ -181,14 +171,8 @@ def test_choice_breakdown_example_records_every_social_step(tmp_path, monkeypatc
         example.main(["--scenario", "nope", "--plot", str(out)])
 
 
-def test_variants_example_binary_output_adds_lambda_or_nothing():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "examples/socsarl_variants.py"
-    spec = importlib.util.spec_from_file_location("socsarl_variants", path)
-    variants = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(variants)
+def test_variants_example_binary_output_adds_lambda_or_nothing(load_example):
+    variants = load_example("socsarl_variants")
     env = gym.make("CircleCrossing-v0", num_humans=5)
     policy = variants.binary_output(env=env)
     assert policy.output == "binary" and policy.online

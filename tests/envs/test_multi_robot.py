@@ -262,17 +262,13 @@ def test_pettingzoo_registry():
     assert aec.agent_selection == "robot_0"
 
 
-def test_sb3_example_pipeline_in_process():
+def test_sb3_example_pipeline_in_process(load_example):
     """The SB3 example's SuperSuit pipeline trains and evaluates (a few dozen steps)."""
     pytest.importorskip("stable_baselines3")
     pytest.importorskip("supersuit")
-    import importlib.util
-
     from stable_baselines3 import PPO
 
-    spec = importlib.util.spec_from_file_location("ex", ROOT / "examples/multi_robot_ppo_sb3.py")
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+    example = load_example("multi_robot_ppo_sb3")
     vec = example.make_vec_env(1)
     assert vec.num_envs == 3  # one slot per robot
     model = PPO("MlpPolicy", vec, n_steps=16, batch_size=48, n_epochs=1, device="cpu")
