@@ -415,7 +415,7 @@ class Renderer:
         position = np.asarray(position, dtype=float)
         edge = position * (0.95 * half / float(np.max(np.abs(position))))
         x, y = (int(v) for v in self.to_pixels(edge, half))
-        margin = max(8, int(round(12 * self._ui_scale))) * 2
+        margin = 2 * self._marker_px()
         arena = self._arena_rect
         for rect in avoid:
             grown = rect.inflate(margin, margin)
@@ -429,6 +429,10 @@ class Renderer:
                 y = next((v for v in sides if arena.top <= v < arena.bottom), y)
         return x, y
 
+    def _marker_px(self) -> int:
+        """Length scale of the off-view marker's arrowhead (pixels)."""
+        return max(8, int(round(12 * self._ui_scale)))
+
     def _draw_offscreen_robot(
         self, surf, state, i: int, position: np.ndarray, half: float, panels=()
     ):
@@ -439,12 +443,12 @@ class Renderer:
         colour = robot_colour(i)
         tip = self.marker_tip(position, half, panels)
         scale = self.pixels_per_metre(half)
-        tip_m = (
+        tip_m = (  # in metres: the robot's pixels may lie beyond PX_LIMIT, clamped per axis
             (tip[0] - self._arena_rect.centerx) / scale,
             (self._arena_rect.centery - tip[1]) / scale,
         )
         angle = math.atan2(position[1] - tip_m[1], position[0] - tip_m[0])  # at the robot
-        size = max(8, int(round(12 * self._ui_scale)))
+        size = self._marker_px()
         c, s_ = math.cos(angle), -math.sin(angle)  # screen y points down
         back = (tip[0] - c * size * 2.0, tip[1] - s_ * size * 2.0)  # a narrow arrowhead
         left = (back[0] - s_ * size * 0.6, back[1] + c * size * 0.6)
