@@ -7,6 +7,7 @@ video helpers (imageio) are loaded on first use, so importing an env for trainin
 from __future__ import annotations
 
 import importlib
+import os
 from typing import TYPE_CHECKING, Any
 
 from socnav_envs.rendering.state import RenderState
@@ -14,6 +15,10 @@ from socnav_envs.rendering.state import RenderState
 if TYPE_CHECKING:
     from socnav_envs.rendering.renderer import Renderer
     from socnav_envs.rendering.video import record_episode, write_video
+
+# Keep ``import pygame`` quiet in this package's modules (it prints a banner to stdout
+# otherwise); a user's choice wins. The package runs before any of its modules.
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 __all__ = ["Renderer", "RenderState", "record_episode", "write_video"]
 

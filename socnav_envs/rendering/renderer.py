@@ -9,63 +9,90 @@ and blits the same surface into it; ``Renderer.close`` shuts the display down ag
 Example:
     >>> renderer = Renderer(640, 640)
     >>> frame = renderer.render(state)  # (640, 640, 3) uint8
+
+The drawing is split by responsibility: :mod:`~socnav_envs.rendering.style` (palette, sizes),
+:mod:`~socnav_envs.rendering.primitives` (discs, stars, dashes),
+:mod:`~socnav_envs.rendering.panels` (text box, legend, off-view markers) and this module (the
+frame: background, obstacles, trails, routes, humans, robots, pixel readout). The palette's
+names are importable from here as before.
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
+import pygame
+import pygame.gfxdraw
 
-# Keep ``import pygame`` quiet (it prints a banner to stdout otherwise); a user's choice wins.
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-
-import pygame  # noqa: E402  (after the banner switch above)
-import pygame.gfxdraw  # noqa: E402
-
-from socnav_envs.rendering.state import RenderState  # noqa: E402
-
-Colour = tuple[int, int, int]
-
-# Okabe-Ito based palette (colour-blind friendly) where it has a matching hue.
-HUMAN_COLOURS: dict[str, Colour] = {
-    "orca": (0, 114, 178),  # blue
-    "social_force": (0, 158, 115),  # bluish green
-    "linear": (230, 159, 0),  # orange
-    "static": (150, 150, 150),  # grey
-    "learned": (117, 112, 179),  # purple
-}
-UNKNOWN_HUMAN_COLOUR: Colour = (255, 0, 255)  # magenta: a policy name without a colour
-ROBOT_COLOURS: tuple[Colour, ...] = (
-    (245, 200, 20),  # gold, the single robot (as in CrowdNav)
-    (86, 180, 233),  # sky blue
-    (204, 121, 167),  # reddish purple
-    (160, 100, 60),  # brown
-    (150, 200, 70),  # light green
-    (90, 90, 90),  # dark grey
+from socnav_envs.rendering.panels import PanelsMixin
+from socnav_envs.rendering.primitives import dashed_circle, dashed_line, disc, star
+from socnav_envs.rendering.state import RenderState, check_state
+from socnav_envs.rendering.style import (
+    AXIS_COLOUR,
+    BACKGROUND_COLOUR,
+    BORDER_COLOUR,
+    COLLISION_COLOUR,
+    GOAL_RADIUS_M,
+    GRID_COLOUR,
+    GRID_STEPS_M,
+    HUMAN_COLOURS,
+    LABEL_MULTIPLES,
+    MARGIN_COLOUR,
+    MAX_GRID_LINES,
+    MAX_TICK_LABELS,
+    OBSTACLE_EDGE,
+    OBSTACLE_FILL,
+    OUTLINE_COLOUR,
+    REACHED_EDGE,
+    REACHED_FILL,
+    ROBOT_COLOURS,
+    TEXT_ALPHA,
+    TEXT_COLOUR,
+    TICK_LABEL_COLOUR,
+    UNKNOWN_HUMAN_COLOUR,
+    WALL_WIDTH_M,
+    Colour,
+    darken,
+    human_colour,
+    mix,
+    robot_colour,
 )
-COLLISION_COLOUR: Colour = (215, 25, 28)
-BACKGROUND_COLOUR: Colour = (255, 255, 255)
-MARGIN_COLOUR: Colour = (244, 244, 244)
-GRID_COLOUR: Colour = (228, 228, 228)
-AXIS_COLOUR: Colour = (200, 200, 200)
-BORDER_COLOUR: Colour = (120, 120, 120)
-TICK_LABEL_COLOUR: Colour = (90, 90, 90)
-TEXT_COLOUR: Colour = (25, 25, 25)
-OUTLINE_COLOUR: Colour = (25, 25, 25)
-OBSTACLE_FILL: Colour = (120, 124, 132)
-OBSTACLE_EDGE: Colour = (60, 62, 68)
-REACHED_FILL: Colour = (215, 215, 215)
-REACHED_EDGE: Colour = (160, 160, 160)
 
-GRID_STEPS_M = (0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
-MAX_GRID_LINES = 16
-MAX_TICK_LABELS = 13
-LABEL_MULTIPLES = (1, 2, 5, 10, 20, 50)  # tick labels every k grid lines
-TEXT_ALPHA = 215  # text / legend box opacity, 0..255
-WALL_WIDTH_M = 0.08
-GOAL_RADIUS_M = 0.25
+__all__ = [
+    "AXIS_COLOUR",
+    "BACKGROUND_COLOUR",
+    "BORDER_COLOUR",
+    "COLLISION_COLOUR",
+    "GOAL_RADIUS_M",
+    "GRID_COLOUR",
+    "GRID_STEPS_M",
+    "HUMAN_COLOURS",
+    "LABEL_MULTIPLES",
+    "MARGIN_COLOUR",
+    "MAX_GRID_LINES",
+    "MAX_TICK_LABELS",
+    "OBSTACLE_EDGE",
+    "OBSTACLE_FILL",
+    "OUTLINE_COLOUR",
+    "PX_LIMIT",
+    "READOUT_DEPTH",
+    "READOUT_RGB_MASKS",
+    "REACHED_EDGE",
+    "REACHED_FILL",
+    "ROBOT_COLOURS",
+    "TEXT_ALPHA",
+    "TEXT_COLOUR",
+    "TICK_LABEL_COLOUR",
+    "UNKNOWN_HUMAN_COLOUR",
+    "WALL_WIDTH_M",
+    "Colour",
+    "Renderer",
+    "RenderState",
+    "human_colour",
+    "robot_colour",
+]
+
 PX_LIMIT = 20_000  # clamp pixel coordinates (gfxdraw takes 16-bit integers)
 # Frames are read out through a 24-bit surface with R, G, B in memory order: one SDL blit plus a
 # plain memory copy (~0.3 ms at 640x640) instead of numpy's strided transpose of the default
@@ -75,26 +102,7 @@ READOUT_DEPTH = 24
 READOUT_RGB_MASKS = (0x0000FF, 0x00FF00, 0xFF0000, 0)
 
 
-def _mix(colour: Colour, other: Colour, t: float) -> Colour:
-    """``colour`` moved a fraction ``t`` towards ``other``."""
-    return tuple(int(round(a + (b - a) * t)) for a, b in zip(colour, other, strict=True))
-
-
-def _darken(colour: Colour, t: float = 0.35) -> Colour:
-    return _mix(colour, (0, 0, 0), t)
-
-
-def human_colour(policy_name: str) -> Colour:
-    """The disc colour of a human driven by ``policy_name`` (magenta when unknown)."""
-    return HUMAN_COLOURS.get(policy_name, UNKNOWN_HUMAN_COLOUR)
-
-
-def robot_colour(index: int) -> Colour:
-    """The disc colour of robot ``index`` (gold for a single robot)."""
-    return ROBOT_COLOURS[index % len(ROBOT_COLOURS)]
-
-
-class Renderer:
+class Renderer(PanelsMixin):
     """Draws :class:`RenderState` snapshots; one offscreen Surface, reused every frame.
 
     Args:
@@ -215,7 +223,7 @@ class Renderer:
     # ------------------------------------------------------------------ drawing
 
     def _draw(self, state: RenderState) -> pygame.Surface:
-        _check_state(state)
+        check_state(state)
         if self._surface is None:
             pygame.font.init()  # the only pygame module an offscreen frame needs
             self._surface = pygame.Surface((self.width_px, self.height_px))
@@ -306,7 +314,7 @@ class Renderer:
         goals = self.to_pixels(state.human_goals, half)
         cross = max(2, int(round(3 * self._ui_scale)))
         for j, (a, b) in enumerate(zip(starts, goals, strict=True)):
-            colour = _mix(human_colour(state.human_policies[j]), BACKGROUND_COLOUR, 0.65)
+            colour = mix(human_colour(state.human_policies[j]), BACKGROUND_COLOUR, 0.65)
             pygame.draw.aaline(surf, colour, tuple(a), tuple(b))
             gx, gy = b
             pygame.draw.line(surf, colour, (gx - cross, gy - cross), (gx + cross, gy + cross), 2)
@@ -322,14 +330,14 @@ class Renderer:
         width = max(2, int(round(3 * self._ui_scale)))
         for a in range(trails.shape[1]):
             if a < n_robots:
-                base = _darken(robot_colour(a), 0.15)
+                base = darken(robot_colour(a), 0.15)
             else:
                 base = human_colour(state.human_policies[a - n_robots])
             for t in range(n_seg):
                 if not (finite[t, a] and finite[t + 1, a]):
                     continue
                 fade = 0.88 - 0.68 * (t + 1) / n_seg  # oldest nearly white, newest 20 %
-                colour = _mix(base, BACKGROUND_COLOUR, fade)
+                colour = mix(base, BACKGROUND_COLOUR, fade)
                 pygame.draw.line(surf, colour, tuple(px[t, a]), tuple(px[t + 1, a]), width)
 
     def _draw_route(self, surf, state: RenderState, i: int, half: float, scale: float) -> None:
@@ -337,11 +345,11 @@ class Renderer:
         if len(route) == 0:
             return
         base = robot_colour(i)
-        line_colour = _darken(base, 0.3)
+        line_colour = darken(base, 0.3)
         pts = self.to_pixels(route, half)
         dash = max(4, int(round(9 * self._ui_scale)))
         for a, b in zip(pts[:-1], pts[1:], strict=True):
-            _dashed_line(surf, line_colour, a, b, dash, dash * 2 // 3, width=2)
+            dashed_line(surf, line_colour, a, b, dash, dash * 2 // 3, width=2)
         # start: a small hollow square
         s = max(4, int(round(6 * self._ui_scale)))
         start = pygame.Rect(0, 0, 2 * s, 2 * s)
@@ -354,11 +362,11 @@ class Renderer:
         for g in sorted(range(n_goals), key=lambda g: (g >= goal_index, g == goal_index)):
             centre = pts[g + 1]
             if g < goal_index:
-                _star(surf, centre, r_goal * 0.8, REACHED_FILL, REACHED_EDGE)
+                star(surf, centre, r_goal * 0.8, REACHED_FILL, REACHED_EDGE)
             elif g == goal_index:
-                _star(surf, centre, r_goal * 1.2, base, OUTLINE_COLOUR)
+                star(surf, centre, r_goal * 1.2, base, OUTLINE_COLOUR)
             else:
-                _star(surf, centre, r_goal, BACKGROUND_COLOUR, line_colour)
+                star(surf, centre, r_goal, BACKGROUND_COLOUR, line_colour)
         if n_goals > 1:  # number the goals; goals at the same place share one label "2,5"
             numbers: dict[tuple[int, int], list[int]] = {}
             for g in range(n_goals):
@@ -373,7 +381,7 @@ class Renderer:
         centre = self.to_pixels(state.human_positions[j], half)
         radius = max(2, int(round(float(state.human_radii[j]) * scale)))
         colour = human_colour(state.human_policies[j])
-        _disc(surf, centre, radius, colour, _darken(colour, 0.45), outline_px=1)
+        disc(surf, centre, radius, colour, darken(colour, 0.45), outline_px=1)
 
     def _draw_robot(self, surf, state: RenderState, i: int, half: float, scale: float) -> bool:
         """Draw robot ``i``; ``False`` (nothing drawn) when it is outside the view."""
@@ -387,8 +395,8 @@ class Renderer:
         colour = robot_colour(i)
         ring = int(round((radius_m + float(state.discomfort_dist_m)) * scale))
         if state.discomfort_dist_m > 0 and ring > radius + 1:
-            _dashed_circle(surf, _darken(colour, 0.4), centre, ring)
-        _disc(surf, centre, radius, colour, OUTLINE_COLOUR, outline_px=2)
+            dashed_circle(surf, darken(colour, 0.4), centre, ring)
+        disc(surf, centre, radius, colour, OUTLINE_COLOUR, outline_px=2)
         heading = float(state.robot_headings[i])
         tip = (
             int(round(centre[0] + math.cos(heading) * radius)),
@@ -407,247 +415,3 @@ class Renderer:
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy - d), (cx + d, cy + d), width)
             pygame.draw.line(surf, COLLISION_COLOUR, (cx - d, cy + d), (cx + d, cy - d), width)
         return True
-
-    def marker_tip(self, position: np.ndarray, half: float, avoid=()) -> tuple[int, int]:
-        """Pixel where the off-view marker of a robot at ``position`` points from: where the ray
-        from the arena centre to the robot crosses the border (at 95 % of the half-size),
-        moved along the border past any rect of ``avoid`` (the text panels) that holds it."""
-        position = np.asarray(position, dtype=float)
-        edge = position * (0.95 * half / float(np.max(np.abs(position))))
-        x, y = (int(v) for v in self.to_pixels(edge, half))
-        margin = 2 * self._marker_px()
-        arena = self._arena_rect
-        for rect in avoid:
-            grown = rect.inflate(margin, margin)
-            if not grown.collidepoint(x, y):
-                continue
-            if abs(edge[1]) >= abs(edge[0]):  # on the top or bottom border: slide sideways
-                sides = sorted((grown.left - 1, grown.right), key=lambda v: abs(v - x))
-                x = next((v for v in sides if arena.left <= v < arena.right), x)
-            else:  # on the left or right border: slide up or down
-                sides = sorted((grown.top - 1, grown.bottom), key=lambda v: abs(v - y))
-                y = next((v for v in sides if arena.top <= v < arena.bottom), y)
-        return x, y
-
-    def _marker_px(self) -> int:
-        """Length scale of the off-view marker's arrowhead (pixels)."""
-        return max(8, int(round(12 * self._ui_scale)))
-
-    def _draw_offscreen_robot(
-        self, surf, state, i: int, position: np.ndarray, half: float, panels=()
-    ):
-        """A robot outside the view: an arrow on the arena's border pointing at it, labelled
-        with its position, so a video never silently loses the robot. Drawn after the text
-        panels and beside them (:meth:`marker_tip`), its label moved off them too."""
-        position = np.asarray(position, dtype=float)
-        colour = robot_colour(i)
-        tip = self.marker_tip(position, half, panels)
-        scale = self.pixels_per_metre(half)
-        tip_m = (  # in metres: the robot's pixels may lie beyond PX_LIMIT, clamped per axis
-            (tip[0] - self._arena_rect.centerx) / scale,
-            (self._arena_rect.centery - tip[1]) / scale,
-        )
-        angle = math.atan2(position[1] - tip_m[1], position[0] - tip_m[0])  # at the robot
-        size = self._marker_px()
-        c, s_ = math.cos(angle), -math.sin(angle)  # screen y points down
-        back = (tip[0] - c * size * 2.0, tip[1] - s_ * size * 2.0)  # a narrow arrowhead
-        left = (back[0] - s_ * size * 0.6, back[1] + c * size * 0.6)
-        right = (back[0] + s_ * size * 0.6, back[1] - c * size * 0.6)
-        points = [tuple(map(float, tip)), left, right]
-        pygame.draw.polygon(surf, colour, points)
-        pygame.draw.polygon(surf, OUTLINE_COLOUR, points, 2)
-        text = f"{state.robot_names[i]} at ({position[0]:.1f}, {position[1]:.1f}) m"
-        label = self._text(text, self._font_px(13), TEXT_COLOUR)
-        gap = (int(round(back[0] - c * 4)), int(round(back[1] - s_ * 4)))  # inward of the arrow
-        if abs(c) >= abs(s_):
-            rect = label.get_rect(midright=gap) if c > 0 else label.get_rect(midleft=gap)
-        else:
-            rect = label.get_rect(midbottom=gap) if s_ > 0 else label.get_rect(midtop=gap)
-        rect = rect.clamp(self._arena_rect)
-        for panel in panels:  # beside, below or above a text panel it would cover
-            if not rect.colliderect(panel):
-                continue
-            moves = (
-                rect.move(panel.right + 4 - rect.left, 0),
-                rect.move(panel.left - 4 - rect.right, 0),
-                rect.move(0, panel.bottom + 4 - rect.top),
-                rect.move(0, panel.top - 4 - rect.bottom),
-            )
-            fits = [m for m in moves if self._arena_rect.contains(m)]
-            free = [m for m in fits if not any(m.colliderect(p) for p in panels)]
-            rect = (free or fits or [rect])[0]
-        self._panel(surf, rect.inflate(6, 4))  # legible over whatever lies below
-        surf.blit(label, rect)
-
-    def _draw_text_box(self, surf, state: RenderState) -> pygame.Rect:
-        font_px = self._font_px(17)
-        lines = [f"t = {state.time_s:.2f} s    step {state.step}"]
-        lines += [f"{key}: {value}" for key, value in state.text.items()]
-        labels = [self._text(line, font_px, TEXT_COLOUR) for line in lines]
-        pad = max(4, int(round(6 * self._ui_scale)))
-        gap = max(1, int(round(2 * self._ui_scale)))
-        width = max(lab.get_width() for lab in labels) + 2 * pad
-        height = sum(lab.get_height() for lab in labels) + gap * (len(labels) - 1) + 2 * pad
-        offset = max(4, int(round(8 * self._ui_scale)))
-        box = pygame.Rect(
-            self._arena_rect.left + offset, self._arena_rect.top + offset, width, height
-        )
-        self._panel(surf, box)
-        y = box.top + pad
-        for lab in labels:
-            surf.blit(lab, (box.left + pad, y))
-            y += lab.get_height() + gap
-        return box
-
-    def _draw_legend(self, surf, state: RenderState) -> pygame.Rect | None:
-        n_robots = len(state.robot_positions)
-        entries: list[tuple[str, Colour, Colour]] = [
-            (state.robot_names[i], robot_colour(i), OUTLINE_COLOUR) for i in range(n_robots)
-        ]
-        for name in dict.fromkeys(state.human_policies):  # order of first appearance
-            colour = human_colour(name)
-            entries.append((name.replace("_", " "), colour, _darken(colour, 0.45)))
-        if not entries:
-            return None
-        font_px = self._font_px(14)
-        labels = [self._text(name, font_px, TEXT_COLOUR) for name, _, _ in entries]
-        pad = max(4, int(round(6 * self._ui_scale)))
-        row = max(lab.get_height() for lab in labels) + max(1, int(round(3 * self._ui_scale)))
-        dot = max(3, int(round(row * 0.32)))
-        width = 2 * pad + 2 * dot + pad + max(lab.get_width() for lab in labels)
-        height = 2 * pad + row * len(entries)
-        offset = max(4, int(round(8 * self._ui_scale)))
-        box = pygame.Rect(0, 0, width, height)
-        box.topright = (self._arena_rect.right - offset, self._arena_rect.top + offset)
-        self._panel(surf, box)
-        for k, ((_, fill, edge), lab) in enumerate(zip(entries, labels, strict=True)):
-            cy = box.top + pad + k * row + row // 2
-            _disc(surf, (box.left + pad + dot, cy), dot, fill, edge, outline_px=1)
-            surf.blit(lab, lab.get_rect(midleft=(box.left + pad + 2 * dot + pad, cy)))
-        return box
-
-    # ------------------------------------------------------------------ helpers
-
-    def _panel(self, surf: pygame.Surface, rect: pygame.Rect) -> None:
-        """A translucent white box with a thin border (contents are drawn on ``surf`` after)."""
-        veil = self._veils.get(rect.size)
-        if veil is None:
-            veil = self._veils[rect.size] = pygame.Surface(rect.size)
-            veil.fill(BACKGROUND_COLOUR)
-            veil.set_alpha(TEXT_ALPHA)
-        surf.blit(veil, rect)
-        pygame.draw.rect(surf, BORDER_COLOUR, rect, width=1)
-
-    def _font_px(self, size_at_640: int) -> int:
-        return max(9, int(round(size_at_640 * self._ui_scale)))
-
-    def _text(self, text: str, size: int, colour: Colour) -> pygame.Surface:
-        key = (text, size, colour)
-        cached = self._text_cache.get(key)
-        if cached is None:
-            if len(self._text_cache) > 1024:
-                self._text_cache.clear()
-            font = self._fonts.get(size)
-            if font is None:
-                pygame.font.init()
-                font = self._fonts[size] = pygame.font.Font(None, size + size // 3)
-            cached = self._text_cache[key] = font.render(text, True, colour)
-        return cached
-
-
-def _disc(surf, centre, radius: int, fill: Colour, edge: Colour, outline_px: int) -> None:
-    """Antialiased filled disc with an outline ``outline_px`` thick."""
-    x, y = int(centre[0]), int(centre[1])
-    pygame.gfxdraw.filled_circle(surf, x, y, radius, edge)
-    pygame.gfxdraw.aacircle(surf, x, y, radius, edge)
-    inner = radius - outline_px
-    if inner > 0:
-        pygame.gfxdraw.filled_circle(surf, x, y, inner, fill)
-        pygame.gfxdraw.aacircle(surf, x, y, inner, fill)
-
-
-def _dashed_circle(surf, colour: Colour, centre, radius: int) -> None:
-    n_dash = max(16, int(2 * math.pi * radius / 6)) // 2 * 2
-    cx, cy = float(centre[0]), float(centre[1])
-    for k in range(0, n_dash, 2):
-        a0, a1 = 2 * math.pi * k / n_dash, 2 * math.pi * (k + 1) / n_dash
-        pts = [
-            (cx + radius * math.cos(a), cy + radius * math.sin(a)) for a in np.linspace(a0, a1, 4)
-        ]
-        pygame.draw.aalines(surf, colour, False, pts)
-
-
-def _dashed_line(surf, colour: Colour, a, b, dash: int, gap: int, width: int = 1) -> None:
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    length = float(np.hypot(*(b - a)))
-    if length < 1:
-        return
-    direction = (b - a) / length
-    starts = np.arange(0.0, length, dash + gap)
-    ends = np.minimum(starts + dash, length)
-    p = np.rint(a + starts[:, None] * direction).astype(int).tolist()
-    q = np.rint(a + ends[:, None] * direction).astype(int).tolist()
-    for p0, q0 in zip(p, q, strict=True):
-        pygame.draw.line(surf, colour, p0, q0, width)
-
-
-def _star(surf, centre, radius: float, fill: Colour, edge: Colour) -> None:
-    """Five-pointed star, point up."""
-    cx, cy = float(centre[0]), float(centre[1])
-    pts = []
-    for k in range(10):
-        r = radius if k % 2 == 0 else radius * 0.45
-        a = math.pi / 2 + k * math.pi / 5
-        pts.append((int(round(cx + r * math.cos(a))), int(round(cy - r * math.sin(a)))))
-    pygame.gfxdraw.filled_polygon(surf, pts, fill)
-    pygame.gfxdraw.aapolygon(surf, pts, edge)
-    pygame.draw.polygon(surf, edge, pts, width=1)
-
-
-def _check_state(state: RenderState) -> None:
-    """Shapes that the drawing code relies on; a clear error instead of a garbled frame."""
-    if not isinstance(state, RenderState):
-        raise TypeError(f"expected a RenderState, got {type(state).__name__}")
-    if not (np.isfinite(state.arena_half_size_m) and state.arena_half_size_m > 0):
-        raise ValueError(f"arena_half_size_m must be > 0, got {state.arena_half_size_m}")
-    robots = np.asarray(state.robot_positions)
-    humans = np.asarray(state.human_positions)
-    n_robots = 0 if robots.size == 0 else len(robots)
-    n_humans = 0 if humans.size == 0 else len(humans)
-    for name, arr, n in (
-        ("robot_positions", robots, n_robots),
-        ("human_positions", humans, n_humans),
-    ):
-        if n and (arr.ndim != 2 or arr.shape[1] != 2):
-            raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
-        if n and not np.isfinite(arr).all():
-            raise ValueError(f"{name} contains non-finite values: {arr}")
-    per_robot = (
-        "robot_radii",
-        "robot_headings",
-        "robot_routes",
-        "robot_goal_index",
-        "robot_collided",
-        "robot_names",
-    )
-    for name in per_robot:
-        if len(getattr(state, name)) != n_robots:
-            raise ValueError(
-                f"len({name}) = {len(getattr(state, name))}, expected {n_robots} (one per robot)"
-            )
-    for name in ("human_radii", "human_policies", "human_goals"):
-        if len(getattr(state, name)) != n_humans:
-            raise ValueError(
-                f"len({name}) = {len(getattr(state, name))}, expected {n_humans} (one per human)"
-            )
-    trails = np.asarray(state.trails)
-    if trails.size and (trails.ndim != 3 or trails.shape[1:] != (n_robots + n_humans, 2)):
-        raise ValueError(
-            f"trails must have shape (T, R + n, 2) = (T, {n_robots + n_humans}, 2), "
-            f"got {trails.shape}"
-        )
-    for k, polygon in enumerate(state.obstacles):
-        poly = np.asarray(polygon)
-        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 2:
-            raise ValueError(f"obstacles[{k}] must have shape (k >= 2, 2), got {poly.shape}")

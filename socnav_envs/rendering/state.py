@@ -1,4 +1,7 @@
-"""What the renderer draws: a plain snapshot, built by the envs, free of simulator objects."""
+"""What the renderer draws: a plain snapshot, built by the envs, free of simulator objects.
+
+:func:`check_state` is the renderer's check of the shapes its drawing code relies on.
+"""
 
 from __future__ import annotations
 
@@ -52,3 +55,51 @@ class RenderState:
     time_s: float = 0.0
     step: int = 0
     text: dict[str, str] = field(default_factory=dict)
+
+
+def check_state(state: RenderState) -> None:
+    """Shapes that the drawing code relies on; a clear error instead of a garbled frame."""
+    if not isinstance(state, RenderState):
+        raise TypeError(f"expected a RenderState, got {type(state).__name__}")
+    if not (np.isfinite(state.arena_half_size_m) and state.arena_half_size_m > 0):
+        raise ValueError(f"arena_half_size_m must be > 0, got {state.arena_half_size_m}")
+    robots = np.asarray(state.robot_positions)
+    humans = np.asarray(state.human_positions)
+    n_robots = 0 if robots.size == 0 else len(robots)
+    n_humans = 0 if humans.size == 0 else len(humans)
+    for name, arr, n in (
+        ("robot_positions", robots, n_robots),
+        ("human_positions", humans, n_humans),
+    ):
+        if n and (arr.ndim != 2 or arr.shape[1] != 2):
+            raise ValueError(f"{name} must have shape (n, 2), got {arr.shape}")
+        if n and not np.isfinite(arr).all():
+            raise ValueError(f"{name} contains non-finite values: {arr}")
+    per_robot = (
+        "robot_radii",
+        "robot_headings",
+        "robot_routes",
+        "robot_goal_index",
+        "robot_collided",
+        "robot_names",
+    )
+    for name in per_robot:
+        if len(getattr(state, name)) != n_robots:
+            raise ValueError(
+                f"len({name}) = {len(getattr(state, name))}, expected {n_robots} (one per robot)"
+            )
+    for name in ("human_radii", "human_policies", "human_goals"):
+        if len(getattr(state, name)) != n_humans:
+            raise ValueError(
+                f"len({name}) = {len(getattr(state, name))}, expected {n_humans} (one per human)"
+            )
+    trails = np.asarray(state.trails)
+    if trails.size and (trails.ndim != 3 or trails.shape[1:] != (n_robots + n_humans, 2)):
+        raise ValueError(
+            f"trails must have shape (T, R + n, 2) = (T, {n_robots + n_humans}, 2), "
+            f"got {trails.shape}"
+        )
+    for k, polygon in enumerate(state.obstacles):
+        poly = np.asarray(polygon)
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 2:
+            raise ValueError(f"obstacles[{k}] must have shape (k >= 2, 2), got {poly.shape}")
