@@ -111,15 +111,15 @@ def step_breakdown(num_humans: int, calls: int = 2000) -> dict[str, float]:
     action = 60
     while True:
         env.step(action)
-        rv, heading = env.kinematics.velocities(action, env.world.robot_headings[0])
-        hv = env.human_velocities()
+        rv, heading = env.kinematics.action_velocities(action, env.world.robot_headings[0])
+        hv = env.episode.human_velocities()
         if not env.world.simulate(rv[:, None], hv, heading[:, None])[0].physics:
             break
-    policy = env._policies[0]
+    policy = env.episode._policies[0]
 
     def desired():
         env._human_velocities = None
-        env.human_velocities()
+        env.episode.human_velocities()
 
     class TimedSimulator:
         """The env's RVO2 simulator, timing only its ``do_step`` (the other calls forward)."""

@@ -139,7 +139,7 @@ def breakdown(
         if k == 0:
             paths["SOCSARL-OL"] = path
             base = env.unwrapped
-            route = np.vstack([base.route_start[None], base.route_goals])
+            route = np.vstack([base.progress.route_start[None], base.progress.route_goals])
             paths["SARL"] = run(sarl, env, seed, None, max_steps)[1]
     env.close()
     return rec, paths, route

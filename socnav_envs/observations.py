@@ -13,6 +13,12 @@ key                   shape        content
 N is the maximum number of humans. ``"flat"`` concatenates robot, humans (row-major) and mask
 into one float32 vector of size 9 + 6 N, for SB3's ``MlpPolicy``.
 
+Every builder of these layouts lives here: :func:`self_row` and :func:`crowd_rows` (one
+agent's rows), :func:`robot_observation` (the single-robot env's observation of a state),
+:func:`agent_observation` (the multi-robot env's, with its ``is_robot`` flags) and
+:func:`robot_rows` (``robot`` rows of many hypothetical next states at once, for SARL's
+lookahead).
+
 :func:`joint_state` turns either layout (batched or not) into SARL's rotated 13-vectors (spec
 §2), the one function the agents use.
 """
@@ -33,6 +39,117 @@ SELF_DIM = 6
 OBS_BOUND = 1e4
 ROBOT_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "v_pref", "theta")
 HUMAN_FIELDS = ("px", "py", "vx", "vy", "radius")
+
+
+# ---------------------------------------------------------------------------------- builders
+def self_row(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    radius: float,
+    goal: np.ndarray,
+    v_pref: float,
+    theta: float,
+) -> np.ndarray:
+    """The ``robot`` entry of one agent: px, py, vx, vy, radius, gx, gy, v_pref, θ (float32)."""
+    return np.array(
+        [
+            position[0],
+            position[1],
+            velocity[0],
+            velocity[1],
+            radius,
+            goal[0],
+            goal[1],
+            v_pref,
+            theta,
+        ],
+        dtype=np.float32,
+    )
+
+
+def robot_rows(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    headings: np.ndarray,
+    template: np.ndarray,
+) -> np.ndarray:
+    """``robot`` rows of many states at once: positions (..., 2), velocities (..., 2) and
+    headings (...) of the agent, its radius, goal and v_pref taken from ``template`` (..., 9)
+    rows (broadcast), float64. SARL's lookahead builds its next states with it."""
+    rows = np.empty((*headings.shape, ROBOT_DIM))
+    rows[..., 0:2] = positions
+    rows[..., 2:4] = velocities
+    rows[..., 4:8] = template[..., 4:8]
+    rows[..., 8] = headings
+    return rows
+
+
+def crowd_rows(
+    num_slots: int, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``humans`` (num_slots, 5) rows and the ``mask`` of a crowd, padded with zeros."""
+    n = len(positions)
+    rows = np.zeros((num_slots, HUMAN_DIM), dtype=np.float32)
+    rows[:n, 0:2] = positions
+    rows[:n, 2:4] = velocities
+    rows[:n, 4] = radii
+    mask = np.zeros(num_slots, dtype=np.int8)
+    mask[:n] = 1
+    return rows, mask
+
+
+def robot_observation(
+    layout: str,
+    num_slots: int,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    goal: np.ndarray,
+    v_pref: float,
+    theta: float,
+):
+    """The single-robot observation (``layout`` ``"dict"`` or ``"flat"``) of a state whose
+    body 0 is the robot and bodies 1.. the humans."""
+    robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
+    humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:])
+    obs = {"robot": robot, "humans": humans, "mask": mask}
+    return obs if layout == "dict" else flatten(obs)
+
+
+def agent_observation(
+    layout: str,
+    num_slots: int,
+    agent: int,
+    num_robots: int,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    goal: np.ndarray,
+    v_pref: float,
+    theta: float,
+):
+    """The multi-robot observation of body ``agent``: its own row, every other body (robots
+    first, in index order) and ``is_robot`` flags; ``"flat"`` appends the flags to the flat
+    single-robot vector (size 9 + 7 N)."""
+    own = self_row(positions[agent], velocities[agent], radii[agent], goal, v_pref, theta)
+    others = np.delete(np.arange(len(positions)), agent)
+    humans, mask = crowd_rows(num_slots, positions[others], velocities[others], radii[others])
+    is_robot = np.zeros(num_slots, dtype=np.int8)
+    is_robot[: len(others)] = others < num_robots
+    obs = {"robot": own, "humans": humans, "mask": mask, "is_robot": is_robot}
+    if layout == "dict":
+        return obs
+    return np.concatenate([flatten(obs), is_robot.astype(np.float32)])
+
+
+# ---------------------------------------------------------------------------------- spaces
+def action_space(kinematics) -> spaces.Space:
+    """The Gymnasium action space of a :class:`~socnav_envs.core.kinematics.RobotKinematics`
+    (``Discrete`` table or continuous ``Box``); both envs build every agent's space with it."""
+    if kinematics.action_type == "discrete":
+        return spaces.Discrete(kinematics.num_discrete_actions)
+    low, high = kinematics.continuous_bounds
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32))
 
 
 def dict_space(max_humans: int) -> spaces.Dict:

@@ -295,7 +295,7 @@ class SocialNavigationPolicy:
             if kin is None:
                 kin = RobotKinematics("holonomic", "discrete", float(robot[7]), self.time_step_s)
                 self._kinematics_cache[key] = kin
-        vel, _ = kin.velocities(np.asarray(actions), float(robot[8]))
+        vel, _ = kin.action_velocities(np.asarray(actions), float(robot[8]))
         return vel
 
     # ------------------------------------------------------------------ episodes

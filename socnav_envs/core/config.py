@@ -50,6 +50,20 @@ def config_from_dict(cls: type[T], values: Mapping[str, Any]) -> T:
     return cls(**values)
 
 
+def config_values(config: Any, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The :class:`EnvConfig` field values an env was given: ``config=EnvConfig(...)``, a dict
+    (keywords update it) or keywords alone; the values are not validated yet."""
+    if isinstance(config, EnvConfig):
+        if kwargs:
+            raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
+        return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    if isinstance(config, Mapping):
+        return {**config, **kwargs}
+    if config is None:
+        return dict(kwargs)
+    raise ValueError(f"config={config!r} must be an EnvConfig, a dict or None")
+
+
 @dataclass(frozen=True)
 class OrcaConfig:
     """ORCA (RVO2) parameters for human agents; defaults as CrowdNav."""

@@ -199,7 +199,7 @@ class RobotKinematics:
             + (" (a batch of one is not one action)" if shape[:1] == (1,) else "")
         )
 
-    def velocities(
+    def action_velocities(
         self, actions: np.ndarray | int, heading: float, *, single: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """World-frame velocities (B, 2) and new headings (B,) for valid actions
@@ -223,4 +223,4 @@ class RobotKinematics:
 
     def all_discrete_velocities(self, heading: float) -> tuple[np.ndarray, np.ndarray]:
         """Velocities and headings of every discrete action (the lookahead's candidates)."""
-        return self.velocities(np.arange(self.num_discrete_actions), heading)
+        return self.action_velocities(np.arange(self.num_discrete_actions), heading)

@@ -1,16 +1,16 @@
 """The multi-robot crowd-navigation env (PettingZoo ``ParallelEnv``) on the same simulator.
 
-The same :class:`~socnav_envs.core.world.World`, human policies, scenarios, observation rows,
-reward terms and metrics as :class:`~socnav_envs.envs.socnav_env.SocNavEnv`; the per-agent
-bookkeeping is :class:`~socnav_envs.envs.common.RouteProgress`, the very class the single-robot
-env uses. With ``num_robots=1`` an episode is bit-identical to the single-robot env's.
+The R = k face of the episode core :class:`~socnav_envs.core.episode.Episode`, of which
+:class:`~socnav_envs.envs.socnav_env.SocNavEnv` is the R = 1 face: the same world, crowd,
+route progress, rewards and metrics; this module adds only the agents, their spaces,
+observations and infos. With ``num_robots=1`` an episode is bit-identical to the single-robot
+env's.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -19,34 +19,15 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from socnav_envs.core.config import ConfigError, EnvConfig
-from socnav_envs.core.kinematics import RobotKinematics
-from socnav_envs.core.world import World
-from socnav_envs.envs.common import (
-    RouteProgress,
-    build_policies,
-    crowd_rows,
-    desired_velocities,
-    sample_num_humans,
-    self_row,
-    walk_back,
-)
+from socnav_envs.core.config import ConfigError, EnvConfig, config_values
+from socnav_envs.core.episode import Episode
+from socnav_envs.core.progress import RouteProgress
 from socnav_envs.envs.render_mixin import RenderMixin
-from socnav_envs.envs.socnav_env import TRAIL_LENGTH
-from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies
-from socnav_envs.observations import OBS_BOUND, dict_space, flatten
-from socnav_envs.scenarios import make_scenario
+from socnav_envs.observations import OBS_BOUND, action_space, agent_observation, dict_space
+from socnav_envs.scenarios import scenario_name
 
-#: Short scenario names of the multi-robot env -> the Gymnasium family's scenario registry.
-SCENARIO_ALIASES = {
-    "circle": "circle_crossing",
-    "square": "square_crossing",
-    "long_multi_goal": "long_multi_goal",
-}
 #: Columns of one body's row in :meth:`MultiRobotEnv.state`.
 STATE_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "is_robot", "is_agent")
-#: Policy name of learnable humans (the renderer's colour for them).
-LEARNED = "learned"
 #: The env's own keywords (every other keyword is an :class:`EnvConfig` field).
 OWN_KWARGS = ("num_robots", "learnable_humans", "config", "render_mode")
 
@@ -140,7 +121,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
     ) -> None:
         if isinstance(num_robots, bool) or not isinstance(num_robots, int) or num_robots < 1:
             raise ValueError(f"num_robots={num_robots!r} must be an int >= 1")
-        values = self._config_values(config, kwargs)
+        values = config_values(config, kwargs)
         config_keys = sorted(f.name for f in dataclasses.fields(EnvConfig))
         unknown = sorted(set(values) - set(config_keys))
         if unknown:
@@ -148,95 +129,54 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
                 f"unknown MultiRobotEnv keyword(s) {unknown}; valid keys: "
                 f"{', '.join(OWN_KWARGS)}, and the EnvConfig keys {', '.join(config_keys)}"
             )
+        values["scenario"] = scenario_name(values.get("scenario", "circle"))
         self.config = cfg = EnvConfig.from_dict(values)
         if cfg.context_shift:
             raise ValueError(
                 "context_shift is a single-robot option (phases follow the robot's route goals); "
                 "the multi-robot env takes context_shift=() only"
             )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is not valid; allowed: "
-                f"{self.metadata['render_modes']} or None"
-            )
-        self.render_mode = render_mode
+        self._set_render_mode(render_mode)
         self.num_robots = num_robots
         low, high = cfg.num_humans_range
         if learnable_humans is True:
-            self.max_learnable = high
+            max_learnable = high
         elif learnable_humans is False:
-            self.max_learnable = 0
+            max_learnable = 0
         elif isinstance(learnable_humans, int) and 0 <= learnable_humans <= low:
-            self.max_learnable = learnable_humans
+            max_learnable = learnable_humans
         else:
             raise ValueError(
                 f"learnable_humans={learnable_humans!r} must be True, False or a count in "
                 f"[0, {low}] (the smallest number of humans)"
             )
+        self.max_learnable = max_learnable
         self.learnable_humans = learnable_humans
-        self.scenario = make_scenario(cfg)
-        self.routes = self.scenario.robot_routes(num_robots)
-        assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0))
-        for factory in HUMAN_POLICIES.values():
-            factory(cfg)  # fail now on a bad policy name or any policy's config
-        w = cfg.world
-        robot_kin = RobotKinematics(
-            w.kinematics, cfg.action_type, w.robot_v_pref_mps, w.time_step_s,
-            w.unicycle_max_rotation_rad,
-        )  # fmt: skip
-        human_kin = RobotKinematics("holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s)
+        self.episode = ep = Episode(cfg, num_robots, max_learnable)
+        self.world, self.scenario, self.routes = ep.world, ep.scenario, ep.routes
         self.possible_agents = [f"robot_{i}" for i in range(num_robots)] + [
-            f"human_{j}" for j in range(self.max_learnable)
+            f"human_{j}" for j in range(max_learnable)
         ]
-        self._kinematics = {
-            a: robot_kin if a.startswith("robot") else human_kin for a in self.possible_agents
-        }
+        #: Tracked body (index into the world and the episode's progress) of each agent.
+        self._body = {a: b for b, a in enumerate(self.possible_agents)}
         self.num_slots = n = max(num_robots - 1 + cfg.max_humans, 1)
         self._observation_spaces = {a: self._obs_space(n) for a in self.possible_agents}
         self._action_spaces = {
-            a: self._act_space(self._kinematics[a]) for a in self.possible_agents
+            a: action_space(ep.kinematics(self._body[a])) for a in self.possible_agents
         }
         self.state_space = spaces.Box(
             -OBS_BOUND, OBS_BOUND, ((num_robots + cfg.max_humans) * len(STATE_FIELDS),), np.float32
         )
-        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
-        self.world = World(cfg.world, obstacles)
         self.agents: list[str] = []
+        self.progress: dict[str, RouteProgress] = {}
         self.np_random, _ = seeding.np_random(None)
         self._needs_reset = True
-
-    @staticmethod
-    def _config_values(config, kwargs) -> dict[str, Any]:
-        if isinstance(config, EnvConfig):
-            if kwargs:
-                raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
-            values = {f: getattr(config, f) for f in config.__dataclass_fields__}
-        elif isinstance(config, Mapping):
-            values = {**config, **kwargs}
-        elif config is None:
-            values = dict(kwargs)
-        else:
-            raise ValueError(f"config={config!r} must be an EnvConfig, a dict or None")
-        name = values.get("scenario", "circle")
-        if name not in SCENARIO_ALIASES and name not in SCENARIO_ALIASES.values():
-            raise ValueError(
-                f"scenario={name!r} is not valid; allowed: {', '.join(SCENARIO_ALIASES)}"
-            )
-        values["scenario"] = SCENARIO_ALIASES.get(name, name)
-        return values
 
     def _obs_space(self, n: int) -> spaces.Space:
         base = dict_space(n)
         if self.config.observation == "dict":
             return spaces.Dict({**base.spaces, "is_robot": spaces.MultiBinary(n)})
         return spaces.Box(-OBS_BOUND, OBS_BOUND, (9 + 7 * n,), np.float32)
-
-    @staticmethod
-    def _act_space(kin: RobotKinematics) -> spaces.Space:
-        if kin.action_type == "discrete":
-            return spaces.Discrete(kin.num_discrete_actions)
-        low, high = kin.continuous_bounds
-        return spaces.Box(low.astype(np.float32), high.astype(np.float32))
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self._observation_spaces[agent]
@@ -247,7 +187,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
     @property
     def num_learnable(self) -> int:
         """Learnable humans in the current episode."""
-        return self._num_learnable
+        return self.episode.num_learnable
 
     # ------------------------------------------------------------------------------ reset
     def reset(
@@ -255,107 +195,41 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
     ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
-        cfg = self.config
-        rng = self.np_random
-        R = self.num_robots
-        num_humans = sample_num_humans(cfg, rng, options)
-        L = num_humans if self.learnable_humans is True else self.max_learnable
-        self._num_learnable = L
-        starts = np.array([s for s, _ in self.routes])
-        first_goals = np.array([g[0] for _, g in self.routes])
-        self.human_starts, self.human_goals = self.scenario.sample_humans(
-            num_humans, rng, starts, first_goals
-        )
-        headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
-        human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
-        self.world.reset(
-            np.vstack([starts, self.human_starts[:L]]),
-            np.concatenate([headings, human_headings]),
-            self.human_starts[L:],
-            robot_radii=np.concatenate(
-                [np.full(R, cfg.world.robot_radius_m), np.full(L, cfg.world.human_radius_m)]
-            ),
-        )
-        if isinstance(cfg.human_policy, tuple):
-            scripted = list(cfg.human_policy[L:])
-        else:
-            scripted = assign_policies(cfg.human_policy, num_humans - L, rng)
-        self.human_policy_names = [LEARNED] * L + scripted
-        self._policies = build_policies(cfg, scripted, self._crowd_state(), rng, offset=L)
-        limit = cfg.time_limit_per_goal_s
-        self.progress: dict[str, RouteProgress] = {}
-        self._body: dict[str, int] = {}
-        for i, (start, goals) in enumerate(self.routes):
-            name = f"robot_{i}"
-            self.progress[name] = RouteProgress(start, goals, limit * len(goals))
-            self._body[name] = i
-        num_goals = len(self.routes[0][1])
-        for j in range(L):
-            s, g = self.human_starts[j].copy(), self.human_goals[j].copy()
-            goals = np.array([g, s] * num_goals)[:num_goals] if cfg.humans_return else g[None]
-            self.progress[f"human_{j}"] = RouteProgress(s, goals, limit * num_goals)
-            self._body[f"human_{j}"] = R + j
-        self.agents = list(self.progress)
-        self.time_s = 0.0
-        self.steps = 0
+        ep = self.episode
+        ep.reset(self.np_random, options, self.learnable_humans)
+        self.agents = self.possible_agents[: ep.num_tracked]
+        self.progress = dict(zip(self.agents, ep.progress))
         self.last_rewards = dict.fromkeys(self.agents, 0.0)
-        self._last_info: dict[str, dict[str, Any]] = {}
-        self._trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
         self._needs_reset = False
         obs = {a: self._observation(a) for a in self.agents}
-        infos = {
-            a: {"num_humans": num_humans, "human_policies": tuple(self.human_policy_names)}
-            for a in self.agents
-        }
+        info = {"num_humans": ep.num_humans, "human_policies": tuple(ep.human_policy_names)}
+        infos = {a: dict(info) for a in self.agents}
         if self.render_mode == "human":
             self.render()
         return obs, infos
 
     # ------------------------------------------------------------------------------ state
-    def _crowd_state(self) -> CrowdState:
-        w, cfg = self.world, self.config
-        R = self.num_robots
-        visible = cfg.robot_visible
-        return CrowdState(
-            positions=w.positions[R:],
-            velocities=w.velocities[R:],
-            goals=self.human_goals,
-            radii=w.radii[R:],
-            v_pref=np.full(len(w.positions) - R, cfg.world.human_v_pref_mps),
-            robot_position=w.positions[0],
-            robot_velocity=w.velocities[0],
-            robot_radius=float(w.radii[0]),
-            robot_visible=visible,
-            obstacles=w.obstacles,
-            time_step_s=cfg.world.time_step_s,
-            extra_agents_positions=w.positions[1:R] if visible else np.zeros((0, 2)),
-            extra_agents_velocities=w.velocities[1:R] if visible else np.zeros((0, 2)),
-            extra_agents_radii=w.radii[1:R] if visible else np.zeros(0),
-        )
-
     def _observation(self, agent: str):
-        w, cfg = self.world, self.config
+        ep = self.episode
+        w = ep.world
         b = self._body[agent]
-        v_pref = cfg.world.robot_v_pref_mps if b < self.num_robots else cfg.world.human_v_pref_mps
-        goal = self.progress[agent].goal()
-        own = self_row(
-            w.positions[b], w.velocities[b], w.radii[b], goal, v_pref, w.robot_headings[b]
+        return agent_observation(
+            self.config.observation,
+            self.num_slots,
+            b,
+            self.num_robots,
+            w.positions,
+            w.velocities,
+            w.radii,
+            self.progress[agent].goal(),
+            ep.v_pref(b),
+            w.robot_headings[b],
         )
-        others = np.delete(np.arange(len(w.positions)), b)
-        humans, mask = crowd_rows(
-            self.num_slots, w.positions[others], w.velocities[others], w.radii[others]
-        )
-        is_robot = np.zeros(self.num_slots, dtype=np.int8)
-        is_robot[: len(others)] = others < self.num_robots
-        obs = {"robot": own, "humans": humans, "mask": mask, "is_robot": is_robot}
-        if cfg.observation == "dict":
-            return obs
-        return np.concatenate([flatten(obs), is_robot.astype(np.float32)])
 
     def state(self) -> np.ndarray:
         """Global view: per body (robots, then humans) px, py, vx, vy, radius, gx, gy,
         is_robot, is_agent (1 while a live agent), padded with zero rows, flattened."""
-        if not hasattr(self, "progress"):
+        if not self.progress:
             raise RuntimeError("call reset() before state()")
         w = self.world
         R = self.num_robots
@@ -364,7 +238,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         rows[:m, 0:2] = w.positions
         rows[:m, 2:4] = w.velocities
         rows[:m, 4] = w.radii
-        rows[R:m, 5:7] = self.human_goals
+        rows[R:m, 5:7] = self.episode.human_goals
         for agent, progress in self.progress.items():
             rows[self._body[agent], 5:7] = progress.goal()
         rows[:R, 7] = 1.0
@@ -387,74 +261,43 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
         self._check_actions(actions)
-        cfg, w = self.config, self.world
-        B = w.num_robots  # robots and learnable humans: the world's tracked bodies
-        velocities = np.zeros((B, 2))
+        ep, w = self.episode, self.world
+        T = ep.num_tracked  # robots and learnable humans: the world's tracked bodies
+        velocities = np.zeros((T, 2))
         headings = w.robot_headings.copy()
+        live = [False] * T
         for agent in self.agents:
             b = self._body[agent]
             try:
-                vel, heading = self._kinematics[agent].velocities(
+                vel, heading = ep.kinematics(b).action_velocities(
                     actions[agent], headings[b], single=True
                 )
             except ValueError as e:
                 raise ValueError(f"{agent}: {e}") from e
             velocities[b], headings[b] = vel[0], heading[0]
-        L = self._num_learnable
-        human_vel = desired_velocities(self._policies, self._crowd_state())[L:]
-        outcome = w.simulate(velocities[None], human_vel, headings[None])[0]
-        before = w.positions
-        time_s = self.time_s + cfg.world.time_step_s
-        steps = {}
+            live[b] = True
+        (tr,) = ep.simulate(velocities[None], headings[None], live)
+        ep.commit(tr)
+        outcome = tr.outcome
+        obs, rewards, terminated, truncated, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
             b = self._body[agent]
-            steps[agent] = self.progress[agent].advance(
-                cfg,
-                before[b],
-                outcome.positions[b],
-                float(w.radii[b]),
-                bool(outcome.collided[b]),
-                float(min(outcome.min_human_distance[b], outcome.min_robot_distance[b])),
-                time_s,
-            )
-        w.commit(outcome)
-        R = self.num_robots
-        scripted_starts, scripted_goals = walk_back(
-            cfg.humans_return,
-            outcome.positions[R + L :],
-            self.human_starts[L:],
-            self.human_goals[L:],
-            w.radii[R + L :],
-        )
-        self.human_starts = np.concatenate([self.human_starts[:L], scripted_starts])
-        self.human_goals = np.concatenate([self.human_goals[:L], scripted_goals])
-        for agent, step in steps.items():
-            progress = self.progress[agent]
-            progress.commit(step, outcome.positions[self._body[agent]])
-            if agent.startswith("human"):  # the crowd sees a learnable human's current goal
-                self.human_goals[self._body[agent] - R] = progress.goal()
-        self.time_s = time_s
-        self.steps += 1
-        self._trail.append(outcome.positions.copy())
-        obs, rewards, terminated, truncated, infos = {}, {}, {}, {}, {}
-        for agent, step in steps.items():
-            b = self._body[agent]
+            step = tr.agents[b]
             obs[agent] = self._observation(agent)
             rewards[agent] = step.reward
             terminated[agent] = step.terminated
             truncated[agent] = step.truncated
             info = RouteProgress.info(step)
-            if b < R:
+            if b < self.num_robots:
                 # With learnable humans the world tracks them like robots: then this flag means
                 # "touched another robot or a learnable human".
                 info["collided_with_robot"] = bool(outcome.collided_with_robot[b])
             if step.terminated or step.truncated:
-                metrics = self.progress[agent].metrics(cfg)
+                metrics = ep.metrics(b)
                 info["metrics"] = metrics
                 info["is_success"] = metrics["success"]
             infos[agent] = info
         self.last_rewards = rewards
-        self._last_info = infos
         self.agents = [a for a in self.agents if not (terminated[a] or truncated[a])]
         if not self.agents:
             self._needs_reset = True
@@ -474,7 +317,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         robots = [f"robot_{i}" for i in range(self.num_robots)]
         live = len(self.agents)
         return RenderState(
-            **self._scene_fields(self.num_robots),
+            **self._scene_fields(),
             robot_routes=tuple(
                 np.vstack([self.progress[a].route_start[None], self.progress[a].route_goals])
                 for a in robots

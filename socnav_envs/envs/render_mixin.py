@@ -11,44 +11,54 @@ from gymnasium import logger
 class RenderMixin:
     """``render()``, ``close()`` and pickling for an env that describes its frame.
 
-    The env provides ``render_mode``, ``metadata["render_fps"]``, a ``progress`` attribute once
-    reset, and ``render_state()`` returning a
-    :class:`~socnav_envs.rendering.state.RenderState`. The pygame renderer is created on first
-    use and never pickled.
+    The env provides ``render_mode``, ``metadata["render_fps"]``, its
+    :class:`~socnav_envs.core.episode.Episode` as ``episode``, and ``render_state()`` returning
+    a :class:`~socnav_envs.rendering.state.RenderState`. The pygame renderer is created on
+    first use and never pickled.
     """
 
     _renderer: Any = None
 
-    def _scene_fields(self, num_robots: int) -> dict[str, Any]:
+    def _set_render_mode(self, render_mode: str | None) -> None:
+        """Check and set ``render_mode`` (one of ``metadata["render_modes"]`` or ``None``)."""
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not valid; allowed: "
+                f"{self.metadata['render_modes']} or None"
+            )
+        self.render_mode = render_mode
+
+    def _scene_fields(self) -> dict[str, Any]:
         """The :class:`RenderState` fields both envs fill alike: arena, bodies, trails, time.
 
         The robots are the world's first ``num_robots`` bodies, everything after them is drawn
         as a human (learnable humans too, which the world tracks like robots); routes, goals,
         names and text are each env's own.
         """
-        w = self.world
-        r = num_robots
+        ep = self.episode
+        w = ep.world
+        r = ep.num_robots
         return {
-            "arena_half_size_m": self.scenario.arena_half_size_m,
+            "arena_half_size_m": ep.scenario.arena_half_size_m,
             "robot_positions": w.positions[:r].copy(),
             "robot_radii": w.radii[:r].copy(),
             "robot_headings": w.robot_headings[:r].copy(),
             "human_positions": w.positions[r:].copy(),
             "human_radii": w.radii[r:].copy(),
-            "human_policies": tuple(self.human_policy_names),
-            "human_goals": self.human_goals.copy(),
-            "trails": np.array(self._trail),
-            "discomfort_dist_m": self.config.discomfort_dist_m,
+            "human_policies": tuple(ep.human_policy_names),
+            "human_goals": ep.human_goals.copy(),
+            "trails": np.array(ep.trail),
+            "discomfort_dist_m": ep.config.discomfort_dist_m,
             "obstacles": w.obstacles,
-            "time_s": self.time_s,
-            "step": self.steps,
+            "time_s": ep.time_s,
+            "step": ep.steps,
         }
 
     def render(self):
         if self.render_mode is None:
             logger.warn("render() called without a render_mode; pass render_mode=...")
             return None
-        if not hasattr(self, "progress"):
+        if not self.episode.progress:
             raise RuntimeError("call reset() before render()")
         if self._renderer is None:
             from socnav_envs.rendering.renderer import Renderer

@@ -2,60 +2,17 @@
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from socnav_envs.core.config import EnvConfig
-from socnav_envs.core.kinematics import RobotKinematics
-from socnav_envs.core.world import StepOutcome, World
-from socnav_envs.envs.common import (
-    AgentStep,
-    RouteProgress,
-    build_policies,
-    crowd_rows,
-    desired_velocities,
-    sample_num_humans,
-    self_row,
-    walk_back,
-)
+from socnav_envs.core.config import EnvConfig, config_values
+from socnav_envs.core.episode import Episode, Transition
+from socnav_envs.core.progress import RouteProgress
 from socnav_envs.envs.render_mixin import RenderMixin
-from socnav_envs.humans import HUMAN_POLICIES, CrowdState, assign_policies, check_policy_name
-from socnav_envs.observations import dict_space, flat_space, flatten
-from socnav_envs.scenarios import make_scenario
-
-TRAIL_LENGTH = 12
-
-
-@dataclass(frozen=True)
-class _Transition:
-    """Everything one step changes, computed without touching the env (``peek`` and ``step``)."""
-
-    outcome: StepOutcome
-    human_starts: np.ndarray
-    human_goals: np.ndarray
-    robot: AgentStep
-
-
-class _ProgressAttribute:
-    """An env attribute that lives in the robot's :class:`RouteProgress` (``env.goal_index`` is
-    ``env.progress.goal_index``)."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def __get__(self, env, owner=None):
-        if env is None:
-            return self
-        return getattr(env.progress, self.name)
-
-    def __set__(self, env, value) -> None:
-        setattr(env.progress, self.name, value)
+from socnav_envs.observations import action_space, dict_space, flat_space, robot_observation
 
 
 class SocNavEnv(RenderMixin, gym.Env):
@@ -141,6 +98,13 @@ class SocNavEnv(RenderMixin, gym.Env):
     and returns their next observations, rewards, terminated and truncated flags, and infos,
     leaving the env unchanged; ``peek([a])`` equals ``step(a)`` bit for bit.
 
+    ## State
+    The episode itself is ``env.unwrapped.episode``, an
+    :class:`~socnav_envs.core.episode.Episode` (world, crowd, route progress, clock); the env
+    is its one-robot face and adds the spaces, the observation and the info. ``env.progress``
+    is the robot's :class:`~socnav_envs.core.progress.RouteProgress` (route, goal index,
+    path), ``env.world`` the :class:`~socnav_envs.core.world.World`.
+
     ## Version History
     * v0: initial release.
     """
@@ -149,83 +113,13 @@ class SocNavEnv(RenderMixin, gym.Env):
     #: Scenario fixed by a registered subclass (``None``: taken from the config).
     scenario_name: str | None = None
 
-    # The robot's route bookkeeping (shared with the multi-robot env), exposed as before.
-    route_start = _ProgressAttribute("route_start")
-    route_goals = _ProgressAttribute("route_goals")
-    time_limit_s = _ProgressAttribute("time_limit_s")
-    goal_index = _ProgressAttribute("goal_index")
-    segment_start = _ProgressAttribute("segment_start")
-    segment_length = _ProgressAttribute("segment_length")
-    robot_path = _ProgressAttribute("path")
-    reach_points = _ProgressAttribute("reach_points")
-    step_min_distances = _ProgressAttribute("step_min_distances")
-    collided = _ProgressAttribute("collided")
-
     def __init__(
         self,
         config: EnvConfig | Mapping[str, Any] | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        values = self._config_values(config, kwargs)
-        self.config = EnvConfig.from_dict(values)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is not valid; allowed: "
-                f"{self.metadata['render_modes']} or None"
-            )
-        self.render_mode = render_mode
-        cfg = self.config
-        self.scenario = make_scenario(cfg)
-        assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0))
-        for factory in HUMAN_POLICIES.values():
-            factory(cfg)  # fail now on a bad policy name or any policy's config
-        self._check_context_shift()
-        self.kinematics = RobotKinematics(
-            cfg.world.kinematics,
-            cfg.action_type,
-            cfg.world.robot_v_pref_mps,
-            cfg.world.time_step_s,
-            cfg.world.unicycle_max_rotation_rad,
-        )
-        if cfg.action_type == "discrete":
-            self.action_space = spaces.Discrete(self.kinematics.num_discrete_actions)
-        else:
-            low, high = self.kinematics.continuous_bounds
-            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        # At least one (padded) slot, so that a crowd-free env still has a valid Dict space.
-        self.num_slots = n = max(cfg.max_humans, 1)
-        self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
-        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
-        self.world = World(cfg.world, obstacles)
-        self._needs_reset = True
-
-    def _check_context_shift(self) -> None:
-        """Every phase names a known human model and a goal of the route."""
-        num_goals = len(self.scenario.robot_route()[1])
-        for phase in self.config.context_shift:
-            if phase.human_policy is not None:
-                check_policy_name(phase.human_policy)
-            if phase.from_goal >= num_goals:
-                raise ValueError(
-                    f"context_shift phase from_goal={phase.from_goal} is past the route's last "
-                    f"goal (the route has {num_goals} goal(s): from_goal in 0..{num_goals - 1})"
-                )
-
-    def _config_values(self, config, kwargs) -> dict[str, Any]:
-        if isinstance(config, EnvConfig):
-            if kwargs:
-                raise ValueError("pass either config=EnvConfig(...) or keyword arguments, not both")
-            values = {
-                f: getattr(config, f)
-                for f in config.__dataclass_fields__  # type: ignore[attr-defined]
-            }
-        elif isinstance(config, Mapping):
-            values = {**config, **kwargs}
-        elif config is None:
-            values = dict(kwargs)
-        else:
-            raise ValueError(f"config={config!r} must be an EnvConfig, a dict or None")
+        values = config_values(config, kwargs)
         if self.scenario_name is not None:
             if values.get("scenario", self.scenario_name) != self.scenario_name:
                 raise ValueError(
@@ -233,165 +127,81 @@ class SocNavEnv(RenderMixin, gym.Env):
                     f"got scenario={values['scenario']!r} (use SocNavEnv for another)"
                 )
             values["scenario"] = self.scenario_name
-        return values
+        self.config = cfg = EnvConfig.from_dict(values)
+        self._set_render_mode(render_mode)
+        self.episode = Episode(cfg)
+        self.world, self.scenario = self.episode.world, self.episode.scenario
+        self.kinematics = self.episode.robot_kinematics
+        self.action_space = action_space(self.kinematics)
+        # At least one (padded) slot, so that a crowd-free env still has a valid Dict space.
+        self.num_slots = n = max(cfg.max_humans, 1)
+        self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
+        self._needs_reset = True
+
+    @property
+    def progress(self) -> RouteProgress:
+        """The robot's route progress this episode (route, goal index, path, reach points)."""
+        return self.episode.progress[0]
 
     # ------------------------------------------------------------------------------ reset
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         super().reset(seed=seed)
-        cfg = self.config
-        rng = self.np_random
-        num_humans = sample_num_humans(cfg, rng, options)
-        start, goals = self.scenario.robot_route()
-        self.progress = RouteProgress(start, goals, cfg.time_limit_per_goal_s * len(goals))
-        self.human_starts, self.human_goals = self.scenario.sample_humans(
-            num_humans, rng, start[None], goals[:1]
-        )
-        first = goals[0] - start
-        self.world.reset(start[None], [float(np.arctan2(first[1], first[0]))], self.human_starts)
-        self._assigned_policy_names = assign_policies(cfg.human_policy, num_humans, rng)
-        self._enter_context(0, rng)
-        self.time_s = 0.0
-        self.steps = 0
+        ep = self.episode
+        ep.reset(self.np_random, options)
         self.last_reward = 0.0
-        self._human_velocities: np.ndarray | None = None
-        self._trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
         self._needs_reset = False
-        obs = self._observation(
-            self.world.positions, self.world.velocities, 0, self.world.robot_headings[0]
-        )
-        info = {"num_humans": num_humans, "human_policies": tuple(self.human_policy_names)}
-        if cfg.context_shift:
-            info["context_phase"] = self.context_phase
+        w = self.world
+        obs = self._observation(w.positions, w.velocities, 0, w.robot_headings[0])
+        info = {"num_humans": ep.num_humans, "human_policies": tuple(ep.human_policy_names)}
+        if self.config.context_shift:
+            info["context_phase"] = ep.context_phase
         if self.render_mode == "human":
             self.render()
         return obs, info
-
-    # ------------------------------------------------------------------------------ state
-    def _enter_context(self, goal_index: int, rng: np.random.Generator) -> None:
-        """Set the crowd's context for the robot's goal ``goal_index`` (``config.context_at``)
-        and build the human policies on the current state (at reset, and where a
-        ``context_shift`` phase starts)."""
-        cfg = self.config
-        policy, v_pref, visible = cfg.context_at(goal_index)
-        n = len(self._assigned_policy_names)
-        self.human_policy_names = (
-            list(self._assigned_policy_names) if policy is None else [policy] * n
-        )
-        self._human_v_pref = np.full(n, v_pref)
-        self._human_v_pref.flags.writeable = False
-        self.robot_visible = visible
-        self.context_phase = sum(p.from_goal <= goal_index for p in cfg.context_shift) - 1
-        self._policies = build_policies(cfg, self.human_policy_names, self._crowd_state(), rng)
-        self._human_velocities = None
-
-    def _crowd_state(self) -> CrowdState:
-        w = self.world
-        return CrowdState(
-            positions=w.positions[1:],
-            velocities=w.velocities[1:],
-            goals=self.human_goals,
-            radii=w.radii[1:],
-            v_pref=self._human_v_pref,
-            robot_position=w.positions[0],
-            robot_velocity=w.velocities[0],
-            robot_radius=float(w.radii[0]),
-            robot_visible=self.robot_visible,
-            obstacles=w.obstacles,
-            time_step_s=self.config.world.time_step_s,
-        )
-
-    def human_velocities(self) -> np.ndarray:
-        """Desired human velocities for the coming step (cached until the state changes)."""
-        if self._human_velocities is None:
-            self._human_velocities = desired_velocities(self._policies, self._crowd_state())
-        return self._human_velocities
 
     def _observation(self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta):
         """Observation of a state. ``theta``: the unicycle's heading, or for a holonomic robot
         its last direction of motion."""
         cfg = self.config
-        radii = self.world.radii
-        goal = self.progress.goal(goal_index)
-        robot = self_row(
-            positions[0], velocities[0], radii[0], goal, cfg.world.robot_v_pref_mps, theta
+        return robot_observation(
+            cfg.observation,
+            self.num_slots,
+            positions,
+            velocities,
+            self.world.radii,
+            self.progress.goal(goal_index),
+            cfg.world.robot_v_pref_mps,
+            theta,
         )
-        humans, mask = crowd_rows(self.num_slots, positions[1:], velocities[1:], radii[1:])
-        obs = {"robot": robot, "humans": humans, "mask": mask}
-        return obs if cfg.observation == "dict" else flatten(obs)
 
     # ------------------------------------------------------------------------------ step
-    def _transitions(self, actions, single: bool = False) -> list[_Transition]:
+    def _transitions(self, actions, single: bool = False) -> list[Transition]:
         """The transitions of a batch of candidate actions (``single``: exactly one action of
         the action space's own shape, as ``step`` takes)."""
         if self._needs_reset:
             raise RuntimeError("call reset() before step() or peek()")
-        cfg = self.config
-        robot_vel, headings = self.kinematics.velocities(
+        vel, headings = self.kinematics.action_velocities(
             actions, self.world.robot_headings[0], single=single
         )
-        hv = self.human_velocities()
-        outcomes = self.world.simulate(robot_vel[:, None, :], hv, headings[:, None])
-        start_pos = self.world.positions
-        radius = float(self.world.radii[0])
-        time_s = self.time_s + cfg.world.time_step_s
-        result = []
-        for outcome in outcomes:
-            pos = outcome.positions
-            robot = self.progress.advance(
-                cfg,
-                start_pos[0],
-                pos[0],
-                radius,
-                bool(outcome.collided[0]),
-                float(min(outcome.min_human_distance[0], outcome.min_robot_distance[0])),
-                time_s,
-            )
-            starts, goals = self._walk_back(pos[1:])
-            result.append(_Transition(outcome, starts, goals, robot))
-        return result
+        return self.episode.simulate(vel[:, None, :], headings[:, None])
 
-    def _walk_back(self, human_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Humans within one radius of their goal turn back (when ``humans_return``)."""
-        return walk_back(
-            self.config.humans_return,
-            human_positions,
-            self.human_starts,
-            self.human_goals,
-            self.world.radii[1:],
-        )
-
-    def _transition_observation(self, tr: _Transition):
+    def _transition_observation(self, tr: Transition):
         out = tr.outcome
         return self._observation(
-            out.positions, out.velocities, tr.robot.goal_index, out.robot_headings[0]
+            out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0]
         )
 
-    def _info(self, tr: _Transition) -> dict[str, Any]:
-        return RouteProgress.info(tr.robot)
-
     def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        tr = self._transitions(action, single=True)
-        if len(tr) != 1:
-            raise ValueError(f"step takes one action, got a batch of {len(tr)}; use peek()")
-        tr, robot = tr[0], tr[0].robot
-        self.world.commit(tr.outcome)
-        self.human_starts, self.human_goals = tr.human_starts, tr.human_goals
-        self.progress.commit(robot, tr.outcome.positions[0])
-        self.time_s = robot.time_s
-        self.steps += 1
+        (tr,) = self._transitions(action, single=True)
+        robot = tr.agents[0]
+        self.episode.commit(tr)
         self.last_reward = robot.reward
-        self._human_velocities = None
-        self._trail.append(tr.outcome.positions.copy())
-        if robot.reached_goal and any(
-            p.from_goal == robot.goal_index for p in self.config.context_shift
-        ):
-            self._enter_context(robot.goal_index, self.np_random)
         obs = self._transition_observation(tr)
-        info = self._info(tr)
+        info = RouteProgress.info(robot)
         if self.config.context_shift:
-            info["context_phase"] = self.context_phase
+            info["context_phase"] = self.episode.context_phase
         if robot.terminated or robot.truncated:
             self._needs_reset = True
             metrics = self.episode_metrics()
@@ -403,7 +213,7 @@ class SocNavEnv(RenderMixin, gym.Env):
 
     def episode_metrics(self) -> dict[str, Any]:
         """Metrics of the episode so far (complete once it has ended); changes nothing."""
-        return self.progress.metrics(self.config)
+        return self.episode.metrics(0)
 
     def peek(self, actions: Sequence | np.ndarray):
         """Step each candidate action from the current state without changing the env.
@@ -426,12 +236,13 @@ class SocNavEnv(RenderMixin, gym.Env):
             obs = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
         else:
             obs = np.stack(obs_list)
+        robots = [t.agents[0] for t in transitions]
         return (
             obs,
-            np.array([t.robot.reward for t in transitions]),
-            np.array([t.robot.terminated for t in transitions]),
-            np.array([t.robot.truncated for t in transitions]),
-            [self._info(t) for t in transitions],
+            np.array([r.reward for r in robots]),
+            np.array([r.terminated for r in robots]),
+            np.array([r.truncated for r in robots]),
+            [RouteProgress.info(r) for r in robots],
         )
 
     # ------------------------------------------------------------------------------ render
@@ -439,17 +250,18 @@ class SocNavEnv(RenderMixin, gym.Env):
         """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
         from socnav_envs.rendering.state import RenderState
 
-        d_min = self.step_min_distances[-1] if self.step_min_distances else float("inf")
-        num_goals = len(self.route_goals)
+        progress = self.progress
+        d_min = progress.step_min_distances[-1] if progress.step_min_distances else float("inf")
+        num_goals = progress.num_goals
         return RenderState(
-            **self._scene_fields(1),
-            robot_routes=(np.vstack([self.route_start[None], self.route_goals]),),
-            robot_goal_index=np.array([self.goal_index]),
-            robot_collided=np.array([self.collided]),
+            **self._scene_fields(),
+            robot_routes=(np.vstack([progress.route_start[None], progress.route_goals]),),
+            robot_goal_index=np.array([progress.goal_index]),
+            robot_collided=np.array([progress.collided]),
             robot_names=("robot",),
             text={
                 "reward": f"{self.last_reward:+.3f}",
                 "min dist": "-" if not np.isfinite(d_min) else f"{d_min:.2f} m",
-                "goal": f"{min(self.goal_index + 1, num_goals)}/{num_goals}",
+                "goal": f"{min(progress.goal_index + 1, num_goals)}/{num_goals}",
             },
         )

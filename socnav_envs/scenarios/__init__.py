@@ -1,4 +1,8 @@
-"""Scenario registry: ``SCENARIOS[name]`` builds a scenario from an :class:`EnvConfig`."""
+"""Scenario registry: ``SCENARIOS[name]`` builds a scenario from an :class:`EnvConfig`.
+
+``ALIASES`` are the short names (``"circle"``, ``"square"``) that every env also accepts
+(:func:`scenario_name` resolves them); ``config.scenario`` always holds the registry name.
+"""
 
 from __future__ import annotations
 
@@ -45,15 +49,23 @@ SCENARIOS: dict[str, Callable[[EnvConfig], Scenario]] = {
 }
 
 
+#: Short scenario names -> registry names.
+ALIASES = {"circle": "circle_crossing", "square": "square_crossing"}
+
+
+def scenario_name(name: str) -> str:
+    """The registry name of ``name`` (a registry name or an alias); unknown names list the
+    valid ones."""
+    name = ALIASES.get(name, name) if isinstance(name, str) else name
+    if name not in SCENARIOS:
+        allowed = ", ".join([*sorted(SCENARIOS), *ALIASES])
+        raise ValueError(f"scenario={name!r} is not valid; allowed: {allowed}")
+    return name
+
+
 def make_scenario(cfg: EnvConfig) -> Scenario:
-    """Build the scenario named by ``cfg.scenario``; unknown names list the valid ones."""
-    try:
-        factory = SCENARIOS[cfg.scenario]
-    except KeyError:
-        raise ValueError(
-            f"scenario={cfg.scenario!r} is not valid; allowed: {', '.join(sorted(SCENARIOS))}"
-        ) from None
-    return factory(cfg)
+    """Build the scenario named by ``cfg.scenario`` (a registry name or an alias)."""
+    return SCENARIOS[scenario_name(cfg.scenario)](cfg)
 
 
-__all__ = ["SCENARIOS", "Scenario", "make_scenario"]
+__all__ = ["ALIASES", "SCENARIOS", "Scenario", "make_scenario", "scenario_name"]

@@ -28,7 +28,7 @@ def test_single_continuous_action_must_have_shape_2(action):
 
 def test_batch_of_one_is_named_as_such():
     with pytest.raises(ValueError, match=r"shape \(1, 2\).*a batch of one is not one action"):
-        _continuous().velocities(np.zeros((1, 2)), 0.0, single=True)
+        _continuous().action_velocities(np.zeros((1, 2)), 0.0, single=True)
 
 
 @pytest.mark.parametrize("action", [np.array([0.5, -0.5]), [0.5, -0.5], (0.0, 0.0)])

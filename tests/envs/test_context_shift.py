@@ -40,7 +40,7 @@ def run_to_goal_three(env):
     """Step towards the goals until the robot heads for goal 3 (or the episode ends);
     records (goal_index, context_phase, policies, v_pref, robot_visible) after every step."""
     obs, info = env.reset(seed=2)
-    u = env.unwrapped
+    u = env.unwrapped.episode
     seen = [
         (0, info["context_phase"], tuple(u.human_policy_names), u._human_v_pref[0], u.robot_visible)
     ]
@@ -82,18 +82,18 @@ def test_shift_is_deterministic_and_peek_matches_step_across_a_switch():
     while True:
         action = towards_goal(obs)
         o1, r1, t1, u1, _ = env.peek([action])
-        before = env.context_phase
+        before = env.episode.context_phase
         obs, r2, t2, u2, info = env.step(action)
         assert all(np.array_equal(o1[k][0], obs[k]) for k in obs) and r1[0] == r2
         positions.append(env.world.positions.copy())
-        if env.context_phase != before:  # the step after a switch runs the new model
+        if env.episode.context_phase != before:  # the step after a switch runs the new model
             copy = pickle.loads(pickle.dumps(env))
             o3, *_ = copy.step(towards_goal(obs))
             o4, *_ = env.step(towards_goal(obs))
             assert all(np.array_equal(o3[k], o4[k]) for k in o4)
-        if t2 or u2 or env.context_phase == 1:
+        if t2 or u2 or env.episode.context_phase == 1:
             break
-    assert env.context_phase == 1
+    assert env.episode.context_phase == 1
 
 
 def test_no_shift_leaves_the_context_fixed_and_info_unchanged():
@@ -160,7 +160,8 @@ def test_benchmark_shift_scenarios_are_frozen_and_json_able():
     hash(speed)  # frozen and hashable
     env = speed.make_env()
     env.reset(seed=speed.base_seed)
-    assert env.unwrapped._human_v_pref[0] == 0.5 and env.unwrapped.context_phase == 0
+    assert env.unwrapped.episode._human_v_pref[0] == 0.5
+    assert env.unwrapped.episode.context_phase == 0
 
 
 def test_multi_robot_env_refuses_a_shift():

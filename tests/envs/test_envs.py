@@ -219,7 +219,7 @@ def test_orca_humans_head_on_avoid_each_other():
     # Two humans head-on (5 cm off a perfect mirror image, where ORCA's symmetric solution
     # stalls), far from the robot.
     starts = np.array([[-3.0, 2.0], [3.0, 2.05]])
-    env.human_starts, env.human_goals = starts.copy(), starts[::-1].copy()
+    env.episode.human_starts, env.episode.human_goals = starts.copy(), starts[::-1].copy()
     env.world.reset([[0.0, -8.0]], [0.0], starts)
     closest = np.inf
     for _ in range(40):
@@ -273,10 +273,11 @@ def test_peek_has_no_side_effects_and_matches_step():
     env.reset(seed=2)
     for _ in range(5):
         env.step(66)
-    before = pickle.dumps((env.world.positions, env.world.velocities, env.human_goals))
+    before = pickle.dumps((env.world.positions, env.world.velocities, env.episode.human_goals))
     obs, rewards, term, trunc, infos = env.peek(np.arange(80))
     assert obs["humans"].shape == (80, 6, 5) and rewards.shape == (80,)
-    assert pickle.dumps((env.world.positions, env.world.velocities, env.human_goals)) == before
+    after = (env.world.positions, env.world.velocities, env.episode.human_goals)
+    assert pickle.dumps(after) == before
     for a in (0, 37, 68, 79):
         o1, r1, t1, u1, _ = env.peek([a])
         o2, r2, t2, u2, _ = env.step(a)
@@ -315,22 +316,23 @@ def test_long_multi_goal_routes():
     for route, goals, length in (("center", 7, 40.0), ("circle", 12, 68.0)):
         env = make("LongMultiGoal-v0", route=route).unwrapped
         env.reset(seed=0)
-        assert len(env.route_goals) == goals
-        assert env.time_limit_s == 25.0 * goals
-        seg = np.diff(np.vstack([env.route_start, env.route_goals]), axis=0)
+        assert len(env.progress.route_goals) == goals
+        assert env.progress.time_limit_s == 25.0 * goals
+        seg = np.diff(np.vstack([env.progress.route_start, env.progress.route_goals]), axis=0)
         assert np.linalg.norm(seg, axis=1).sum() == pytest.approx(length, abs=0.2)
 
 
 def test_walk_back():
     env = make("CircleCrossing-v0", num_humans=1, human_policy="linear").unwrapped
     env.reset(seed=0)
-    start = env.human_starts[0].copy()
-    goal = env.human_goals[0].copy()
+    start = env.episode.human_starts[0].copy()
+    goal = env.episode.human_goals[0].copy()
     for _ in range(60):
         env.step(0)
-        if np.array_equal(env.human_goals[0], start):
+        if np.array_equal(env.episode.human_goals[0], start):
             break
-    assert np.array_equal(env.human_goals[0], start) and np.array_equal(env.human_starts[0], goal)
+    assert np.array_equal(env.episode.human_goals[0], start)
+    assert np.array_equal(env.episode.human_starts[0], goal)
 
 
 def test_progress_reward_term_is_the_goal_distance_gain():
@@ -339,7 +341,7 @@ def test_progress_reward_term_is_the_goal_distance_gain():
     shaped = make("CircleCrossing-v0", num_humans=0, progress_reward=k)
     for env in (plain, shaped):
         env.reset(seed=3)
-    goal = np.asarray(shaped.unwrapped.route_goals[0], dtype=np.float64)
+    goal = np.asarray(shaped.unwrapped.progress.route_goals[0], dtype=np.float64)
     for action in (4, 20, 77, 4, 4):  # toward, sideways and away from the goal
         before = np.asarray(shaped.unwrapped.world.positions[0]).copy()
         _, r_plain, *_, info_plain = plain.step(action)
@@ -368,4 +370,4 @@ def test_episode_metrics_is_pure():
     before = pickle.dumps(env.progress.__dict__)
     first, again = env.episode_metrics(), env.episode_metrics()
     assert first == again and pickle.dumps(env.progress.__dict__) == before
-    assert first["time_s"] == env.time_s == 7 * 0.25 and first["timeout"] is False
+    assert first["time_s"] == env.episode.time_s == 7 * 0.25 and first["timeout"] is False

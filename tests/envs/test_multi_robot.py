@@ -152,7 +152,7 @@ def test_humans_avoid_visible_robots(visible):
         time_limit_per_goal_s=20.0,
     )  # fmt: skip
     env.reset(seed=0)
-    env.human_goals = np.array([[-4.0, 0.05]])
+    env.episode.human_goals = np.array([[-4.0, 0.05]])
     env.world.reset([[0.0, -6.0], [0.0, 0.0]], [0.0, 0.0], [[4.0, 0.05]])
     closest = np.inf
     for _ in range(40):

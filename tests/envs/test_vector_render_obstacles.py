@@ -78,10 +78,10 @@ def test_orca_humans_avoid_a_wall():
     wall = [(-1.0, 0.0), (1.0, 0.0)]
     env = gym.make(ENV, num_humans=1, obstacles=[wall], humans_return=False).unwrapped
     env.reset(seed=0)
-    env.human_starts = np.array([[0.1, -3.0]])
-    env.human_goals = np.array([[0.1, 3.0]])
-    env.world.reset([[6.0, -6.0]], [0.0], env.human_starts)
-    env._policies[0].sim = None  # rebuilt from the new state
+    env.episode.human_starts = np.array([[0.1, -3.0]])
+    env.episode.human_goals = np.array([[0.1, 3.0]])
+    env.world.reset([[6.0, -6.0]], [0.0], env.episode.human_starts)
+    env.episode._policies[0].sim = None  # rebuilt from the new state
     closest = np.inf
     for _ in range(60):
         env.step(0)

@@ -1,15 +1,9 @@
-"""What the single-robot and the multi-robot envs share, so that the two can never drift apart.
+"""One agent's bookkeeping along its route: goals, reward, termination, path and metrics.
 
-* :class:`RouteProgress`: one agent's bookkeeping along its route — segment length, goal
-  reached, reward, termination and truncation, reach points, path and the end-of-episode metrics.
-  :meth:`RouteProgress.advance` is pure (``peek`` uses it), :meth:`RouteProgress.commit` applies
-  a step.
-* Crowd helpers: policy set-up in the env's RNG order, desired human velocities, walk-back.
-* Observation rows: the agent's own 9-vector and the padded crowd rows of the ``Dict``
-  observation.
-
-Nothing here knows how many robots there are: the envs hand in one agent's positions and
-outcome at a time.
+:class:`RouteProgress` is the per-agent part of the episode core
+(:class:`~socnav_envs.core.episode.Episode` holds one per tracked agent, robots and learnable
+humans alike). :meth:`RouteProgress.advance` is pure (``peek`` and the lookahead use it),
+:meth:`RouteProgress.commit` applies a step.
 """
 
 from __future__ import annotations
@@ -21,11 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.metrics import episode_metrics
-from socnav_envs.humans import HUMAN_POLICIES, CrowdState, HumanPolicy
-from socnav_envs.observations import HUMAN_DIM
 from socnav_envs.rewards import StepEvents, step_reward
 
 #: Truncation tolerance on the time limit (floating-point sums of Δt).
@@ -36,6 +27,12 @@ def _distance(a: Sequence[float], b: Sequence[float]) -> float:
     """Distance between two points given as ``(x, y)`` floats (plain Python on the step's hot
     path: no numpy call overhead)."""
     return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def goal_reached(distance_m, radius_m):
+    """The goal rule of every agent (env step, ``peek`` and SARL's lookahead alike): the
+    agent's centre is within one agent radius of the goal. Works on floats and arrays."""
+    return distance_m < radius_m
 
 
 @dataclass(frozen=True)
@@ -110,7 +107,7 @@ class RouteProgress:
         b, a = before.tolist(), after.tolist()
         seg_len = self.segment_length + _distance(a, b)
         goal_index = self.goal_index
-        reached = _distance(a, self.route_goals[goal_index].tolist()) < radius_m
+        reached = goal_reached(_distance(a, self.route_goals[goal_index].tolist()), radius_m)
         seg_start = self.segment_start
         ratio = 1.0
         if reached:
@@ -190,115 +187,3 @@ class RouteProgress:
             discomfort_dist_m=cfg.discomfort_dist_m,
             goals_reached=min(self.goal_index, self.num_goals),
         ).as_dict()
-
-
-# ---------------------------------------------------------------------------------- crowd
-def sample_num_humans(cfg: EnvConfig, rng: np.random.Generator, options: dict | None) -> int:
-    """This episode's crowd size: drawn from ``cfg.num_humans`` (inclusive range), or
-    ``options["num_humans"]`` when given (it must lie in the range)."""
-    low, high = cfg.num_humans_range
-    num_humans = int(rng.integers(low, high + 1)) if high > low else low
-    if options and "num_humans" in options:
-        num_humans = int(options["num_humans"])
-        if not low <= num_humans <= high:
-            raise ValueError(
-                f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
-            )
-    return num_humans
-
-
-def build_policies(
-    cfg: EnvConfig,
-    names: Sequence[str],
-    state: CrowdState,
-    rng: np.random.Generator,
-    offset: int = 0,
-) -> list[HumanPolicy]:
-    """One policy per distinct name (first-seen order), reset on the humans it drives.
-
-    ``names[i]`` drives crowd human ``offset + i`` (humans before ``offset`` are driven by
-    someone else, e.g. learnable humans).
-    """
-    policies = []
-    for name in dict.fromkeys(names):
-        idx = np.array([offset + i for i, n in enumerate(names) if n == name])
-        policy = HUMAN_POLICIES[name](cfg)
-        policy.reset(state, idx, rng)
-        policies.append(policy)
-    return policies
-
-
-def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np.ndarray:
-    """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero."""
-    n = state.num_humans
-    if len(policies) == 1 and len(policies[0].indices) == n:  # one model drives everyone
-        vel = np.asarray(policies[0].velocities(state), dtype=np.float64).reshape(n, 2)
-    else:
-        vel = np.zeros((n, 2))
-        for policy in policies:
-            vel[policy.indices] = policy.velocities(state)
-    if not all_finite(vel):
-        raise FloatingPointError("a human policy returned a non-finite velocity")
-    return vel
-
-
-def walk_back(
-    enabled: bool,
-    positions: np.ndarray,
-    starts: np.ndarray,
-    goals: np.ndarray,
-    radii: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Humans within one radius of their goal swap start and goal (when ``enabled``).
-
-    Returns the input arrays themselves when nobody turns, new arrays otherwise.
-    """
-    if not enabled or len(positions) == 0:
-        return starts, goals
-    d = positions - goals
-    arrived = np.hypot(d[:, 0], d[:, 1]) < radii
-    if not arrived.any():
-        return starts, goals
-    new_starts, new_goals = starts.copy(), goals.copy()
-    new_starts[arrived], new_goals[arrived] = goals[arrived], starts[arrived]
-    return new_starts, new_goals
-
-
-# ---------------------------------------------------------------------------------- obs
-def self_row(
-    position: np.ndarray,
-    velocity: np.ndarray,
-    radius: float,
-    goal: np.ndarray,
-    v_pref: float,
-    theta: float,
-) -> np.ndarray:
-    """The ``robot`` entry: px, py, vx, vy, radius, gx, gy, v_pref, θ (float32)."""
-    return np.array(
-        [
-            position[0],
-            position[1],
-            velocity[0],
-            velocity[1],
-            radius,
-            goal[0],
-            goal[1],
-            v_pref,
-            theta,
-        ],
-        dtype=np.float32,
-    )
-
-
-def crowd_rows(
-    num_slots: int, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ``humans`` (num_slots, 5) rows and the ``mask`` of a crowd, padded with zeros."""
-    n = len(positions)
-    rows = np.zeros((num_slots, HUMAN_DIM), dtype=np.float32)
-    rows[:n, 0:2] = positions
-    rows[:n, 2:4] = velocities
-    rows[:n, 4] = radii
-    mask = np.zeros(num_slots, dtype=np.int8)
-    mask[:n] = 1
-    return rows, mask

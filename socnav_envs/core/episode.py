@@ -1,0 +1,391 @@
+"""The episode core: one episode of R ≥ 1 tracked agents crossing a crowd.
+
+:class:`Episode` owns everything an episode is made of — the scenario and the agents' routes,
+the :class:`~socnav_envs.core.world.World`, the crowd (its starts and goals, human policies,
+context phases and walk-back), each tracked agent's :class:`~socnav_envs.core.progress.
+RouteProgress`, the episode clock and the render trail. Its step is split in two:
+
+* :meth:`Episode.simulate` computes the :class:`Transition` of one or more candidate velocity
+  commands from the current state without changing anything (the envs' ``step`` and ``peek``,
+  and anything that wants to look ahead);
+* :meth:`Episode.commit` applies one of them.
+
+The envs are faces of it: :class:`~socnav_envs.envs.socnav_env.SocNavEnv` is the R = 1 face
+(one robot, candidate batches for ``peek``), :class:`~socnav_envs.envs.parallel.MultiRobotEnv`
+the R = k face (robots and learnable humans as agents); each adds only its spaces, its
+observations and its info. Tracked agents are the world's first bodies: robots ``0..R-1``,
+then learnable humans ``R..R+L-1``; the crowd is every human (learnable ones first), of whom the
+scripted ones (``L..``) are driven by human policies.
+
+Nothing here imports gymnasium, pettingzoo, pygame or torch.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from socnav_envs.core.checks import all_finite
+from socnav_envs.core.config import EnvConfig
+from socnav_envs.core.kinematics import RobotKinematics
+from socnav_envs.core.progress import AgentStep, RouteProgress
+from socnav_envs.core.world import StepOutcome, World
+from socnav_envs.humans import (
+    HUMAN_POLICIES,
+    CrowdState,
+    HumanPolicy,
+    assign_policies,
+    check_policy_name,
+)
+from socnav_envs.scenarios import make_scenario
+
+#: Body positions kept for the renderer's motion trails (the last this many steps).
+TRAIL_LENGTH = 12
+#: Policy name of learnable humans (the renderer's colour for them).
+LEARNED = "learned"
+_NO_XY = np.zeros((0, 2))
+_NO_XY.flags.writeable = False
+_NO_RADII = np.zeros(0)
+_NO_RADII.flags.writeable = False
+
+
+@dataclass(frozen=True)
+class Transition:
+    """Everything one control step changes, computed without touching the episode.
+
+    Attributes:
+        outcome: the world's integration of the step.
+        human_starts, human_goals: (n, 2) crowd starts and goals after the step (walk-back).
+        agents: one :class:`AgentStep` per tracked agent, ``None`` for an agent that has left.
+        time_s: episode time at the end of the step.
+    """
+
+    outcome: StepOutcome
+    human_starts: np.ndarray
+    human_goals: np.ndarray
+    agents: tuple[AgentStep | None, ...]
+    time_s: float
+
+
+# ---------------------------------------------------------------------------------- crowd
+def sample_num_humans(cfg: EnvConfig, rng: np.random.Generator, options: dict | None) -> int:
+    """This episode's crowd size: drawn from ``cfg.num_humans`` (inclusive range), or
+    ``options["num_humans"]`` when given (it must lie in the range)."""
+    low, high = cfg.num_humans_range
+    num_humans = int(rng.integers(low, high + 1)) if high > low else low
+    if options and "num_humans" in options:
+        num_humans = int(options["num_humans"])
+        if not low <= num_humans <= high:
+            raise ValueError(
+                f"options['num_humans']={num_humans} is outside num_humans={cfg.num_humans}"
+            )
+    return num_humans
+
+
+def build_policies(
+    cfg: EnvConfig,
+    names: Sequence[str],
+    state: CrowdState,
+    rng: np.random.Generator,
+    offset: int = 0,
+) -> list[HumanPolicy]:
+    """One policy per distinct name (first-seen order), reset on the humans it drives.
+
+    ``names[i]`` drives crowd human ``offset + i`` (humans before ``offset`` are driven by
+    someone else, e.g. learnable humans).
+    """
+    policies = []
+    for name in dict.fromkeys(names):
+        idx = np.array([offset + i for i, n in enumerate(names) if n == name])
+        policy = HUMAN_POLICIES[name](cfg)
+        policy.reset(state, idx, rng)
+        policies.append(policy)
+    return policies
+
+
+def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np.ndarray:
+    """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero."""
+    n = state.num_humans
+    if len(policies) == 1 and len(policies[0].indices) == n:  # one model drives everyone
+        vel = np.asarray(policies[0].velocities(state), dtype=np.float64).reshape(n, 2)
+    else:
+        vel = np.zeros((n, 2))
+        for policy in policies:
+            vel[policy.indices] = policy.velocities(state)
+    if not all_finite(vel):
+        raise FloatingPointError("a human policy returned a non-finite velocity")
+    return vel
+
+
+def walk_back(
+    enabled: bool,
+    positions: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    radii: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Humans within one radius of their goal swap start and goal (when ``enabled``).
+
+    Returns the input arrays themselves when nobody turns, new arrays otherwise.
+    """
+    if not enabled or len(positions) == 0:
+        return starts, goals
+    d = positions - goals
+    arrived = np.hypot(d[:, 0], d[:, 1]) < radii
+    if not arrived.any():
+        return starts, goals
+    new_starts, new_goals = starts.copy(), goals.copy()
+    new_starts[arrived], new_goals[arrived] = goals[arrived], starts[arrived]
+    return new_starts, new_goals
+
+
+# ---------------------------------------------------------------------------------- episode
+class Episode:
+    """One episode of ``num_robots`` robots (and up to ``max_learnable`` learnable humans).
+
+    Construction validates everything an episode will need (scenario, every human policy's
+    config, the context phases) so that a bad config fails at once, not at the first reset.
+
+    Args:
+        config: the env config.
+        num_robots: robots R ≥ 1, each on the scenario's route rotated by 2πk/R.
+        max_learnable: learnable humans per episode at most (0: none).
+
+    Attributes (after :meth:`reset`): ``world``, ``progress`` (one
+    :class:`~socnav_envs.core.progress.RouteProgress` per tracked agent), ``human_starts``,
+    ``human_goals``, ``human_policy_names``, ``robot_visible``, ``context_phase``,
+    ``num_learnable``, ``num_humans``, ``time_s``, ``steps``, ``trail``.
+    """
+
+    def __init__(self, config: EnvConfig, num_robots: int = 1, max_learnable: int = 0) -> None:
+        self.config = cfg = config
+        self.num_robots = num_robots
+        self.max_learnable = max_learnable
+        self.scenario = make_scenario(cfg)
+        self.routes = self.scenario.robot_routes(num_robots)
+        assign_policies(cfg.human_policy, cfg.max_humans, np.random.default_rng(0))
+        for factory in HUMAN_POLICIES.values():
+            factory(cfg)  # fail now on a bad policy name or any policy's config
+        self._check_context_shift()
+        w = cfg.world
+        self.robot_kinematics = RobotKinematics(
+            w.kinematics, cfg.action_type, w.robot_v_pref_mps, w.time_step_s,
+            w.unicycle_max_rotation_rad,
+        )  # fmt: skip
+        #: Learnable humans move holonomically at the human preferred speed.
+        self.human_kinematics = RobotKinematics(
+            "holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s
+        )
+        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
+        self.world = World(cfg.world, obstacles)
+        self.progress: list[RouteProgress] = []
+
+    def _check_context_shift(self) -> None:
+        """Every phase names a known human model and a goal of the route."""
+        num_goals = len(self.routes[0][1])
+        for phase in self.config.context_shift:
+            if phase.human_policy is not None:
+                check_policy_name(phase.human_policy)
+            if phase.from_goal >= num_goals:
+                raise ValueError(
+                    f"context_shift phase from_goal={phase.from_goal} is past the route's last "
+                    f"goal (the route has {num_goals} goal(s): from_goal in 0..{num_goals - 1})"
+                )
+
+    @property
+    def num_tracked(self) -> int:
+        """Tracked agents this episode: robots, then learnable humans."""
+        return self.num_robots + self.num_learnable
+
+    def kinematics(self, agent: int) -> RobotKinematics:
+        """The action-to-velocity map of tracked agent ``agent``."""
+        return self.robot_kinematics if agent < self.num_robots else self.human_kinematics
+
+    def v_pref(self, agent: int) -> float:
+        """Preferred speed (m/s) of tracked agent ``agent``."""
+        w = self.config.world
+        return w.robot_v_pref_mps if agent < self.num_robots else w.human_v_pref_mps
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(
+        self,
+        rng: np.random.Generator,
+        options: dict | None = None,
+        learnable_humans: bool | int = False,
+    ) -> None:
+        """Start a new episode, drawing everything random from ``rng`` (kept for the context
+        switches of the episode).
+
+        Args:
+            rng: the env's generator.
+            options: ``{"num_humans": n}`` fixes the crowd size (within ``num_humans``).
+            learnable_humans: ``True``: every human is a tracked agent; otherwise
+                ``max_learnable`` of them are.
+        """
+        cfg = self.config
+        self._rng = rng
+        R = self.num_robots
+        self.num_humans = num_humans = sample_num_humans(cfg, rng, options)
+        self.num_learnable = L = num_humans if learnable_humans is True else self.max_learnable
+        starts = np.array([s for s, _ in self.routes])
+        first_goals = np.array([g[0] for _, g in self.routes])
+        self.human_starts, self.human_goals = self.scenario.sample_humans(
+            num_humans, rng, starts, first_goals
+        )
+        headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
+        human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
+        self.world.reset(
+            np.vstack([starts, self.human_starts[:L]]),
+            np.concatenate([headings, human_headings]),
+            self.human_starts[L:],
+            robot_radii=np.concatenate(
+                [np.full(R, cfg.world.robot_radius_m), np.full(L, cfg.world.human_radius_m)]
+            ),
+        )
+        if isinstance(cfg.human_policy, tuple):
+            self._scripted_names = list(cfg.human_policy[L:])
+        else:
+            self._scripted_names = assign_policies(cfg.human_policy, num_humans - L, rng)
+        limit = cfg.time_limit_per_goal_s
+        self.progress = [RouteProgress(s, g, limit * len(g)) for s, g in self.routes]
+        num_goals = len(self.routes[0][1])
+        for j in range(L):
+            s, g = self.human_starts[j].copy(), self.human_goals[j].copy()
+            goals = np.array([g, s] * num_goals)[:num_goals] if cfg.humans_return else g[None]
+            self.progress.append(RouteProgress(s, goals, limit * num_goals))
+        self._enter_context(0)
+        self.time_s = 0.0
+        self.steps = 0
+        self.trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
+
+    # ------------------------------------------------------------------------------ crowd
+    def _enter_context(self, goal_index: int) -> None:
+        """Set the crowd's context for robot 0's goal ``goal_index`` (``config.context_at``)
+        and build the human policies on the current state (at reset, and where a
+        ``context_shift`` phase starts)."""
+        cfg = self.config
+        policy, v_pref, visible = cfg.context_at(goal_index)
+        scripted = self._scripted_names if policy is None else [policy] * len(self._scripted_names)
+        L = self.num_learnable
+        self.human_policy_names = [LEARNED] * L + list(scripted)
+        self._human_v_pref = np.full(self.num_humans, v_pref)
+        self._human_v_pref.flags.writeable = False
+        self.robot_visible = visible
+        self.context_phase = sum(p.from_goal <= goal_index for p in cfg.context_shift) - 1
+        self._human_velocities: np.ndarray | None = None
+        self._policies = build_policies(cfg, scripted, self.crowd_state(), self._rng, offset=L)
+
+    def crowd_state(self) -> CrowdState:
+        """What the human policies see now: every human (learnable ones first), robot 0 and,
+        when the robots are visible, the other robots."""
+        w = self.world
+        R = self.num_robots
+        visible = self.robot_visible
+        others = visible and R > 1
+        return CrowdState(
+            positions=w.positions[R:],
+            velocities=w.velocities[R:],
+            goals=self.human_goals,
+            radii=w.radii[R:],
+            v_pref=self._human_v_pref,
+            robot_position=w.positions[0],
+            robot_velocity=w.velocities[0],
+            robot_radius=float(w.radii[0]),
+            robot_visible=visible,
+            obstacles=w.obstacles,
+            time_step_s=self.config.world.time_step_s,
+            extra_agents_positions=w.positions[1:R] if others else _NO_XY,
+            extra_agents_velocities=w.velocities[1:R] if others else _NO_XY,
+            extra_agents_radii=w.radii[1:R] if others else _NO_RADII,
+        )
+
+    def human_velocities(self) -> np.ndarray:
+        """Desired velocities (n, 2) of every human for the coming step (zero rows for learnable
+        humans; cached until the state changes)."""
+        if self._human_velocities is None:
+            self._human_velocities = desired_velocities(self._policies, self.crowd_state())
+        return self._human_velocities
+
+    # ------------------------------------------------------------------------------ step
+    def simulate(
+        self,
+        velocities: np.ndarray,
+        headings: np.ndarray,
+        live: Sequence[bool] | None = None,
+    ) -> list[Transition]:
+        """The transitions of B candidate commands of the tracked agents, from the current state
+        (nothing changes).
+
+        Args:
+            velocities: (B, T, 2) commanded velocity of each tracked agent per candidate.
+            headings: (B, T) their headings at the end of the step.
+            live: per tracked agent, whether it is still in the episode (an agent that has left
+                gets no :class:`AgentStep`, its command should be zero); default all.
+        """
+        cfg = self.config
+        w = self.world
+        R, L = self.num_robots, self.num_learnable
+        outcomes = w.simulate(velocities, self.human_velocities()[L:], headings)
+        before = w.positions
+        radii = w.radii
+        time_s = self.time_s + cfg.world.time_step_s
+        tracked = range(R + L)
+        live = [True] * (R + L) if live is None else live
+        result = []
+        for outcome in outcomes:
+            pos = outcome.positions
+            agents = tuple(
+                self.progress[b].advance(
+                    cfg,
+                    before[b],
+                    pos[b],
+                    float(radii[b]),
+                    bool(outcome.collided[b]),
+                    float(min(outcome.min_human_distance[b], outcome.min_robot_distance[b])),
+                    time_s,
+                )
+                if live[b]
+                else None
+                for b in tracked
+            )
+            starts, goals = walk_back(
+                cfg.humans_return,
+                pos[R + L :],
+                self.human_starts[L:],
+                self.human_goals[L:],
+                radii[R + L :],
+            )
+            if L:
+                starts = np.concatenate([self.human_starts[:L], starts])
+                goals = np.concatenate([self.human_goals[:L], goals])
+            result.append(Transition(outcome, starts, goals, agents, time_s))
+        return result
+
+    def commit(self, transition: Transition) -> None:
+        """Apply one transition of :meth:`simulate` (then the crowd context may switch)."""
+        out = transition.outcome
+        R = self.num_robots
+        self.world.commit(out)
+        self.human_starts, self.human_goals = transition.human_starts, transition.human_goals
+        for b, step in enumerate(transition.agents):
+            if step is None:
+                continue
+            progress = self.progress[b]
+            progress.commit(step, out.positions[b])
+            if b >= R:  # the crowd sees a learnable human's current goal
+                self.human_goals[b - R] = progress.goal()
+        self.time_s = transition.time_s
+        self.steps += 1
+        self._human_velocities = None
+        self.trail.append(out.positions.copy())
+        robot = transition.agents[0]
+        if robot is not None and robot.reached_goal:
+            if any(p.from_goal == robot.goal_index for p in self.config.context_shift):
+                self._enter_context(robot.goal_index)
+
+    def metrics(self, agent: int = 0) -> dict:
+        """Episode metrics of tracked agent ``agent`` so far (complete once it has left)."""
+        return self.progress[agent].metrics(self.config)
