@@ -26,7 +26,8 @@ from socnav_agents.common.optim import check_optimizer, make_optimizer
 from socnav_agents.common.preprocessing import parse_observation
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.metrics import min_distance_over_step
-from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state
+from socnav_envs.core.progress import goal_reached
+from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state, robot_rows
 from socnav_envs.rewards import REWARDS, StepEvents, step_rewards
 
 SGD_MOMENTUM = 0.9
@@ -358,7 +359,7 @@ class SarlPolicy(BasePolicy):
         edge = np.where(mask[:, None, :], edge, np.inf)
         d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
         to_goal = robot[:, None, 5:7] - next_pos
-        reached = np.hypot(to_goal[..., 0], to_goal[..., 1]) < robot[:, 4, None]
+        reached = goal_reached(np.hypot(to_goal[..., 0], to_goal[..., 1]), robot[:, 4, None])
         collision = d_min < 0
         # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
         events = StepEvents(
@@ -370,11 +371,7 @@ class SarlPolicy(BasePolicy):
             time_step_s=dt,
         )
         rewards = step_rewards(self.reward, events)
-        nxt_robot = np.empty((b, a, 9))
-        nxt_robot[..., 0:2] = next_pos
-        nxt_robot[..., 2:4] = vel
-        nxt_robot[..., 4:8] = robot[:, None, 4:8]
-        nxt_robot[..., 8] = heading
+        nxt_robot = robot_rows(next_pos, vel, heading, robot[:, None])
         nxt_humans = humans.copy()
         nxt_humans[..., 0:2] = hpos + hvel * dt
         nxt = {
