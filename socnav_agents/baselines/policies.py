@@ -102,7 +102,8 @@ class ORCAPolicy(RobotPolicy):
     (:data:`socnav_envs.humans.orca.RADIUS_PAD_M`), and returns the robot's new velocity.
 
     Args:
-        env, config: as :class:`RobotPolicy`.
+        env: as :class:`RobotPolicy`.
+        config: as :class:`RobotPolicy`.
         orca: ORCA parameters (default: the env's ``orca`` config, CrowdNav's values).
         safety_space_m: extra radius around the robot.
     """

@@ -228,8 +228,12 @@ def resume_benchmark(
 
     Args:
         folder: the run's output folder (``run.json`` and ``journal.jsonl``).
-        workers, backend, address, progress: as :func:`run_benchmark` (not part of the results).
+        workers: as :func:`run_benchmark` (not part of the results).
+        backend: as :func:`run_benchmark` (not part of the results).
+        address: as :func:`run_benchmark` (not part of the results).
+        progress: as :func:`run_benchmark` (not part of the results).
         command: this command line, recorded in ``run.resumed_by``.
+        log: where status and warning lines go (default ``print``).
         step_timeout_s: :data:`KEEP` (the run's), or another limit for the episodes still to run.
 
     Raises:

@@ -81,8 +81,10 @@ class SARL(BaseAlgorithm):
         train_freq: gradient updates happen every ``train_freq`` vector-env steps.
         gradient_steps: updates per training round.
         learning_starts: transitions in the buffer before RL updates start.
-        exploration_initial_eps, exploration_final_eps, exploration_episodes: ε-greedy
-            schedule, linear over episodes (0.5 → 0.1 over 4 000).
+        exploration_initial_eps: ε at the start of the ε-greedy schedule (0.5), linear over
+            episodes.
+        exploration_final_eps: ε at the end of the schedule (0.1).
+        exploration_episodes: episodes over which ε falls (4 000).
         target_update_episodes: episodes between target-network refreshes (50).
         il_episodes: ORCA demonstration episodes (3 000; 0 disables imitation).
         il_epochs: imitation epochs over the demonstrations (50).
@@ -95,7 +97,11 @@ class SARL(BaseAlgorithm):
             constant velocity.
         policy_kwargs: extra :class:`SarlPolicy` keywords (e.g. ``net_arch``). Dynamics keys
             (``time_step_s``, ``reward``, ...) default to the env's configuration.
-        stats_window_size, tensorboard_log, verbose, seed, device: as in SB3.
+        stats_window_size: as in SB3.
+        tensorboard_log: as in SB3.
+        verbose: as in SB3.
+        seed: as in SB3.
+        device: as in SB3.
     """
 
     policy_aliases: ClassVar[dict[str, type]] = {"SarlPolicy": SarlPolicy}
