@@ -118,7 +118,7 @@ def step_breakdown(num_humans: int, calls: int = 2000) -> dict[str, float]:
     policy = env.episode._policies[0]
 
     def desired():
-        env._human_velocities = None
+        env.episode._human_velocities = None
         env.episode.human_velocities()
 
     class TimedSimulator:
@@ -141,7 +141,7 @@ def step_breakdown(num_humans: int, calls: int = 2000) -> dict[str, float]:
         desired()
     policy.sim = timed.sim
     simulate_us = _median_us(lambda: env.world.simulate(rv[:, None], hv, heading[:, None]), calls)
-    env._human_velocities = None  # the copies compute their crowd's velocities in the step
+    env.episode._human_velocities = None  # the copies compute their crowd's velocities in the step
     snapshot = pickle.dumps(env)
     steps = []
     for _ in range(calls // 4):

@@ -51,18 +51,9 @@ def self_row(
     theta: float,
 ) -> np.ndarray:
     """The ``robot`` entry of one agent: px, py, vx, vy, radius, gx, gy, v_pref, θ (float32)."""
+    # Through Python floats (``tolist``): cheaper than nine NumPy scalar look-ups, same values.
     return np.array(
-        [
-            position[0],
-            position[1],
-            velocity[0],
-            velocity[1],
-            radius,
-            goal[0],
-            goal[1],
-            v_pref,
-            theta,
-        ],
+        [*position.tolist(), *velocity.tolist(), radius, *goal.tolist(), v_pref, theta],
         dtype=np.float32,
     )
 

@@ -18,7 +18,12 @@ from socnav_agents.benchmark.policies import (
     parse_policy_spec,
 )
 from socnav_agents.benchmark.runner import run_episodes
-from socnav_agents.benchmark.scenarios import SCENARIO_GROUPS, SCENARIOS, Scenario, get_scenarios
+from socnav_agents.benchmark.scenarios import (
+    SCENARIO_GROUPS,
+    SCENARIOS,
+    BenchmarkScenario,
+    get_scenarios,
+)
 from socnav_agents.benchmark.stats import (
     bootstrap_mean_interval,
     mcnemar_exact,
@@ -36,7 +41,7 @@ __all__ = [
     "BenchPolicy",
     "PolicyError",
     "PolicySpec",
-    "Scenario",
+    "BenchmarkScenario",
     "bootstrap_mean_interval",
     "build_policy",
     "check_policy",

@@ -60,7 +60,7 @@ from socnav_agents.benchmark.runner import (
     make_tasks,
     run_tasks,
 )
-from socnav_agents.benchmark.scenarios import Scenario, get_scenarios
+from socnav_agents.benchmark.scenarios import BenchmarkScenario, get_scenarios
 
 #: ``resume_benchmark(step_timeout_s=KEEP)``: the run's own step timeout.
 KEEP = "keep"
@@ -72,7 +72,9 @@ class PolicyCrashed(PolicyError):
 
 
 def check_policy(
-    spec: PolicySpec, scenario: Scenario, step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S
+    spec: PolicySpec,
+    scenario: BenchmarkScenario,
+    step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
 ) -> None:
     """Build ``spec`` for ``scenario`` and check its first action (fails fast, before workers).
 
@@ -107,7 +109,7 @@ def check_policy(
 
 def resolve_policies(
     specs: Sequence[str] | None,
-    scenario: Scenario,
+    scenario: BenchmarkScenario,
     log=print,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
 ) -> list[PolicySpec]:
@@ -257,7 +259,9 @@ def resume_command(out: Path) -> str:
     return f"socnav-bench --resume {shlex.quote(str(out))}{flags}"
 
 
-def _resumable(run: dict[str, Any], out: Path, log) -> tuple[list[Scenario], list[PolicySpec]]:
+def _resumable(
+    run: dict[str, Any], out: Path, log
+) -> tuple[list[BenchmarkScenario], list[PolicySpec]]:
     """The run's scenarios and policies, as they resolve today; refused where they changed."""
     names = list(run["scenarios"])
     try:
@@ -426,7 +430,7 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
     return payload
 
 
-def shift_seeds(scens: list[Scenario], offset: int) -> list[Scenario]:
+def shift_seeds(scens: list[BenchmarkScenario], offset: int) -> list[BenchmarkScenario]:
     """The scenarios with their seeds moved by ``offset`` (>= 0; 0: the protocol's seeds)."""
     if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
         raise ValueError(f"seed_offset must be an int >= 0, got {offset!r}")

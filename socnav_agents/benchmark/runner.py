@@ -31,7 +31,7 @@ from socnav_agents.benchmark.backends import run_local, run_ray
 from socnav_agents.benchmark.backends import run_local as _run_local  # noqa: F401 (tests)
 from socnav_agents.benchmark.interrupts import Interrupted, critical
 from socnav_agents.benchmark.policies import BenchPolicy, PolicyError, PolicySpec, build_policy
-from socnav_agents.benchmark.scenarios import Scenario
+from socnav_agents.benchmark.scenarios import BenchmarkScenario
 
 BACKENDS = ("local", "ray")
 METRIC_KEYS = (
@@ -61,7 +61,7 @@ class Task:
     ``step_timeout_s`` (``None``: no limit) fail it."""
 
     policy: PolicySpec
-    scenario: Scenario
+    scenario: BenchmarkScenario
     seed: int
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S
 
@@ -90,7 +90,7 @@ class VideoTask:
     """Record one episode of ``policy`` in ``scenario`` with ``seed`` to ``path``."""
 
     policy: PolicySpec
-    scenario: Scenario
+    scenario: BenchmarkScenario
     seed: int
     path: str
 
@@ -134,11 +134,11 @@ def limit_torch_threads() -> None:
         torch.set_num_threads(1)
 
 
-def _cache_key(spec: PolicySpec, scenario: Scenario) -> tuple[str, str, str]:
+def _cache_key(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[str, str, str]:
     return (spec.spec, scenario.name, scenario.fingerprint)
 
 
-def _policy_for(spec: PolicySpec, scenario: Scenario) -> tuple[Any, BenchPolicy]:
+def _policy_for(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[Any, BenchPolicy]:
     key = _cache_key(spec, scenario)
     if key not in _CACHE:
         env = scenario.make_env()
@@ -298,7 +298,7 @@ def record_video(task: VideoTask) -> dict[str, Any]:
 
 def make_tasks(
     policies: Sequence[PolicySpec],
-    scenarios: Sequence[Scenario],
+    scenarios: Sequence[BenchmarkScenario],
     episodes: int | None,
     workers: int | None = None,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
@@ -437,7 +437,7 @@ def run_tasks(
 
 def run_episodes(
     policies: Sequence[PolicySpec],
-    scenarios: Sequence[Scenario],
+    scenarios: Sequence[BenchmarkScenario],
     episodes: int | None = None,
     workers: int | None = None,
     backend: str = "local",

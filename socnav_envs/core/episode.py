@@ -328,17 +328,23 @@ class Episode:
         cfg = self.config
         w = self.world
         R, L = self.num_robots, self.num_learnable
-        outcomes = w.simulate(velocities, self.human_velocities()[L:], headings)
+        T = R + L
+        human_velocities = self.human_velocities()
+        outcomes = w.simulate(velocities, human_velocities[L:] if L else human_velocities, headings)
         before = w.positions
         radii = w.radii
+        crowd_radii = radii[T:]
+        # Walk-back applies to the scripted humans; learnable ones follow their own routes.
+        starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
+            self.human_starts, self.human_goals
+        )  # fmt: skip
         time_s = self.time_s + cfg.world.time_step_s
-        tracked = range(R + L)
-        live = [True] * (R + L) if live is None else live
+        progress = self.progress
         result = []
         for outcome in outcomes:
             pos = outcome.positions
-            agents = tuple(
-                self.progress[b].advance(
+            agents = [
+                progress[b].advance(
                     cfg,
                     before[b],
                     pos[b],
@@ -347,21 +353,17 @@ class Episode:
                     float(min(outcome.min_human_distance[b], outcome.min_robot_distance[b])),
                     time_s,
                 )
-                if live[b]
+                if live is None or live[b]
                 else None
-                for b in tracked
-            )
-            starts, goals = walk_back(
-                cfg.humans_return,
-                pos[R + L :],
-                self.human_starts[L:],
-                self.human_goals[L:],
-                radii[R + L :],
+                for b in range(T)
+            ]
+            new_starts, new_goals = walk_back(
+                cfg.humans_return, pos[T:], starts, goals, crowd_radii
             )
             if L:
-                starts = np.concatenate([self.human_starts[:L], starts])
-                goals = np.concatenate([self.human_goals[:L], goals])
-            result.append(Transition(outcome, starts, goals, agents, time_s))
+                new_starts = np.concatenate([self.human_starts[:L], new_starts])
+                new_goals = np.concatenate([self.human_goals[:L], new_goals])
+            result.append(Transition(outcome, new_starts, new_goals, tuple(agents), time_s))
         return result
 
     def commit(self, transition: Transition) -> None:

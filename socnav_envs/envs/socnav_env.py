@@ -171,7 +171,7 @@ class SocNavEnv(RenderMixin, gym.Env):
             positions,
             velocities,
             self.world.radii,
-            self.progress.goal(goal_index),
+            self.episode.progress[0].goal(goal_index),
             cfg.world.robot_v_pref_mps,
             theta,
         )

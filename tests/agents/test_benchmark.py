@@ -13,11 +13,11 @@ import pytest
 from socnav_agents.benchmark import cli, scenarios
 from socnav_agents.benchmark.policies import PolicyError, build_policy, parse_policy_spec
 from socnav_agents.benchmark.runner import make_tasks, run_episodes
-from socnav_agents.benchmark.scenarios import SCENARIOS, Scenario, get_scenarios
+from socnav_agents.benchmark.scenarios import SCENARIOS, BenchmarkScenario, get_scenarios
 
 FIXTURES = Path(__file__).with_name("bench_fixtures.py")
 GOAL = f"mine={FIXTURES}:make_goal_seeker"
-TINY = Scenario(
+TINY = BenchmarkScenario(
     name="tiny-circle-v0",
     env_id="socnav_envs:CircleCrossing-v0",
     env_kwargs=(("human_policy", "orca"), ("num_humans", (2, 3))),
