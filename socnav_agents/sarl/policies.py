@@ -52,7 +52,10 @@ class ValueNetwork(nn.Module):
     (56 → 150 → 100 → 100 → 1). With no human at all (mask all zero) ``c = 0``.
 
     Args:
-        mlp1_dims, mlp2_dims, attention_dims, mlp3_dims: hidden sizes (reference values).
+        mlp1_dims: hidden sizes of MLP1, the per-human embedding (reference values).
+        mlp2_dims: hidden sizes of MLP2, the interaction feature h_i.
+        attention_dims: hidden sizes of the attention score network ATT.
+        mlp3_dims: hidden sizes of MLP3, the value head.
     """
 
     def __init__(
@@ -210,7 +213,8 @@ class SarlPolicy(BasePolicy):
     """Value network plus one-step lookahead over every discrete action.
 
     Args:
-        observation_space, action_space: the env's spaces (``Discrete`` actions).
+        observation_space: the env's observation space.
+        action_space: the env's action space (``Discrete``).
         lr_schedule: SB3 learning-rate schedule (builds ``self.optimizer``).
         gamma: discount per second at v_pref (the step discount is γ^(Δt·v_pref)).
         time_step_s: Δt of the lookahead (the env's).

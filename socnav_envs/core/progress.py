@@ -98,7 +98,8 @@ class RouteProgress:
 
         Args:
             cfg: reward name, comfortable distance and Δt.
-            before, after: (2,) agent centre at the start and end of the step.
+            before: (2,) agent centre at the start of the step.
+            after: (2,) agent centre at the end of the step.
             radius_m: a goal counts as reached within one agent radius.
             collision: the agent touched anything during the step.
             min_distance_m: minimum edge-to-edge distance to any other body over the step.
