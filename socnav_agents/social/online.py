@@ -209,12 +209,11 @@ class AdaptationEvent:
         return dataclasses.asdict(self)
 
 
-class OnlineContextLearner:
-    """Steps 2–5 of online context learning around a live social module.
+@dataclasses.dataclass(frozen=True)
+class AdaptationSettings:
+    """The settings of online context learning (steps 2–5), validated on construction.
 
-    Args:
-        module: network S to adapt (used and modified in place; its initial weights are kept
-            for :meth:`reset`).
+    Attributes:
         tracklet_length: points per tracklet and steps between snapshots (16).
         check_every: M, robot tracklets between accuracy checks (3).
         humans_factor: N = ``humans_factor`` × (number of humans) tracklets checked (3). The
@@ -232,60 +231,70 @@ class OnlineContextLearner:
         time_step_s: Δt between steps (0.25 s).
         seed: seed of the ``torch.Generator`` that shuffles mini-batches.
         num_threads: torch threads during a retrain (restored afterwards); ``None`` leaves them.
+    """
+
+    tracklet_length: int = TRACKLET_LENGTH
+    check_every: int = 3
+    humans_factor: int = 3
+    accuracy_threshold: float = 0.5
+    rho_threshold: float = SOCIAL_RHO_THRESHOLD
+    lr: float = 1e-3
+    optimizer: str = "rmsprop"
+    epochs: int = 1
+    batch_size: int | None = None
+    carry_over: bool = False
+    time_step_s: float = TIME_STEP_S
+    seed: int = 0
+    num_threads: int | None = 1
+
+    def __post_init__(self) -> None:
+        check_optimizer(self.optimizer)
+        for name in ("tracklet_length", "check_every", "humans_factor", "epochs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.tracklet_length < 2:
+            raise ValueError(f"tracklet_length must be at least 2, got {self.tracklet_length}")
+        if self.batch_size is not None and self.batch_size < 2:
+            raise ValueError(f"batch_size must be None (whole set) or >= 2, got {self.batch_size}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+
+
+class OnlineContextLearner:
+    """Steps 2–5 of online context learning around a live social module.
+
+    Args:
+        module: network S to adapt (used and modified in place; its initial weights are kept
+            for :meth:`reset`).
+        settings: the loop's :class:`AdaptationSettings` (default: the paper's values).
         logger: optional SB3 ``Logger``; each retrain records ``social/*`` keys and dumps at
             ``total_step``.
+        **overrides: fields of :class:`AdaptationSettings` that replace those of ``settings``
+            (``OnlineContextLearner(S, lr=0.5)``).
     """
 
     def __init__(
         self,
         module: SocialModule,
+        settings: AdaptationSettings | None = None,
         *,
-        tracklet_length: int = TRACKLET_LENGTH,
-        check_every: int = 3,
-        humans_factor: int = 3,
-        accuracy_threshold: float = 0.5,
-        rho_threshold: float = SOCIAL_RHO_THRESHOLD,
-        lr: float = 1e-3,
-        optimizer: str = "rmsprop",
-        epochs: int = 1,
-        batch_size: int | None = None,
-        carry_over: bool = False,
-        time_step_s: float = TIME_STEP_S,
-        seed: int = 0,
-        num_threads: int | None = 1,
         logger: Any = None,
+        **overrides: Any,
     ) -> None:
-        check_optimizer(optimizer)
-        for name, value in (
-            ("tracklet_length", tracklet_length),
-            ("check_every", check_every),
-            ("humans_factor", humans_factor),
-            ("epochs", epochs),
-        ):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if tracklet_length < 2:
-            raise ValueError(f"tracklet_length must be at least 2, got {tracklet_length}")
-        if batch_size is not None and batch_size < 2:
-            raise ValueError(f"batch_size must be None (whole set) or >= 2, got {batch_size}")
-        if not lr > 0:
-            raise ValueError(f"lr must be positive, got {lr}")
+        settings = AdaptationSettings() if settings is None else settings
+        if overrides:
+            fields = [f.name for f in dataclasses.fields(AdaptationSettings)]
+            unknown = sorted(set(overrides) - set(fields))
+            if unknown:
+                raise ValueError(
+                    f"unknown OnlineContextLearner setting(s) {unknown}; valid: {', '.join(fields)}"
+                )
+            settings = dataclasses.replace(settings, **overrides)
+        self.settings = settings
         self.module = module
-        self.tracklet_length = tracklet_length
-        self.check_every = check_every
-        self.humans_factor = humans_factor
-        self.accuracy_threshold = float(accuracy_threshold)
-        self.rho_threshold = float(rho_threshold)
-        self.lr = float(lr)
-        self.optimizer = optimizer
-        self.epochs = epochs
-        self.batch_size = batch_size
-        self.carry_over = bool(carry_over)
-        self.time_step_s = float(time_step_s)
-        self.seed = int(seed)
-        self.num_threads = num_threads
         self.logger = logger
-        self.generator = torch.Generator().manual_seed(self.seed)
+        self.generator = torch.Generator().manual_seed(settings.seed)
         self.initial_state = copy.deepcopy(module.state_dict())
         self.robot_tracklets: list[np.ndarray] = []
         self.human_tracklets: list[np.ndarray] = []
@@ -297,7 +306,7 @@ class OnlineContextLearner:
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, new_episode: bool = True) -> None:
         """Clear the tracklet buffers; restore S's initial weights unless ``carry_over``."""
-        if not self.carry_over:
+        if not self.settings.carry_over:
             self.restore_initial_weights()
         self.robot_tracklets.clear()
         self.human_tracklets.clear()
@@ -320,13 +329,13 @@ class OnlineContextLearner:
             The retrain event if S was retrained at this step, else ``None``.
         """
         self.total_steps += 1
-        length = self.tracklet_length
+        length = self.settings.tracklet_length
         if buffer.steps < length or buffer.steps % length:
             return None
         self.robot_tracklets.append(buffer.robot_tracklet(length))
         humans, _ = buffer.human_tracklets(length)
         self.human_tracklets.extend(humans)
-        if len(self.robot_tracklets) % self.check_every:
+        if len(self.robot_tracklets) % self.settings.check_every:
             return None
         return self.check(buffer.steps, num_humans)
 
@@ -339,13 +348,13 @@ class OnlineContextLearner:
 
     def check(self, step: int, num_humans: int) -> AdaptationEvent | None:
         """Steps 3–4: check S on the last N human tracklets; retrain if it is wrong."""
-        n_check = self.humans_factor * int(num_humans)
+        n_check = self.settings.humans_factor * int(num_humans)
         if n_check == 0 or not self.human_tracklets:
             return None
         checked = np.stack(self.human_tracklets[-n_check:])
-        labels = social_labels(checked, threshold=self.rho_threshold)
+        labels = social_labels(checked, threshold=self.settings.rho_threshold)
         accuracy = float(np.mean(self.predict_labels(checked) == labels))
-        retrain = accuracy < self.accuracy_threshold
+        retrain = accuracy < self.settings.accuracy_threshold
         self.checks.append(
             AdaptationCheck(self.episode, step, self.total_steps, accuracy, len(checked), retrain)
         )
@@ -360,7 +369,9 @@ class OnlineContextLearner:
         """All buffered human tracklets (ρ-labels) + robot tracklets (0), normalised."""
         human = np.stack(self.human_tracklets) if self.human_tracklets else np.zeros((0, 1, 4))
         robot = np.stack(self.robot_tracklets)
-        human_labels = social_labels(human, threshold=self.rho_threshold) if len(human) else []
+        human_labels = (
+            social_labels(human, threshold=self.settings.rho_threshold) if len(human) else []
+        )
         x = np.concatenate([human, robot]) if len(human) else robot
         y = np.concatenate([np.asarray(human_labels, np.int64), np.zeros(len(robot), np.int64)])
         return normalize(x), y
@@ -379,22 +390,24 @@ class OnlineContextLearner:
         """Step 4: BCE training of S on the buffered data; records and returns the event."""
         started = time.perf_counter()
         previous_threads = torch.get_num_threads()
-        if self.num_threads is not None:
-            torch.set_num_threads(self.num_threads)
+        if self.settings.num_threads is not None:
+            torch.set_num_threads(self.settings.num_threads)
         try:
             x_np, y_np = self.retrain_set()
             x = torch.from_numpy(x_np.astype(np.float32))
             y = torch.from_numpy(y_np.astype(np.float32))
             loss_before, train_acc_before = self._loss_accuracy(x, y)
-            optimizer = make_optimizer(self.optimizer, self.module.parameters(), lr=self.lr)
+            optimizer = make_optimizer(
+                self.settings.optimizer, self.module.parameters(), lr=self.settings.lr
+            )
             n = len(x)
-            batch = n if self.batch_size is None else min(self.batch_size, n)
+            batch = n if self.settings.batch_size is None else min(self.settings.batch_size, n)
             steps = 0
             self.module.train()
-            for _ in range(self.epochs):
+            for _ in range(self.settings.epochs):
                 order = (
                     torch.arange(n)
-                    if self.batch_size is None
+                    if self.settings.batch_size is None
                     else torch.randperm(n, generator=self.generator)
                 )
                 for start in range(0, n, batch):
@@ -418,7 +431,7 @@ class OnlineContextLearner:
             episode=self.episode,
             step=step,
             total_step=self.total_steps,
-            time_s=step * self.time_step_s,
+            time_s=step * self.settings.time_step_s,
             accuracy_before=accuracy_before,
             accuracy_after=accuracy_after,
             train_accuracy_before=train_acc_before,

@@ -38,6 +38,7 @@ from socnav_agents.social.network import OUTPUT_MODES, SocialModule, load_bundle
 from socnav_agents.social.online import (
     AdaptationCheck,
     AdaptationEvent,
+    AdaptationSettings,
     OnlineContextLearner,
     StateBuffer,
 )
@@ -208,8 +209,7 @@ class SocialNavigationPolicy:
         self.num_threads = num_threads
         self.seed = int(seed)
         self.logger = logger
-        self.learner = OnlineContextLearner(
-            module,
+        settings = AdaptationSettings(
             tracklet_length=self.tracklet_length,
             check_every=check_every,
             humans_factor=humans_factor,
@@ -223,8 +223,8 @@ class SocialNavigationPolicy:
             time_step_s=time_step_s,
             seed=seed,
             num_threads=num_threads,
-            logger=logger,
         )
+        self.learner = OnlineContextLearner(module, settings, logger=logger)
         from socnav_agents.socsarl.scoring import NumpySocialScorer
 
         self._scorer = NumpySocialScorer(module)

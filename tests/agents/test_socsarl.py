@@ -249,7 +249,7 @@ def test_variants_example_factories_switch_one_option(load_example, tmp_path, mo
         assert (policy.combination, policy.output, policy.online) == (combination, output, True)
     assert variants.orca_fallback(env=env).orca_fallback_radius_m == 2.0
     assert variants.delta_0_003(env=env).trust_region_delta == 0.003
-    assert variants.check_every_1(env=env).learner.check_every == 1
+    assert variants.check_every_1(env=env).learner.settings.check_every == 1
     missing = tmp_path / "nope.safetensors"
     monkeypatch.setenv("SOCNAV_UNIT_BUG_S", str(missing))
     with pytest.raises(FileNotFoundError, match="train-unit-bug --out .*nope.safetensors"):
@@ -459,7 +459,7 @@ def test_save_load_round_trip_is_pickle_free_and_checked(tmp_path):
     for f in (tmp_path / "ol.social.safetensors", tmp_path / "ol.social.json"):
         assert f.exists() and not f.read_bytes().startswith(b"\x80")  # not a pickle
     again = SocialNavigationPolicy.load(tmp_path / "ol", env=env)
-    assert (again.combination, again.trust_region_delta, again.learner.check_every) == (
+    assert (again.combination, again.trust_region_delta, again.learner.settings.check_every) == (
         "trust_region",
         0.003,
         1,
