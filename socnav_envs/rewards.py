@@ -16,15 +16,14 @@ The step reward is the sum of the terms (only one is non-zero).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 COLLISION_PENALTY = -0.25
 
 
-@dataclass(frozen=True)
-class StepEvents:
+class StepEvents(NamedTuple):
     """What happened to one robot during one step.
 
     Fields are scalars for one step, or arrays (broadcast together) for a batch of candidates.

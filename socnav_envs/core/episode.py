@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,8 +52,7 @@ _NO_RADII = np.zeros(0)
 _NO_RADII.flags.writeable = False
 
 
-@dataclass(frozen=True)
-class Transition:
+class Transition(NamedTuple):
     """Everything one control step changes, computed without touching the episode.
 
     Attributes:
@@ -391,3 +390,19 @@ class Episode:
     def metrics(self, agent: int = 0) -> dict:
         """Episode metrics of tracked agent ``agent`` so far (complete once it has left)."""
         return self.progress[agent].metrics(self.config)
+
+
+def step_episodes(
+    episodes: Sequence[Episode], velocities: np.ndarray, headings: np.ndarray
+) -> list[Transition]:
+    """The transition of one command per episode, for many episodes at once (nothing changes).
+
+    ``step_episodes(eps, v, h)[i]`` is ``eps[i].simulate(v[i][None], h[i][None])[0]`` bit for
+    bit; the vector env steps its worlds with it.
+
+    Args:
+        episodes: E episodes (any configs, any crowd sizes).
+        velocities: (E, T, 2) commanded velocity of each episode's tracked agents.
+        headings: (E, T) their headings at the end of the step.
+    """
+    return [ep.simulate(velocities[i][None], headings[i][None])[0] for i, ep in enumerate(episodes)]

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,8 +34,7 @@ def goal_reached(distance_m, radius_m):
     return distance_m < radius_m
 
 
-@dataclass(frozen=True)
-class AgentStep:
+class AgentStep(NamedTuple):
     """One agent's share of one control step, computed without changing its progress."""
 
     goal_index: int

@@ -40,7 +40,7 @@ collision-handler cycle is broken so that the space is freed at once
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pymunk
@@ -81,8 +81,7 @@ def _break_handler_cycles(space: pymunk.Space) -> None:
     handlers.clear()
 
 
-@dataclass(frozen=True)
-class StepOutcome:
+class StepOutcome(NamedTuple):
     """The result of integrating one control step (not yet committed to the world).
 
     Attributes:
