@@ -14,6 +14,14 @@ _ENTRY_POINTS = {
     "LongMultiGoal-v0": "socnav_envs.envs.scenarios:LongMultiGoalEnv",
 }
 
+#: ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``: the native
+#: vector env (:class:`~socnav_envs.envs.vector.SocNavVectorEnv`), N worlds in one process.
+_VECTOR_ENTRY_POINTS = {
+    "CircleCrossing-v0": "socnav_envs.envs.vector:CircleCrossingVectorEnv",
+    "SquareCrossing-v0": "socnav_envs.envs.vector:SquareCrossingVectorEnv",
+    "LongMultiGoal-v0": "socnav_envs.envs.vector:LongMultiGoalVectorEnv",
+}
+
 #: PettingZoo ids -> module whose ``env`` (AEC) and ``parallel_env`` entry points they name.
 PETTINGZOO_IDS = {"socnav/multi_robot_v0": "socnav_envs.multi_robot_v0"}
 
@@ -21,13 +29,21 @@ PETTINGZOO_IDS = {"socnav/multi_robot_v0": "socnav_envs.multi_robot_v0"}
 def register_envs() -> None:
     """Register the family (idempotent). Time limits are enforced by the envs themselves.
 
+    Each id has a ``vector_entry_point``: ``gymnasium.make_vec(id, num_envs=N,
+    vectorization_mode="vector_entry_point")`` gives the native vector env.
+
     The PettingZoo ids are registered too when PettingZoo is already imported (importing it
     only for this would double the package's import time); importing
     :mod:`socnav_envs.multi_robot_v0` always registers them.
     """
     for env_id, entry_point in _ENTRY_POINTS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point, disable_env_checker=False)
+            gym.register(
+                id=env_id,
+                entry_point=entry_point,
+                vector_entry_point=_VECTOR_ENTRY_POINTS[env_id],
+                disable_env_checker=False,
+            )
     if "pettingzoo" in sys.modules:
         register_pettingzoo()
 

@@ -1,0 +1,384 @@
+"""The native vector env: N socnav worlds stepped together in one process."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import logger
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from socnav_envs.core.config import EnvConfig, config_values
+from socnav_envs.core.episode import step_episodes
+from socnav_envs.core.progress import AgentStep, RouteProgress
+from socnav_envs.envs.scenarios import CircleCrossingEnv, LongMultiGoalEnv, SquareCrossingEnv
+from socnav_envs.envs.socnav_env import SocNavEnv
+from socnav_envs.observations import robot_observation
+
+#: The per-step ``info`` keys of :meth:`RouteProgress.info` that are plain values (``rewards``
+#: is a dict of them), with the dtype ``VectorEnv._add_info`` gives each.
+_STEP_KEYS = (
+    ("min_distance_m", np.float64),
+    ("collision", np.bool_),
+    ("reached_goal", np.bool_),
+    ("goal_index", np.int64),
+    ("time_s", np.float64),
+)
+
+
+class SocNavVectorEnv(VectorEnv):
+    """N independent worlds of one socnav env, stepped together in one process.
+
+    ``gymnasium.make_vec("socnav_envs:<Id>", num_envs=N, vectorization_mode="vector_entry_point",
+    **kwargs)`` builds it for every registered id (``CircleCrossing-v0``, ``SquareCrossing-v0``,
+    ``LongMultiGoal-v0``); ``SocNavVectorEnv(N, **kwargs)`` takes the scenario from the config.
+
+    ## Description
+    World i is one :class:`~socnav_envs.envs.socnav_env.SocNavEnv` (``envs[i]``, with its own
+    :class:`~socnav_envs.core.episode.Episode` and ``np_random``). ``reset`` resets each world
+    through that env; ``step`` steps all of them together through the episode core
+    (:func:`~socnav_envs.core.episode.step_episodes`: the crowd models, the worlds' pair
+    checks and free flight batched over the worlds with NumPy, one RVO2 simulator per world
+    for ORCA, pymunk for the worlds with a possible contact) and builds the observations,
+    rewards and infos of all worlds at once. Every world's trajectory is bit-identical to a
+    single env's with the same seed and actions, across autoresets (tested on every id, both
+    human models, contact steps and route goals).
+
+    ## Action Space
+    ``single_action_space`` is the env's (``Discrete(80)`` by default, see :class:`SocNavEnv`);
+    ``action_space`` its batch: an int array of shape (N,) or a (N, 2) array for ``Box``.
+    A batch of another shape, or an action outside the single space, raises ``ValueError``.
+
+    ## Observation Space
+    ``single_observation_space`` is the env's (``Dict`` of ``robot`` (9,), ``humans`` (S, 5),
+    ``mask`` (S,), or a flat ``Box(9 + 6S)`` with ``observation="flat"``);
+    ``observation_space`` batches it along a leading axis of N.
+
+    ## Rewards, Starting State, Episode End
+    Those of :class:`SocNavEnv`, per world: ``rewards`` (N,) float64, ``terminations`` and
+    ``truncations`` (N,) bool.
+
+    ## Seeding
+    ``reset(seed=s)`` resets world i with seed ``s + i`` (exactly ``envs[i].reset(seed=s + i)``);
+    ``seed=[s0, s1, ...]`` gives each world its own (``None`` entries: unseeded). A world that
+    autoresets continues its own generator, as a single env's ``reset()`` without a seed.
+    ``options`` are passed to every world's reset; ``options={"reset_mask": mask}`` (bool
+    (N,)) resets only the marked worlds.
+
+    ## Autoreset
+    ``autoreset_mode`` (``metadata["autoreset_mode"]``): ``AutoresetMode.NEXT_STEP`` (default)
+    — the step after a world ends resets it (its action is ignored; reward 0, not terminated,
+    not truncated, the reset's info); ``AutoresetMode.SAME_STEP`` — the ending step resets it
+    at once and returns the reset observation, the final one in ``info["final_obs"]`` (an
+    object array) and the final info in ``info["final_info"]``; ``AutoresetMode.DISABLED`` —
+    stepping an ended world raises ``RuntimeError`` until it is reset (``reset_mask``).
+
+    ## Info
+    The single env's keys, batched as ``gymnasium.vector.SyncVectorEnv`` batches them: one
+    array per key with a ``_key`` bool mask of the worlds that hold it (nested for ``rewards``
+    and ``metrics``); a reset world holds the reset keys (``num_humans``, ``human_policies``).
+
+    ## Arguments
+    ``num_envs`` (N ≥ 1); every :class:`SocNavEnv` argument (``config=...`` or its fields as
+    keywords), shared by all worlds; ``render_mode`` (``"rgb_array"``: ``render()`` returns a
+    tuple of the N worlds' frames); ``autoreset_mode``.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": SocNavEnv.metadata["render_fps"],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+    #: The single env every world is (a registered scenario's subclass fixes the scenario).
+    env_class: type[SocNavEnv] = SocNavEnv
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
+            raise ValueError(f"num_envs={num_envs!r} is not valid: expected an int >= 1")
+        if num_envs < 1:
+            raise ValueError(f"num_envs={num_envs} is not valid: expected an int >= 1")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode={autoreset_mode!r} is not valid; allowed: "
+                f"{[m.value for m in AutoresetMode]}"
+            ) from None
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not valid for a vector env; allowed: "
+                f"{self.metadata['render_modes']} or None"
+            )
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = render_mode
+        first = self.env_class(config_values(config, kwargs), render_mode=render_mode)
+        cfg = first.config
+        self.envs: list[SocNavEnv] = [first] + [
+            self.env_class(config=cfg, render_mode=render_mode) for _ in range(num_envs - 1)
+        ]
+        self.config = cfg
+        self.num_envs = int(num_envs)
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._kinematics = first.kinematics
+        self._discrete = cfg.action_type == "discrete"
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------------------ reset
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[Any, dict[str, Any]]:
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(
+                    f"seed={seed!r} is not valid: a list of seeds needs num_envs={n} entries, "
+                    f"got {len(seeds)}"
+                )
+        options = dict(options) if options else {}
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+            self._obs_cache: list[Any] = [None] * n
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(
+                    f"options['reset_mask'] of shape {mask.shape} and dtype {mask.dtype} is not "
+                    f"valid: expected a bool array of shape ({n},) with at least one True"
+                )
+            if self._needs_reset:
+                raise RuntimeError("call reset() without a reset_mask first")
+        infos: dict[str, Any] = {}
+        for i in np.flatnonzero(mask).tolist():
+            self._obs_cache[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
+            infos = self._add_info(infos, info, i)
+        self._ended[mask] = False
+        self._needs_reset = False
+        return self._batch_obs(self._obs_cache), infos
+
+    # ------------------------------------------------------------------------------ step
+    def _check_actions(self, actions) -> np.ndarray:
+        """The batch as an array of the single space's elements, or ``ValueError``."""
+        n = self.num_envs
+        shape = (n,) if self._discrete else (n, *self.single_action_space.shape)
+        arr = np.asarray(actions)
+        if arr.shape != shape:
+            raise ValueError(
+                f"actions of shape {arr.shape} are not valid: expected shape {shape}, one action "
+                f"of {self.single_action_space} per world (num_envs={n})"
+            )
+        # RobotKinematics.validate raises ValueError naming the value and the space.
+        return self._kinematics.validate(arr)
+
+    def step(self, actions):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        arr = self._check_actions(actions)
+        n = self.num_envs
+        mode = self.autoreset_mode
+        ended = self._ended
+        if mode is AutoresetMode.DISABLED and ended.any():
+            raise RuntimeError(
+                f"worlds {np.flatnonzero(ended).tolist()} have ended and autoreset_mode is "
+                "DISABLED: reset them with reset(options={'reset_mask': mask})"
+            )
+        stepped = np.flatnonzero(~ended) if mode is AutoresetMode.NEXT_STEP else np.arange(n)
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        infos: dict[str, Any] = {}
+        obs = self._obs_cache
+        if len(stepped):
+            idx = stepped.tolist()
+            envs = [self.envs[i] for i in idx]
+            headings = np.array([env.world.robot_headings[0] for env in envs])
+            vel, new_headings = self._kinematics.action_velocities(arr[stepped], headings)
+            transitions = step_episodes(
+                [env.episode for env in envs], vel[:, None, :], new_headings[:, None]
+            )
+            robots: list[AgentStep] = []
+            for i, env, tr in zip(idx, envs, transitions):
+                robot = tr.agents[0]
+                env.episode.commit(tr)
+                env.last_reward = robot.reward
+                obs[i] = self._observation(env, tr)
+                robots.append(robot)
+            rewards[stepped] = [r.reward for r in robots]
+            terminated[stepped] = [r.terminated for r in robots]
+            truncated[stepped] = [r.truncated for r in robots]
+            self._add_step_infos(infos, stepped, robots)
+            for i, env, robot in zip(idx, envs, robots):
+                if robot.terminated or robot.truncated:
+                    self._end_world(infos, i, env, robot)
+        if mode is AutoresetMode.NEXT_STEP:
+            for i in np.flatnonzero(ended).tolist():
+                obs[i], info = self.envs[i].reset()
+                infos = self._add_info(infos, info, i)
+        self._ended = (terminated | truncated) if mode is not AutoresetMode.SAME_STEP else ended
+        return self._batch_obs(obs), rewards, terminated, truncated, infos
+
+    def _observation(self, env: SocNavEnv, tr):
+        out = tr.outcome
+        cfg = self.config
+        return robot_observation(
+            cfg.observation,
+            env.num_slots,
+            out.positions,
+            out.velocities,
+            env.world.radii,
+            env.progress.goal(),
+            cfg.world.robot_v_pref_mps,
+            out.robot_headings[0],
+        )
+
+    def _world_info(self, env: SocNavEnv, robot: AgentStep) -> dict[str, Any]:
+        """World ``env``'s step info, as the single env's ``step`` gives it."""
+        info = RouteProgress.info(robot)
+        if self.config.context_shift:
+            info["context_phase"] = env.episode.context_phase
+        if robot.terminated or robot.truncated:
+            metrics = env.episode_metrics()
+            info["metrics"] = metrics
+            info["is_success"] = metrics["success"]
+        return info
+
+    def _add_step_infos(self, infos: dict, stepped: np.ndarray, robots: list[AgentStep]) -> None:
+        """The per-step keys of the stepped worlds, batched (the ``_add_info`` layout)."""
+        n = self.num_envs
+        mask = np.zeros(n, dtype=bool)
+        mask[stepped] = True
+        for key, dtype in _STEP_KEYS:
+            values = np.zeros(n, dtype=dtype)
+            values[stepped] = [getattr(r, _STEP_FIELDS[key]) for r in robots]
+            infos[key], infos[f"_{key}"] = values, mask.copy()
+        terms: dict[str, Any] = {}
+        for term in robots[0].reward_terms:
+            values = np.zeros(n)
+            values[stepped] = [r.reward_terms[term] for r in robots]
+            terms[term], terms[f"_{term}"] = values, mask.copy()
+        infos["rewards"], infos["_rewards"] = terms, mask.copy()
+        if self.config.context_shift:
+            values = np.zeros(n, dtype=np.int64)
+            values[stepped] = [self.envs[i].episode.context_phase for i in stepped.tolist()]
+            infos["context_phase"], infos["_context_phase"] = values, mask.copy()
+
+    def _end_world(self, infos: dict, i: int, env: SocNavEnv, robot: AgentStep) -> None:
+        """World ``i`` ended this step: its metrics, and the SAME_STEP reset."""
+        metrics = env.episode_metrics()
+        end = {"metrics": metrics, "is_success": metrics["success"]}
+        if self.autoreset_mode is not AutoresetMode.SAME_STEP:
+            self._add_info(infos, end, i)
+            return
+        final = {**self._world_info(env, robot), **end}
+        self._add_info(infos, {"final_obs": self._obs_cache[i], "final_info": final}, i)
+        # The reset's info replaces the step's keys for this world (SyncVectorEnv's layout).
+        for key in list(infos):
+            if key.startswith("_") or key in ("final_obs", "final_info"):
+                continue
+            _clear(infos, key, i)
+        self._obs_cache[i], info = env.reset()
+        self._add_info(infos, info, i)
+
+    def _batch_obs(self, obs: list):
+        if self.config.observation == "dict":
+            return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+        return np.stack(obs)
+
+    # ------------------------------------------------------------------------------ the rest
+    def step_infos(self, infos: dict[str, Any]) -> list[dict[str, Any]]:
+        """Unbatch a vector ``info`` into one dict per world (the keys each world holds)."""
+        return [_unbatch(infos, i) for i in range(self.num_envs)]
+
+    def render(self) -> tuple[Any, ...] | None:
+        """The N worlds' frames (``render_mode="rgb_array"``), through each world's renderer."""
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_envs={self.num_envs}, scenario={self.config.scenario!r})"
+
+
+_STEP_FIELDS = {
+    "min_distance_m": "min_distance",
+    "collision": "collision",
+    "reached_goal": "reached_goal",
+    "goal_index": "goal_index",
+    "time_s": "time_s",
+}
+
+
+def _clear(infos: dict, key: str, i: int) -> None:
+    """Unmark world ``i`` in ``infos[key]`` (recursively), dropping keys nobody holds."""
+    mask = infos[f"_{key}"]
+    mask[i] = False
+    value = infos[key]
+    if isinstance(value, dict):
+        for sub in [k for k in value if not k.startswith("_")]:
+            _clear(value, sub, i)
+    elif value.dtype != object:
+        value[i] = 0
+    else:
+        value[i] = None
+    if not mask.any():
+        del infos[key], infos[f"_{key}"]
+
+
+def _unbatch(infos: Mapping[str, Any], i: int) -> dict[str, Any]:
+    out = {}
+    for key, value in infos.items():
+        if key.startswith("_") or not infos[f"_{key}"][i]:
+            continue
+        if isinstance(value, Mapping):
+            out[key] = _unbatch(value, i)
+        else:
+            item = value[i]
+            out[key] = item.item() if isinstance(item, np.generic) else item
+    return out
+
+
+class CircleCrossingVectorEnv(SocNavVectorEnv):
+    """``CircleCrossing-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = CircleCrossingEnv
+
+
+class SquareCrossingVectorEnv(SocNavVectorEnv):
+    """``SquareCrossing-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = SquareCrossingEnv
+
+
+class LongMultiGoalVectorEnv(SocNavVectorEnv):
+    """``LongMultiGoal-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = LongMultiGoalEnv
