@@ -73,6 +73,7 @@ nav:
   - Speed:
       - Benchmarks: benchmarks.md
       - Env throughput: benchmarks/env_throughput.md
+      - Env step against a base revision: benchmarks/step_ab.md
       - Multi-robot env throughput: benchmarks/env_throughput_multi.md
       - SARL predict latency: benchmarks/sarl_predict.md
       - SOCSARL predict latency: benchmarks/socsarl_predict.md
