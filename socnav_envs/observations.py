@@ -133,6 +133,46 @@ def agent_observation(
     return np.concatenate([flatten(obs), is_robot.astype(np.float32)])
 
 
+def fit_crowd_slots(obs: Mapping[str, np.ndarray], num_slots: int) -> dict[str, np.ndarray]:
+    """A single ``Dict`` observation re-laid on ``num_slots`` human slots (a model trained with
+    another maximum crowd size can then act in this env).
+
+    Real humans keep their order. With at most ``num_slots`` of them the result is exactly the
+    observation an env with ``num_slots`` slots gives (humans first, zero padding). With more,
+    the ``num_slots`` nearest to the robot (centre distance; ties to the lower slot) are kept,
+    still in their order: the others are dropped from the view.
+    """
+    if isinstance(num_slots, bool) or not isinstance(num_slots, (int, np.integer)):
+        raise ValueError(f"num_slots={num_slots!r} must be an int >= 1")
+    if num_slots < 1:
+        raise ValueError(f"num_slots={num_slots} must be >= 1")
+    o = as_dict_obs(obs)
+    robot, humans, mask = o["robot"], o["humans"], np.asarray(o["mask"]).astype(bool)
+    if humans.ndim != 2:
+        raise ValueError(f"fit_crowd_slots takes one observation, got humans {humans.shape}")
+    real = np.flatnonzero(mask)
+    if len(real) > num_slots:
+        d = np.hypot(humans[real, 0] - robot[0], humans[real, 1] - robot[1])
+        real = np.sort(real[np.argsort(d, kind="stable")[:num_slots]])
+    rows = np.zeros((num_slots, HUMAN_DIM), dtype=np.float32)
+    rows[: len(real)] = humans[real]
+    new_mask = np.zeros(num_slots, dtype=np.int8)
+    new_mask[: len(real)] = 1
+    return {"robot": np.asarray(robot, dtype=np.float32), "humans": rows, "mask": new_mask}
+
+
+def crowd_slots(space: spaces.Space) -> tuple[str, int] | None:
+    """``(layout, slots)`` of an observation space in one of the env's layouts (``"dict"``
+    with its ``mask`` size, or ``"flat"`` of size 9 + 6 N), else ``None``."""
+    if isinstance(space, spaces.Dict) and "mask" in space.spaces:
+        return "dict", int(space["mask"].shape[0])
+    if isinstance(space, spaces.Box) and len(space.shape) == 1:
+        n, rest = divmod(space.shape[0] - ROBOT_DIM, HUMAN_DIM + 1)
+        if n >= 1 and rest == 0:
+            return "flat", n
+    return None
+
+
 # ---------------------------------------------------------------------------------- spaces
 def action_space(kinematics) -> spaces.Space:
     """The Gymnasium action space of a :class:`~socnav_envs.core.kinematics.RobotKinematics`

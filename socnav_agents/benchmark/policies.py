@@ -13,9 +13,13 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
   or a plain callable ``obs -> action``;
 * a saved Stable-Baselines3 model ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:ppo.zip``).
 
-A policy whose ``observation_space`` is a ``Box`` of the scenario's flat size (an SB3 model
-trained with ``observation="flat"`` on up to 10 humans) gets the flat vector; every other policy
-gets the env's ``Dict`` observation (an SB3 model with a ``Box`` of another size is an error).
+A saved SB3 model gets the observation in its own layout (the ``Dict`` or the flat vector)
+and with its own number of human slots, whatever the scenario's maximum crowd: a model trained
+on an env's defaults (e.g. ``CircleCrossing-v0``, 5 humans) runs in the 5-10-human scenarios
+(:func:`socnav_envs.observations.fit_crowd_slots`: real humans in order, zero padding; beyond
+its slots only the nearest humans are kept). Another policy whose ``observation_space`` is a
+``Box`` of the scenario's flat size gets the flat vector; every other policy gets the env's
+``Dict`` observation.
 A policy with a ``reset()`` method has it called at every episode start (policies that adapt
 online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of the
 policy spec, the scenario and the seed). Every action is checked against the env's action space.
@@ -296,21 +300,25 @@ class BenchPolicy:
             )
         reset = getattr(obj, "reset", None)
         self._reset = reset if callable(reset) and not isinstance(obj, type) else None
-        self.flat = False
-        own = getattr(obj, "observation_space", None)
-        if isinstance(own, spaces.Box) and isinstance(env.observation_space, spaces.Dict):
-            from socnav_envs.observations import flat_size
+        from socnav_envs.observations import crowd_slots, flat_size
 
-            n = env.observation_space["mask"].shape[0]
-            if own.shape == (flat_size(n),):
-                self.flat = True
-            elif spec.kind == "sb3":
+        self.flat = False
+        #: Human slots the policy's observations are re-laid on (``None``: the env's own).
+        self.slots: int | None = None
+        own = getattr(obj, "observation_space", None)
+        n = env.observation_space["mask"].shape[0]
+        layout = crowd_slots(own) if own is not None else None
+        if spec.kind == "sb3":
+            if layout is None:
                 raise PolicyError(
-                    f"policy {spec.label!r} expects flat observations of shape {own.shape}, but "
-                    f"scenario {scenario!r} gives ({flat_size(n)},) (9 + 6 x {n} humans): train "
-                    "it on an env with the same maximum number of humans"
+                    f"policy {spec.label!r} has the observation space {own}, which is neither "
+                    f"the env's Dict nor its flat vector (9 + 6 x N): train it on a socnav env"
                 )
-            # else: a size-agnostic policy (SARL trained on flat vectors) gets the Dict
+            self.flat = layout[0] == "flat"
+            self.slots = layout[1] if layout[1] != n else None
+        elif isinstance(own, spaces.Box) and own.shape == (flat_size(n),):
+            self.flat = True
+        # else: a size-agnostic policy (SARL trained on flat vectors) gets the Dict
 
     def reset(self) -> None:
         """Start a new episode (calls the policy's own ``reset()`` if it has one)."""
@@ -319,6 +327,10 @@ class BenchPolicy:
 
     def act(self, obs: Any) -> Any:
         """The policy's action for ``obs``, checked against the env's action space."""
+        if self.slots is not None:
+            from socnav_envs.observations import fit_crowd_slots
+
+            obs = fit_crowd_slots(obs, self.slots)
         if self.flat:
             from socnav_envs.observations import flatten
 
