@@ -32,7 +32,7 @@ from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.progress import AgentStep, RouteProgress
-from socnav_envs.core.world import StepOutcome, World
+from socnav_envs.core.world import StepOutcome, World, simulate_worlds
 from socnav_envs.humans import (
     HUMAN_POLICIES,
     CrowdState,
@@ -324,12 +324,27 @@ class Episode:
             live: per tracked agent, whether it is still in the episode (an agent that has left
                 gets no :class:`AgentStep`, its command should be zero); default all.
         """
+        L = self.num_learnable
+        human_velocities = self.human_velocities()
+        outcomes = self.world.simulate(
+            velocities, human_velocities[L:] if L else human_velocities, headings
+        )
+        return self.transitions(outcomes, live)
+
+    def transitions(
+        self, outcomes: Sequence[StepOutcome], live: Sequence[bool] | None = None
+    ) -> list[Transition]:
+        """The transitions of world outcomes of the current state (the second half of
+        :meth:`simulate`: route progress, reward, walk-back; nothing changes).
+
+        Args:
+            outcomes: the world's integration of each candidate step.
+            live: as in :meth:`simulate`.
+        """
         cfg = self.config
         w = self.world
         R, L = self.num_robots, self.num_learnable
         T = R + L
-        human_velocities = self.human_velocities()
-        outcomes = w.simulate(velocities, human_velocities[L:] if L else human_velocities, headings)
         before = w.positions
         radii = w.radii
         crowd_radii = radii[T:]
@@ -398,11 +413,47 @@ def step_episodes(
     """The transition of one command per episode, for many episodes at once (nothing changes).
 
     ``step_episodes(eps, v, h)[i]`` is ``eps[i].simulate(v[i][None], h[i][None])[0]`` bit for
-    bit; the vector env steps its worlds with it.
+    bit; the vector env steps its worlds with it. The crowds of one human model that offers
+    ``can_batch`` / ``batch_velocities`` (social force) get their desired velocities in one
+    NumPy computation, the worlds their pair checks and free flight
+    (:func:`~socnav_envs.core.world.simulate_worlds`); ORCA crowds keep one RVO2 simulator
+    each, and the route progress is each episode's own.
 
     Args:
         episodes: E episodes (any configs, any crowd sizes).
         velocities: (E, T, 2) commanded velocity of each episode's tracked agents.
         headings: (E, T) their headings at the end of the step.
     """
-    return [ep.simulate(velocities[i][None], headings[i][None])[0] for i, ep in enumerate(episodes)]
+    _batch_human_velocities(episodes)
+    crowd = []
+    for ep in episodes:
+        hv = ep.human_velocities()
+        crowd.append(hv[ep.num_learnable :] if ep.num_learnable else hv)
+    outcomes = simulate_worlds([ep.world for ep in episodes], velocities, crowd, headings)
+    return [ep.transitions([out])[0] for ep, out in zip(episodes, outcomes)]
+
+
+def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
+    """Fill the desired-velocity cache of the episodes whose crowd one batchable model drives
+    entirely, one computation per group of alike crowds (the others compute their own)."""
+    groups: dict[tuple, list[Episode]] = {}
+    for ep in episodes:
+        policies = ep._policies
+        if ep._human_velocities is not None or len(policies) != 1:
+            continue
+        policy = policies[0]
+        if len(policy.indices) != ep.num_humans or not hasattr(policy, "batch_velocities"):
+            continue
+        groups.setdefault((type(policy), ep.num_humans), []).append(ep)
+    for (kind, n), members in groups.items():
+        if len(members) < 2:
+            continue
+        policies = [ep._policies[0] for ep in members]
+        states = [ep.crowd_state() for ep in members]
+        if not kind.can_batch(policies, states):
+            continue
+        velocities = np.asarray(kind.batch_velocities(policies, states), dtype=np.float64)
+        for ep, vel in zip(members, velocities.reshape(len(members), n, 2)):
+            if not all_finite(vel):
+                raise FloatingPointError("a human policy returned a non-finite velocity")
+            ep._human_velocities = vel

@@ -21,7 +21,7 @@ defaults of :class:`SocialForceConfig` are ``pysocialforce``'s default config. S
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -132,6 +132,10 @@ def _left_normal(vectors: np.ndarray) -> np.ndarray:
     return np.stack([-vectors[..., 1], vectors[..., 0]], axis=-1)
 
 
+def _same_obstacles(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 def obstacle_points(obstacles: tuple[np.ndarray, ...], resolution_per_m: float) -> np.ndarray:
     """Points sampled along the edges of the obstacles, shape (p, 2).
 
@@ -180,25 +184,104 @@ class SocialForcePolicy(HumanPolicy):
         self.indices = np.zeros(0, dtype=np.int64)
 
     def velocities(self, state: CrowdState) -> np.ndarray:
-        idx = self.indices
-        if idx.size == 0:
+        if self.indices.size == 0:
             return np.zeros((0, 2))
-        positions = state.positions[idx]
-        velocities = state.velocities[idx]
-        v_pref = state.v_pref[idx]
-
-        direction, goal_dist = _normalize(state.goals[idx] - positions)
-        force = (
-            self.goal_force(velocities, direction, goal_dist, v_pref)
-            + self.neighbour_force(state)
-            + self.obstacle_force(positions, state.radii[idx], state.obstacles)
+        agent_pos, agent_vel, _ = state.visible_agents()
+        return self._desired(
+            state.positions,
+            state.velocities,
+            state.goals,
+            state.v_pref,
+            state.radii,
+            agent_pos.reshape(-1, 2),
+            agent_vel.reshape(-1, 2),
+            state.obstacles,
+            state.time_step_s,
         )
-        desired = velocities + state.time_step_s * force
 
-        max_speed = self.config.max_speed_multiplier * v_pref
+    @staticmethod
+    def can_batch(policies: Sequence[HumanPolicy], states: Sequence[CrowdState]) -> bool:
+        """Whether :meth:`batch_velocities` takes these (one per crowd): social-force policies
+        of one config driving the same humans of crowds of one shape, seeing as many agents,
+        among the same obstacles, at one time step."""
+        first, state = policies[0], states[0]
+        if not isinstance(first, SocialForcePolicy) or first.indices.size == 0:
+            return False
+        shape = (state.num_humans, len(state.visible_agents()[2]))
+        return all(
+            isinstance(p, SocialForcePolicy)
+            and p.config == first.config
+            and np.array_equal(p.indices, first.indices)
+            and (s.num_humans, len(s.visible_agents()[2])) == shape
+            and s.time_step_s == state.time_step_s
+            and (s.obstacles is state.obstacles or _same_obstacles(s.obstacles, state.obstacles))
+            for p, s in zip(policies, states, strict=True)
+        )
+
+    @staticmethod
+    def batch_velocities(
+        policies: Sequence[SocialForcePolicy], states: Sequence[CrowdState]
+    ) -> np.ndarray:
+        """Desired velocities (G, m, 2) of G crowds at once, policy g on state g (see
+        :meth:`can_batch`); row g equals ``policies[g].velocities(states[g])`` bit for bit (the
+        same element-wise operations, over one more leading axis)."""
+        agents = [s.visible_agents() for s in states]
+        state = states[0]
+        return policies[0]._desired(
+            np.stack([s.positions for s in states]),
+            np.stack([s.velocities for s in states]),
+            np.stack([s.goals for s in states]),
+            np.stack([s.v_pref for s in states]),
+            np.stack([s.radii for s in states]),
+            np.stack([a[0].reshape(-1, 2) for a in agents]),
+            np.stack([a[1].reshape(-1, 2) for a in agents]),
+            state.obstacles,
+            state.time_step_s,
+        )
+
+    def _desired(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        goals: np.ndarray,
+        v_pref: np.ndarray,
+        radii: np.ndarray,
+        agent_positions: np.ndarray,
+        agent_velocities: np.ndarray,
+        obstacles: tuple[np.ndarray, ...],
+        time_step_s: float,
+    ) -> np.ndarray:
+        """The desired velocities (..., m, 2) of the driven humans; every array may carry
+        leading batch axes (one crowd per index).
+
+        Args:
+            positions: (..., n, 2) every human's centre.
+            velocities: (..., n, 2) every human's velocity.
+            goals: (..., n, 2) every human's goal.
+            v_pref: (..., n) every human's preferred speed.
+            radii: (..., n) every human's radius.
+            agent_positions: (..., a, 2) the visible agents' centres.
+            agent_velocities: (..., a, 2) their velocities.
+            obstacles: the static obstacles (shared).
+            time_step_s: the step length.
+        """
+        idx = self.indices
+        own_positions = positions[..., idx, :]
+        own_velocities = velocities[..., idx, :]
+        own_v_pref = v_pref[..., idx]
+
+        direction, goal_dist = _normalize(goals[..., idx, :] - own_positions)
+        force = (
+            self.goal_force(own_velocities, direction, goal_dist, own_v_pref)
+            + self.neighbour_force(positions, velocities, agent_positions, agent_velocities)
+            + self.obstacle_force(own_positions, radii[..., idx], obstacles)
+        )
+        desired = own_velocities + time_step_s * force
+
+        max_speed = self.config.max_speed_multiplier * own_v_pref
         speed = np.linalg.norm(desired, axis=-1)
         factor = np.minimum(1.0, max_speed / np.where(speed > 0.0, speed, 1.0))
-        desired = desired * np.where(speed > 0.0, factor, 0.0)[:, None]
+        desired = desired * np.where(speed > 0.0, factor, 0.0)[..., None]
         desired[goal_dist < self.config.stop_distance_m] = 0.0
         return desired
 
@@ -209,13 +292,22 @@ class SocialForcePolicy(HumanPolicy):
         goal_dist: np.ndarray,
         v_pref: np.ndarray,
     ) -> np.ndarray:
-        """Relaxation towards ``v_pref * direction``, or braking within ``goal_threshold_m``."""
-        far = (goal_dist > self.config.goal_threshold_m)[:, None]
-        target = np.where(far, direction * v_pref[:, None], 0.0)
+        """Relaxation towards ``v_pref * direction``, or braking within ``goal_threshold_m``
+        (arrays (..., m, 2) and (..., m))."""
+        far = (goal_dist > self.config.goal_threshold_m)[..., None]
+        target = np.where(far, direction * v_pref[..., None], 0.0)
         return (target - velocities) / self.config.relaxation_time_s
 
-    def neighbour_force(self, state: CrowdState) -> np.ndarray:
-        """Moussaïd et al.'s repulsion from every other human and every visible agent, (m, 2).
+    def neighbour_force(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        agent_positions: np.ndarray,
+        agent_velocities: np.ndarray,
+    ) -> np.ndarray:
+        """Moussaïd et al.'s repulsion from every other human and every visible agent,
+        (..., m, 2) for the driven humans, from every human's ``positions`` and ``velocities``
+        (..., n, 2) and the visible agents' (..., a, 2).
 
         With ``e`` the unit vector from the other body to the driven human and ``t = unit(D)``
         for ``D = lambda * (v_other - v_self) + e`` (pysocialforce's signs), each pair adds
@@ -224,12 +316,13 @@ class SocialForcePolicy(HumanPolicy):
         """
         cfg = self.config
         idx = self.indices
-        agent_pos, agent_vel, _ = state.visible_agents()
-        others_pos = np.concatenate([state.positions, agent_pos.reshape(-1, 2)], axis=0)
-        others_vel = np.concatenate([state.velocities, agent_vel.reshape(-1, 2)], axis=0)
+        others_pos = np.concatenate([positions, agent_positions], axis=-2)
+        others_vel = np.concatenate([velocities, agent_velocities], axis=-2)
 
-        diff_direction, diff_length = _normalize(state.positions[idx, None, :] - others_pos)
-        vel_diff = others_vel[None, :, :] - state.velocities[idx, None, :]
+        diff_direction, diff_length = _normalize(
+            positions[..., idx, None, :] - others_pos[..., None, :, :]
+        )
+        vel_diff = others_vel[..., None, :, :] - velocities[..., idx, None, :]
         interaction = cfg.interaction_lambda_s_per_m * vel_diff + diff_direction
         interaction_direction, interaction_length = _normalize(interaction)
 
@@ -245,20 +338,21 @@ class SocialForcePolicy(HumanPolicy):
         pair_force = along[..., None] * interaction_direction + sideways[..., None] * _left_normal(
             interaction_direction
         )
-        not_self = np.arange(len(others_pos))[None, :] != idx[:, None]
+        not_self = np.arange(others_pos.shape[-2])[None, :] != idx[:, None]
         pair_force = np.where(not_self[..., None], pair_force, 0.0)
-        return np.sum(pair_force, axis=1) * cfg.agent_strength_mps2
+        return np.sum(pair_force, axis=-2) * cfg.agent_strength_mps2
 
     def obstacle_force(
         self, positions: np.ndarray, radii: np.ndarray, obstacles: tuple[np.ndarray, ...]
     ) -> np.ndarray:
-        """Exponential repulsion summed over the points sampled along the obstacle edges, (m, 2)."""
+        """Exponential repulsion summed over the points sampled along the obstacle edges,
+        (..., m, 2) for ``positions`` (..., m, 2) and ``radii`` (..., m)."""
         cfg = self.config
         points = obstacle_points(obstacles, cfg.obstacle_resolution_per_m)
         if len(points) == 0:
             return np.zeros_like(positions)
-        directions, dist = _normalize(positions[:, None, :] - points[None, :, :])
-        dist = dist - radii[:, None]
-        near = dist < cfg.obstacle_threshold_m + radii[:, None]
+        directions, dist = _normalize(positions[..., :, None, :] - points)
+        dist = dist - radii[..., None]
+        near = dist < cfg.obstacle_threshold_m + radii[..., None]
         weight = np.where(near, np.exp(-dist / cfg.obstacle_sigma_m), 0.0)
-        return np.sum(directions * weight[..., None], axis=1) * cfg.obstacle_strength_mps2
+        return np.sum(directions * weight[..., None], axis=-2) * cfg.obstacle_strength_mps2
