@@ -138,6 +138,8 @@ class SocNavVectorEnv(VectorEnv):
         self._discrete = cfg.action_type == "discrete"
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._needs_reset = True
+        self._robots: dict[int, AgentStep] = {}
+        self._finals: dict[int, tuple[Any, dict[str, Any]]] = {}
 
     # ------------------------------------------------------------------------------ reset
     def reset(
@@ -212,6 +214,9 @@ class SocNavVectorEnv(VectorEnv):
         truncated = np.zeros(n, dtype=bool)
         infos: dict[str, Any] = {}
         obs = self._obs_cache
+        # This step's record, for world_infos: world -> its AgentStep, world -> (final
+        # observation, final info) of a SAME_STEP reset.
+        self._robots, self._finals = {}, {}
         if len(stepped):
             idx = stepped.tolist()
             envs = [self.envs[i] for i in idx]
@@ -227,6 +232,7 @@ class SocNavVectorEnv(VectorEnv):
                 env.last_reward = robot.reward
                 obs[i] = self._observation(env, tr)
                 robots.append(robot)
+            self._robots = dict(zip(idx, robots))
             rewards[stepped] = [r.reward for r in robots]
             terminated[stepped] = [r.terminated for r in robots]
             truncated[stepped] = [r.truncated for r in robots]
@@ -294,6 +300,7 @@ class SocNavVectorEnv(VectorEnv):
             self._add_info(infos, end, i)
             return
         final = {**self._world_info(env, robot), **end}
+        self._finals[i] = (self._obs_cache[i], final)
         self._add_info(infos, {"final_obs": self._obs_cache[i], "final_info": final}, i)
         # The reset's info replaces the step's keys for this world (SyncVectorEnv's layout).
         for key in list(infos):
@@ -309,6 +316,22 @@ class SocNavVectorEnv(VectorEnv):
         return np.stack(obs)
 
     # ------------------------------------------------------------------------------ the rest
+    def world_infos(self) -> list[dict[str, Any]]:
+        """The last step's info of each world as the single env's ``step`` returned it (one
+        dict per world; ``{}`` for a world that was reset instead of stepped). A world that a
+        SAME_STEP autoreset restarted gives its final info plus ``final_obs``. Cheaper than
+        unbatching the vector ``info`` (the SB3 adapter uses it)."""
+        out: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            if i in self._finals:
+                final_obs, final = self._finals[i]
+                out.append({**final, "final_obs": final_obs})
+            elif i in self._robots:
+                out.append(self._world_info(self.envs[i], self._robots[i]))
+            else:
+                out.append({})
+        return out
+
     def step_infos(self, infos: dict[str, Any]) -> list[dict[str, Any]]:
         """Unbatch a vector ``info`` into one dict per world (the keys each world holds)."""
         return [_unbatch(infos, i) for i in range(self.num_envs)]
