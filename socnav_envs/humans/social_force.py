@@ -120,9 +120,21 @@ class SocialForceConfig:
         return config_from_dict(cls, values)
 
 
+def _norm(vectors: np.ndarray) -> np.ndarray:
+    """Lengths of 2-D vectors (..., 2): ``np.linalg.norm(vectors, axis=-1)`` bit for bit (its
+    ``sqrt(add.reduce(x * x))``, whose two-term sum is ``x² + y²``) without its axis-reduction
+    overhead, which dominates on the batched (world, human, neighbour) arrays."""
+    x, y = vectors[..., 0], vectors[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
+def _same(x: np.ndarray) -> np.ndarray:
+    return x
+
+
 def _normalize(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors and norms along the last axis; zero vectors map to zero (never NaN)."""
-    norms = np.linalg.norm(vectors, axis=-1)
+    norms = _norm(vectors)
     safe = np.where(norms > 0.0, norms, 1.0)[..., None]
     return np.where(norms[..., None] > 0.0, vectors / safe, 0.0), norms
 
@@ -265,25 +277,37 @@ class SocialForcePolicy(HumanPolicy):
             obstacles: the static obstacles (shared).
             time_step_s: the step length.
         """
-        idx = self.indices
-        own_positions = positions[..., idx, :]
-        own_velocities = velocities[..., idx, :]
-        own_v_pref = v_pref[..., idx]
+        own = self._own(positions.shape[-2])
+        own_positions = own(positions)
+        own_velocities = own(velocities)
+        own_v_pref = own(v_pref[..., None])[..., 0]
 
-        direction, goal_dist = _normalize(goals[..., idx, :] - own_positions)
+        direction, goal_dist = _normalize(own(goals) - own_positions)
         force = (
             self.goal_force(own_velocities, direction, goal_dist, own_v_pref)
             + self.neighbour_force(positions, velocities, agent_positions, agent_velocities)
-            + self.obstacle_force(own_positions, radii[..., idx], obstacles)
+            + self.obstacle_force(own_positions, own(radii[..., None])[..., 0], obstacles)
         )
         desired = own_velocities + time_step_s * force
 
         max_speed = self.config.max_speed_multiplier * own_v_pref
-        speed = np.linalg.norm(desired, axis=-1)
+        speed = _norm(desired)
         factor = np.minimum(1.0, max_speed / np.where(speed > 0.0, speed, 1.0))
         desired = desired * np.where(speed > 0.0, factor, 0.0)[..., None]
         desired[goal_dist < self.config.stop_distance_m] = 0.0
         return desired
+
+    def _own(self, num_humans: int):
+        """The rows of the driven humans, ``rows(x)`` for (..., n, k) arrays: ``x`` itself when
+        the policy drives everyone in index order (no gather), else ``x[..., indices, :]``."""
+        idx = self.indices
+        cached = getattr(self, "_own_cache", None)
+        if cached is None or cached[0] is not idx or cached[1] != num_humans:
+            everyone = np.array_equal(idx, np.arange(num_humans))
+            self._own_cache = cached = (idx, num_humans, everyone)
+        if cached[2]:
+            return _same
+        return lambda x: x[..., idx, :]
 
     def goal_force(
         self,
@@ -316,13 +340,14 @@ class SocialForcePolicy(HumanPolicy):
         """
         cfg = self.config
         idx = self.indices
+        own = self._own(positions.shape[-2])
         others_pos = np.concatenate([positions, agent_positions], axis=-2)
         others_vel = np.concatenate([velocities, agent_velocities], axis=-2)
 
         diff_direction, diff_length = _normalize(
-            positions[..., idx, None, :] - others_pos[..., None, :, :]
+            own(positions)[..., :, None, :] - others_pos[..., None, :, :]
         )
-        vel_diff = others_vel[..., None, :, :] - velocities[..., idx, None, :]
+        vel_diff = others_vel[..., None, :, :] - own(velocities)[..., :, None, :]
         interaction = cfg.interaction_lambda_s_per_m * vel_diff + diff_direction
         interaction_direction, interaction_length = _normalize(interaction)
 
@@ -338,9 +363,16 @@ class SocialForcePolicy(HumanPolicy):
         pair_force = along[..., None] * interaction_direction + sideways[..., None] * _left_normal(
             interaction_direction
         )
-        not_self = np.arange(others_pos.shape[-2])[None, :] != idx[:, None]
-        pair_force = np.where(not_self[..., None], pair_force, 0.0)
-        return np.sum(pair_force, axis=-2) * cfg.agent_strength_mps2
+        pair_force[..., np.arange(len(idx)), idx, :] = 0.0  # no force on oneself
+        if pair_force.ndim > 3:
+            # Batched: the same sequential sum over the neighbours as np.sum over a non-last
+            # axis, as adds of (..., m, 2) slices (np.sum's reduction overhead dominates here).
+            total = pair_force[..., 0, :]
+            for j in range(1, pair_force.shape[-2]):
+                total = total + pair_force[..., j, :]
+        else:
+            total = np.sum(pair_force, axis=-2)
+        return total * cfg.agent_strength_mps2
 
     def obstacle_force(
         self, positions: np.ndarray, radii: np.ndarray, obstacles: tuple[np.ndarray, ...]
