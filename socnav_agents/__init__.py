@@ -41,6 +41,12 @@ def _load_socsarl_ol_paper(**kwargs: Any) -> Any:
     return load_socsarl_online(**{"combination": "paper", **kwargs})
 
 
+def _load_ppo(**kwargs: Any) -> Any:
+    from socnav_agents.ppo.policy import load_ppo
+
+    return load_ppo(**kwargs)
+
+
 def _load_social_module(**kwargs: Any) -> Any:
     from socnav_agents.socsarl.pretrained import load_social
 
@@ -57,6 +63,8 @@ PRETRAINED: dict[str, Callable[..., Any]] = {
     "socsarl-paper": _load_socsarl_paper,
     "socsarl-ol-paper": _load_socsarl_ol_paper,
     "social_module": _load_social_module,
+    # SB3 PPO in the robot-centric frame with a deep set over humans (examples/train_ppo.py).
+    "ppo": _load_ppo,
 }
 
 

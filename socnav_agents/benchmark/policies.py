@@ -4,7 +4,8 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 
 * a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``goal-seeking``, ``sarl``, ``socsarl``,
   ``socsarl-ol`` (the trust-region combination, the default) and ``socsarl-paper``,
-  ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``) — the baselines of
+  ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO baseline) — the
+  baselines of
   :mod:`socnav_agents.baselines` and the bundled weights of
   :func:`socnav_agents.load_pretrained`, imported only when used;
 * a Python entry point ``package.module:factory`` or ``path/to/file.py:factory``: the factory is
@@ -55,6 +56,7 @@ BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
     "socsarl-ol": ("pretrained", "socsarl-ol"),
     "socsarl-paper": ("pretrained", "socsarl-paper"),
     "socsarl-ol-paper": ("pretrained", "socsarl-ol-paper"),
+    "ppo": ("pretrained", "ppo"),
 }
 #: Names in tables and plots.
 DISPLAY_NAMES = {
@@ -65,6 +67,7 @@ DISPLAY_NAMES = {
     "socsarl-ol": "SOCSARL-OL",
     "socsarl-paper": "SOCSARL (literal rule)",
     "socsarl-ol-paper": "SOCSARL-OL (literal rule)",
+    "ppo": "PPO",
 }
 #: The policies of a bare ``socnav-bench``; the ones that cannot be built are skipped with a
 #: warning (an explicit ``--policies`` fails instead).

@@ -1,0 +1,200 @@
+"""Train the PPO baseline (SB3 PPO, robot-centric view, deep set over humans) and export it.
+
+    python examples/train_ppo.py --out socnav_agents/pretrained/ppo --log docs/img/ppo_curve.json
+
+Reads top to bottom, CleanRL-style: the settings, the training envs, the model, an evaluation
+callback that records the learning curve (validation success and collision vs env steps and
+wall time) and keeps the best weights, training, export (pickle-free safetensors + JSON, loaded
+by ``load_pretrained("ppo")`` and the benchmark's ``-p ppo``).
+
+Design (docs/agents.md, "PPO baseline"): the observation and the actions are in the robot's
+goal frame (:class:`socnav_agents.ppo.RobotCentric`), a permutation-invariant deep set pools the
+humans (:class:`socnav_agents.ppo.DeepSetExtractor`), and the reward is the env's CrowdNav reward
+plus its potential-based progress term (``progress_reward``). Training crowds are 5-10 humans,
+half ORCA and half social force, the benchmark's two single-goal settings in one policy.
+Validation uses seeds 2 000 000+ (the benchmark's are 0..), so nothing is tuned on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import signal
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+import socnav_envs  # noqa: F401  (registers the envs)
+from socnav_agents.ppo import DeepSetExtractor, RobotCentric
+from socnav_agents.ppo.policy import save_ppo
+from socnav_envs.core.atomic import atomic_write_text
+
+ENV_ID = "socnav_envs:CircleCrossing-v0"
+CROWD = {"num_humans": (5, 10), "human_policy": {"orca": 0.5, "social_force": 0.5}}
+VALIDATION_SEED = 2_000_000
+
+
+def make_env(progress_reward: float, seed: int):
+    def thunk():
+        env = gym.make(ENV_ID, **CROWD, reward="crowdnav", progress_reward=progress_reward)
+        env = RobotCentric(env)
+        env.reset(seed=seed)
+        return env
+
+    return thunk
+
+
+def validate(model: PPO, episodes: int) -> dict[str, float]:
+    """Success, collision, timeout and mean success time of the deterministic policy on
+    ``episodes`` validation seeds (the benchmark's reward and metrics, no shaping)."""
+    env = RobotCentric(gym.make(ENV_ID, **CROWD))
+    outcomes = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=VALIDATION_SEED + k)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        outcomes.append(info["metrics"])
+    times = [m["time_s"] for m in outcomes if m["success"]]
+    return {
+        "success": float(np.mean([m["success"] for m in outcomes])),
+        "collision": float(np.mean([m["collision"] for m in outcomes])),
+        "timeout": float(np.mean([m["timeout"] for m in outcomes])),
+        "time_s": float(np.mean(times)) if times else float("nan"),
+    }
+
+
+class CurveCallback(BaseCallback):
+    """Every ``eval_freq`` env steps: validation metrics -> the curve, logger ``eval/``, and a
+    copy of the best weights (highest success − collision, then lowest time)."""
+
+    def __init__(self, eval_freq: int, episodes: int, t0: float, max_wall_s: float) -> None:
+        super().__init__()
+        self.eval_freq, self.episodes = eval_freq, episodes
+        self.t0, self.max_wall_s = t0, max_wall_s
+        self.curve: list[dict] = []
+        self.best_key = None
+        self.best: dict | None = None
+        self.best_state = None
+        self.stop = False
+        self._next = eval_freq
+        self._previous = {
+            sig: signal.signal(sig, self._request_stop) for sig in (signal.SIGTERM, signal.SIGINT)
+        }
+
+    def restore_signals(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _request_stop(self, *_) -> None:
+        self.stop = True  # finish this step, evaluate, export
+
+    def evaluate(self) -> None:
+        m = validate(self.model, self.episodes)
+        m.update(timesteps=self.num_timesteps, wall_s=round(time.time() - self.t0, 1))
+        self.curve.append(m)
+        for key in ("success", "collision", "timeout", "time_s"):
+            self.logger.record(f"eval/{key}", m[key])
+        time_key = -m["time_s"] if np.isfinite(m["time_s"]) else -np.inf
+        key = (round(m["success"] - m["collision"], 3), time_key)
+        if self.best_key is None or key > self.best_key:
+            self.best_key, self.best = key, m
+            self.best_state = {k: v.clone() for k, v in self.model.policy.state_dict().items()}
+        print(
+            f"[eval] t={m['wall_s']:.0f}s steps={self.num_timesteps} success={m['success']:.2f} "
+            f"collision={m['collision']:.2f} timeout={m['timeout']:.2f} time={m['time_s']:.2f}",
+            flush=True,
+        )
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.evaluate()
+        out_of_time = time.time() - self.t0 > self.max_wall_s
+        return not (self.stop or out_of_time)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True, help="output stem (.safetensors + .json)")
+    p.add_argument("--timesteps", type=int, default=1_000_000)
+    p.add_argument("--max-wall-s", type=float, default=1200.0, help="stop training after this")
+    p.add_argument("--n-envs", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--progress-reward", type=float, default=0.25)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--ent-coef", type=float, default=0.01)
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--hidden", type=int, default=64, help="per-human MLP width")
+    p.add_argument("--eval-freq", type=int, default=100_000, help="env steps between validations")
+    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--log", type=Path, help="write the learning curve (JSON) here")
+    args = p.parse_args(argv)
+    for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "hidden"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(1)
+
+    # Training envs: one process (DummyVecEnv); env k is seeded seed * 1000 + k.
+    envs = [make_env(args.progress_reward, args.seed * 1000 + k) for k in range(args.n_envs)]
+    venv = VecMonitor(DummyVecEnv(envs), info_keywords=("is_success",))
+
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=256,
+        batch_size=512,
+        n_epochs=5,
+        gamma=args.gamma,
+        gae_lambda=0.95,
+        learning_rate=args.learning_rate,
+        ent_coef=args.ent_coef,
+        policy_kwargs={
+            "features_extractor_class": DeepSetExtractor,
+            "features_extractor_kwargs": {"hidden": args.hidden},
+            "net_arch": [128, 128],
+        },
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+
+    t0 = time.time()
+    callback = CurveCallback(args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
+    try:
+        model.learn(args.timesteps, callback=callback)
+    finally:
+        callback.restore_signals()
+    train_s = time.time() - t0
+    callback.evaluate()  # the final weights too
+    model.policy.load_state_dict(callback.best_state)
+    record = {
+        "command": "python examples/train_ppo.py " + shlex.join(argv or sys.argv[1:]),
+        "seed": args.seed,
+        "timesteps": model.num_timesteps,
+        "train_wall_s": round(train_s, 1),
+        "best_validation": callback.best,
+        "validation": f"{args.eval_episodes} episodes, seeds {VALIDATION_SEED}+",
+    }
+    out = save_ppo(model, args.out, record)
+    print(f"saved {out} ({model.num_timesteps} steps, {train_s:.0f} s of training)")
+    if args.log:
+        text = json.dumps({**record, "curve": callback.curve}, indent=2) + "\n"
+        atomic_write_text(args.log, text)
+        print(f"wrote {args.log}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""A deep-set feature extractor over human slots, for SB3 policies on the robot-centric view.
+
+Each human slot's 7 entries, with the robot's 6 self entries, pass through one shared MLP
+(13 → ``hidden`` → ``hidden``); the embeddings of the real humans are pooled by a masked mean
+and a masked max (zeros with no human), and concatenated with the self entries:
+``features = [mean, max, self]`` of size ``2·hidden + 6``. Permutation-invariant, any number of
+humans up to the slot count, padding ignored exactly.
+"""
+
+from __future__ import annotations
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from socnav_agents.ppo.frame import HUMAN_FEATURES
+from socnav_envs.observations import SELF_DIM
+
+
+class DeepSetExtractor(BaseFeaturesExtractor):
+    """Masked mean- and max-pooled per-human embeddings, plus the robot's own entries.
+
+    Args:
+        observation_space: the :class:`~socnav_agents.ppo.frame.RobotCentric` Box
+            (6 + 8 N entries).
+        hidden: width of the per-human MLP (64).
+    """
+
+    def __init__(self, observation_space: spaces.Box, hidden: int = 64) -> None:
+        size = observation_space.shape[0]
+        n, rest = divmod(size - SELF_DIM, HUMAN_FEATURES + 1)
+        if rest or n < 1:
+            raise ValueError(
+                f"observation of size {size} is not a robot-centric view (6 + 8 N, N >= 1)"
+            )
+        if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
+            raise ValueError(f"hidden={hidden!r} must be an int >= 1")
+        super().__init__(observation_space, features_dim=2 * hidden + SELF_DIM)
+        self.num_slots = n
+        self.hidden = hidden
+        self.embed = nn.Sequential(
+            nn.Linear(SELF_DIM + HUMAN_FEATURES, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+        )
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        n = self.num_slots
+        own = obs[:, :SELF_DIM]
+        humans = obs[:, SELF_DIM : SELF_DIM + n * HUMAN_FEATURES].reshape(-1, n, HUMAN_FEATURES)
+        mask = obs[:, SELF_DIM + n * HUMAN_FEATURES :]
+        rows = th.cat([own[:, None, :].expand(-1, n, -1), humans], dim=-1)
+        emb = self.embed(rows) * mask[..., None]
+        count = mask.sum(dim=1, keepdim=True)
+        mean = emb.sum(dim=1) / count.clamp(min=1.0)
+        # ReLU embeddings are >= 0, so masked-out zeros never exceed a real human's maximum.
+        peak = emb.max(dim=1).values
+        return th.cat([mean, peak, own], dim=-1)

@@ -1,0 +1,198 @@
+"""Pickle-free PPO weights (``<name>.safetensors`` + ``<name>.json``) and the acting policy.
+
+:func:`save_ppo` writes the SB3 ``ActorCriticPolicy``'s tensors and a sidecar with its
+architecture, the number of human slots, the training record and the weights' SHA-256.
+:func:`load_ppo` rebuilds the policy from the sidecar and validates the weights with the checks
+of :mod:`socnav_agents.common.checkpoints` (missing or truncated files, bad JSON, a hash
+mismatch, wrong tensor names or shapes, NaN/inf all raise
+:class:`~socnav_agents.common.checkpoints.CheckpointError`); nothing is unpickled.
+
+:class:`PPOPolicy` acts on the env's own observations (``Dict`` or flat, any number of human
+slots: they are re-laid on the policy's own with
+:func:`socnav_envs.observations.fit_crowd_slots`) and returns the env's world-frame
+``Discrete(80)`` action.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+from socnav_agents.common.checkpoints import (
+    SHA256_KEY,
+    TENSORS_KEY,
+    CheckpointError,
+    check_tensors,
+    read_sidecar,
+    read_weights,
+    require_files,
+    serialize_tensors,
+    write_weights,
+)
+from socnav_agents.ppo.features import DeepSetExtractor
+from socnav_agents.ppo.frame import (
+    NUM_ACTIONS,
+    goal_bearing,
+    observation_size,
+    robot_centric,
+    to_world_action,
+)
+from socnav_envs.core.atomic import atomic_write_text
+from socnav_envs.observations import OBS_BOUND, as_dict_obs, fit_crowd_slots
+
+FORMAT = "socnav-ppo-v1"
+REQUIRED_KEYS = ("format", "num_slots", "net_arch", "hidden")
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+
+
+def _policy(num_slots: int, net_arch: list[int], hidden: int) -> ActorCriticPolicy:
+    obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (observation_size(num_slots),), np.float32)
+    return ActorCriticPolicy(
+        obs_space,
+        spaces.Discrete(NUM_ACTIONS),
+        lr_schedule=lambda _: 0.0,
+        net_arch=list(net_arch),
+        features_extractor_class=DeepSetExtractor,
+        features_extractor_kwargs={"hidden": hidden},
+    )
+
+
+def _own_state(policy: ActorCriticPolicy) -> dict[str, th.Tensor]:
+    """The policy's tensors without SB3's aliases of the shared extractor
+    (``pi_features_extractor.*`` and ``vf_features_extractor.*`` are ``features_extractor.*``)."""
+    aliases = ("pi_features_extractor.", "vf_features_extractor.")
+    return {k: v for k, v in policy.state_dict().items() if not k.startswith(aliases)}
+
+
+def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None) -> Path:
+    """Write ``path.safetensors`` and ``path.json`` of an SB3 PPO trained by
+    ``examples/train_ppo.py`` (robot-centric view, :class:`DeepSetExtractor`); returns the json.
+
+    Args:
+        model: the SB3 ``PPO`` model.
+        path: output path stem.
+        record: free-form training record stored under ``"record"`` (command, timing, curve).
+    """
+    policy = model.policy
+    extractor = policy.features_extractor
+    if not isinstance(extractor, DeepSetExtractor):
+        raise ValueError(
+            f"save_ppo saves PPO policies with a DeepSetExtractor, got {type(extractor).__name__}"
+        )
+    arch = policy.net_arch
+    net_arch = list(arch["pi"]) if isinstance(arch, dict) else list(arch)
+    if isinstance(arch, dict) and list(arch["vf"]) != net_arch:
+        raise ValueError(f"save_ppo needs the same pi and vf net_arch, got {arch}")
+    if not policy.share_features_extractor:
+        raise ValueError("save_ppo needs one features extractor shared by actor and critic")
+    payload, entries = serialize_tensors(_own_state(policy))
+    config = {
+        "format": FORMAT,
+        "algorithm": "PPO",
+        "num_slots": extractor.num_slots,
+        "net_arch": net_arch,
+        "hidden": extractor.hidden,
+        "record": record or {},
+        **entries,
+    }
+    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
+    path = Path(path)
+    write_weights(path.with_suffix(".safetensors"), payload)
+    out = path.with_suffix(".json")
+    atomic_write_text(out, text)
+    return out
+
+
+class PPOPolicy:
+    """A trained PPO acting in any env of the family (holonomic, ``Discrete(80)``).
+
+    ``predict(obs, deterministic=True) -> (action, None)`` in SB3's shape: ``obs`` is the env's
+    observation (``Dict`` or flat, one or a batch); the action is the env's world-frame index.
+    ``deterministic=False`` samples from the policy's distribution (torch's global RNG).
+
+    Args:
+        policy: the SB3 ``ActorCriticPolicy`` (robot-centric view).
+        num_slots: its human slots.
+        record: the training record of the checkpoint.
+    """
+
+    def __init__(
+        self, policy: ActorCriticPolicy, num_slots: int, record: dict | None = None
+    ) -> None:
+        self.policy = policy.eval()
+        self.num_slots = num_slots
+        self.record = record or {}
+
+    def _view(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
+        o = as_dict_obs(obs)
+        if o["robot"].ndim == 1:
+            batch = [o]
+        else:
+            batch = [{k: v[i] for k, v in o.items()} for i in range(o["robot"].shape[0])]
+        fitted = [fit_crowd_slots(b, self.num_slots) for b in batch]
+        stacked = {k: np.stack([f[k] for f in fitted]) for k in fitted[0]}
+        return robot_centric(stacked), goal_bearing(stacked)
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic=True):
+        single = np.asarray(as_dict_obs(obs)["robot"]).ndim == 1
+        view, bearing = self._view(obs)
+        with th.no_grad():
+            actions, _ = self.policy.predict(view, deterministic=deterministic)
+        world = to_world_action(np.asarray(actions).reshape(-1), bearing)
+        return (int(world[0]) if single else world), None
+
+
+def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
+    """The :class:`PPOPolicy` of ``path.{json,safetensors}`` (default: the bundled
+    ``socnav_agents/pretrained/ppo``); validated, nothing unpickled.
+
+    Args:
+        path: the checkpoint's path stem.
+        env: optional env the policy will act in: its action space must be the holonomic
+            ``Discrete(80)`` (checked here, so a mismatch fails before the first step).
+
+    Raises:
+        CheckpointError: a missing (also a ``FileNotFoundError``), malformed, tampered or
+            mismatched checkpoint, naming the file and the problem.
+    """
+    if env is not None:
+        space = env.action_space
+        if not isinstance(space, spaces.Discrete) or space.n != NUM_ACTIONS:
+            raise ValueError(
+                f"the PPO baseline acts in the holonomic Discrete({NUM_ACTIONS}) action space; "
+                f"the env has {space}"
+            )
+    path = Path(path) if path is not None else PRETRAINED_DIR / "ppo"
+    json_path, weights_path = path.with_suffix(".json"), path.with_suffix(".safetensors")
+    require_files("PPO", json_path, weights_path)
+    config = read_sidecar(json_path)
+    if config.get("format") != FORMAT:
+        raise CheckpointError(
+            f"{json_path} is not a socnav PPO checkpoint (format {config.get('format')!r}, "
+            f"expected {FORMAT!r})"
+        )
+    missing = [k for k in REQUIRED_KEYS if k not in config]
+    if missing:
+        raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(REQUIRED_KEYS)}")
+    n, hidden, arch = config["num_slots"], config["hidden"], config["net_arch"]
+    for key, value in (("num_slots", n), ("hidden", hidden)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise CheckpointError(f"{json_path}: {key}={value!r} must be a positive int")
+    if not isinstance(arch, list) or not all(
+        isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in arch
+    ):
+        raise CheckpointError(f"{json_path}: net_arch={arch!r} must be a list of positive ints")
+    if not isinstance(config.get(SHA256_KEY), str):
+        raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be the weights' hex digest")
+    tensors = read_weights(weights_path, config[SHA256_KEY])
+    policy = _policy(n, arch, hidden)
+    check_tensors(weights_path, tensors, _own_state(policy), config.get(TENSORS_KEY), "PPO's net")
+    policy.load_state_dict(tensors, strict=False)  # the aliases share the extractor's tensors
+    record = config.get("record", {})
+    return PPOPolicy(policy, n, record if isinstance(record, dict) else {})
