@@ -5,6 +5,12 @@ wrappers beyond ``gymnasium.make``'s), a 2-env async vector env, and, in the sam
 loop that only steps one ``pyrvo`` simulator holding the same agents (the floor any ORCA env
 pays). The robot takes seeded random actions; episodes reset when they end.
 
+The native vector env (``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``)
+at N = 8, 32 and 128 worlds, 10 humans, beside one env and the bare RVO2 loop in the same run
+(per-world steps/s); and PPO's training throughput (env steps/s of ``learn``, SB3's own work
+included, one torch thread) on the SB3 adapter (``socnav_envs.sb3.make_vec_env``) against the
+same PPO on SB3's ``DummyVecEnv`` of single envs.
+
 Usage::
 
     python benchmarks/env_throughput.py            # full table -> docs/benchmarks/env_throughput.md
@@ -15,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import pickle
 import time
 from pathlib import Path
@@ -65,6 +72,161 @@ def vector_rate(num_humans: int, policy: str, steps: int, num_envs: int = 2) -> 
     rate = batches * num_envs / (time.perf_counter() - t0)
     envs.close()
     return rate
+
+
+VECTOR_SIZES = (8, 32, 128)
+
+
+class Stepper:
+    """One measured configuration, built once and stepped in timed chunks (seeded random
+    actions, episodes reset as they end): a single env (``num_envs=None``) or the native vector
+    env of ``num_envs`` worlds. ``chunk(steps)`` returns world-steps/s over about ``steps``
+    world-steps."""
+
+    def __init__(self, num_humans: int, policy: str, num_envs: int | None, seed: int = 0):
+        kwargs = crowd_kwargs(num_humans, policy)
+        self.num_envs = num_envs
+        self.rng = np.random.default_rng(seed)
+        if num_envs is None:
+            self.env = gym.make("socnav_envs:CircleCrossing-v0", **kwargs)
+        else:
+            self.env = gym.make_vec(
+                "socnav_envs:CircleCrossing-v0",
+                num_envs=num_envs,
+                vectorization_mode="vector_entry_point",
+                **kwargs,
+            )
+        self.env.reset(seed=seed)
+
+    def chunk(self, steps: int) -> float:
+        env = self.env
+        if self.num_envs is None:
+            actions = self.rng.integers(0, 80, steps).tolist()
+            t0 = time.perf_counter()
+            for a in actions:
+                _, _, terminated, truncated, _ = env.step(a)
+                if terminated or truncated:
+                    env.reset()
+            return steps / (time.perf_counter() - t0)
+        batches = max(4, steps // self.num_envs)
+        actions = self.rng.integers(0, 80, (batches, self.num_envs))
+        t0 = time.perf_counter()
+        for a in actions:
+            env.step(a)  # autoreset (NEXT_STEP) handles episode ends
+        return batches * self.num_envs / (time.perf_counter() - t0)
+
+
+class RvoStepper:
+    """The bare RVO2 loop of :func:`pyrvo_floor` in timed chunks."""
+
+    def chunk(self, steps: int) -> float:
+        return pyrvo_floor(10, steps)
+
+
+def vector_table(steps: int, rounds: int) -> str:
+    """One env, the native vector env at each of VECTOR_SIZES and the bare RVO2 loop, 10
+    humans: every configuration is built once, then stepped in short chunks, all of them in
+    turn, ``rounds`` times; each keeps its best chunk (the least disturbed by other jobs on a
+    shared machine, and the same chance of a quiet moment for all)."""
+    n = 10
+    rows = []
+    for policy in ("orca", "social_force"):
+        steppers = {"one env": Stepper(n, policy, None)}
+        for size in VECTOR_SIZES:
+            steppers[f"N={size}"] = Stepper(n, policy, size)
+        steppers["pyrvo"] = RvoStepper()
+        for s in steppers.values():
+            s.chunk(max(200, steps // 5))  # warm-up
+        best = dict.fromkeys(steppers, 0.0)
+        for _ in range(rounds):
+            for key, s in steppers.items():
+                best[key] = max(best[key], s.chunk(steps * 3 if key == "pyrvo" else steps))
+        one, n32, floor = best["one env"], best["N=32"], best["pyrvo"]
+        rows.append(
+            [n, policy, f"{one:,.0f}"]
+            + [f"{best[f'N={size}']:,.0f}" for size in VECTOR_SIZES]
+            + [f"{n32 / one:.2f}x", f"{floor:,.0f}", f"{floor / n32:.2f}x"]
+        )
+        print(rows[-1], flush=True)
+    header = (
+        ["humans", "human policy", "one env steps/s"]
+        + [f"vector N={size} (per world)" for size in VECTOR_SIZES]
+        + ["N=32 / one env", "bare pyrvo steps/s", "N=32 cost / pyrvo cost"]
+    )
+    return markdown_table(header, rows)
+
+
+PPO_KWARGS = {"num_humans": 10, "observation": "flat"}
+
+
+class PpoRun:
+    """The example's PPO (examples/train_ppo_flat.py: 2048-step rollouts, batch 256, 10 epochs,
+    256x256 MLP, one torch thread) on the SB3 adapter of the native vector env (``adapter``) or
+    on SB3's DummyVecEnv of single envs, learning in timed chunks of one rollout and update.
+    ``chunk()`` returns env steps/s of ``learn`` and of its rollout phase
+    (``collect_rollouts``: env steps, policy forward passes, buffer)."""
+
+    def __init__(self, adapter: bool, policy: str, n_envs: int, seed: int = 0) -> None:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        from socnav_envs.sb3 import make_vec_env
+
+        torch.set_num_threads(1)
+        env_id = "socnav_envs:CircleCrossing-v0"
+        kwargs = {**PPO_KWARGS, "human_policy": policy}
+        if adapter:
+            venv = VecMonitor(make_vec_env(env_id, n_envs, seed=seed, **kwargs))
+        else:  # SB3's make_vec_env wraps every env in a Monitor
+            venv = sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=kwargs)
+        self.model = model = PPO(
+            "MlpPolicy",
+            venv,
+            n_steps=2048 // n_envs,
+            batch_size=256,
+            n_epochs=10,
+            policy_kwargs={"net_arch": [256, 256]},
+            seed=seed,
+            device="cpu",
+        )
+        collect = model.collect_rollouts
+        self.collect_s = 0.0
+
+        def timed_collect(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = collect(*args, **kwargs)
+            self.collect_s += time.perf_counter() - t0
+            return out
+
+        model.collect_rollouts = timed_collect
+        model.learn(2048)  # warm-up: first rollout and update
+
+    def chunk(self) -> tuple[float, float]:
+        steps = 2048
+        self.collect_s = 0.0
+        t0 = time.perf_counter()
+        self.model.learn(steps, reset_num_timesteps=False)
+        return steps / (time.perf_counter() - t0), steps / self.collect_s
+
+
+def ppo_table(rounds: int, n_envs: int = 16) -> str:
+    rows = []
+    for policy in ("orca", "social_force"):
+        runs = {False: PpoRun(False, policy, n_envs), True: PpoRun(True, policy, n_envs)}
+        best = {k: [0.0, 0.0] for k in runs}
+        for _ in range(rounds):
+            for adapter, run in runs.items():
+                learn, rollout = run.chunk()
+                best[adapter] = [max(best[adapter][0], learn), max(best[adapter][1], rollout)]
+        for k, phase in enumerate(("`learn` (rollouts + updates)", "rollout phase alone")):
+            dummy, native = best[False][k], best[True][k]
+            row = [policy, phase, n_envs, f"{dummy:,.0f}", f"{native:,.0f}"]
+            rows.append(row + [f"{native / dummy:.2f}x"])
+            print(rows[-1], flush=True)
+    header = ["humans (10)", "PPO env steps/s", "envs", "DummyVecEnv", "adapter", "ratio"]
+    return markdown_table(header, rows)
 
 
 def pyrvo_floor(num_humans: int, steps: int) -> float:
@@ -191,8 +353,22 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer steps; do not write docs")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (best is kept)")
+    parser.add_argument(
+        "--rounds", type=int, default=8, help="chunks per configuration (vector, PPO tables)"
+    )
+    parser.add_argument(
+        "--only-vector", action="store_true", help="only the vector env and PPO tables"
+    )
     args = parser.parse_args()
     steps = 300 if args.quick else args.steps
+    rounds = 1 if args.quick else args.rounds
+    vectors = vector_table(steps // 3, rounds)
+    print(vectors)
+    ppo = ppo_table(rounds)
+    print(ppo)
+    load = os.getloadavg()[0]  # other jobs on the machine during the two tables
+    if args.only_vector:
+        return
     rows = []
     for n in (5, 10, 20, 50):
         floor = best_of(args.repeats, pyrvo_floor, n, steps * 2)
@@ -264,6 +440,24 @@ def main() -> None:
             "around it (the env's `human_velocities`, minus `do_step`), and `world.simulate`; the "
             "rest is the difference. The last two columns come from a random-action run as in "
             "the first table, timing every step that needed contact resolution.\n"
+            "\n## The native vector env (10 humans)\n\n"
+            f"{vectors}\n\n"
+            "Per-world steps/s of `gymnasium.make_vec('socnav_envs:CircleCrossing-v0', "
+            "num_envs=N, vectorization_mode='vector_entry_point')` with seeded random actions "
+            "(autoreset included), beside one env and the bare RVO2 loop: each configuration "
+            "is built once and stepped in chunks of about 1,000 world-steps, all in turn, "
+            "`--rounds` (8) times, keeping its best chunk. Targets (issue 15): N = 32 at >= 3x "
+            "one env with ORCA humans, >= 5x with social force. Load average (1 min) after "
+            f"this and the PPO table: {load:.1f} on {os.cpu_count()} cores.\n"
+            "\n## PPO training throughput\n\n"
+            f"{ppo}\n\n"
+            "Env steps/s of `PPO.learn` (rollouts and updates, one torch thread), and of its "
+            "rollout phase alone (`collect_rollouts`), with the example's hyperparameters "
+            "(examples/train_ppo_flat.py: 2048-step rollouts, batch 256, 10 epochs, 256x256 "
+            "MLP), 16 envs of 10 humans, flat observations: SB3's `DummyVecEnv` of single envs "
+            "(its `make_vec_env`) against the adapter `socnav_envs.sb3.make_vec_env` "
+            "(+ `VecMonitor`), same seed; each learns in chunks of one rollout and update, the "
+            "two alternated `--rounds` times, best chunk kept. Target (issue 15): >= 2x.\n"
         )
         write_report(OUT, text)
         print(f"wrote {OUT}")

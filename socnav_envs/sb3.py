@@ -53,6 +53,11 @@ class SocNavSB3VecEnv(VecEnv):
         seeds = self._seeds
         seed = None if all(s is None for s in seeds) else seeds
         options = self._options[0] if self._options and self._options[0] else None
+        if any(o != self._options[0] for o in self._options):
+            raise ValueError(
+                f"set_options gave the worlds different options {self._options}: the native "
+                "vector env resets every world with the same options"
+            )
         obs, _ = self.venv.reset(seed=seed, options=options)
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._reset_seeds()

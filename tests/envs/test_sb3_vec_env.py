@@ -64,6 +64,11 @@ def test_sb3_wrappers_and_env_methods():
     assert inner.get_attr("num_slots") == [4, 4]
     assert len(inner.env_method("episode_metrics", indices=[1])) == 1
     assert inner.env_is_wrapped(VecMonitor) == [False, False]
+    inner.set_options({"num_humans": 4})
+    inner.reset()
+    inner.set_options([{"num_humans": 4}, {}])
+    with pytest.raises(ValueError, match="same options"):
+        inner.reset()
     vec.close()
 
 
