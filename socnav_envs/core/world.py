@@ -474,6 +474,33 @@ class World:
         )
 
 
+def pair_distances_over_step(
+    positions: np.ndarray, velocities: np.ndarray, dt: float
+) -> np.ndarray:
+    """Minimum centre distance of every pair of bodies over a step at constant velocity,
+    (..., m, m) for positions and velocities (..., m, 2): ``min_distance_over_step(p[..., :,
+    None], v[..., :, None], p[..., None, :], v[..., None, :], dt)`` bit for bit (the same
+    operations on each element, in the same order), computed on the x and y components apart,
+    which spares the (..., m, m, 2) temporaries and strided reads that dominate on a batch of
+    worlds."""
+    px, py = positions[..., 0], positions[..., 1]
+    vx, vy = velocities[..., 0], velocities[..., 1]
+    dx = px[..., None, :] - px[..., :, None]
+    dy = py[..., None, :] - py[..., :, None]
+    ux = vx[..., None, :] - vx[..., :, None]
+    uy = vy[..., None, :] - vy[..., :, None]
+    uu = ux * ux
+    uu += uy * uy
+    t = dx * ux
+    t += dy * uy
+    t /= np.where(uu > 0, -uu, 1.0)
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, dt, out=t)
+    dx = dx + ux * t
+    dy = dy + uy * t
+    return np.hypot(dx, dy)
+
+
 def simulate_worlds(
     worlds: Sequence[World],
     robot_velocities: np.ndarray,
@@ -515,7 +542,7 @@ def simulate_worlds(
         headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
         pos = np.stack([w.positions for w in ws])
         v = np.concatenate([rv, hv], axis=1)
-        full = min_distance_over_step(pos[:, :, None], v[:, :, None], pos[:, None], v[:, None], dt)
+        full = pair_distances_over_step(pos, v, dt)
         full += np.stack([w._gap_offset for w in ws])
         lowest = _MIN(full.reshape(G, -1), axis=1).tolist()
         moved = pos + v * dt

@@ -144,6 +144,11 @@ def _left_normal(vectors: np.ndarray) -> np.ndarray:
     return np.stack([-vectors[..., 1], vectors[..., 0]], axis=-1)
 
 
+def _num_visible(state: CrowdState) -> int:
+    """``len(state.visible_agents()[2])`` without building the arrays."""
+    return int(state.robot_visible) + len(state.extra_agents_radii)
+
+
 def _same_obstacles(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> bool:
     return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
 
@@ -219,12 +224,17 @@ class SocialForcePolicy(HumanPolicy):
         first, state = policies[0], states[0]
         if not isinstance(first, SocialForcePolicy) or first.indices.size == 0:
             return False
-        shape = (state.num_humans, len(state.visible_agents()[2]))
+        n = state.num_humans
+        everyone = first._own(n) is _same
+        shape = (n, _num_visible(state))
         return all(
             isinstance(p, SocialForcePolicy)
-            and p.config == first.config
-            and np.array_equal(p.indices, first.indices)
-            and (s.num_humans, len(s.visible_agents()[2])) == shape
+            and (p.config is first.config or p.config == first.config)
+            and (
+                (everyone and p._own(n) is _same)
+                or (not everyone and np.array_equal(p.indices, first.indices))
+            )
+            and (s.num_humans, _num_visible(s)) == shape
             and s.time_step_s == state.time_step_s
             and (s.obstacles is state.obstacles or _same_obstacles(s.obstacles, state.obstacles))
             for p, s in zip(policies, states, strict=True)
