@@ -264,3 +264,35 @@ def test_sync_reference_is_what_we_think():
     """The reference really is gymnasium's SyncVectorEnv of single envs."""
     ref = reference("CircleCrossing-v0", 2, num_humans=2)
     assert isinstance(ref, SyncVectorEnv)
+
+
+def test_batched_kernels_equal_their_single_forms():
+    """The batched pair distances and social-force velocities are the single ones, bit for bit."""
+    from socnav_envs.core.config import EnvConfig
+    from socnav_envs.core.episode import Episode
+    from socnav_envs.core.metrics import min_distance_over_step
+    from socnav_envs.core.world import pair_distances_over_step
+    from socnav_envs.humans.social_force import SocialForcePolicy
+
+    rng = np.random.default_rng(0)
+    for scale in (1e-3, 1.0, 1e3):
+        p = rng.normal(size=(6, 9, 2)) * scale
+        v = rng.normal(size=(6, 9, 2))
+        v[:, :3] = 0.0  # pairs at rest relative to each other
+        ref = min_distance_over_step(p[:, :, None], v[:, :, None], p[:, None], v[:, None], 0.25)
+        assert pair_distances_over_step(p, v, 0.25).tobytes() == ref.tobytes()
+    for visible in (True, False):
+        cfg = EnvConfig.from_dict(
+            {"num_humans": 6, "human_policy": "social_force", "robot_visible": visible}
+        )
+        episodes = [Episode(cfg) for _ in range(4)]
+        for k, ep in enumerate(episodes):
+            ep.reset(np.random.default_rng(k))
+            for _ in range(4):  # moving crowds
+                ep.commit(ep.simulate(np.full((1, 1, 2), 0.3), np.zeros((1, 1)))[0])
+        policies = [ep._policies[0] for ep in episodes]
+        states = [ep.crowd_state() for ep in episodes]
+        assert SocialForcePolicy.can_batch(policies, states)
+        batch = SocialForcePolicy.batch_velocities(policies, states)
+        for g, (policy, state) in enumerate(zip(policies, states)):
+            assert batch[g].tobytes() == policy.velocities(state).tobytes()
