@@ -10,7 +10,8 @@ by ``load_pretrained("ppo")`` and the benchmark's ``-p ppo``).
 Design (docs/agents.md, "PPO baseline"): the observation and the actions are in the robot's
 goal frame (:class:`socnav_agents.ppo.RobotCentric`), a permutation-invariant deep set pools the
 humans (:class:`socnav_agents.ppo.DeepSetExtractor`), and the reward is the env's CrowdNav reward
-plus its potential-based progress term (``progress_reward``). Training crowds are 5-10 humans,
+plus its potential-based progress term (``progress_reward``, 1 per metre), and a collision
+costs ``--collision-reward`` (-5) instead of -0.25 in training. Training crowds are 5-10 humans,
 half ORCA and half social force, the benchmark's two single-goal settings in one policy.
 Validation uses seeds 2 000 000+ (the benchmark's are 0..), so nothing is tuned on them.
 """
@@ -42,10 +43,26 @@ CROWD = {"num_humans": (5, 10), "human_policy": {"orca": 0.5, "social_force": 0.
 VALIDATION_SEED = 2_000_000
 
 
-def make_env(progress_reward: float, seed: int):
+class CollisionReward(gym.Wrapper):
+    """Training-side shaping from the env's own reward terms: a collision step earns
+    ``collision_reward`` instead of the env's collision term (-0.25), so that a crash costs more
+    than the progress it saved. Metrics and validation are untouched."""
+
+    def __init__(self, env: gym.Env, collision_reward: float) -> None:
+        super().__init__(env)
+        self.collision_reward = collision_reward
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if info["collision"]:
+            reward = reward - info["rewards"]["collision"] + self.collision_reward
+        return obs, reward, terminated, truncated, info
+
+
+def make_env(progress_reward: float, collision_reward: float, seed: int):
     def thunk():
         env = gym.make(ENV_ID, **CROWD, reward="crowdnav", progress_reward=progress_reward)
-        env = RobotCentric(env)
+        env = CollisionReward(RobotCentric(env), collision_reward)
         env.reset(seed=seed)
         return env
 
@@ -124,6 +141,34 @@ class CurveCallback(BaseCallback):
         return not (self.stop or out_of_time)
 
 
+def plot_curve(curve: list[dict], path: Path, title: str) -> None:
+    """Validation success and collision against env steps, as a PNG (written atomically)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from socnav_envs.core.atomic import atomic_write_bytes
+
+    steps = [c["timesteps"] / 1e6 for c in curve]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, [c["success"] for c in curve], "o-", label="success")
+    ax.plot(steps, [c["collision"] for c in curve], "s-", label="collision")
+    ax.set_xlabel("env steps (millions)")
+    ax.set_ylabel("rate (validation episodes)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="output stem (.safetensors + .json)")
@@ -131,7 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-wall-s", type=float, default=1200.0, help="stop training after this")
     p.add_argument("--n-envs", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--progress-reward", type=float, default=0.25)
+    p.add_argument("--progress-reward", type=float, default=1.0, help="env shaping per metre")
+    p.add_argument(
+        "--collision-reward", type=float, default=-5.0, help="a collision's reward in training"
+    )
     p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--ent-coef", type=float, default=0.01)
     p.add_argument("--gamma", type=float, default=0.99)
@@ -139,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-freq", type=int, default=100_000, help="env steps between validations")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--log", type=Path, help="write the learning curve (JSON) here")
+    p.add_argument("--plot", type=Path, help="write the learning curve (PNG) here")
     args = p.parse_args(argv)
     for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "hidden"):
         if getattr(args, name) < 1:
@@ -147,7 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
 
     # Training envs: one process (DummyVecEnv); env k is seeded seed * 1000 + k.
-    envs = [make_env(args.progress_reward, args.seed * 1000 + k) for k in range(args.n_envs)]
+    envs = [
+        make_env(args.progress_reward, args.collision_reward, args.seed * 1000 + k)
+        for k in range(args.n_envs)
+    ]
     venv = VecMonitor(DummyVecEnv(envs), info_keywords=("is_success",))
 
     model = PPO(
@@ -193,6 +245,10 @@ def main(argv: list[str] | None = None) -> int:
         text = json.dumps({**record, "curve": callback.curve}, indent=2) + "\n"
         atomic_write_text(args.log, text)
         print(f"wrote {args.log}")
+    if args.plot:
+        title = f"PPO on CircleCrossing-v0, 5-10 humans ({train_s / 60:.0f} min of training)"
+        plot_curve(callback.curve, args.plot, title)
+        print(f"wrote {args.plot}")
     return 0
 
 

@@ -143,10 +143,12 @@ def test_training_example_runs_end_to_end(tmp_path):
     out, log = tmp_path / "ppo", tmp_path / "curve.json"
     argv = ["--out", str(out), "--timesteps", "512", "--n-envs", "2", "--eval-freq", "256"]
     argv += ["--eval-episodes", "1", "--hidden", "8", "--log", str(log)]
+    argv += ["--plot", str(tmp_path / "curve.png")]
     assert example.main(argv) == 0
     curve = json.loads(log.read_text())
     assert curve["timesteps"] >= 512 and len(curve["curve"]) >= 2
     assert set(curve["curve"][0]) >= {"success", "collision", "timesteps", "wall_s"}
+    assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
     policy = load_ppo(out)
     assert policy.record["command"].startswith("python examples/train_ppo.py --out")
     env = gym.make("socnav_envs:CircleCrossing-v0")
