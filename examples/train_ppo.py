@@ -69,6 +69,67 @@ def make_env(progress_reward: float, collision_reward: float, seed: int):
     return thunk
 
 
+def demonstrations(
+    episodes: int, seed: int, args: argparse.Namespace
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ORCA demonstrations in the goal frame: ``(observations, goal-frame actions, returns)``.
+
+    The demonstrator is the ORCA robot (``socnav_agents.baselines.ORCAPolicy``, with CrowdNav's
+    0.15 m safety space for imitation) on the training crowds; the returns are the discounted
+    training rewards (shaping and collision reward included), the critic's first targets.
+    """
+    from socnav_agents.baselines import ORCAPolicy
+    from socnav_agents.ppo.frame import goal_bearing, robot_centric, to_goal_action
+
+    env = make_env(args.progress_reward, args.collision_reward, seed)()
+    base = env.unwrapped
+    expert = ORCAPolicy(env=base, safety_space_m=0.15)
+    views, actions, returns = [], [], []
+    for k in range(episodes):
+        obs, _ = base.reset(seed=seed + k)
+        rewards, done = [], False
+        while not done:
+            world, _ = expert.predict(obs)
+            views.append(robot_centric(obs))
+            actions.append(int(to_goal_action(np.asarray(world), goal_bearing(obs))))
+            obs, reward, terminated, truncated, info = base.step(world)
+            if info["collision"]:
+                reward = reward - info["rewards"]["collision"] + args.collision_reward
+            rewards.append(reward)
+            done = terminated or truncated
+        g, episode_returns = 0.0, []
+        for r in reversed(rewards):
+            g = r + args.gamma * g
+            episode_returns.append(g)
+        returns.extend(reversed(episode_returns))
+    return np.array(views), np.array(actions), np.array(returns, dtype=np.float32)
+
+
+def imitate(model: PPO, episodes: int, epochs: int, args: argparse.Namespace) -> dict:
+    """Behaviour cloning of the actor (cross-entropy) and regression of the critic on the
+    demonstrations' returns, before PPO starts (the warm start; 0 episodes: none)."""
+    t0 = time.time()
+    obs, actions, returns = demonstrations(episodes, args.seed * 1000 + 500_000, args)
+    policy = model.policy
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    x, a, g = torch.from_numpy(obs), torch.from_numpy(actions), torch.from_numpy(returns)
+    generator = torch.Generator().manual_seed(args.seed)
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        for idx in torch.randperm(len(x), generator=generator).split(256):
+            values, log_prob, _ = policy.evaluate_actions(x[idx], a[idx])
+            loss = -log_prob.mean() + 0.5 * ((values.flatten() - g[idx]) ** 2).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        chosen = policy.get_distribution(x).distribution.probs.argmax(dim=1)
+    agreement = float((chosen == a).float().mean())
+    print(f"[imitation] {len(x)} samples, agreement {agreement:.2f}, {time.time() - t0:.0f} s")
+    return {"samples": len(x), "agreement": round(agreement, 3), "wall_s": round(time.time() - t0)}
+
+
 def validate(model: PPO, episodes: int) -> dict[str, float]:
     """Success, collision, timeout and mean success time of the deterministic policy on
     ``episodes`` validation seeds (the benchmark's reward and metrics, no shaping)."""
@@ -184,11 +245,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ent-coef", type=float, default=0.01)
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--hidden", type=int, default=64, help="per-human MLP width")
+    p.add_argument("--nearest", type=int, default=0, help="closest humans given raw (0: none)")
+    p.add_argument(
+        "--imitation-episodes", type=int, default=0, help="ORCA demonstrations (0: none)"
+    )
+    p.add_argument("--imitation-epochs", type=int, default=10)
     p.add_argument("--eval-freq", type=int, default=100_000, help="env steps between validations")
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--log", type=Path, help="write the learning curve (JSON) here")
     p.add_argument("--plot", type=Path, help="write the learning curve (PNG) here")
     args = p.parse_args(argv)
+    if args.imitation_episodes < 0 or args.imitation_epochs < 1:
+        p.error("--imitation-episodes must be >= 0 and --imitation-epochs >= 1")
     for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "hidden"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
@@ -214,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         ent_coef=args.ent_coef,
         policy_kwargs={
             "features_extractor_class": DeepSetExtractor,
-            "features_extractor_kwargs": {"hidden": args.hidden},
+            "features_extractor_kwargs": {"hidden": args.hidden, "nearest": args.nearest},
             "net_arch": [128, 128],
         },
         seed=args.seed,
@@ -223,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     t0 = time.time()
+    imitation = None
+    if args.imitation_episodes:
+        imitation = imitate(model, args.imitation_episodes, args.imitation_epochs, args)
     callback = CurveCallback(args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
     try:
         model.learn(args.timesteps, callback=callback)
@@ -236,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "timesteps": model.num_timesteps,
         "train_wall_s": round(train_s, 1),
+        "imitation": imitation,
         "best_validation": callback.best,
         "validation": f"{args.eval_episodes} episodes, seeds {VALIDATION_SEED}+",
     }

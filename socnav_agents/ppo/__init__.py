@@ -11,6 +11,12 @@ Trained by ``examples/train_ppo.py`` (docs/agents.md).
 """
 
 from socnav_agents.ppo.features import DeepSetExtractor
-from socnav_agents.ppo.frame import RobotCentric, robot_centric, to_world_action
+from socnav_agents.ppo.frame import RobotCentric, robot_centric, to_goal_action, to_world_action
 
-__all__ = ["DeepSetExtractor", "RobotCentric", "robot_centric", "to_world_action"]
+__all__ = [
+    "DeepSetExtractor",
+    "RobotCentric",
+    "robot_centric",
+    "to_goal_action",
+    "to_world_action",
+]

@@ -2,9 +2,10 @@
 
 Each human slot's 7 entries, with the robot's 6 self entries, pass through one shared MLP
 (13 → ``hidden`` → ``hidden``); the embeddings of the real humans are pooled by a masked mean
-and a masked max (zeros with no human), and concatenated with the self entries:
-``features = [mean, max, self]`` of size ``2·hidden + 6``. Permutation-invariant, any number of
-humans up to the slot count, padding ignored exactly.
+and a masked max (zeros with no human), and concatenated with the self entries and the raw
+entries of the ``nearest`` closest humans (by distance, nearest first; zeros where there are
+fewer): ``features = [mean, max, self, nearest]`` of size ``2·hidden + 6 + 7·nearest``.
+Permutation-invariant, any number of humans up to the slot count, padding ignored exactly.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ class DeepSetExtractor(BaseFeaturesExtractor):
         observation_space: the :class:`~socnav_agents.ppo.frame.RobotCentric` Box
             (6 + 8 N entries).
         hidden: width of the per-human MLP (64).
+        nearest: closest humans whose raw entries are features too (0: none).
     """
 
-    def __init__(self, observation_space: spaces.Box, hidden: int = 64) -> None:
+    def __init__(self, observation_space: spaces.Box, hidden: int = 64, nearest: int = 0) -> None:
         size = observation_space.shape[0]
         n, rest = divmod(size - SELF_DIM, HUMAN_FEATURES + 1)
         if rest or n < 1:
@@ -36,9 +38,14 @@ class DeepSetExtractor(BaseFeaturesExtractor):
             )
         if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
             raise ValueError(f"hidden={hidden!r} must be an int >= 1")
-        super().__init__(observation_space, features_dim=2 * hidden + SELF_DIM)
+        if isinstance(nearest, bool) or not isinstance(nearest, int) or not 0 <= nearest <= n:
+            raise ValueError(f"nearest={nearest!r} must be an int in [0, {n}] (the slots)")
+        super().__init__(
+            observation_space, features_dim=2 * hidden + SELF_DIM + nearest * HUMAN_FEATURES
+        )
         self.num_slots = n
         self.hidden = hidden
+        self.nearest = nearest
         self.embed = nn.Sequential(
             nn.Linear(SELF_DIM + HUMAN_FEATURES, hidden),
             nn.ReLU(),
@@ -57,4 +64,11 @@ class DeepSetExtractor(BaseFeaturesExtractor):
         mean = emb.sum(dim=1) / count.clamp(min=1.0)
         # ReLU embeddings are >= 0, so masked-out zeros never exceed a real human's maximum.
         peak = emb.max(dim=1).values
-        return th.cat([mean, peak, own], dim=-1)
+        if not self.nearest:
+            return th.cat([mean, peak, own], dim=-1)
+        # Distance column (index 5 of the human entries); padding sorts last and is zeroed.
+        distance = th.where(mask > 0, humans[..., 5], th.full_like(mask, float("inf")))
+        order = th.argsort(distance, dim=1, stable=True)[:, : self.nearest]
+        rows = th.gather(humans, 1, order[..., None].expand(-1, -1, HUMAN_FEATURES))
+        rows = rows * th.gather(mask, 1, order)[..., None]
+        return th.cat([mean, peak, own, rows.flatten(1)], dim=-1)

@@ -73,6 +73,18 @@ def to_world_action(action: Any, bearing: Any) -> np.ndarray:
     return speed * NUM_HEADINGS + np.mod(world, NUM_HEADINGS)
 
 
+def to_goal_action(action: Any, bearing: Any) -> np.ndarray:
+    """World-frame ``Discrete(80)`` index(es) -> the goal-frame index(es) that
+    :func:`to_world_action` maps back to them (its exact inverse on the env's action table)."""
+    a = np.asarray(action)
+    if not np.issubdtype(a.dtype, np.integer) or np.any((a < 0) | (a >= NUM_ACTIONS)):
+        raise ValueError(f"world action {action!r} must be an int in [0, {NUM_ACTIONS - 1}]")
+    speed, heading = np.divmod(a.astype(np.int64), NUM_HEADINGS)
+    step = 2 * np.pi / NUM_HEADINGS
+    goal = heading - np.round(np.asarray(bearing) / step).astype(np.int64)
+    return speed * NUM_HEADINGS + np.mod(goal, NUM_HEADINGS)
+
+
 class RobotCentric(gym.Wrapper):
     """An env of the family (holonomic, discrete actions) seen in the goal frame: observations
     :func:`robot_centric`, actions goal-frame indices (:func:`to_world_action`).

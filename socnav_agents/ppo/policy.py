@@ -47,11 +47,11 @@ from socnav_envs.core.atomic import atomic_write_text
 from socnav_envs.observations import OBS_BOUND, as_dict_obs, fit_crowd_slots
 
 FORMAT = "socnav-ppo-v1"
-REQUIRED_KEYS = ("format", "num_slots", "net_arch", "hidden")
+REQUIRED_KEYS = ("format", "num_slots", "net_arch", "hidden", "nearest")
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 
 
-def _policy(num_slots: int, net_arch: list[int], hidden: int) -> ActorCriticPolicy:
+def _policy(num_slots: int, net_arch: list[int], hidden: int, nearest: int) -> ActorCriticPolicy:
     obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (observation_size(num_slots),), np.float32)
     return ActorCriticPolicy(
         obs_space,
@@ -59,7 +59,7 @@ def _policy(num_slots: int, net_arch: list[int], hidden: int) -> ActorCriticPoli
         lr_schedule=lambda _: 0.0,
         net_arch=list(net_arch),
         features_extractor_class=DeepSetExtractor,
-        features_extractor_kwargs={"hidden": hidden},
+        features_extractor_kwargs={"hidden": hidden, "nearest": nearest},
     )
 
 
@@ -98,6 +98,7 @@ def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None)
         "num_slots": extractor.num_slots,
         "net_arch": net_arch,
         "hidden": extractor.hidden,
+        "nearest": extractor.nearest,
         "record": record or {},
         **entries,
     }
@@ -181,9 +182,12 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
     if missing:
         raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(REQUIRED_KEYS)}")
     n, hidden, arch = config["num_slots"], config["hidden"], config["net_arch"]
-    for key, value in (("num_slots", n), ("hidden", hidden)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise CheckpointError(f"{json_path}: {key}={value!r} must be a positive int")
+    nearest = config["nearest"]
+    for key, value, low in (("num_slots", n, 1), ("hidden", hidden, 1), ("nearest", nearest, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise CheckpointError(f"{json_path}: {key}={value!r} must be an int >= {low}")
+    if nearest > n:
+        raise CheckpointError(f"{json_path}: nearest={nearest} exceeds num_slots={n}")
     if not isinstance(arch, list) or not all(
         isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in arch
     ):
@@ -191,7 +195,7 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
     if not isinstance(config.get(SHA256_KEY), str):
         raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be the weights' hex digest")
     tensors = read_weights(weights_path, config[SHA256_KEY])
-    policy = _policy(n, arch, hidden)
+    policy = _policy(n, arch, hidden, nearest)
     check_tensors(weights_path, tensors, _own_state(policy), config.get(TENSORS_KEY), "PPO's net")
     policy.load_state_dict(tensors, strict=False)  # the aliases share the extractor's tensors
     record = config.get("record", {})

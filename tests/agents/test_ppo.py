@@ -12,7 +12,13 @@ from stable_baselines3 import PPO
 
 import socnav_envs  # noqa: F401
 from socnav_agents.common.checkpoints import CheckpointError
-from socnav_agents.ppo import DeepSetExtractor, RobotCentric, robot_centric, to_world_action
+from socnav_agents.ppo import (
+    DeepSetExtractor,
+    RobotCentric,
+    robot_centric,
+    to_goal_action,
+    to_world_action,
+)
 from socnav_agents.ppo.frame import goal_bearing, observation_size
 from socnav_agents.ppo.policy import PPOPolicy, load_ppo, save_ppo
 from socnav_envs.observations import fit_crowd_slots
@@ -26,7 +32,7 @@ def _model(env, seed=0):
         batch_size=32,
         policy_kwargs={
             "features_extractor_class": DeepSetExtractor,
-            "features_extractor_kwargs": {"hidden": 8},
+            "features_extractor_kwargs": {"hidden": 8, "nearest": 2},
             "net_arch": [16],
         },
         seed=seed,
@@ -46,6 +52,12 @@ def test_goal_frame_action_zero_heads_for_the_goal():
     for bad in (-1, 80, 3.0):
         with pytest.raises(ValueError, match="goal-frame action"):
             to_world_action(np.asarray(bad), 0.0)
+    # to_goal_action is its exact inverse, at any bearing.
+    actions = np.arange(80)
+    for bearing in (0.0, 0.3, np.pi / 2, -2.9, 7.0):
+        assert np.array_equal(to_world_action(to_goal_action(actions, bearing), bearing), actions)
+    with pytest.raises(ValueError, match="world action"):
+        to_goal_action(np.asarray(81), 0.0)
 
 
 def test_robot_centric_view_is_rotation_invariant_and_masks_padding():
@@ -72,7 +84,7 @@ def test_robot_centric_view_is_rotation_invariant_and_masks_padding():
 
 def test_deep_set_is_permutation_invariant_and_ignores_padding():
     env = RobotCentric(gym.make("socnav_envs:CircleCrossing-v0", num_humans=(2, 4)))
-    ext = DeepSetExtractor(env.observation_space, hidden=8)
+    ext = DeepSetExtractor(env.observation_space, hidden=8, nearest=4)
     obs, _ = env.reset(seed=1, options={"num_humans": 3})
     x = th.from_numpy(obs)[None]
     n = 4
@@ -84,7 +96,10 @@ def test_deep_set_is_permutation_invariant_and_ignores_padding():
     junk = x.clone()
     junk[:, 6 + 3 * 7 : 6 + 4 * 7] = 123.0  # the padded slot's entries do not matter
     th.testing.assert_close(ext(x), ext(junk))
-    assert ext(x).shape == (1, 2 * 8 + 6)
+    assert ext(x).shape == (1, 2 * 8 + 6 + 4 * 7)
+    # The nearest-humans block: nearest first, the padded slot zero.
+    near = ext(x)[0, 22:].reshape(4, 7)
+    assert (near[:3, 5].diff() >= 0).all() and not near[3].any()
     with pytest.raises(ValueError, match="not a robot-centric view"):
         DeepSetExtractor(gym.spaces.Box(-1, 1, (10,)), hidden=8)
 
