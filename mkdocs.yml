@@ -67,6 +67,7 @@ nav:
       - Social-force humans: humans_social_force.md
       - Multi-robot env: multi_agent.md
       - Agents: agents.md
+      - PPO baseline: ppo.md
       - The social module S: social.md
       - Benchmark runner: benchmark.md
       - Results: results.md
@@ -92,6 +93,7 @@ nav:
       - Multi-robot env: api/multi_robot.md
       - Pretrained models: api/pretrained.md
       - SARL: api/sarl.md
+      - PPO baseline: api/ppo.md
       - SOCSARL-OL: api/socsarl.md
       - Social module: api/social.md
       - Baselines and common: api/common.md

@@ -1,19 +1,23 @@
 """Train the PPO baseline (SB3 PPO, robot-centric view, deep set over humans) and export it.
 
-    python examples/train_ppo.py --out socnav_agents/pretrained/ppo --log docs/img/ppo_curve.json
+    python examples/train_ppo.py --out socnav_agents/pretrained/ppo \
+        --log docs/img/ppo_learning_curve.json --plot docs/img/ppo_learning_curve.png
 
 Reads top to bottom, CleanRL-style: the settings, the training envs, the model, an evaluation
 callback that records the learning curve (validation success and collision vs env steps and
 wall time) and keeps the best weights, training, export (pickle-free safetensors + JSON, loaded
 by ``load_pretrained("ppo")`` and the benchmark's ``-p ppo``).
 
-Design (docs/agents.md, "PPO baseline"): the observation and the actions are in the robot's
-goal frame (:class:`socnav_agents.ppo.RobotCentric`), a permutation-invariant deep set pools the
-humans (:class:`socnav_agents.ppo.DeepSetExtractor`), and the reward is the env's CrowdNav reward
-plus its potential-based progress term (``progress_reward``, 1 per metre), and a collision
-costs ``--collision-reward`` (-5) instead of -0.25 in training. Training crowds are 5-10 humans,
-half ORCA and half social force, the benchmark's two single-goal settings in one policy.
-Validation uses seeds 2 000 000+ (the benchmark's are 0..), so nothing is tuned on them.
+Design (docs/ppo.md): the observation and the actions are in the robot's goal frame
+(:class:`socnav_agents.ppo.RobotCentric`), a permutation-invariant deep set pools the humans and
+the 3 nearest are also given raw (:class:`socnav_agents.ppo.DeepSetExtractor`); the reward is
+the env's CrowdNav reward plus its potential-based progress term (``progress_reward``, 1 per
+metre), and a collision costs ``--collision-reward`` (-5) instead of -0.25 in training. Before
+PPO, the actor clones 1 000 episodes of the ORCA robot (0.15 m safety space) and the critic
+regresses their returns (``--imitation-episodes``; 0 for PPO from scratch). Training crowds are
+5-10 humans, half ORCA and half social force, the benchmark's two single-goal settings in one
+policy. Validation uses seeds 2 000 000+ (the benchmark's are 100 000+, the demonstrations'
+500 000+), so nothing is tuned on the benchmark's episodes.
 """
 
 from __future__ import annotations
@@ -233,7 +237,7 @@ def plot_curve(curve: list[dict], path: Path, title: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="output stem (.safetensors + .json)")
-    p.add_argument("--timesteps", type=int, default=1_000_000)
+    p.add_argument("--timesteps", type=int, default=600_000)
     p.add_argument("--max-wall-s", type=float, default=1200.0, help="stop training after this")
     p.add_argument("--n-envs", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
@@ -241,13 +245,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--collision-reward", type=float, default=-5.0, help="a collision's reward in training"
     )
-    p.add_argument("--learning-rate", type=float, default=3e-4)
-    p.add_argument("--ent-coef", type=float, default=0.01)
+    p.add_argument("--learning-rate", type=float, default=1e-4)
+    p.add_argument("--ent-coef", type=float, default=0.003)
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--hidden", type=int, default=64, help="per-human MLP width")
-    p.add_argument("--nearest", type=int, default=0, help="closest humans given raw (0: none)")
+    p.add_argument("--nearest", type=int, default=3, help="closest humans given raw (0: none)")
     p.add_argument(
-        "--imitation-episodes", type=int, default=0, help="ORCA demonstrations (0: none)"
+        "--imitation-episodes", type=int, default=1000, help="ORCA demonstrations (0: none)"
     )
     p.add_argument("--imitation-epochs", type=int, default=10)
     p.add_argument("--eval-freq", type=int, default=100_000, help="env steps between validations")

@@ -11,6 +11,7 @@ import torch as th
 from stable_baselines3 import PPO
 
 import socnav_envs  # noqa: F401
+from socnav_agents import load_pretrained
 from socnav_agents.common.checkpoints import CheckpointError
 from socnav_agents.ppo import (
     DeepSetExtractor,
@@ -21,7 +22,7 @@ from socnav_agents.ppo import (
 )
 from socnav_agents.ppo.frame import goal_bearing, observation_size
 from socnav_agents.ppo.policy import PPOPolicy, load_ppo, save_ppo
-from socnav_envs.observations import fit_crowd_slots
+from socnav_envs.observations import fit_crowd_slots, flatten
 
 
 def _model(env, seed=0):
@@ -158,6 +159,7 @@ def test_training_example_runs_end_to_end(tmp_path):
     out, log = tmp_path / "ppo", tmp_path / "curve.json"
     argv = ["--out", str(out), "--timesteps", "512", "--n-envs", "2", "--eval-freq", "256"]
     argv += ["--eval-episodes", "1", "--hidden", "8", "--log", str(log)]
+    argv += ["--imitation-episodes", "2", "--imitation-epochs", "1"]
     argv += ["--plot", str(tmp_path / "curve.png")]
     assert example.main(argv) == 0
     curve = json.loads(log.read_text())
@@ -171,3 +173,17 @@ def test_training_example_runs_end_to_end(tmp_path):
     assert env.action_space.contains(policy.predict(obs)[0])
     with pytest.raises(SystemExit):
         example.main(["--out", str(out), "--timesteps", "0"])
+
+
+def test_bundled_ppo_loads_and_acts_in_a_benchmark_scenario():
+    from socnav_agents.benchmark.policies import build_policy, parse_policy_spec
+    from socnav_agents.benchmark.scenarios import SCENARIOS
+
+    policy = load_pretrained("ppo")
+    assert policy.record["command"].startswith("python examples/train_ppo.py")
+    scenario = SCENARIOS["circle-sf-v0"]
+    env = scenario.make_env()
+    bench = build_policy(parse_policy_spec("ppo"), env, scenario.name)
+    obs, _ = env.reset(seed=0)
+    assert bench.act(obs) == policy.predict(obs)[0]
+    assert flatten(obs).shape == (69,)
