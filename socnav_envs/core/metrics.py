@@ -17,7 +17,14 @@ def min_distance_over_step(
     """
     d = q0 - p0
     u = w - v
-    dx, dy, ux, uy = d[..., 0], d[..., 1], u[..., 0], u[..., 1]
+    return closest_approach(d[..., 0], d[..., 1], u[..., 0], u[..., 1], dt)
+
+
+def closest_approach(dx, dy, ux, uy, dt: float) -> np.ndarray:
+    """Minimum distance over ``[0, dt]`` of a relative position ``(dx, dy)`` moving at the
+    relative velocity ``(ux, uy)`` (arrays of one shape): the kernel of
+    :func:`min_distance_over_step` and of the world's batched pair distances, one sequence of
+    operations so that the two agree bit for bit."""
     uu = ux * ux
     uu += uy * uy
     # Time of closest approach -(d·u)/|u|², clamped to [0, dt]; where the relative velocity is

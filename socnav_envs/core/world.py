@@ -49,7 +49,11 @@ import pymunk.batch as pb
 
 from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import WorldConfig
-from socnav_envs.core.metrics import min_distance_over_step, point_segment_distance
+from socnav_envs.core.metrics import (
+    closest_approach,
+    min_distance_over_step,
+    point_segment_distance,
+)
 
 ROBOT_TYPE = 1
 HUMAN_TYPE = 2
@@ -489,16 +493,7 @@ def pair_distances_over_step(
     dy = py[..., None, :] - py[..., :, None]
     ux = vx[..., None, :] - vx[..., :, None]
     uy = vy[..., None, :] - vy[..., :, None]
-    uu = ux * ux
-    uu += uy * uy
-    t = dx * ux
-    t += dy * uy
-    t /= np.where(uu > 0, -uu, 1.0)
-    np.maximum(t, 0.0, out=t)
-    np.minimum(t, dt, out=t)
-    dx = dx + ux * t
-    dy = dy + uy * t
-    return np.hypot(dx, dy)
+    return closest_approach(dx, dy, ux, uy, dt)
 
 
 def simulate_worlds(
