@@ -69,7 +69,7 @@ class CurveCallback(BaseCallback):
         print(
             f"[eval] t={m['wall_s']:.0f}s steps={self.num_timesteps} eps={m['episodes']} "
             f"success={m['success']:.3f} collision={m['collision']:.3f} "
-            f"time={m['time_s']:.2f}",
+            f"time={m['time_s']:.2f} ratio={m['extra_distance_ratio']:.3f}",
             flush=True,
         )
 
@@ -77,6 +77,8 @@ class CurveCallback(BaseCallback):
         self.stop = True  # finish the step, evaluate, export
 
     def _on_step(self) -> bool:
+        if not self.model.imitation_done and self.model.il_episodes > 0:
+            return not self.stop  # demonstrations: nothing to validate yet
         if self.num_timesteps >= self._next:
             self._next = self.num_timesteps + self.eval_freq
             self._evaluate()
@@ -87,13 +89,15 @@ class CurveCallback(BaseCallback):
 
 
 def plot_curve(curve: list[dict], path: Path) -> None:
+    """Validation success and collision (left) and the successes' time and extra-distance
+    ratio (right) against wall time."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = [c["wall_s"] / 60 for c in curve]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
     ax.plot(t, [c["success"] for c in curve], "o-", label="success")
     ax.plot(t, [c["collision"] for c in curve], "s-", label="collision")
     ax.set_xlabel("wall time (min, imitation included)")
@@ -101,7 +105,15 @@ def plot_curve(curve: list[dict], path: Path) -> None:
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("SARL on CircleCrossing-v0, 5 ORCA humans")
+    ax2.plot(t, [c["time_s"] for c in curve], "o-", color="tab:green", label="time (s)")
+    ax2.set_xlabel("wall time (min, imitation included)")
+    ax2.set_ylabel("time to goal (s, successes)", color="tab:green")
+    ax2.grid(alpha=0.3)
+    ax3 = ax2.twinx()
+    ratio = [c["extra_distance_ratio"] for c in curve]
+    ax3.plot(t, ratio, "^-", color="tab:purple", label="extra-distance ratio")
+    ax3.set_ylabel("extra-distance ratio (successes)", color="tab:purple")
+    fig.suptitle("SARL on CircleCrossing-v0, 5 ORCA humans (validation seeds)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -115,7 +127,24 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
     p.add_argument("--il-episodes", type=int, default=1000)
     p.add_argument("--il-epochs", type=int, default=50)
+    p.add_argument("--il-optimizer", choices=["sgd", "rmsprop", "adam"], default="sgd")
+    p.add_argument("--il-learning-rate", type=float, default=0.01)
     p.add_argument("--exploration-episodes", type=int, default=1000)
+    p.add_argument("--eps-start", type=float, default=0.5, help="ε at the first RL episode")
+    p.add_argument("--eps-end", type=float, default=0.1, help="ε after --exploration-episodes")
+    p.add_argument(
+        "--reward",
+        choices=["paper", "crowdnav"],
+        default="paper",
+        help="the training env's reward (the lookahead uses the same one)",
+    )
+    p.add_argument("--gamma", type=float, default=0.9, help="discount per second at v_pref")
+    p.add_argument(
+        "--td-transitions",
+        choices=["all", "greedy"],
+        default="all",
+        help="RL steps stored as TD transitions: all (reference) or only the greedy ones",
+    )
     p.add_argument("--target-update-episodes", type=int, default=50)
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--learning-rate", type=float, default=1e-3)
@@ -141,6 +170,8 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     t0 = time.time()
     env_kwargs = {"num_humans": 5, "human_policy": "orca", "robot_visible": True}
+    if args.reward != "paper":
+        env_kwargs["reward"] = args.reward
     vec_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     venv = make_vec_env(
         "CircleCrossing-v0",
@@ -156,7 +187,13 @@ def main(argv: list[str] | None = None) -> None:
         verbose=1,
         il_episodes=args.il_episodes,
         il_epochs=args.il_epochs,
+        il_optimizer=args.il_optimizer,
+        il_learning_rate=args.il_learning_rate,
         exploration_episodes=args.exploration_episodes,
+        exploration_initial_eps=args.eps_start,
+        exploration_final_eps=args.eps_end,
+        gamma=args.gamma,
+        td_transitions=args.td_transitions,
         target_update_episodes=args.target_update_episodes,
         batch_size=args.batch_size,
         learning_rate=args.learning_rate,
@@ -171,9 +208,11 @@ def main(argv: list[str] | None = None) -> None:
     model.policy.value_net.load_state_dict(curve_cb.best_state)
     model.policy.target_net.load_state_dict(curve_cb.best_state)
 
-    test_env = gym.make("CircleCrossing-v0", **env_kwargs)
-    test = evaluate_policy_metrics(model, test_env, args.test_episodes, seed=0)
-    print("[test]", json.dumps(test), flush=True)
+    test = None
+    if args.test_episodes > 0:  # 0: screening runs, which must not see the test seeds
+        test_env = gym.make("CircleCrossing-v0", **env_kwargs)
+        test = evaluate_policy_metrics(model, test_env, args.test_episodes, seed=0)
+        print("[test]", json.dumps(test), flush=True)
     record = {
         "command": "python "
         + " ".join(shlex.quote(a) for a in [sys.argv[0], *(argv or sys.argv[1:])]),

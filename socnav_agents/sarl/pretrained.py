@@ -55,6 +55,7 @@ HYPERPARAMETERS = (
     "il_optimizer",
     "il_keep",
     "max_grad_norm",
+    "td_transitions",
     "query_env",
 )
 

@@ -21,6 +21,12 @@ from socnav_agents.common.sb3_loading import pickle_free_objects, warn_pickle
 from socnav_agents.sarl.policies import OPTIMIZERS, SarlPolicy
 from socnav_envs.observations import HUMAN_DIM, ROBOT_DIM, joint_state
 
+#: Which RL transitions become TD targets (``td_transitions``): ``"all"`` (the reference's and the
+#: spec's: random ε actions too, so V learns the value of the ε-greedy behaviour) or ``"greedy"``
+#: (only steps that took the lookahead's own action, so V learns the value of the greedy policy
+#: it is used for; ε still decides which states are visited).
+TD_TRANSITIONS = ("all", "greedy")
+
 
 def _linear_eps(initial: float, final: float, episodes: int):
     def eps(episode: int) -> float:
@@ -91,6 +97,9 @@ class SARL(BaseAlgorithm):
         il_keep: demonstration episodes kept, ``"done"`` = reached the goal or collided (the
             reference's), ``"all"`` also keeps timeouts.
         max_grad_norm: gradient clipping (``None``: none, the reference's).
+        td_transitions: which RL steps are stored as TD transitions, ``"all"`` (the
+            reference's and the spec's) or ``"greedy"`` (not the ε-random ones; see
+            :data:`TD_TRANSITIONS`). Demonstrations are always stored.
         query_env: look ahead with the env's real human policies (``peek``) instead of
             constant velocity.
         policy_kwargs: extra :class:`SarlPolicy` keywords (e.g. ``net_arch``). Dynamics keys
@@ -123,6 +132,7 @@ class SARL(BaseAlgorithm):
         il_optimizer: str = "sgd",
         il_keep: str = "done",
         max_grad_norm: float | None = None,
+        td_transitions: str = "all",
         query_env: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -135,6 +145,11 @@ class SARL(BaseAlgorithm):
         for name, value in (("optimizer", optimizer), ("il_optimizer", il_optimizer)):
             if value not in OPTIMIZERS:
                 raise ValueError(f"{name}={value!r} is not valid; allowed: {sorted(OPTIMIZERS)}")
+        if td_transitions not in TD_TRANSITIONS:
+            raise ValueError(
+                f"td_transitions={td_transitions!r} is not valid; allowed: "
+                + ", ".join(repr(v) for v in TD_TRANSITIONS)
+            )
         if il_keep not in ("done", "all"):
             raise ValueError(f"il_keep={il_keep!r} is not valid; allowed: 'done', 'all'")
         super().__init__(
@@ -167,6 +182,7 @@ class SARL(BaseAlgorithm):
         self.il_optimizer = il_optimizer
         self.il_keep = il_keep
         self.max_grad_norm = max_grad_norm
+        self.td_transitions = td_transitions
         self.query_env = query_env
         self.imitation_done = False
         self.replay_buffer: TransitionBuffer | None = None
@@ -490,7 +506,13 @@ class SARL(BaseAlgorithm):
                 ],
                 np.float32,
             )
-            self.replay_buffer.add(s, m, rewards, s2, m2, term, disc)
+            if self.td_transitions == "greedy" and np.any(explore):
+                keep = ~explore
+                self.replay_buffer.add(
+                    s[keep], m[keep], rewards[keep], s2[keep], m2[keep], term[keep], disc[keep]
+                )
+            else:
+                self.replay_buffer.add(s, m, rewards, s2, m2, term, disc)
             self._update_info_buffer(infos, dones)
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
             self._last_obs = new_obs
@@ -553,4 +575,4 @@ def _stack(obs_list: list):
     return np.stack(obs_list)
 
 
-__all__ = ["SARL", "env_policy_kwargs"]
+__all__ = ["SARL", "TD_TRANSITIONS", "env_policy_kwargs"]
