@@ -127,6 +127,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
     p.add_argument("--il-episodes", type=int, default=1000)
     p.add_argument("--il-epochs", type=int, default=50)
+    p.add_argument(
+        "--il-safety-space", type=float, default=0.0, help="ORCA demonstrator's extra radius (m)"
+    )
     p.add_argument("--il-optimizer", choices=["sgd", "rmsprop", "adam"], default="sgd")
     p.add_argument("--il-learning-rate", type=float, default=0.01)
     p.add_argument("--exploration-episodes", type=int, default=1000)
@@ -188,6 +191,7 @@ def main(argv: list[str] | None = None) -> None:
         il_episodes=args.il_episodes,
         il_epochs=args.il_epochs,
         il_optimizer=args.il_optimizer,
+        il_safety_space_m=args.il_safety_space,
         il_learning_rate=args.il_learning_rate,
         exploration_episodes=args.exploration_episodes,
         exploration_initial_eps=args.eps_start,

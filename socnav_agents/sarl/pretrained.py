@@ -54,6 +54,7 @@ HYPERPARAMETERS = (
     "il_learning_rate",
     "il_optimizer",
     "il_keep",
+    "il_safety_space_m",
     "max_grad_norm",
     "td_transitions",
     "query_env",

@@ -94,6 +94,9 @@ class SARL(BaseAlgorithm):
         il_epochs: imitation epochs over the demonstrations (50).
         il_learning_rate: imitation learning rate (0.01).
         il_optimizer: imitation optimizer (``"sgd"``, the reference's; the paper is silent).
+        il_safety_space_m: extra radius (m) the ORCA demonstrator keeps around the robot (0:
+            none, this project's default until issue 13; CrowdNav's ``train.config`` uses
+            0.15). Must be >= 0.
         il_keep: demonstration episodes kept, ``"done"`` = reached the goal or collided (the
             reference's), ``"all"`` also keeps timeouts.
         max_grad_norm: gradient clipping (``None``: none, the reference's).
@@ -131,6 +134,7 @@ class SARL(BaseAlgorithm):
         il_learning_rate: float = 0.01,
         il_optimizer: str = "sgd",
         il_keep: str = "done",
+        il_safety_space_m: float = 0.0,
         max_grad_norm: float | None = None,
         td_transitions: str = "all",
         query_env: bool = False,
@@ -149,6 +153,13 @@ class SARL(BaseAlgorithm):
             raise ValueError(
                 f"td_transitions={td_transitions!r} is not valid; allowed: "
                 + ", ".join(repr(v) for v in TD_TRANSITIONS)
+            )
+        if isinstance(il_safety_space_m, bool) or not (
+            isinstance(il_safety_space_m, (int, float)) and 0.0 <= il_safety_space_m < math.inf
+        ):
+            raise ValueError(
+                f"il_safety_space_m={il_safety_space_m!r} is not valid; allowed: a finite "
+                "number of metres >= 0"
             )
         if il_keep not in ("done", "all"):
             raise ValueError(f"il_keep={il_keep!r} is not valid; allowed: 'done', 'all'")
@@ -181,6 +192,7 @@ class SARL(BaseAlgorithm):
         self.il_learning_rate = il_learning_rate
         self.il_optimizer = il_optimizer
         self.il_keep = il_keep
+        self.il_safety_space_m = float(il_safety_space_m)
         self.max_grad_norm = max_grad_norm
         self.td_transitions = td_transitions
         self.query_env = query_env
@@ -350,8 +362,8 @@ class SARL(BaseAlgorithm):
     def imitation(self, callback: BaseCallback | None = None) -> dict[str, float]:
         """Imitation warm start: ORCA demonstrations -> discounted returns -> supervised V.
 
-        The robot follows :class:`ORCAPolicy` (its velocity mapped to the nearest discrete
-        action, since the training env is discrete).
+        The robot follows :class:`ORCAPolicy` with ``il_safety_space_m`` (its velocity mapped
+        to the nearest discrete action, since the training env is discrete).
 
         Args:
             callback: an SB3 callback, called as in :meth:`learn` (which passes its own):
@@ -371,7 +383,7 @@ class SARL(BaseAlgorithm):
             callback.on_training_start(locals(), globals())
         self._ensure_buffer()
         env = self.env
-        orca = ORCAPolicy(env)
+        orca = ORCAPolicy(env, safety_space_m=self.il_safety_space_m)
         n_envs = env.num_envs
         obs = env.reset()
         traj: list[list[tuple]] = [[] for _ in range(n_envs)]

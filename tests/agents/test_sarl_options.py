@@ -134,3 +134,28 @@ def test_targets_seeds_are_disjoint_when_screening(load_example):
         n = targets.TARGETS[name].episodes
         assert screen_seed >= test_seed + n
     assert targets.make_env_and_seed("crowdnav-test", screen=False)[1] == 0
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), True, "0.15", None])
+def test_il_safety_space_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match=r"il_safety_space_m=.* is not valid; allowed: a finite"):
+        SARL("SarlPolicy", gym.make("CircleCrossing-v0"), il_episodes=0, il_safety_space_m=bad)
+
+
+def test_il_safety_space_reaches_the_demonstrator(monkeypatch, tmp_path):
+    import socnav_agents.sarl.sarl as sarl_module
+
+    seen = []
+    real = sarl_module.ORCAPolicy
+
+    def spy(env, **kwargs):
+        seen.append(kwargs.get("safety_space_m"))
+        return real(env, **kwargs)
+
+    monkeypatch.setattr(sarl_module, "ORCAPolicy", spy)
+    model = _tiny("all", eps=0.5, il_episodes=1, il_epochs=1, il_safety_space_m=0.15)
+    model.learn(1)
+    assert seen == [0.15]
+    assert SARL("SarlPolicy", gym.make("CircleCrossing-v0"), il_episodes=0).il_safety_space_m == 0
+    save_pretrained(model, tmp_path / "m")
+    assert load_sarl(tmp_path / "m").il_safety_space_m == 0.15
