@@ -53,18 +53,17 @@ class Target:
     min_ratio: float | None = None
 
     def checks(self, m: dict[str, float]) -> list[tuple[str, bool]]:
-        out = [
-            (f"success {m['success']:.3f} >= {self.min_success}", m["success"] >= self.min_success)
-        ]
+        ok = m["success"] >= self.min_success
+        out = [(f"success {m['success']:.3f} (target >= {self.min_success})", ok)]
         if self.max_collision is not None:
             ok = m["collision"] <= self.max_collision
-            out.append((f"collision {m['collision']:.3f} <= {self.max_collision}", ok))
+            out.append((f"collision {m['collision']:.3f} (target <= {self.max_collision})", ok))
         if self.max_time_s is not None:
             ok = m["time_s"] <= self.max_time_s
-            out.append((f"time {m['time_s']:.2f} s <= {self.max_time_s}", ok))
+            out.append((f"time {m['time_s']:.2f} s (target <= {self.max_time_s})", ok))
         if self.min_ratio is not None:
             ok = m["extra_distance_ratio"] >= self.min_ratio
-            out.append((f"ratio {m['extra_distance_ratio']:.3f} >= {self.min_ratio}", ok))
+            out.append((f"ratio {m['extra_distance_ratio']:.3f} (target >= {self.min_ratio})", ok))
         return out
 
 

@@ -209,6 +209,8 @@ def main(argv: list[str] | None = None) -> None:
     curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
     model.learn(args.timesteps, callback=curve_cb, log_interval=200)
     train_s = time.time() - t0
+    if curve_cb.best_state is None:  # stopped during the demonstrations: nothing validated
+        curve_cb._evaluate()
     model.policy.value_net.load_state_dict(curve_cb.best_state)
     model.policy.target_net.load_state_dict(curve_cb.best_state)
 
