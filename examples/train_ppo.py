@@ -11,8 +11,8 @@ by ``load_pretrained("ppo")`` and the benchmark's ``-p ppo``).
 Design (docs/ppo.md): the observation and the actions are in the robot's goal frame
 (:class:`socnav_agents.ppo.RobotCentric`), a permutation-invariant deep set pools the humans and
 the 3 nearest are also given raw (:class:`socnav_agents.ppo.DeepSetExtractor`); the reward is
-the env's CrowdNav reward plus its potential-based progress term (``progress_reward``, 1 per
-metre), and a collision costs ``--collision-reward`` (-5) instead of -0.25 in training. Before
+the env's CrowdNav reward plus its potential-based progress term (``progress_reward``, 0.5 per
+metre), and a collision costs ``--collision-reward`` (-10) instead of -0.25 in training. Before
 PPO, the actor clones 1 000 episodes of the ORCA robot (0.15 m safety space) and the critic
 regresses their returns (``--imitation-episodes``; 0 for PPO from scratch). Training crowds are
 5-10 humans, half ORCA and half social force, the benchmark's two single-goal settings in one
@@ -237,13 +237,13 @@ def plot_curve(curve: list[dict], path: Path, title: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="output stem (.safetensors + .json)")
-    p.add_argument("--timesteps", type=int, default=600_000)
+    p.add_argument("--timesteps", type=int, default=900_000)
     p.add_argument("--max-wall-s", type=float, default=1200.0, help="stop training after this")
     p.add_argument("--n-envs", type=int, default=8)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--progress-reward", type=float, default=1.0, help="env shaping per metre")
+    p.add_argument("--progress-reward", type=float, default=0.5, help="env shaping per metre")
     p.add_argument(
-        "--collision-reward", type=float, default=-5.0, help="a collision's reward in training"
+        "--collision-reward", type=float, default=-10.0, help="a collision's reward in training"
     )
     p.add_argument("--learning-rate", type=float, default=1e-4)
     p.add_argument("--ent-coef", type=float, default=0.003)
