@@ -141,6 +141,8 @@ class SocNavEnv(RenderMixin, gym.Env):
     @property
     def progress(self) -> RouteProgress:
         """The robot's route progress this episode (route, goal index, path, reach points)."""
+        if not self.episode.progress:
+            raise RuntimeError("call reset() before reading progress")
         return self.episode.progress[0]
 
     # ------------------------------------------------------------------------------ reset

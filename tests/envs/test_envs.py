@@ -371,3 +371,11 @@ def test_episode_metrics_is_pure():
     first, again = env.episode_metrics(), env.episode_metrics()
     assert first == again and pickle.dumps(env.progress.__dict__) == before
     assert first["time_s"] == env.episode.time_s == 7 * 0.25 and first["timeout"] is False
+
+
+def test_progress_before_reset_is_a_clear_error():
+    env = gym.make("socnav_envs:CircleCrossing-v0").unwrapped
+    with pytest.raises(RuntimeError, match="call reset"):
+        _ = env.progress
+    env.reset(seed=0)
+    assert env.progress is env.episode.progress[0]
