@@ -309,6 +309,8 @@ class BenchPolicy:
         #: Human slots the policy's observations are re-laid on (``None``: the env's own).
         self.slots: int | None = None
         own = getattr(obj, "observation_space", None)
+        if not isinstance(env.observation_space, spaces.Dict):
+            return  # an env that already gives the flat vector: the policy gets it as it is
         n = env.observation_space["mask"].shape[0]
         layout = crowd_slots(own) if own is not None else None
         if spec.kind == "sb3":
