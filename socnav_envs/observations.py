@@ -173,6 +173,14 @@ def crowd_slots(space: spaces.Space) -> tuple[str, int] | None:
     return None
 
 
+def stack_observations(observations: list, layout: str):
+    """Observations of one layout stacked along a new leading batch axis (a dict of arrays for
+    ``"dict"``, one array for ``"flat"``)."""
+    if layout == "dict":
+        return {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+    return np.stack(observations)
+
+
 # ---------------------------------------------------------------------------------- spaces
 def action_space(kinematics) -> spaces.Space:
     """The Gymnasium action space of a :class:`~socnav_envs.core.kinematics.RobotKinematics`

@@ -12,7 +12,13 @@ from socnav_envs.core.config import EnvConfig, config_values
 from socnav_envs.core.episode import Episode, Transition
 from socnav_envs.core.progress import RouteProgress
 from socnav_envs.envs.render_mixin import RenderMixin
-from socnav_envs.observations import action_space, dict_space, flat_space, robot_observation
+from socnav_envs.observations import (
+    action_space,
+    dict_space,
+    flat_space,
+    robot_observation,
+    stack_observations,
+)
 
 
 class SocNavEnv(RenderMixin, gym.Env):
@@ -201,17 +207,23 @@ class SocNavEnv(RenderMixin, gym.Env):
         self.episode.commit(tr)
         self.last_reward = robot.reward
         obs = self._transition_observation(tr)
+        info = self._step_info(robot)
+        if robot.terminated or robot.truncated:
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, robot.reward, robot.terminated, robot.truncated, info
+
+    def _step_info(self, robot) -> dict[str, Any]:
+        """The ``info`` of a committed step whose robot share is ``robot`` (an ``AgentStep``)."""
         info = RouteProgress.info(robot)
         if self.config.context_shift:
             info["context_phase"] = self.episode.context_phase
         if robot.terminated or robot.truncated:
-            self._needs_reset = True
             metrics = self.episode_metrics()
             info["metrics"] = metrics
             info["is_success"] = metrics["success"]
-        if self.render_mode == "human":
-            self.render()
-        return obs, robot.reward, robot.terminated, robot.truncated, info
+        return info
 
     def episode_metrics(self) -> dict[str, Any]:
         """Metrics of the episode so far (complete once it has ended); changes nothing."""
@@ -234,10 +246,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         """
         transitions = self._transitions(actions)
         obs_list = [self._transition_observation(tr) for tr in transitions]
-        if self.config.observation == "dict":
-            obs = {k: np.stack([o[k] for o in obs_list]) for k in obs_list[0]}
-        else:
-            obs = np.stack(obs_list)
+        obs = stack_observations(obs_list, self.config.observation)
         robots = [t.agents[0] for t in transitions]
         return (
             obs,

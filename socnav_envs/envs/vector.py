@@ -12,19 +12,20 @@ from gymnasium.vector.utils import batch_space
 
 from socnav_envs.core.config import EnvConfig, config_values
 from socnav_envs.core.episode import step_episodes
-from socnav_envs.core.progress import AgentStep, RouteProgress
+from socnav_envs.core.progress import AgentStep
 from socnav_envs.envs.scenarios import CircleCrossingEnv, LongMultiGoalEnv, SquareCrossingEnv
 from socnav_envs.envs.socnav_env import SocNavEnv
-from socnav_envs.observations import robot_observation
+from socnav_envs.observations import stack_observations
 
 #: The per-step ``info`` keys of :meth:`RouteProgress.info` that are plain values (``rewards``
-#: is a dict of them), with the dtype ``VectorEnv._add_info`` gives each.
+#: is a dict of them): key, the ``AgentStep`` field it holds, and the dtype
+#: ``VectorEnv._add_info`` gives it.
 _STEP_KEYS = (
-    ("min_distance_m", np.float64),
-    ("collision", np.bool_),
-    ("reached_goal", np.bool_),
-    ("goal_index", np.int64),
-    ("time_s", np.float64),
+    ("min_distance_m", "min_distance", np.float64),
+    ("collision", "collision", np.bool_),
+    ("reached_goal", "reached_goal", np.bool_),
+    ("goal_index", "goal_index", np.int64),
+    ("time_s", "time_s", np.float64),
 )
 
 
@@ -230,7 +231,7 @@ class SocNavVectorEnv(VectorEnv):
                 robot = tr.agents[0]
                 env.episode.commit(tr)
                 env.last_reward = robot.reward
-                obs[i] = self._observation(env, tr)
+                obs[i] = env._transition_observation(tr)
                 robots.append(robot)
             self._robots = dict(zip(idx, robots))
             rewards[stepped] = [r.reward for r in robots]
@@ -247,39 +248,14 @@ class SocNavVectorEnv(VectorEnv):
         self._ended = (terminated | truncated) if mode is not AutoresetMode.SAME_STEP else ended
         return self._batch_obs(obs), rewards, terminated, truncated, infos
 
-    def _observation(self, env: SocNavEnv, tr):
-        out = tr.outcome
-        cfg = self.config
-        return robot_observation(
-            cfg.observation,
-            env.num_slots,
-            out.positions,
-            out.velocities,
-            env.world.radii,
-            env.progress.goal(),
-            cfg.world.robot_v_pref_mps,
-            out.robot_headings[0],
-        )
-
-    def _world_info(self, env: SocNavEnv, robot: AgentStep) -> dict[str, Any]:
-        """World ``env``'s step info, as the single env's ``step`` gives it."""
-        info = RouteProgress.info(robot)
-        if self.config.context_shift:
-            info["context_phase"] = env.episode.context_phase
-        if robot.terminated or robot.truncated:
-            metrics = env.episode_metrics()
-            info["metrics"] = metrics
-            info["is_success"] = metrics["success"]
-        return info
-
     def _add_step_infos(self, infos: dict, stepped: np.ndarray, robots: list[AgentStep]) -> None:
         """The per-step keys of the stepped worlds, batched (the ``_add_info`` layout)."""
         n = self.num_envs
         mask = np.zeros(n, dtype=bool)
         mask[stepped] = True
-        for key, dtype in _STEP_KEYS:
+        for key, field, dtype in _STEP_KEYS:
             values = np.zeros(n, dtype=dtype)
-            values[stepped] = [getattr(r, _STEP_FIELDS[key]) for r in robots]
+            values[stepped] = [getattr(r, field) for r in robots]
             infos[key], infos[f"_{key}"] = values, mask.copy()
         terms: dict[str, Any] = {}
         for term in robots[0].reward_terms:
@@ -294,12 +270,11 @@ class SocNavVectorEnv(VectorEnv):
 
     def _end_world(self, infos: dict, i: int, env: SocNavEnv, robot: AgentStep) -> None:
         """World ``i`` ended this step: its metrics, and the SAME_STEP reset."""
-        metrics = env.episode_metrics()
-        end = {"metrics": metrics, "is_success": metrics["success"]}
         if self.autoreset_mode is not AutoresetMode.SAME_STEP:
-            self._add_info(infos, end, i)
+            metrics = env.episode_metrics()
+            self._add_info(infos, {"metrics": metrics, "is_success": metrics["success"]}, i)
             return
-        final = {**self._world_info(env, robot), **end}
+        final = env._step_info(robot)  # the single env's info, metrics included
         self._finals[i] = (self._obs_cache[i], final)
         self._add_info(infos, {"final_obs": self._obs_cache[i], "final_info": final}, i)
         # The reset's info replaces the step's keys for this world (SyncVectorEnv's layout).
@@ -311,9 +286,7 @@ class SocNavVectorEnv(VectorEnv):
         self._add_info(infos, info, i)
 
     def _batch_obs(self, obs: list):
-        if self.config.observation == "dict":
-            return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
-        return np.stack(obs)
+        return stack_observations(obs, self.config.observation)
 
     # ------------------------------------------------------------------------------ the rest
     def world_infos(self) -> list[dict[str, Any]]:
@@ -327,7 +300,7 @@ class SocNavVectorEnv(VectorEnv):
                 final_obs, final = self._finals[i]
                 out.append({**final, "final_obs": final_obs})
             elif i in self._robots:
-                out.append(self._world_info(self.envs[i], self._robots[i]))
+                out.append(self.envs[i]._step_info(self._robots[i]))
             else:
                 out.append({})
         return out
@@ -349,15 +322,6 @@ class SocNavVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_envs={self.num_envs}, scenario={self.config.scenario!r})"
-
-
-_STEP_FIELDS = {
-    "min_distance_m": "min_distance",
-    "collision": "collision",
-    "reached_goal": "reached_goal",
-    "goal_index": "goal_index",
-    "time_s": "time_s",
-}
 
 
 def _clear(infos: dict, key: str, i: int) -> None:
