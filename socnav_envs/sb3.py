@@ -13,7 +13,7 @@ Importing this module needs ``stable_baselines3`` (the ``agents`` extra); nothin
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -107,13 +107,6 @@ class SocNavSB3VecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
         # The worlds are bare envs (no wrappers), as gymnasium's vector entry point requires.
         return [isinstance(env, wrapper_class) for env in self._worlds(indices)]
-
-    def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return indices
 
 
 def make_vec_env(
