@@ -47,6 +47,13 @@ CROWD = {"num_humans": (5, 10), "human_policy": {"orca": 0.5, "social_force": 0.
 VALIDATION_SEED = 2_000_000
 
 
+def training_reward(reward: float, info: dict, collision_reward: float) -> float:
+    """The env's reward with a collision step's term replaced by ``collision_reward``."""
+    if info["collision"]:
+        return reward - info["rewards"]["collision"] + collision_reward
+    return reward
+
+
 class CollisionReward(gym.Wrapper):
     """Training-side shaping from the env's own reward terms: a collision step earns
     ``collision_reward`` instead of the env's collision term (-0.25), so that a crash costs more
@@ -58,8 +65,7 @@ class CollisionReward(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if info["collision"]:
-            reward = reward - info["rewards"]["collision"] + self.collision_reward
+        reward = training_reward(reward, info, self.collision_reward)
         return obs, reward, terminated, truncated, info
 
 
@@ -97,9 +103,7 @@ def demonstrations(
             views.append(robot_centric(obs))
             actions.append(int(to_goal_action(np.asarray(world), goal_bearing(obs))))
             obs, reward, terminated, truncated, info = base.step(world)
-            if info["collision"]:
-                reward = reward - info["rewards"]["collision"] + args.collision_reward
-            rewards.append(reward)
+            rewards.append(training_reward(reward, info, args.collision_reward))
             done = terminated or truncated
         g, episode_returns = 0.0, []
         for r in reversed(rewards):
