@@ -89,10 +89,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--only", nargs="*", default=list(TARGETS), choices=list(TARGETS))
     p.add_argument("--episodes", type=int, default=None, help="override every episode count")
     p.add_argument("--screen", action="store_true", help="validation seeds, not the reported ones")
+    p.add_argument(
+        "--query-env",
+        choices=["stored", "on", "off"],
+        default="stored",
+        help="the lookahead's human motion: the weights' stored setting, or force the env's "
+        "real human policies (on) or constant velocity (off)",
+    )
     p.add_argument("--json", default=None, help="write the figures here")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    model = load_sarl(args.stem)
+    overrides = {} if args.query_env == "stored" else {"query_env": args.query_env == "on"}
+    model = load_sarl(args.stem, **overrides)
     results = {}
     print("| measurement | episodes | success | collision | timeout | time (s) | ratio | met |")
     print("|---|---|---|---|---|---|---|---|")
@@ -120,7 +128,14 @@ def main(argv: list[str] | None = None) -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(
-                {"stem": args.stem or "bundled sarl", "screen": args.screen, **results}, f, indent=1
+                {
+                    "stem": args.stem or "bundled sarl",
+                    "screen": args.screen,
+                    "query_env": model.query_env,
+                    **results,
+                },
+                f,
+                indent=1,
             )
 
 

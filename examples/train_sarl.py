@@ -2,6 +2,10 @@
 
     python examples/train_sarl.py --out socnav_agents/pretrained/sarl
 
+The defaults are the bundled weights' recipe (docs/agents.md): CrowdNav's reward, the
+``query_env`` lookahead and the imitation warm start alone (``--timesteps 0``); the spec's full
+recipe is ``--reward paper --no-query-env --timesteps 300000``.
+
 Reads top to bottom: training envs (a SubprocVecEnv, the main process does the batched
 lookahead and the gradient steps), the model, an evaluation callback that records success vs
 wall time (the learning curve) and keeps the best weights, training, final evaluation, export.
@@ -122,7 +126,14 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--out", default="socnav_agents/pretrained/sarl", help="output path stem")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timesteps", type=int, default=300_000, help="RL env steps")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=0,
+        help="RL (TD) env steps after the imitation warm start (default 0: the bundled weights "
+        "are the warm start; within 20 min the TD phase trades directness for no safety gain, "
+        "docs/agents.md; the spec's recipe: --reward paper --no-query-env --timesteps 300000)",
+    )
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
     p.add_argument("--il-episodes", type=int, default=1000)
@@ -138,8 +149,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument(
         "--reward",
         choices=["paper", "crowdnav"],
-        default="paper",
-        help="the training env's reward (the lookahead uses the same one)",
+        default="crowdnav",
+        help="the training env's reward (the lookahead uses the same one); the paper's makes "
+        "detours optimal where humans give way (docs/agents.md)",
     )
     p.add_argument("--gamma", type=float, default=0.9, help="discount per second at v_pref")
     p.add_argument(
@@ -147,6 +159,14 @@ def main(argv: list[str] | None = None) -> None:
         choices=["all", "greedy"],
         default="all",
         help="RL steps stored as TD transitions: all (reference) or only the greedy ones",
+    )
+    p.add_argument(
+        "--query-env",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the lookahead moves the humans at their policies' coming velocities "
+        "(SocNavEnv.human_step_velocities; CrowdNav's query_env) instead of their current ones, "
+        "in training and in the exported weights",
     )
     p.add_argument("--target-update-episodes", type=int, default=50)
     p.add_argument("--batch-size", type=int, default=128)
@@ -198,6 +218,7 @@ def main(argv: list[str] | None = None) -> None:
         exploration_final_eps=args.eps_end,
         gamma=args.gamma,
         td_transitions=args.td_transitions,
+        query_env=args.query_env,
         target_update_episodes=args.target_update_episodes,
         batch_size=args.batch_size,
         learning_rate=args.learning_rate,

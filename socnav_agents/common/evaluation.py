@@ -23,13 +23,17 @@ def evaluate_policy_metrics(
         n_episodes: number of test episodes.
         seed: seed of the first episode.
         deterministic: passed to ``predict``.
-        **predict_kwargs: extra keywords for ``predict`` (e.g. ``env=`` for ``query_env``).
+        **predict_kwargs: extra keywords for ``predict``. A model that looks ahead in the env
+            it acts in (``query_env=True``, e.g. SARL) gets ``env=env`` as well, so that it
+            peeks this env and not the one it was trained or loaded with.
 
     Returns:
         ``success``, ``collision``, ``timeout`` rates, ``time_s`` (mean over successes),
         ``extra_distance_ratio`` (mean over successes), ``discomfort_frequency``,
         ``episodes``.
     """
+    if getattr(model, "query_env", False):
+        predict_kwargs.setdefault("env", env)
     rows = []
     for k in range(n_episodes):
         obs, _ = env.reset(seed=seed + k)

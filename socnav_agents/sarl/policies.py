@@ -223,8 +223,9 @@ class SarlPolicy(BasePolicy):
         unicycle_max_rotation_rad: unicycle rotation bound.
         reward: the env's reward type (``"paper"`` or ``"crowdnav"``).
         discomfort_dist_m: the env's d_c.
-        query_env: propagate humans with the env's real policies through ``peek`` instead of
-            constant velocity (the caller passes ``env``).
+        query_env: move the humans at the velocities their policies in the env choose for the
+            coming step (``SocNavEnv.human_step_velocities``, CrowdNav's ``query_env``) instead
+            of at their current ones (constant velocity); the caller passes ``env``.
         optimizer: ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9) or ``"adam"``.
         net_arch: keyword arguments of :class:`ValueNetwork`.
         inference: the lookahead's forward pass: ``"numpy"`` (default; for these small
@@ -338,24 +339,26 @@ class SarlPolicy(BasePolicy):
 
         Args:
             obs: an observation or a batch of them (either layout).
-            env: with ``query_env=True``: the env (or ``VecEnv``) that produced ``obs``; its
-                ``peek`` gives the next states and rewards.
+            env: with ``query_env=True``: the env (or ``VecEnv``, one env per observation)
+                that produced ``obs``; its humans' velocities for the coming step move them.
         """
         return self._lookahead(parse_observation(obs)[0], env)
 
     def _lookahead(self, batch: dict[str, np.ndarray], env: Any = None) -> Lookahead:
-        if self.query_env:
-            return self._lookahead_env(batch, env)
         robot = batch["robot"]
-        humans, mask = drop_padded_slots(batch["humans"], batch["mask"])
+        humans = batch["humans"]
+        if self.query_env:  # the humans' coming velocities ride along as two more columns
+            humans = np.concatenate([humans, self._human_step_velocities(env, humans)], axis=-1)
+        humans, mask = drop_padded_slots(humans, batch["mask"])
         b, n = mask.shape
         a = self.num_actions
         dt = self.time_step_s
         vel, heading = self.candidate_velocities(robot)  # (B, A, 2), (B, A)
         pos = robot[:, None, 0:2]
         next_pos = pos + vel * dt
-        hpos, hvel, hrad = humans[..., 0:2], humans[..., 2:4], humans[..., 4]
-        # Edge-to-edge minimum distance over the step, robot at v_a, humans at constant velocity.
+        hpos, hrad = humans[..., 0:2], humans[..., 4]
+        hvel = humans[..., 5:7] if self.query_env else humans[..., 2:4]
+        # Edge-to-edge minimum distance over the step, robot at v_a, humans at hvel.
         centre = min_distance_over_step(
             pos[:, :, None, :], vel[:, :, None, :], hpos[:, None], hvel[:, None], dt
         )  # (B, A, N)
@@ -376,8 +379,9 @@ class SarlPolicy(BasePolicy):
         )
         rewards = step_rewards(self.reward, events)
         nxt_robot = robot_rows(next_pos, vel, heading, robot[:, None])
-        nxt_humans = humans.copy()
+        nxt_humans = humans[..., :5].copy()
         nxt_humans[..., 0:2] = hpos + hvel * dt
+        nxt_humans[..., 2:4] = hvel
         nxt = {
             "robot": nxt_robot.reshape(b * a, 9),
             "humans": np.broadcast_to(nxt_humans[:, None], (b, a, n, 5)).reshape(b * a, n, 5),
@@ -386,27 +390,31 @@ class SarlPolicy(BasePolicy):
         terminal = collision | reached
         return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
 
-    def _lookahead_env(self, batch: dict[str, np.ndarray], env: Any) -> Lookahead:
+    @staticmethod
+    def _human_step_velocities(env: Any, humans: np.ndarray) -> np.ndarray:
+        """(B, N, 2) velocities of the observations' human slots for the coming step, from
+        the env (a single env for one observation, or a ``VecEnv`` with one env each)."""
         if env is None:
             raise ValueError("query_env=True needs the env that produced the observation (env=...)")
-        b = batch["robot"].shape[0]
-        actions = np.arange(self.num_actions)
-        peeks = []
-        for i in range(b):
-            if hasattr(env, "env_method") and hasattr(env, "num_envs"):
-                peeks.append(env.env_method("peek", actions, indices=[i])[0])
-            else:
-                if b != 1:
-                    raise ValueError(f"a single env can only look ahead one observation, got {b}")
-                peeks.append(env.unwrapped.peek(actions))
-        parsed = [parse_observation(p[0])[0] for p in peeks]
-        nxt = {k: np.concatenate([p[k] for p in parsed]) for k in ("robot", "humans", "mask")}
-        nxt["humans"], nxt["mask"] = drop_padded_slots(nxt["humans"], nxt["mask"])
-        rewards = np.stack([p[1] for p in peeks])
-        terminal = np.stack([p[2] for p in peeks])
-        vel, _ = self.candidate_velocities(batch["robot"])
-        next_pos = nxt["robot"][:, 0:2].reshape(b, -1, 2)
-        return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
+        b = humans.shape[0]
+        if hasattr(env, "env_method") and hasattr(env, "num_envs"):
+            if b != env.num_envs:
+                raise ValueError(
+                    f"query_env=True looks ahead one observation per env: got {b} observations "
+                    f"for a VecEnv of {env.num_envs}"
+                )
+            rows = env.env_method("human_step_velocities")
+        elif b == 1:
+            rows = [env.unwrapped.human_step_velocities()]
+        else:
+            raise ValueError(f"a single env can only look ahead one observation, got {b}")
+        out = np.stack(rows).astype(humans.dtype)
+        if out.shape != (*humans.shape[:2], 2):
+            raise ValueError(
+                f"the env's human velocities {out.shape} do not match the observations' human "
+                f"slots {humans.shape[:2]}"
+            )
+        return out
 
     def _finish(self, batch, nxt, rewards, terminal, vel, next_pos) -> Lookahead:
         b = batch["robot"].shape[0]

@@ -96,6 +96,10 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
     return out
 
 
+#: Lookahead settings a checkpoint keeps whatever env it is attached to.
+TRAINED_REWARD_KEYS = ("reward", "discomfort_dist_m")
+
+
 def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
     """A ready :class:`~socnav_agents.sarl.SARL` from ``path.{json,safetensors}`` (no pickle).
 
@@ -104,8 +108,9 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
         env: optional env to attach (any crowd size, same action space). It gets the checks of
             ``SARL(policy, env)`` (:func:`~socnav_agents.sarl.sarl.env_policy_kwargs`: e.g. a
             ``progress_reward`` env is refused), and, as there, the lookahead follows the env's
-            dynamics and reward (``time_step_s``, ``kinematics``, ``v_pref_mps``, ``reward``,
-            ``discomfort_dist_m``, ...); without an env it keeps the stored ones.
+            dynamics (``time_step_s``, ``kinematics``, ``v_pref_mps``, ...); without an env it
+            keeps the stored ones. The reward (``reward``, ``discomfort_dist_m``) is always the
+            checkpoint's: the value network was trained with it, and Q = R + γV mixes the two.
         **kwargs: SARL hyper-parameters overriding the stored ones (e.g. ``query_env=True``).
 
     Raises:
@@ -121,6 +126,8 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
     require_files("SARL", json_path, weights_path)
     config = _read_config(json_path)
     env_kwargs = env_policy_kwargs(env) if env is not None else {}
+    for key in TRAINED_REWARD_KEYS:  # the value was trained with the stored reward
+        env_kwargs.pop(key, None)
     digest = config.get(SHA256_KEY)
     if digest is None:
         warnings.warn(

@@ -322,10 +322,10 @@ class World:
             return [self._free_flight(v, headings[0], full[:R])]
         # Human-human pairs do not depend on the candidate: check them once.
         hh_contact = False
+        hp = pos[R:]
+        gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
+        gap += offset[R:, R:]
         if self.num_humans > 1:
-            hp = pos[R:]
-            gap = min_distance_over_step(hp[:, None], hv[:, None], hp[None], hv[None], dt)
-            gap += offset[R:, R:]
             hh_contact = bool(gap.min() < margin)
         vel_all = np.concatenate([rv, np.broadcast_to(hv, (batch, *hv.shape))], axis=1)
         rd = min_distance_over_step(
@@ -333,14 +333,18 @@ class World:
         )
         gaps = rd + offset[:R]  # (B, R, m)
         contact = gaps.reshape(batch, -1).min(axis=1) < margin
+        shared: dict[int, StepOutcome] = {}
         if hh_contact or self._near_wall(pos[R:], hv, radii[R:]):
             contact[:] = True
+            shared = self._crowd_contacts(rv, hv, gap, gaps, headings)
         outcomes = []
         for b in range(batch):
-            if contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
+            if b in shared:
+                outcomes.append(shared[b])
+            elif contact[b] or (self._segments and self._near_wall(pos[:R], rv[b], radii[:R])):
                 outcomes.append(self._physics_step(vel_all[b], headings[b]))
-                continue
-            outcomes.append(self._free_flight(vel_all[b].copy(), headings[b], gaps[b]))
+            else:
+                outcomes.append(self._free_flight(vel_all[b].copy(), headings[b], gaps[b]))
         return outcomes
 
     def _free_flight(
@@ -375,7 +379,9 @@ class World:
                 return True
         return False
 
-    def _contact_plan(self, vel: np.ndarray, touch_gap: np.ndarray) -> tuple[int, np.ndarray]:
+    def _contact_plan(
+        self, vel: np.ndarray, touch_gap: np.ndarray, first: int = 0
+    ) -> tuple[int, np.ndarray, np.ndarray, float]:
         """Sub-step count and the bodies that take part in contact resolution.
 
         ``touch_gap`` (m, m) is every pair's minimum edge-to-edge distance over the step in
@@ -385,27 +391,40 @@ class World:
         other body flies free, exactly. Sub-steps are chosen so that no pair that touches in
         free flight closes by more than ``max_substep_travel_m`` (robot pairs) or
         ``human_substep_travel_m`` (human pairs) per sub-step.
+
+        ``first`` plans for the bodies ``first..`` alone (``vel`` and ``touch_gap`` are theirs):
+        the crowd's plan of a step in which no robot comes near anything, which every such
+        candidate of :meth:`simulate` shares (:meth:`_crowd_contacts`).
+
+        Returns:
+            ``(substeps, active, touching, push)``: the sub-step count, the simulated bodies,
+            those of them that touch a body or a wall in free flight, and the largest travel
+            of those (m) that can push a neighbour.
         """
         cfg = self.config
-        pos, dt, margin = self.positions, cfg.time_step_s, cfg.contact_margin_m
+        pos, dt, margin = self.positions[first:], cfg.time_step_s, cfg.contact_margin_m
+        radii, radius_sums = self.radii[first:], self._radius_sums[first:, first:]
         touch = touch_gap < margin
         dv = vel[:, None] - vel[None]
         closing = np.hypot(dv[..., 0], dv[..., 1])
-        max_rate = float((closing[touch] / self._substep_bound[touch]).max(initial=0.0))
+        bound = self._substep_bound[first:, first:]
+        max_rate = float((closing[touch] / bound[touch]).max(initial=0.0))
         active = touch.any(axis=1)
         speed = np.hypot(vel[:, 0], vel[:, 1])
         for a, b in self._segments:  # bodies close on a wall at their own speed
-            wall = point_segment_distance(pos, a, b) - self.radii < speed * dt + margin
+            wall = point_segment_distance(pos, a, b) - radii < speed * dt + margin
             active |= wall
             if wall.any():
                 max_rate = max(max_rate, float(speed[wall].max()) / cfg.max_substep_travel_m)
+        touching = active.copy()
+        push = 0.0
         if active.any():
             push = float(speed[active].max()) * dt
             dp = pos[:, None] - pos[active][None]
-            gap = np.hypot(dp[..., 0], dp[..., 1]) - self._radius_sums[:, active]
+            gap = np.hypot(dp[..., 0], dp[..., 1]) - radius_sums[:, active]
             # (A body's own column marks only bodies that are active already.)
             active |= (gap < closing[:, active] * dt + push + margin).any(axis=1)
-        return max(1, math.ceil(max_rate * dt)), active
+        return max(1, math.ceil(max_rate * dt)), active, touching, push
 
     def _physics_step(
         self, vel: np.ndarray, headings: np.ndarray, touch_gap: np.ndarray | None = None
@@ -418,10 +437,23 @@ class World:
             pos = self.positions
             touch_gap = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
             touch_gap += self._gap_offset
-        substeps, active = self._contact_plan(vel, touch_gap)
+        substeps, active, _, _ = self._contact_plan(vel, touch_gap)
         if not active.any():  # (only a wall check can flag a step with no body near one)
             active[:R] = True
-        idx = np.flatnonzero(active)
+        track, velocities = self._resolve(vel, np.flatnonzero(active), substeps)
+        return self._contact_outcomes(track[None], velocities[None], headings[None], substeps)[0]
+
+    def _resolve(
+        self, vel: np.ndarray, idx: np.ndarray, substeps: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """pymunk's integration of the bodies ``idx`` over ``substeps`` sub-steps, every other
+        body flying free at ``vel``; records the robots' contacts in ``self._contacts``.
+
+        Returns:
+            ``(track, velocities)``: (substeps + 1, m, 2) positions at the sub-step bounds and
+            (m, 2) velocities at the end.
+        """
+        dt = self.config.time_step_s
         self._contacts = set()
         h = dt / substeps
         v, n = vel[idx], len(idx)
@@ -436,8 +468,7 @@ class World:
         forces.set_float_buf(push)
         out.clear()
         # Free flyers move straight; pymunk moves the rest, recording each sub-step.
-        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
-        track = self.positions[None] + frac * (vel * dt)[None]
+        track = self._free_track(vel, substeps)
         for _ in range(substeps):
             pb.set_space_bodies(space, _FORCE, forces)  # pymunk clears forces after a step
             space.step(h)
@@ -448,34 +479,115 @@ class World:
         velocities = vel.copy()
         velocities[idx] = np.frombuffer(out.float_buf()).reshape(-1, 2)[:n]
         self._release(space, objects)
+        return track, velocities
+
+    def _free_track(self, vel: np.ndarray, substeps: int, bodies: slice = slice(None)):
+        """(substeps + 1, k, 2) free-flight positions of ``bodies`` at the sub-step bounds."""
+        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+        return self.positions[bodies][None] + frac * (vel * self.config.time_step_s)[None]
+
+    def _contact_outcomes(
+        self,
+        tracks: np.ndarray,
+        velocities: np.ndarray,
+        headings: np.ndarray,
+        substeps: int,
+    ) -> list[StepOutcome]:
+        """The outcomes of B integrated steps, (B, substeps + 1, m, 2) ``tracks`` and (B, m, 2)
+        end ``velocities``, with the robot contacts pymunk recorded (``self._contacts``)."""
+        R = self.num_robots
+        h = self.config.time_step_s / substeps
         # Exact minimum distances within each sub-step (constant velocity over a sub-step).
-        seg_vel = np.diff(track, axis=0) / h
+        seg_vel = np.diff(tracks, axis=1) / h
         d = min_distance_over_step(
-            track[:-1, :R, None], seg_vel[:, :R, None], track[:-1, None], seg_vel[:, None], h
+            tracks[:, :-1, :R, None],
+            seg_vel[:, :, :R, None],
+            tracks[:, :-1, None],
+            seg_vel[:, :, None],
+            h,
         )
-        min_all = d.min(axis=0) - self._radius_sums[:R]
-        min_all[np.arange(R), np.arange(R)] = np.inf
-        collided = np.zeros(R, dtype=bool)
-        with_robot = np.zeros(R, dtype=bool)
+        min_all = d.min(axis=1) - self._radius_sums[:R]  # (B, R, m)
+        min_all[:, np.arange(R), np.arange(R)] = np.inf
+        touched = np.zeros(R, dtype=bool)
+        by_robot = np.zeros(R, dtype=bool)
         for ia, ib in self._contacts:
             if 0 <= ia < R:
-                collided[ia] = True
+                touched[ia] = True
                 if 0 <= ib < R:
-                    with_robot[ia] = True
-        # A touch that the solver resolved within one sub-step still counts as a collision.
-        collided |= min_all.min(axis=1) < 0
-        min_h = min_all[:, R:].min(axis=1) if self.num_humans else self._no_distance
-        min_r = min_all[:, :R].min(axis=1) if R > 1 else self._no_distance
-        return StepOutcome(
-            positions=track[-1].copy(),
-            velocities=velocities,
-            robot_headings=headings.copy(),
-            min_human_distance=min_h,
-            min_robot_distance=min_r,
-            collided=collided,
-            collided_with_robot=with_robot | (min_r < 0),
-            physics=True,
-        )
+                    by_robot[ia] = True
+        outcomes = []
+        for b in range(len(tracks)):
+            gaps = min_all[b]
+            min_h = gaps[:, R:].min(axis=1) if self.num_humans else self._no_distance
+            min_r = gaps[:, :R].min(axis=1) if R > 1 else self._no_distance
+            outcomes.append(
+                StepOutcome(
+                    positions=tracks[b, -1].copy(),
+                    velocities=velocities[b],
+                    robot_headings=headings[b].copy(),
+                    min_human_distance=min_h,
+                    min_robot_distance=min_r,
+                    # A touch that the solver resolved within one sub-step still counts.
+                    collided=touched | (gaps.min(axis=1) < 0),
+                    collided_with_robot=by_robot | (min_r < 0),
+                    physics=True,
+                )
+            )
+        return outcomes
+
+    def _crowd_contacts(
+        self,
+        rv: np.ndarray,
+        hv: np.ndarray,
+        hh_gap: np.ndarray,
+        robot_gaps: np.ndarray,
+        headings: np.ndarray,
+    ) -> dict[int, StepOutcome]:
+        """The outcomes of the candidates of :meth:`simulate` whose robots take no part in the
+        crowd's contacts, all from one pymunk integration of the crowd.
+
+        When humans touch each other (or a wall) every candidate needs contact resolution, yet
+        a candidate whose robots come near nothing leaves pymunk the same bodies, velocities
+        and sub-steps: the crowd's own plan (:meth:`_contact_plan` on the humans). Its outcome
+        is that integration with the robots flying free, bit for bit what
+        :meth:`_physics_step` gives it alone. The other candidates are not in the result.
+
+        Args:
+            rv: (B, R, 2) candidate robot velocities; ``hv``: (n, 2) human velocities.
+            hh_gap: (n, n) free-flight edge gaps of the human pairs (+inf on the diagonal).
+            robot_gaps: (B, R, m) free-flight edge gaps of the robots to every body.
+            headings: (B, R) robot headings after the step.
+        """
+        cfg = self.config
+        R, dt, margin = self.num_robots, cfg.time_step_s, cfg.contact_margin_m
+        substeps, crowd, touching, push = self._contact_plan(hv, hh_gap, first=R)
+        if not crowd.any():
+            return {}
+        free = robot_gaps.reshape(len(rv), -1).min(axis=1) >= margin  # robots touch nothing
+        pos = self.positions
+        speed = np.hypot(rv[..., 0], rv[..., 1])  # (B, R)
+        for a, b in self._segments:  # ... and near no wall
+            wall = point_segment_distance(pos[:R], a, b) - self.radii[:R] < speed * dt + margin
+            free &= ~wall.any(axis=1)
+        if touching.any():  # ... and cannot be pushed into, nor push, a touching human
+            near = pos[R:][touching]
+            dp = pos[:R, None] - near[None]
+            gap = np.hypot(dp[..., 0], dp[..., 1]) - self._radius_sums[:R, R:][:, touching]
+            dv = rv[:, :, None] - hv[touching][None, None]
+            closing = np.hypot(dv[..., 0], dv[..., 1])  # (B, R, k)
+            free &= ~(gap[None] < closing * dt + push + margin).any(axis=(1, 2))
+        cands = np.flatnonzero(free)
+        if len(cands) == 0:
+            return {}
+        vel = np.concatenate([rv[cands[0]], hv])
+        track, velocities = self._resolve(vel, R + np.flatnonzero(crowd), substeps)
+        tracks = np.repeat(track[None], len(cands), axis=0)
+        ends = np.repeat(velocities[None], len(cands), axis=0)
+        for k, c in enumerate(cands.tolist()):
+            tracks[k, :, :R] = self._free_track(rv[c], substeps, slice(0, R))
+            ends[k, :R] = rv[c]
+        outcomes = self._contact_outcomes(tracks, ends, headings[cands], substeps)
+        return dict(zip(cands.tolist(), outcomes))
 
 
 def pair_distances_over_step(

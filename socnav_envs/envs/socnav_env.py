@@ -256,6 +256,19 @@ class SocNavEnv(RenderMixin, gym.Env):
             [RouteProgress.info(r) for r in robots],
         )
 
+    def human_step_velocities(self) -> np.ndarray:
+        """The velocities (num_slots, 2) at which the humans will move in the coming step
+        unless something touches: their policies' desired velocities for the current state,
+        the very ones ``step`` and ``peek`` use (computed once per state), in the
+        observation's human slots (zero rows for padded slots). Changes nothing; SARL's
+        ``query_env`` lookahead moves the humans with them (CrowdNav's ``query_env``)."""
+        if self._needs_reset:
+            raise RuntimeError("call reset() before human_step_velocities()")
+        velocities = self.episode.human_velocities()
+        out = np.zeros((self.num_slots, 2))
+        out[: len(velocities)] = velocities
+        return out
+
     # ------------------------------------------------------------------------------ render
     def render_state(self):
         """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""

@@ -16,6 +16,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from socnav_agents.common.evaluation import evaluate_policy_metrics
 from socnav_agents.sarl import SARL, SarlPolicy, ValueNetwork
 from socnav_envs.observations import flatten, joint_state
+from socnav_envs.rewards import StepEvents, step_rewards
 
 
 def test_value_net_shapes_and_masking():
@@ -79,15 +80,69 @@ def test_lookahead_reward_matches_env_for_static_humans():
     np.testing.assert_allclose(la.rewards[0][no_contact], rewards[no_contact], atol=1e-6)
 
 
-def test_query_env_uses_peek():
-    env = gym.make("CircleCrossing-v0")
+def test_query_env_moves_humans_at_the_envs_coming_velocities():
+    """With query_env the lookahead's next states are the env's own (peek's) wherever the
+    step is free flight: humans at their policies' coming velocities, not their current ones."""
+    env = gym.make("CircleCrossing-v0", num_humans=5, human_policy="orca", robot_visible=True)
+    torch.manual_seed(0)
     policy = SarlPolicy(env.observation_space, env.action_space, query_env=True)
+    constant = SarlPolicy(env.observation_space, env.action_space)
+    constant.value_net.load_state_dict(policy.value_net.state_dict())
     obs, _ = env.reset(seed=0)
+    for _ in range(8):
+        obs, *_ = env.step(68)
     la = policy.lookahead(obs, env)
-    _, rewards, terminated, _, _ = env.unwrapped.peek(np.arange(80))
-    np.testing.assert_array_equal(la.rewards[0], rewards)
+    peek_obs, _, _, _, infos = env.unwrapped.peek(np.arange(80))
+    d = np.array([i["min_distance_m"] for i in infos])
+    clear = np.flatnonzero(d > 0.05)
+    assert len(clear) > 40
+    peek_values = policy.state_values({k: v[clear] for k, v in peek_obs.items()})
+    np.testing.assert_allclose(la.values[0, clear], peek_values, rtol=0, atol=1e-7)
+    events = StepEvents(
+        collision=np.array([i["collision"] for i in infos])[clear],
+        reached_goal=np.array([i["reached_goal"] for i in infos])[clear],
+        min_distance_m=d[clear],
+        segment_ratio=1.0,
+        discomfort_dist_m=0.2,
+        time_step_s=0.25,
+    )
+    np.testing.assert_allclose(la.rewards[0, clear], step_rewards("paper", events), atol=1e-5)
+    # The constant-velocity lookahead sees other next states (ORCA humans change velocity).
+    current = obs["humans"][:5, 2:4]
+    assert np.abs(env.unwrapped.human_step_velocities()[:5] - current).max() > 0.01
+    assert np.abs(constant.lookahead(obs).values[0, clear] - peek_values).max() > 1e-6
     with pytest.raises(ValueError, match="query_env"):
         policy.lookahead(obs)
+
+
+def test_query_env_equals_constant_velocity_for_standing_humans():
+    env = gym.make("CircleCrossing-v0", num_humans=4, human_policy="static")
+    policy = SarlPolicy(env.observation_space, env.action_space, query_env=True)
+    constant = SarlPolicy(env.observation_space, env.action_space)
+    constant.value_net.load_state_dict(policy.value_net.state_dict())
+    obs, _ = env.reset(seed=3)
+    la, lc = policy.lookahead(obs, env), constant.lookahead(obs)
+    np.testing.assert_array_equal(la.q_values, lc.q_values)
+
+
+def test_human_step_velocities_are_the_ones_the_step_uses():
+    env = gym.make("CircleCrossing-v0", num_humans=3, human_policy="orca")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.human_step_velocities()
+    env.reset(seed=1)
+    coming = env.unwrapped.human_step_velocities()
+    assert coming.shape == (env.unwrapped.num_slots, 2) and not coming[3:].any()
+    env.step(0)  # the robot stands still: free flight
+    np.testing.assert_array_equal(env.unwrapped.world.velocities[1:], coming[:3])
+
+
+def test_query_env_with_a_vec_env_needs_one_observation_per_env():
+    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=0)
+    policy = SarlPolicy(venv.observation_space, venv.action_space, query_env=True)
+    obs = venv.reset()
+    assert policy.lookahead(obs, venv).q_values.shape == (2, 80)
+    with pytest.raises(ValueError, match="one observation per env"):
+        policy.lookahead({k: v[:1] for k, v in obs.items()}, venv)
 
 
 @pytest.mark.parametrize(
@@ -329,3 +384,22 @@ def test_padded_human_slots_change_nothing_but_the_cost():
         "mask": np.zeros(10, np.int8),
     }
     assert np.all(np.isfinite(sarl.lookahead(empty).q_values))  # one padded slot is kept
+
+
+def test_evaluation_lets_a_query_env_model_peek_the_env_it_acts_in():
+    """evaluate_policy_metrics hands a query_env model the evaluation env (not its own)."""
+    env = gym.make("CircleCrossing-v0", num_humans=2)
+    seen = []
+
+    class Peeker:
+        query_env = True
+
+        def predict(self, obs, deterministic=True, env=None):
+            seen.append(env)
+            return 0, None
+
+    evaluate_policy_metrics(Peeker(), env, 1, seed=0)
+    assert seen and all(e is env for e in seen)
+    policy = SarlPolicy(env.observation_space, env.action_space, query_env=True)
+    m = evaluate_policy_metrics(policy, env, 1, seed=0)
+    assert m["episodes"] == 1

@@ -226,14 +226,20 @@ def test_env_checks_are_the_constructors():
     assert str(loaded.value) == str(made.value) and "progress_reward=1.0" in str(made.value)
 
 
-def test_lookahead_follows_the_env_as_the_constructor_does():
-    env = gym.make("CircleCrossing-v0", reward="crowdnav", discomfort_dist_m=0.3)
+def test_lookahead_follows_the_envs_dynamics_and_keeps_the_trained_reward():
+    stored = load_pretrained("sarl").policy_kwargs
+    other = "paper" if stored["reward"] == "crowdnav" else "crowdnav"
+    env = gym.make("CircleCrossing-v0", reward=other, discomfort_dist_m=0.3, world={"time_step_s": 0.2})
     made = SARL("SarlPolicy", env, il_episodes=0).policy_kwargs
     loaded = load_pretrained("sarl", env=env).policy_kwargs
-    for key in ("reward", "discomfort_dist_m", "time_step_s", "kinematics", "v_pref_mps"):
+    for key in ("time_step_s", "kinematics", "v_pref_mps"):
         assert loaded[key] == made[key]
-    assert loaded["reward"] == "crowdnav" and loaded["discomfort_dist_m"] == 0.3
-    assert load_pretrained("sarl").policy_kwargs["reward"] == "paper"  # stored, without an env
+    assert loaded["time_step_s"] == 0.2 and made["reward"] == other  # training takes the env's
+    # The checkpoint's value was trained with its reward: it keeps it in any env.
+    assert (loaded["reward"], loaded["discomfort_dist_m"]) == (
+        stored["reward"],
+        stored["discomfort_dist_m"],
+    )
 
 
 def test_env_with_another_action_space_is_refused():
