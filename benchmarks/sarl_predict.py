@@ -33,10 +33,25 @@ from socnav_envs.observations import joint_state
 from socnav_envs.rewards import StepEvents, step_reward
 
 
-def naive_predict(policy, obs) -> int:
+class Coming:
+    """The env as the ``query_env`` lookahead sees it: the humans' velocities for the coming step
+    of one recorded state (what ``SocNavEnv.human_step_velocities`` returned there; the env
+    computes them once per state for its own step, so they are not the policy's cost)."""
+
+    def __init__(self, velocities: np.ndarray) -> None:
+        self.velocities = velocities
+        self.unwrapped = self
+
+    def human_step_velocities(self) -> np.ndarray:
+        return self.velocities
+
+
+def naive_predict(policy, obs, env: Coming) -> int:
     """One candidate at a time, one forward pass each (same maths as the batched lookahead)."""
     robot = np.asarray(obs["robot"], np.float64)
     humans = np.asarray(obs["humans"], np.float64)
+    if policy.query_env:  # the humans move at their coming velocities
+        humans[:, 2:4] = env.velocities.astype(np.float32)
     mask = np.asarray(obs["mask"]).astype(bool)
     dt = policy.time_step_s
     vel, heading = policy.kinematics.all_discrete_velocities(float(robot[8]))
@@ -93,7 +108,7 @@ def matmul_floor_ms(shapes, repeats: int) -> float:
         return median_ms(products, [None], repeats)
 
 
-def forward_ms(policy, observations, repeats: int) -> float:
+def forward_ms(policy, observations, repeats: int) -> float:  # (obs, Coming) pairs
     """Median time (ms) of the value network's NumPy forward pass alone, on the joint states
     that ``predict`` passes it for ``observations``."""
     net = policy.value_net
@@ -106,8 +121,8 @@ def forward_ms(policy, observations, repeats: int) -> float:
 
     net.numpy_forward = capture
     try:
-        for o in observations:
-            policy.lookahead(o)
+        for o, env in observations:
+            policy.lookahead(o, env)
     finally:
         del net.numpy_forward
 
@@ -145,21 +160,25 @@ def main() -> None:
     for n in (5, 10):
         env = gym.make("CircleCrossing-v0", num_humans=n)
         obs, _ = env.reset(seed=0)
-        observations = []
+        observations = []  # (observation, its Coming)
         for _ in range(30):
-            observations.append(obs)
-            obs, _, term, trunc, _ = env.step(int(model.predict(obs)[0]))
+            observations.append((obs, Coming(env.unwrapped.human_step_velocities())))
+            obs, _, term, trunc, _ = env.step(int(model.predict(obs, env=env)[0]))
             if term or trunc:
                 obs, _ = env.reset()
-        agree = np.mean([naive_predict(policy, o) == model.predict(o)[0] for o in observations])
-        for o in observations[:5]:  # warm-up
-            model.predict(o)
+
+        def predict(pair):
+            return model.predict(pair[0], env=pair[1])[0]
+
+        agree = np.mean([naive_predict(policy, *pair) == predict(pair) for pair in observations])
+        for pair in observations[:5]:  # warm-up
+            predict(pair)
         policy.inference = "numpy"  # the default
-        batched = median_ms(lambda o: model.predict(o), observations, args.repeats)
+        batched = median_ms(predict, observations, args.repeats)
         policy.inference = "torch"
-        batched_torch = median_ms(lambda o: model.predict(o), observations, args.repeats)
+        batched_torch = median_ms(predict, observations, args.repeats)
         policy.inference = "numpy"
-        naive = median_ms(lambda o: naive_predict(policy, o), observations, args.naive_repeats)
+        naive = median_ms(lambda pair: naive_predict(policy, *pair), observations, args.naive_repeats)
         rows.append((n, batched, batched_torch, naive, naive / batched, agree))
         forward = forward_ms(policy, observations, args.repeats)
         shapes = matmul_shapes(policy.value_net, policy.num_actions, n)

@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
-    p.add_argument("--il-episodes", type=int, default=1000)
+    p.add_argument("--il-episodes", type=int, default=2000, help="ORCA demonstrations")
     p.add_argument("--il-epochs", type=int, default=50)
     p.add_argument(
         "--il-safety-space", type=float, default=0.0, help="ORCA demonstrator's extra radius (m)"

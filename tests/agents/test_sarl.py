@@ -367,7 +367,7 @@ def test_numpy_inference_runs_with_one_blas_thread():
 def test_padded_human_slots_change_nothing_but_the_cost():
     from socnav_agents import load_pretrained
 
-    sarl = load_pretrained("sarl").policy
+    sarl = load_pretrained("sarl", query_env=False).policy  # the padded obs has no env
     env = gym.make("CircleCrossing-v0", num_humans=3)
     obs, _ = env.reset(seed=1)
     padded = {

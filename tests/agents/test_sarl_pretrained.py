@@ -11,19 +11,20 @@ import socnav_agents
 from socnav_agents import PRETRAINED, load_pretrained, register_pretrained
 from socnav_agents.sarl.pretrained import PRETRAINED_DIR
 
-#: Actions of the bundled weights on CircleCrossing-v0 (5 ORCA humans), reset(seed=0), the
-#: first 20 steps. After retraining, re-record in tests/agents with
+#: Actions of the bundled weights on CircleCrossing-v0 (10 social-force humans), reset(seed=1),
+#: the first 30 steps (a seed where the robot swerves). After retraining, re-record in
+#: tests/agents with
 #: ``python -c "from test_sarl_pretrained import rollout; print(rollout())"``.
-RECORDED_ACTIONS = [77, 65, 65, 65, 66, 66, 67, 70, 71, 70, 65, 53, 3, 70, 70, 37, 70, 55, 69, 70]
+RECORDED_ACTIONS = [68] * 16 + [66, 68, 69, 68, 68, 65, 68, 68, 68, 68, 69, 68, 69, 68]
 
 
-def rollout(model=None, steps=20):
+def rollout(model=None, steps=30):
     model = model or load_pretrained("sarl")
-    env = gym.make("CircleCrossing-v0", num_humans=5)
-    obs, _ = env.reset(seed=0)
+    env = gym.make("CircleCrossing-v0", num_humans=10, human_policy="social_force")
+    obs, _ = env.reset(seed=1)
     actions = []
     for _ in range(steps):
-        action = int(model.predict(obs)[0])
+        action = int(model.predict(obs, env=env)[0])  # env: the query_env lookahead
         actions.append(action)
         obs, _, term, trunc, _ = env.step(action)
         if term or trunc:

@@ -429,7 +429,7 @@ def test_pretrained_socsarl_loaders(tmp_path):
     env = gym.make("CircleCrossing-v0", num_humans=3)
     obs, _ = env.reset(seed=0)
     online.reset()
-    assert env.action_space.contains(int(online.predict(obs, deterministic=True)[0]))
+    assert env.action_space.contains(int(online.predict(obs, deterministic=True, env=env)[0]))
     with pytest.raises(FileNotFoundError, match="SOCSARL needs SARL weights"):
         load_socsarl(sarl_path=tmp_path / "missing")
 
@@ -486,7 +486,7 @@ def test_save_load_round_trip_is_pickle_free_and_checked(tmp_path):
 
 
 def test_save_keeps_the_initial_s_unless_carry_over(tiny_sarl, tmp_path):
-    sarl = load_pretrained("sarl")
+    sarl = load_pretrained("sarl", query_env=False)  # synthetic observations: no env to query
     for carry in (False, True):
         policy = SocialNavigationPolicy(
             sarl, constant_module(1.0), online=True, carry_over=carry, retrain_epochs=50
