@@ -178,7 +178,9 @@ def main() -> None:
         policy.inference = "torch"
         batched_torch = median_ms(predict, observations, args.repeats)
         policy.inference = "numpy"
-        naive = median_ms(lambda pair: naive_predict(policy, *pair), observations, args.naive_repeats)
+        naive = median_ms(
+            lambda pair: naive_predict(policy, *pair), observations, args.naive_repeats
+        )
         rows.append((n, batched, batched_torch, naive, naive / batched, agree))
         forward = forward_ms(policy, observations, args.repeats)
         shapes = matmul_shapes(policy.value_net, policy.num_actions, n)

@@ -229,7 +229,9 @@ def test_env_checks_are_the_constructors():
 def test_lookahead_follows_the_envs_dynamics_and_keeps_the_trained_reward():
     stored = load_pretrained("sarl").policy_kwargs
     other = "paper" if stored["reward"] == "crowdnav" else "crowdnav"
-    env = gym.make("CircleCrossing-v0", reward=other, discomfort_dist_m=0.3, world={"time_step_s": 0.2})
+    env = gym.make(
+        "CircleCrossing-v0", reward=other, discomfort_dist_m=0.3, world={"time_step_s": 0.2}
+    )
     made = SARL("SarlPolicy", env, il_episodes=0).policy_kwargs
     loaded = load_pretrained("sarl", env=env).policy_kwargs
     for key in ("time_step_s", "kinematics", "v_pref_mps"):

@@ -305,16 +305,31 @@ def _same_outcome(a, b) -> bool:
     "kwargs",
     [
         {"num_humans": 10, "human_policy": "social_force"},
-        {"num_humans": 10, "human_policy": "social_force", "obstacles": [[[-1.0, 1.0], [1.0, 1.5]]]},
+        {
+            "num_humans": 10,
+            "human_policy": "social_force",
+            "obstacles": [[[-1.0, 1.0], [1.0, 1.5]]],
+        },
     ],
     ids=["crowd", "wall"],
 )
-def test_candidates_among_touching_humans_equal_their_own_steps(kwargs):
+def test_candidates_among_touching_humans_equal_their_own_steps(kwargs, monkeypatch):
     """Where humans touch each other every candidate needs contact resolution; the candidates
     whose robot stays clear share one integration of the crowd (World._crowd_contacts). Each
     candidate of the batch must equal that candidate simulated alone, bit for bit."""
+    from socnav_envs.core.world import World
+
+    served = []
+    shared = World._crowd_contacts
+
+    def counting(self, *args):
+        out = shared(self, *args)
+        served.append(len(out))
+        return out
+
+    monkeypatch.setattr(World, "_crowd_contacts", counting)
     env = make("CircleCrossing-v0", **kwargs).unwrapped
-    shared = checked = 0
+    checked = 0
     for seed in range(3):
         env.reset(seed=seed)
         for t in range(40):
@@ -322,19 +337,16 @@ def test_candidates_among_touching_humans_equal_their_own_steps(kwargs):
             hv = env.episode.human_velocities()
             vel, heads = env.kinematics.action_velocities(np.arange(80), world.robot_headings[0])
             rv, heads = vel[:, None], heads[:, None]
-            before = world._crowd_contacts
-            calls = []
-            world._crowd_contacts = lambda *a: calls.append(1) or before(*a)
             batch = world.simulate(rv, hv, heads)
-            del world._crowd_contacts
-            shared += bool(calls)
             for b in range(0, 80, 7):
-                assert _same_outcome(batch[b], world.simulate(rv[b : b + 1], hv, heads[b : b + 1])[0])
+                alone = world.simulate(rv[b : b + 1], hv, heads[b : b + 1])[0]
+                assert _same_outcome(batch[b], alone)
                 checked += 1
             _, _, term, trunc, _ = env.step(int(np.random.default_rng(t).integers(0, 16)))
             if term or trunc:
                 break
-    assert shared >= 3 and checked > 100  # the crowd touched itself in several states
+    # The crowd touched itself in several states, and shared integrations served candidates.
+    assert len(served) >= 3 and sum(served) > 100 and checked > 100
 
 
 def test_joint_state_rotation():
