@@ -157,6 +157,16 @@ def vector_table(steps: int, rounds: int) -> str:
 
 
 PPO_KWARGS = {"num_humans": 10, "observation": "flat"}
+#: The PPO table's crowds: 10 humans of one model, and the crowd of examples/train_ppo.py
+#: (5-10 humans, each ORCA or social force), whose mixed crowds the vector env cannot batch.
+PPO_CROWDS = {
+    "10, orca": {"human_policy": "orca"},
+    "10, social_force": {"human_policy": "social_force"},
+    "5-10, half orca, half social_force (train_ppo.py's)": {
+        "num_humans": (5, 10),
+        "human_policy": {"orca": 0.5, "social_force": 0.5},
+    },
+}
 
 
 class PpoRun:
@@ -166,7 +176,7 @@ class PpoRun:
     ``chunk()`` returns env steps/s of ``learn`` and of its rollout phase
     (``collect_rollouts``: env steps, policy forward passes, buffer)."""
 
-    def __init__(self, adapter: bool, policy: str, n_envs: int, seed: int = 0) -> None:
+    def __init__(self, adapter: bool, crowd: dict, n_envs: int, seed: int = 0) -> None:
         import torch
         from stable_baselines3 import PPO
         from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
@@ -176,7 +186,7 @@ class PpoRun:
 
         torch.set_num_threads(1)
         env_id = "socnav_envs:CircleCrossing-v0"
-        kwargs = {**PPO_KWARGS, "human_policy": policy}
+        kwargs = {**PPO_KWARGS, **crowd}
         if adapter:
             venv = VecMonitor(make_vec_env(env_id, n_envs, seed=seed, **kwargs))
         else:  # SB3's make_vec_env wraps every env in a Monitor
@@ -213,8 +223,8 @@ class PpoRun:
 
 def ppo_table(rounds: int, n_envs: int = 16) -> str:
     rows = []
-    for policy in ("orca", "social_force"):
-        runs = {False: PpoRun(False, policy, n_envs), True: PpoRun(True, policy, n_envs)}
+    for policy, crowd in PPO_CROWDS.items():
+        runs = {False: PpoRun(False, crowd, n_envs), True: PpoRun(True, crowd, n_envs)}
         best = {k: [0.0, 0.0] for k in runs}
         for _ in range(rounds):
             for adapter, run in runs.items():
@@ -225,7 +235,7 @@ def ppo_table(rounds: int, n_envs: int = 16) -> str:
             row = [policy, phase, n_envs, f"{dummy:,.0f}", f"{native:,.0f}"]
             rows.append(row + [f"{native / dummy:.2f}x"])
             print(rows[-1], flush=True)
-    header = ["humans (10)", "PPO env steps/s", "envs", "DummyVecEnv", "adapter", "ratio"]
+    header = ["humans", "PPO env steps/s", "envs", "DummyVecEnv", "adapter", "ratio"]
     return markdown_table(header, rows)
 
 
@@ -454,7 +464,8 @@ def main() -> None:
             "Env steps/s of `PPO.learn` (rollouts and updates, one torch thread), and of its "
             "rollout phase alone (`collect_rollouts`), with the example's hyperparameters "
             "(examples/train_ppo_flat.py: 2048-step rollouts, batch 256, 10 epochs, 256x256 "
-            "MLP), 16 envs of 10 humans, flat observations: SB3's `DummyVecEnv` of single envs "
+            "MLP), 16 envs of 10 humans (and of examples/train_ppo.py's mixed crowds of 5-10), "
+            "flat observations: SB3's `DummyVecEnv` of single envs "
             "(its `make_vec_env`) against the adapter `socnav_envs.sb3.make_vec_env` "
             "(+ `VecMonitor`), same seed; each learns in chunks of one rollout and update, the "
             "two alternated `--rounds` times, best chunk kept. Target (issue 15): >= 2x.\n"

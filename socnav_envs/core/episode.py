@@ -32,7 +32,8 @@ from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.progress import AgentStep, RouteProgress
-from socnav_envs.core.world import StepOutcome, World, simulate_worlds
+from socnav_envs.core.world import StepOutcome, World
+from socnav_envs.core.worlds import simulate_worlds
 from socnav_envs.humans import (
     HUMAN_POLICIES,
     CrowdState,
@@ -416,7 +417,7 @@ def step_episodes(
     bit; the vector env steps its worlds with it. The crowds of one human model that offers
     ``can_batch`` / ``batch_velocities`` (social force) get their desired velocities in one
     NumPy computation, the worlds their pair checks and free flight
-    (:func:`~socnav_envs.core.world.simulate_worlds`); ORCA crowds keep one RVO2 simulator
+    (:func:`~socnav_envs.core.worlds.simulate_worlds`); ORCA crowds keep one RVO2 simulator
     each, and the route progress is each episode's own.
 
     Args:

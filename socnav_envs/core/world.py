@@ -40,7 +40,6 @@ collision-handler cycle is broken so that the space is freed at once
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -50,7 +49,6 @@ import pymunk.batch as pb
 from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import WorldConfig
 from socnav_envs.core.metrics import (
-    closest_approach,
     min_distance_over_step,
     point_segment_distance,
 )
@@ -588,85 +586,3 @@ class World:
             ends[k, :R] = rv[c]
         outcomes = self._contact_outcomes(tracks, ends, headings[cands], substeps)
         return dict(zip(cands.tolist(), outcomes))
-
-
-def pair_distances_over_step(
-    positions: np.ndarray, velocities: np.ndarray, dt: float
-) -> np.ndarray:
-    """Minimum centre distance of every pair of bodies over a step at constant velocity,
-    (..., m, m) for positions and velocities (..., m, 2): ``min_distance_over_step(p[..., :,
-    None], v[..., :, None], p[..., None, :], v[..., None, :], dt)`` bit for bit (the same
-    operations on each element, in the same order), computed on the x and y components apart,
-    which spares the (..., m, m, 2) temporaries and strided reads that dominate on a batch of
-    worlds."""
-    px, py = positions[..., 0], positions[..., 1]
-    vx, vy = velocities[..., 0], velocities[..., 1]
-    dx = px[..., None, :] - px[..., :, None]
-    dy = py[..., None, :] - py[..., :, None]
-    ux = vx[..., None, :] - vx[..., :, None]
-    uy = vy[..., None, :] - vy[..., :, None]
-    return closest_approach(dx, dy, ux, uy, dt)
-
-
-def simulate_worlds(
-    worlds: Sequence[World],
-    robot_velocities: np.ndarray,
-    human_velocities: Sequence[np.ndarray],
-    robot_headings: np.ndarray,
-) -> list[StepOutcome]:
-    """One step of one command per world, for many worlds at once, without side effects.
-
-    ``simulate_worlds(ws, rv, hv, h)[e]`` is ``ws[e].simulate(rv[e][None], hv[e], h[e][None])[0]``
-    bit for bit: worlds of one shape (bodies, robots, time step and margin) get their pair
-    checks and free flight as one NumPy computation over a leading world axis (the same
-    element-wise operations), and a world with a possible contact its own pymunk step.
-
-    Args:
-        worlds: E worlds.
-        robot_velocities: (E, R, 2) desired robot velocities.
-        human_velocities: E arrays (n_e, 2) of desired human velocities.
-        robot_headings: (E, R) robot headings after the step.
-    """
-    groups: dict[tuple, list[int]] = {}
-    for e, w in enumerate(worlds):
-        key = (len(w.radii), w.num_robots, w.config.time_step_s, w.config.contact_margin_m)
-        groups.setdefault(key, []).append(e)
-    outcomes: list[StepOutcome | None] = [None] * len(worlds)
-    for (m, R, dt, margin), members in groups.items():
-        if len(members) == 1:
-            (e,) = members
-            outcomes[e] = worlds[e].simulate(
-                robot_velocities[e][None], human_velocities[e], robot_headings[e][None]
-            )[0]
-            continue
-        ws = [worlds[e] for e in members]
-        G, n = len(ws), m - R
-        rv = np.asarray(robot_velocities, dtype=np.float64)[members].reshape(G, R, 2)
-        hv = np.stack([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
-        hv = hv.reshape(G, n, 2)
-        if not all_finite(rv, hv):
-            raise ValueError("desired velocities must be finite (got NaN or inf)")
-        headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
-        pos = np.stack([w.positions for w in ws])
-        v = np.concatenate([rv, hv], axis=1)
-        full = pair_distances_over_step(pos, v, dt)
-        full += np.stack([w._gap_offset for w in ws])
-        lowest = _MIN(full.reshape(G, -1), axis=1).tolist()
-        moved = pos + v * dt
-        min_h = _MIN(full[:, :R, R:], axis=2) if n else None
-        min_r = _MIN(full[:, :R, :R], axis=2) if R > 1 else None
-        for g, (e, w) in enumerate(zip(members, ws)):
-            if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
-                outcomes[e] = w._physics_step(v[g], headings[g], full[g])
-                continue
-            outcomes[e] = StepOutcome(
-                positions=moved[g],
-                velocities=v[g],
-                robot_headings=headings[g].copy(),
-                min_human_distance=w._no_distance if min_h is None else min_h[g],
-                min_robot_distance=w._no_distance if min_r is None else min_r[g],
-                collided=w._no_contact,
-                collided_with_robot=w._no_contact,
-                physics=False,
-            )
-    return outcomes

@@ -271,7 +271,7 @@ def test_batched_kernels_equal_their_single_forms():
     from socnav_envs.core.config import EnvConfig
     from socnav_envs.core.episode import Episode
     from socnav_envs.core.metrics import min_distance_over_step
-    from socnav_envs.core.world import pair_distances_over_step
+    from socnav_envs.core.worlds import pair_distances_over_step
     from socnav_envs.humans.social_force import SocialForcePolicy
 
     rng = np.random.default_rng(0)
