@@ -28,6 +28,11 @@ from socnav_envs.rewards import REWARDS
 VALIDATION_SEED = 1_000_000
 
 
+def looks_ahead_in(policy, env) -> dict:
+    """``{"env": env}`` for a policy whose lookahead queries the env (SARL's ``query_env``)."""
+    return {"env": env} if getattr(policy, "query_env", False) else {}
+
+
 def episode_returns(policy, env, n_episodes: int, seed: int, gamma: float) -> dict[str, float]:
     """Mean discounted return, its discomfort part, success and time over seeded episodes."""
     cfg = env.unwrapped.config
@@ -37,7 +42,7 @@ def episode_returns(policy, env, n_episodes: int, seed: int, gamma: float) -> di
         obs, _ = env.reset(seed=seed + k)
         done, g, ret, disc = False, 1.0, 0.0, 0.0
         while not done:
-            action, _ = policy.predict(obs, deterministic=True)
+            action, _ = policy.predict(obs, deterministic=True, **looks_ahead_in(policy, env))
             obs, r, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             ret += g * r

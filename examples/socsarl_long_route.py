@@ -57,7 +57,7 @@ def main() -> None:
         policy.reset()
         done = False
         while not done:
-            action, _ = policy.predict(obs, deterministic=True)
+            action, _ = policy.predict(obs, deterministic=True, env=env)
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
         m = info["metrics"]
