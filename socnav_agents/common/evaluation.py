@@ -25,7 +25,7 @@ def evaluate_policy_metrics(
         deterministic: passed to ``predict``.
         **predict_kwargs: extra keywords for ``predict``. A model that looks ahead in the env
             it acts in (``query_env=True``, e.g. SARL) gets ``env=env`` as well, so that it
-            peeks this env and not the one it was trained or loaded with.
+            queries this env and not the one it was trained or loaded with.
 
     Returns:
         ``success``, ``collision``, ``timeout`` rates, ``time_s`` (mean over successes),

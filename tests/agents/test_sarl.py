@@ -386,7 +386,7 @@ def test_padded_human_slots_change_nothing_but_the_cost():
     assert np.all(np.isfinite(sarl.lookahead(empty).q_values))  # one padded slot is kept
 
 
-def test_evaluation_lets_a_query_env_model_peek_the_env_it_acts_in():
+def test_evaluation_hands_a_query_env_model_the_env_it_acts_in():
     """evaluate_policy_metrics hands a query_env model the evaluation env (not its own)."""
     env = gym.make("CircleCrossing-v0", num_humans=2)
     seen = []
