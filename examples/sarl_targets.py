@@ -93,8 +93,8 @@ def main(argv: list[str] | None = None) -> None:
         "--query-env",
         choices=["stored", "on", "off"],
         default="stored",
-        help="the lookahead's human motion: the weights' stored setting, or force the env's "
-        "real human policies (on) or constant velocity (off)",
+        help="the lookahead's human motion: the weights' stored setting, or force the humans' "
+        "coming velocities from the env (on) or constant velocity (off)",
     )
     p.add_argument("--json", default=None, help="write the figures here")
     args = p.parse_args(argv)

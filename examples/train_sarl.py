@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--test-episodes", type=int, default=500)
-    p.add_argument("--curve", default="docs/img/sarl_learning_curve.png")
+    p.add_argument("--curve", default="", help="write the validation curve (PNG) here")
     p.add_argument("--log", default=None, help="write the learning curve JSON here")
     args = p.parse_args(argv)
 
