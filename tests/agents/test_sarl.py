@@ -403,3 +403,21 @@ def test_evaluation_hands_a_query_env_model_the_env_it_acts_in():
     policy = SarlPolicy(env.observation_space, env.action_space, query_env=True)
     m = evaluate_policy_metrics(policy, env, 1, seed=0)
     assert m["episodes"] == 1
+
+
+def test_query_env_training_asks_every_training_env(monkeypatch):
+    """SARL(query_env=True).learn looks ahead with each training env's coming velocities."""
+    from socnav_envs.envs.socnav_env import SocNavEnv
+
+    asked = []
+    original = SocNavEnv.human_step_velocities
+
+    def counting(self):
+        asked.append(id(self))
+        return original(self)
+
+    monkeypatch.setattr(SocNavEnv, "human_step_velocities", counting)
+    venv = make_vec_env("CircleCrossing-v0", n_envs=2, seed=0, env_kwargs={"num_humans": 2})
+    model = SARL("SarlPolicy", venv, query_env=True, **tiny_sarl_kwargs(il_episodes=2))
+    model.learn(40)
+    assert model.num_timesteps >= 40 and len(set(asked)) == 2 and len(asked) >= 40
