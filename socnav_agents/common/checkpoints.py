@@ -27,6 +27,8 @@ from safetensors.torch import save as safetensors_save
 
 from socnav_envs.core.atomic import atomic_write_bytes
 
+#: Where the bundled weights live (``socnav_agents/pretrained/``): SARL, PPO and the social module.
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 SHA256_KEY = "weights_sha256"
 TENSORS_KEY = "tensors"
 

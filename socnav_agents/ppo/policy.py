@@ -25,6 +25,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from socnav_agents.common.checkpoints import (
+    PRETRAINED_DIR,
     SHA256_KEY,
     TENSORS_KEY,
     CheckpointError,
@@ -48,7 +49,6 @@ from socnav_envs.observations import OBS_BOUND, as_dict_obs, fit_crowd_slots
 
 FORMAT = "socnav-ppo-v1"
 REQUIRED_KEYS = ("format", "num_slots", "net_arch", "hidden", "nearest")
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 
 
 def _policy(num_slots: int, net_arch: list[int], hidden: int, nearest: int) -> ActorCriticPolicy:

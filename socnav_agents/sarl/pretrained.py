@@ -18,6 +18,7 @@ from typing import Any
 from gymnasium import spaces
 
 from socnav_agents.common.checkpoints import (
+    PRETRAINED_DIR,
     SHA256_KEY,
     TENSORS_KEY,
     CheckpointError,
@@ -34,7 +35,6 @@ from socnav_envs.observations import dict_space, flat_space
 FORMAT = "socnav-sarl-v1"
 #: Sidecar keys :func:`load_sarl` needs (``seed``, ``record``, ``algorithm`` are optional).
 REQUIRED_KEYS = ("format", "observation", "num_slots", "num_actions", "policy_kwargs")
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 #: SARL keywords stored in the JSON (everything that changes acting or further training).
 HYPERPARAMETERS = (
     "learning_rate",

@@ -40,6 +40,7 @@ import torch
 from torch import nn
 
 from socnav_agents.common.checkpoints import (
+    PRETRAINED_DIR,
     CheckpointError,
     check_tensors,
     read_sidecar,
@@ -65,7 +66,6 @@ PRESETS: dict[str, dict[str, Any]] = {
 OUTPUT_MODES = ("probability", "binary")
 CHECKPOINT_FORMAT = "socnav.social_module"
 CHECKPOINT_VERSION = 1
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 PRETRAINED_WEIGHTS = PRETRAINED_DIR / "social_module.safetensors"
 """The bundled module shipped with the package (trained on ETH/UCY, see docs/social.md)."""
 
