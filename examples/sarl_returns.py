@@ -22,15 +22,11 @@ import torch
 
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_agents.baselines import GoalSeekingPolicy
+from socnav_agents.common.evaluation import env_for_lookahead
 from socnav_agents.sarl.pretrained import load_sarl
 from socnav_envs.rewards import REWARDS
 
 VALIDATION_SEED = 1_000_000
-
-
-def looks_ahead_in(policy, env) -> dict:
-    """``{"env": env}`` for a policy whose lookahead queries the env (SARL's ``query_env``)."""
-    return {"env": env} if getattr(policy, "query_env", False) else {}
 
 
 def episode_returns(policy, env, n_episodes: int, seed: int, gamma: float) -> dict[str, float]:
@@ -42,7 +38,7 @@ def episode_returns(policy, env, n_episodes: int, seed: int, gamma: float) -> di
         obs, _ = env.reset(seed=seed + k)
         done, g, ret, disc = False, 1.0, 0.0, 0.0
         while not done:
-            action, _ = policy.predict(obs, deterministic=True, **looks_ahead_in(policy, env))
+            action, _ = policy.predict(obs, deterministic=True, **env_for_lookahead(policy, env))
             obs, r, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             ret += g * r

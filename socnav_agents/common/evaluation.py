@@ -7,6 +7,13 @@ from typing import Any
 import numpy as np
 
 
+def env_for_lookahead(model: Any, env: Any) -> dict[str, Any]:
+    """``{"env": env}`` for a model that looks ahead in the env it acts in (``query_env=True``,
+    e.g. SARL), so that it queries ``env`` and not the one it was trained or loaded with;
+    ``{}`` for any other model. Pass it to ``predict``."""
+    return {"env": env} if getattr(model, "query_env", False) else {}
+
+
 def evaluate_policy_metrics(
     model: Any,
     env: Any,
@@ -23,17 +30,15 @@ def evaluate_policy_metrics(
         n_episodes: number of test episodes.
         seed: seed of the first episode.
         deterministic: passed to ``predict``.
-        **predict_kwargs: extra keywords for ``predict``. A model that looks ahead in the env
-            it acts in (``query_env=True``, e.g. SARL) gets ``env=env`` as well, so that it
-            queries this env and not the one it was trained or loaded with.
+        **predict_kwargs: extra keywords for ``predict``; :func:`env_for_lookahead` adds
+            ``env=env`` for a ``query_env`` model.
 
     Returns:
         ``success``, ``collision``, ``timeout`` rates, ``time_s`` (mean over successes),
         ``extra_distance_ratio`` (mean over successes), ``discomfort_frequency``,
         ``episodes``.
     """
-    if getattr(model, "query_env", False):
-        predict_kwargs.setdefault("env", env)
+    predict_kwargs = {**env_for_lookahead(model, env), **predict_kwargs}
     rows = []
     for k in range(n_episodes):
         obs, _ = env.reset(seed=seed + k)
