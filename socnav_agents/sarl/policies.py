@@ -192,7 +192,7 @@ class Lookahead:
         actions: (A,) candidate action indices.
         velocities: (B, A, 2) candidate robot velocities (world frame, m/s).
         next_positions: (B, A, 2) robot position after the step.
-        rewards: (B, A) R(s, a) (the env's reward function).
+        rewards: (B, A) R(s, a) (the env's reward function, of the policy's reward type).
         terminal: (B, A) collision or goal reached (no bootstrap).
         values: (B, A) V(s'_a).
         discounts: (B,) γ^(Δt·v_pref).
