@@ -480,9 +480,10 @@ class World:
         return track, velocities
 
     def _free_track(self, vel: np.ndarray, substeps: int, bodies: slice = slice(None)):
-        """(substeps + 1, k, 2) free-flight positions of ``bodies`` at the sub-step bounds."""
+        """(..., substeps + 1, k, 2) free-flight positions of ``bodies`` at the sub-step bounds,
+        for their velocities ``vel`` (..., k, 2) (leading axes: candidates)."""
         frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
-        return self.positions[bodies][None] + frac * (vel * self.config.time_step_s)[None]
+        return self.positions[bodies] + frac * (vel * self.config.time_step_s)[..., None, :, :]
 
     def _contact_outcomes(
         self,
@@ -580,9 +581,8 @@ class World:
         vel = np.concatenate([rv[cands[0]], hv])
         track, velocities = self._resolve(vel, R + np.flatnonzero(crowd), substeps)
         tracks = np.repeat(track[None], len(cands), axis=0)
+        tracks[:, :, :R] = self._free_track(rv[cands], substeps, slice(0, R))
         ends = np.repeat(velocities[None], len(cands), axis=0)
-        for k, c in enumerate(cands.tolist()):
-            tracks[k, :, :R] = self._free_track(rv[c], substeps, slice(0, R))
-            ends[k, :R] = rv[c]
+        ends[:, :R] = rv[cands]
         outcomes = self._contact_outcomes(tracks, ends, headings[cands], substeps)
         return dict(zip(cands.tolist(), outcomes))
