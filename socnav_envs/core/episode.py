@@ -156,7 +156,8 @@ class Episode:
 
     Attributes (after :meth:`reset`): ``world``, ``progress`` (one
     :class:`~socnav_envs.core.progress.RouteProgress` per tracked agent), ``human_starts``,
-    ``human_goals``, ``human_policy_names``, ``robot_visible``, ``context_phase``,
+    ``human_goals``, ``human_group_ids``, ``human_present``, ``human_policy_names``,
+    ``robot_visible``, ``context_phase``,
     ``num_learnable``, ``num_humans``, ``time_s``, ``steps``, ``trail``.
     """
 
@@ -235,6 +236,11 @@ class Episode:
         self.human_starts, self.human_goals = self.scenario.sample_humans(
             num_humans, rng, starts, first_goals
         )
+        #: Group of each human (humans of one group walk together; -1: walks alone).
+        self.human_group_ids = np.full(num_humans, -1, dtype=np.int64)
+        #: Whether each human is in the scene now (a replayed pedestrian who has not entered yet
+        #: or has left is parked off-stage and hidden from observations).
+        self.human_present = np.ones(num_humans, dtype=bool)
         headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
         human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
         self.world.reset(
