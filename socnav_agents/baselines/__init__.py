@@ -1,7 +1,16 @@
 """Non-learning robot policies in the SB3 ``predict`` API, for benchmarks and demonstrations."""
 
-from socnav_agents.baselines.policies import GoalSeekingPolicy, ORCAPolicy, RobotPolicy
+from socnav_agents.baselines.policies import (
+    GoalSeekingPolicy,
+    ORCAPolicy,
+    RobotPolicy,
+    SocialForceRobotPolicy,
+)
 
-BASELINES = {"orca": ORCAPolicy, "goal_seeking": GoalSeekingPolicy}
+BASELINES = {
+    "orca": ORCAPolicy,
+    "social_force": SocialForceRobotPolicy,
+    "goal_seeking": GoalSeekingPolicy,
+}
 
-__all__ = ["BASELINES", "GoalSeekingPolicy", "ORCAPolicy", "RobotPolicy"]
+__all__ = ["BASELINES", "GoalSeekingPolicy", "ORCAPolicy", "RobotPolicy", "SocialForceRobotPolicy"]

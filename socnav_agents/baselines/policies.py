@@ -1,6 +1,7 @@
-"""Baseline robot policies: ORCA (RVO2 through ``pyrvo``) and straight-to-goal.
+"""Baseline robot policies: ORCA (RVO2 through ``pyrvo``), the social-force model and
+straight-to-goal.
 
-Both compute a desired world-frame velocity from the observation alone and turn it into an
+Each computes a desired world-frame velocity from the observation alone and turn it into an
 action of the env's own action space:
 
 * ``action_type="continuous"`` (holonomic): the exact velocity, through
@@ -19,8 +20,10 @@ import pyrvo
 from socnav_agents.common.preprocessing import env_config, parse_observation
 from socnav_envs.core.config import EnvConfig, OrcaConfig
 from socnav_envs.core.kinematics import RobotKinematics, disc_to_square
+from socnav_envs.humans.base import CrowdState
 from socnav_envs.humans.orca import RADIUS_PAD_M
 from socnav_envs.humans.simple import goal_velocity
+from socnav_envs.humans.social_force import SocialForceConfig, SocialForcePolicy
 
 
 class RobotPolicy:
@@ -150,3 +153,56 @@ class ORCAPolicy(RobotPolicy):
         sim.do_step()
         v = sim.get_agent_velocity(0)
         return np.array([v.x, v.y], dtype=np.float64)
+
+
+#: The robot's own social-force settings over the env's: it heads for its goal at full speed
+#: until the goal counts as reached (the human model's braking radius and its "stop when
+#: arrived" rule would freeze the robot outside the goal's 0.3 m radius), and never wants to go
+#: faster than v_pref (its action space's limit).
+ROBOT_SOCIAL_FORCE = {"goal_threshold_m": 0.0, "stop_distance_m": 0.0, "max_speed_multiplier": 1.0}
+
+
+class SocialForceRobotPolicy(RobotPolicy):
+    """The robot driven by the social-force model (Helbing & Molnár 1995, with Moussaïd et al.
+    2009's pedestrian interaction), the env's human model applied to the robot.
+
+    Each call builds a :class:`~socnav_envs.humans.base.CrowdState` of the robot and the
+    observed humans and asks :class:`~socnav_envs.humans.social_force.SocialForcePolicy` for the
+    robot's desired velocity: relaxation towards v_pref · unit(goal − p), repulsion from every
+    observed human (positions and velocities from the observation) and from the static
+    obstacles of the env's config, one step ``v + Δt·F``. The model's parameters are the env's
+    ``social_force`` config with :data:`ROBOT_SOCIAL_FORCE` on top. Observation-only (plus the
+    static map, as ORCA's).
+
+    Args:
+        env: as :class:`RobotPolicy`.
+        config: as :class:`RobotPolicy`.
+    """
+
+    def __init__(self, env: Any = None, config: EnvConfig | None = None) -> None:
+        super().__init__(env, config)
+        sf = SocialForceConfig.from_dict({**self.config.social_force, **ROBOT_SOCIAL_FORCE})
+        self._model = SocialForcePolicy(sf)
+        self._model.indices = np.zeros(1, dtype=np.int64)
+        self._obstacles = tuple(np.asarray(p, dtype=np.float64) for p in self.config.obstacles)
+
+    def desired_velocity(self, robot, humans, mask):
+        crowd = np.asarray(humans, dtype=np.float64)[np.asarray(mask, dtype=bool)]
+        robot = np.asarray(robot, dtype=np.float64)
+        positions = np.vstack([robot[None, 0:2], crowd[:, 0:2]])
+        w = self.config.world
+        state = CrowdState(
+            positions=positions,
+            velocities=np.vstack([robot[None, 2:4], crowd[:, 2:4]]),
+            # Only the robot's goal enters its force; the humans' rows are placeholders.
+            goals=np.vstack([robot[None, 5:7], crowd[:, 0:2]]),
+            radii=np.concatenate([[robot[4]], crowd[:, 4]]),
+            v_pref=np.concatenate([[robot[7]], np.full(len(crowd), w.human_v_pref_mps)]),
+            robot_position=robot[0:2],
+            robot_velocity=robot[2:4],
+            robot_radius=float(robot[4]),
+            robot_visible=False,  # the robot is row 0 of the crowd itself
+            obstacles=self._obstacles,
+            time_step_s=self.time_step_s,
+        )
+        return np.asarray(self._model.velocities(state), dtype=np.float64)[0]

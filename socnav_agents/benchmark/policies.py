@@ -2,7 +2,7 @@
 
 A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 
-* a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``goal-seeking``, ``sarl``, ``socsarl``,
+* a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``social-force``, ``goal-seeking``, ``sarl``, ``socsarl``,
   ``socsarl-ol`` (the trust-region combination, the default) and ``socsarl-paper``,
   ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO baseline) — the
   baselines of
@@ -50,6 +50,7 @@ class PolicyError(ValueError):
 #: Built-in policy names -> how to build them (see :func:`build_policy_object`).
 BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
     "orca": ("baseline", "ORCAPolicy"),
+    "social-force": ("baseline", "SocialForceRobotPolicy"),
     "goal-seeking": ("baseline", "GoalSeekingPolicy"),
     "sarl": ("pretrained", "sarl"),
     "socsarl": ("pretrained", "socsarl"),
@@ -61,6 +62,7 @@ BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
 #: Names in tables and plots.
 DISPLAY_NAMES = {
     "orca": "ORCA",
+    "social-force": "social force",
     "goal-seeking": "goal-seeking",
     "sarl": "SARL",
     "socsarl": "SOCSARL",

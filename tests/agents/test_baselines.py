@@ -4,13 +4,18 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from socnav_agents.baselines import BASELINES, GoalSeekingPolicy, ORCAPolicy
+from socnav_agents.baselines import (
+    BASELINES,
+    GoalSeekingPolicy,
+    ORCAPolicy,
+    SocialForceRobotPolicy,
+)
 from socnav_agents.common.evaluation import evaluate_policy_metrics
 from socnav_envs.observations import flatten
 
 
 @pytest.mark.parametrize("action_type", ["discrete", "continuous"])
-@pytest.mark.parametrize("cls", [ORCAPolicy, GoalSeekingPolicy])
+@pytest.mark.parametrize("cls", [ORCAPolicy, SocialForceRobotPolicy, GoalSeekingPolicy])
 def test_predict_api(cls, action_type):
     env = gym.make("CircleCrossing-v0", action_type=action_type)
     policy = cls(env)
@@ -35,7 +40,31 @@ def test_orca_reaches_goal_among_humans():
     env = gym.make("CircleCrossing-v0", num_humans=5, action_type="continuous")
     m = evaluate_policy_metrics(ORCAPolicy(env), env, 8, seed=0)
     assert m["success"] >= 0.75
-    assert set(BASELINES) == {"orca", "goal_seeking"}
+    assert set(BASELINES) == {"orca", "social_force", "goal_seeking"}
+
+
+def test_social_force_robot_first_step_by_hand():
+    # At rest at (0, -4), goal (0, 4), no humans: F = (v_pref·(0, 1) − 0) / τ = (0, 2) m/s²
+    # (τ = 0.5 s), one step of Δt = 0.25 s gives (0, 0.5) m/s.
+    env = gym.make("CircleCrossing-v0", num_humans=0, action_type="continuous")
+    obs, _ = env.reset(seed=0)
+    policy = SocialForceRobotPolicy(env)
+    np.testing.assert_allclose(
+        policy.desired_velocity(obs["robot"], obs["humans"], obs["mask"].astype(bool)),
+        [0.0, 0.5],
+        atol=1e-7,
+    )
+    # A human standing just ahead pushes the robot back and, off-axis, to the side.
+    humans = obs["humans"].copy()
+    humans[0] = [0.2, -3.0, 0.0, 0.0, 0.3]
+    vel = policy.desired_velocity(obs["robot"], humans, np.array([True]))
+    assert vel[1] < 0.5 and vel[0] < 0.0
+
+
+def test_social_force_robot_reaches_goal():
+    env = gym.make("CircleCrossing-v0", num_humans=0, action_type="continuous")
+    m = evaluate_policy_metrics(SocialForceRobotPolicy(env), env, 2, seed=0)
+    assert m["success"] == 1.0 and m["time_s"] < 10.0
 
 
 def test_predict_rejects_bad_observation():
