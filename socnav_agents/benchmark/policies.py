@@ -2,11 +2,10 @@
 
 A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 
-* a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``social-force``, ``goal-seeking``, ``sarl``, ``socsarl``,
-  ``socsarl-ol`` (the trust-region combination, the default) and ``socsarl-paper``,
-  ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO baseline) — the
-  baselines of
-  :mod:`socnav_agents.baselines` and the bundled weights of
+* a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``social-force``, ``goal-seeking``,
+  ``sarl``, ``socsarl``, ``socsarl-ol`` (the trust-region combination, the default) and
+  ``socsarl-paper``, ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO
+  baseline) — the baselines of :mod:`socnav_agents.baselines` and the bundled weights of
   :func:`socnav_agents.load_pretrained`, imported only when used;
 * a Python entry point ``package.module:factory`` or ``path/to/file.py:factory``: the factory is
   called with ``env=`` (the scenario's env) if it takes an ``env`` argument, else with no
