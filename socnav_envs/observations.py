@@ -7,7 +7,8 @@ key                   shape        content
 ====================  ===========  ===============================================================
 ``robot``             (9,)         px, py, vx, vy, radius, gx, gy, v_pref, theta (m, m/s, rad)
 ``humans``            (N, 5)       px, py, vx, vy, radius per human slot (zeros when padded)
-``mask``              (N,)         1 where the slot holds a human, 0 for padding
+``mask``              (N,)         1 where the slot holds an observed human, 0 for padding
+                                   (and for an unseen human: sensor, absent replay pedestrian)
 ====================  ===========  ===============================================================
 
 N is the maximum number of humans. ``"flat"`` concatenates robot, humans (row-major) and mask
@@ -76,9 +77,16 @@ def robot_rows(
 
 
 def crowd_rows(
-    num_slots: int, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+    num_slots: int,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    visible: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The ``humans`` (num_slots, 5) rows and the ``mask`` of a crowd, padded with zeros."""
+    """The ``humans`` (num_slots, 5) rows and the ``mask`` of a crowd, padded with zeros.
+
+    ``visible`` ((n,) bool, default all): the humans the agent observes; the others keep their
+    slot, masked 0 with a zero row (an unseen human, as padding)."""
     n = len(positions)
     rows = np.zeros((num_slots, HUMAN_DIM), dtype=np.float32)
     rows[:n, 0:2] = positions
@@ -86,6 +94,10 @@ def crowd_rows(
     rows[:n, 4] = radii
     mask = np.zeros(num_slots, dtype=np.int8)
     mask[:n] = 1
+    if visible is not None:
+        hidden = np.flatnonzero(~np.asarray(visible, dtype=bool))
+        rows[hidden] = 0.0
+        mask[hidden] = 0
     return rows, mask
 
 
@@ -98,11 +110,12 @@ def robot_observation(
     goal: np.ndarray,
     v_pref: float,
     theta: float,
+    visible: np.ndarray | None = None,
 ):
     """The single-robot observation (``layout`` ``"dict"`` or ``"flat"``) of a state whose
-    body 0 is the robot and bodies 1.. the humans."""
+    body 0 is the robot and bodies 1.. the humans (``visible``: see :func:`crowd_rows`)."""
     robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
-    humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:])
+    humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
     obs = {"robot": robot, "humans": humans, "mask": mask}
     return obs if layout == "dict" else flatten(obs)
 
@@ -118,15 +131,21 @@ def agent_observation(
     goal: np.ndarray,
     v_pref: float,
     theta: float,
+    visible: np.ndarray | None = None,
 ):
     """The multi-robot observation of body ``agent``: its own row, every other body (robots
     first, in index order) and ``is_robot`` flags; ``"flat"`` appends the flags to the flat
-    single-robot vector (size 9 + 7 N)."""
+    single-robot vector (size 9 + 7 N). ``visible``: over the other bodies in that order, see
+    :func:`crowd_rows` (an unseen entry is all padding, ``is_robot`` 0 too)."""
     own = self_row(positions[agent], velocities[agent], radii[agent], goal, v_pref, theta)
     others = np.delete(np.arange(len(positions)), agent)
-    humans, mask = crowd_rows(num_slots, positions[others], velocities[others], radii[others])
+    humans, mask = crowd_rows(
+        num_slots, positions[others], velocities[others], radii[others], visible
+    )
     is_robot = np.zeros(num_slots, dtype=np.int8)
     is_robot[: len(others)] = others < num_robots
+    if visible is not None:
+        is_robot &= mask
     obs = {"robot": own, "humans": humans, "mask": mask, "is_robot": is_robot}
     if layout == "dict":
         return obs

@@ -10,7 +10,10 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
+
+if TYPE_CHECKING:  # core/sensor.py imports this module; the field is normalised lazily
+    from socnav_envs.core.sensor import SensorConfig
 
 T = TypeVar("T")
 
@@ -240,6 +243,9 @@ class EnvConfig:
         world: :class:`WorldConfig` (or a dict of its fields).
         orca: :class:`OrcaConfig` (or a dict of its fields).
         social_force: a dict of ``SocialForceConfig`` fields.
+        sensor: the robot's sensor, a :class:`~socnav_envs.core.sensor.SensorConfig` or a dict
+            of its fields (range, field of view, occlusion, noise, drop-out); ``None``
+            (default): every human is observed exactly.
     """
 
     scenario: str = "circle_crossing"
@@ -263,8 +269,12 @@ class EnvConfig:
     world: WorldConfig = field(default_factory=WorldConfig)
     orca: OrcaConfig = field(default_factory=OrcaConfig)
     social_force: Mapping[str, Any] = field(default_factory=dict)
+    sensor: SensorConfig | None = None
 
     def __post_init__(self) -> None:
+        from socnav_envs.core.sensor import sensor_config
+
+        object.__setattr__(self, "sensor", sensor_config(self.sensor))
         # Normalise nested configs given as dicts (the gymnasium.make kwargs path).
         if isinstance(self.world, Mapping):
             object.__setattr__(self, "world", config_from_dict(WorldConfig, self.world))

@@ -22,6 +22,7 @@ from pettingzoo import ParallelEnv
 from socnav_envs.core.config import ConfigError, EnvConfig, config_values
 from socnav_envs.core.episode import Episode
 from socnav_envs.core.progress import RouteProgress
+from socnav_envs.core.sensor import Sensor
 from socnav_envs.envs.render_mixin import RenderMixin
 from socnav_envs.observations import OBS_BOUND, action_space, agent_observation, dict_space
 from socnav_envs.scenarios import scenario_name
@@ -170,6 +171,12 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         self.agents: list[str] = []
         self.progress: dict[str, RouteProgress] = {}
         self.np_random, _ = seeding.np_random(None)
+        #: Every agent's sensor (``None``: each observes every present body exactly).
+        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, cfg.obstacles)
+        self._sensor_seed = 0
+        #: Per agent, the bodies its last observation shows ((bodies − 1,) bool, the order of
+        #: its ``humans`` rows).
+        self.visible: dict[str, np.ndarray] = {}
         self._needs_reset = True
 
     def _obs_space(self, n: int) -> spaces.Space:
@@ -197,33 +204,58 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
             self.np_random, _ = seeding.np_random(seed)
         ep = self.episode
         ep.reset(self.np_random, options, self.learnable_humans)
+        if self.sensor is not None:  # after the crowd's draws, without advancing np_random
+            self._sensor_seed = Sensor.episode_seed(self.np_random)
         self.agents = self.possible_agents[: ep.num_tracked]
         self.progress = dict(zip(self.agents, ep.progress))
         self.last_rewards = dict.fromkeys(self.agents, 0.0)
         self._needs_reset = False
+        self.visible = {}
         obs = {a: self._observation(a) for a in self.agents}
         info = {"num_humans": ep.num_humans, "human_policies": tuple(ep.human_policy_names)}
         infos = {a: dict(info) for a in self.agents}
+        if self.sensor is not None:
+            for a in self.agents:
+                infos[a]["num_visible"] = int(self.visible[a].sum())
         if self.render_mode == "human":
             self.render()
         return obs, infos
 
     # ------------------------------------------------------------------------------ state
     def _observation(self, agent: str):
+        """``agent``'s observation of the current state (through its sensor, if any); the
+        bodies it shows go to :attr:`visible`."""
         ep = self.episode
         w = ep.world
         b = self._body[agent]
+        positions, velocities = w.positions, w.velocities
+        visible = None
+        if self.sensor is not None or not ep.human_present.all():
+            # Robots and learnable humans are always in the scene; the crowd per human_present.
+            present = np.concatenate([np.ones(self.num_robots, dtype=bool), ep.human_present])
+            visible = present = np.delete(present, b)
+            if self.sensor is not None:
+                others = np.delete(np.arange(len(positions)), b)
+                seen = self.sensor.detect(
+                    self._sensor_seed, ep.steps, b, positions[b], w.robot_headings[b],
+                    positions[others], velocities[others], w.radii[others], present,
+                )  # fmt: skip
+                visible = seen.visible
+                positions, velocities = positions.copy(), velocities.copy()
+                positions[others], velocities[others] = seen.positions, seen.velocities
+            self.visible[agent] = visible
         return agent_observation(
             self.config.observation,
             self.num_slots,
             b,
             self.num_robots,
-            w.positions,
-            w.velocities,
+            positions,
+            velocities,
             w.radii,
             self.progress[agent].goal(),
             ep.v_pref(b),
             w.robot_headings[b],
+            visible=visible,
         )
 
     def state(self) -> np.ndarray:
@@ -288,6 +320,8 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
             terminated[agent] = step.terminated
             truncated[agent] = step.truncated
             info = RouteProgress.info(step)
+            if self.sensor is not None:
+                info["num_visible"] = int(self.visible[agent].sum())
             if b < self.num_robots:
                 # With learnable humans the world tracks them like robots: then this flag means
                 # "touched another robot or a learnable human".

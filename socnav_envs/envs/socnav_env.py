@@ -11,6 +11,7 @@ import numpy as np
 from socnav_envs.core.config import EnvConfig, config_values
 from socnav_envs.core.episode import Episode, Transition
 from socnav_envs.core.progress import RouteProgress
+from socnav_envs.core.sensor import Sensor
 from socnav_envs.envs.render_mixin import RenderMixin
 from socnav_envs.observations import (
     action_space,
@@ -142,6 +143,11 @@ class SocNavEnv(RenderMixin, gym.Env):
         # At least one (padded) slot, so that a crowd-free env still has a valid Dict space.
         self.num_slots = n = max(cfg.max_humans, 1)
         self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
+        #: The robot's sensor (``None``: it observes every present human exactly).
+        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, cfg.obstacles)
+        self._sensor_seed = 0
+        #: Humans the last committed observation shows (``None`` before a reset).
+        self.visible_humans: np.ndarray | None = None
         self._needs_reset = True
 
     @property
@@ -158,31 +164,55 @@ class SocNavEnv(RenderMixin, gym.Env):
         super().reset(seed=seed)
         ep = self.episode
         ep.reset(self.np_random, options)
+        if self.sensor is not None:  # after the crowd's draws, without advancing np_random
+            self._sensor_seed = Sensor.episode_seed(self.np_random)
         self.last_reward = 0.0
         self._needs_reset = False
         w = self.world
-        obs = self._observation(w.positions, w.velocities, 0, w.robot_headings[0])
+        obs, self.visible_humans = self._observation(
+            w.positions, w.velocities, 0, w.robot_headings[0], 0
+        )
         info = {"num_humans": ep.num_humans, "human_policies": tuple(ep.human_policy_names)}
+        if self.sensor is not None:
+            info["num_visible"] = int(self.visible_humans.sum())
         if self.config.context_shift:
             info["context_phase"] = ep.context_phase
         if self.render_mode == "human":
             self.render()
         return obs, info
 
-    def _observation(self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta):
-        """Observation of a state. ``theta``: the unicycle's heading, or for a holonomic robot
-        its last direction of motion."""
+    def _observation(
+        self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta, step: int
+    ):
+        """Observation of a state and the humans it shows ((n,) bool). ``theta``: the
+        unicycle's heading, or for a holonomic robot its last direction of motion; ``step``:
+        the control step whose end the state is (the sensor's draws depend on it)."""
         cfg = self.config
-        return robot_observation(
+        ep = self.episode
+        present = ep.human_present
+        radii = self.world.radii
+        if self.sensor is not None:
+            seen = self.sensor.detect(
+                self._sensor_seed, step, 0, positions[0], theta,
+                positions[1:], velocities[1:], radii[1:], present,
+            )  # fmt: skip
+            visible = seen.visible
+            positions = np.concatenate([positions[:1], seen.positions])
+            velocities = np.concatenate([velocities[:1], seen.velocities])
+        else:
+            visible = present  # all True unless a replay crowd hides someone
+        obs = robot_observation(
             cfg.observation,
             self.num_slots,
             positions,
             velocities,
-            self.world.radii,
-            self.episode.progress[0].goal(goal_index),
+            radii,
+            ep.progress[0].goal(goal_index),
             cfg.world.robot_v_pref_mps,
             theta,
+            visible=None if self.sensor is None and present.all() else visible,
         )
+        return obs, visible
 
     # ------------------------------------------------------------------------------ step
     def _transitions(self, actions, single: bool = False) -> list[Transition]:
@@ -195,11 +225,19 @@ class SocNavEnv(RenderMixin, gym.Env):
         )
         return self.episode.simulate(vel[:, None, :], headings[:, None])
 
-    def _transition_observation(self, tr: Transition):
+    def _candidate_observation(self, tr: Transition, step: int):
+        """The observation after transition ``tr`` (ending control step ``step``) and the
+        humans it shows; changes nothing."""
         out = tr.outcome
         return self._observation(
-            out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0]
+            out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0], step
         )
+
+    def _transition_observation(self, tr: Transition):
+        """The observation after the committed transition ``tr`` (``step``, the vector env);
+        it becomes the current view (:attr:`visible_humans`)."""
+        obs, self.visible_humans = self._candidate_observation(tr, self.episode.steps)
+        return obs
 
     def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         (tr,) = self._transitions(action, single=True)
@@ -219,6 +257,8 @@ class SocNavEnv(RenderMixin, gym.Env):
         info = RouteProgress.info(robot)
         if self.config.context_shift:
             info["context_phase"] = self.episode.context_phase
+        if self.sensor is not None:
+            info["num_visible"] = int(self.visible_humans.sum())
         if robot.terminated or robot.truncated:
             metrics = self.episode_metrics()
             info["metrics"] = metrics
@@ -245,15 +285,20 @@ class SocNavEnv(RenderMixin, gym.Env):
             float64 (B,) rewards, bool (B,) flags and a list of B info dicts.
         """
         transitions = self._transitions(actions)
-        obs_list = [self._transition_observation(tr) for tr in transitions]
-        obs = stack_observations(obs_list, self.config.observation)
+        step = self.episode.steps + 1
+        seen = [self._candidate_observation(tr, step) for tr in transitions]
+        obs = stack_observations([o for o, _ in seen], self.config.observation)
         robots = [t.agents[0] for t in transitions]
+        infos = [RouteProgress.info(r) for r in robots]
+        if self.sensor is not None:
+            for info, (_, visible) in zip(infos, seen):
+                info["num_visible"] = int(visible.sum())
         return (
             obs,
             np.array([r.reward for r in robots]),
             np.array([r.terminated for r in robots]),
             np.array([r.truncated for r in robots]),
-            [RouteProgress.info(r) for r in robots],
+            infos,
         )
 
     def human_step_velocities(self) -> np.ndarray:

@@ -267,6 +267,10 @@ class SocNavVectorEnv(VectorEnv):
             values = np.zeros(n, dtype=np.int64)
             values[stepped] = [self.envs[i].episode.context_phase for i in stepped.tolist()]
             infos["context_phase"], infos["_context_phase"] = values, mask.copy()
+        if self.config.sensor is not None:
+            values = np.zeros(n, dtype=np.int64)
+            values[stepped] = [self.envs[i].visible_humans.sum() for i in stepped.tolist()]
+            infos["num_visible"], infos["_num_visible"] = values, mask.copy()
 
     def _end_world(self, infos: dict, i: int, env: SocNavEnv, robot: AgentStep) -> None:
         """World ``i`` ended this step: its metrics, and the SAME_STEP reset."""
