@@ -21,6 +21,9 @@ KINEMATICS = ("holonomic", "unicycle")
 ACTION_TYPES = ("discrete", "continuous")
 OBSERVATION_TYPES = ("dict", "flat")
 REWARD_TYPES = ("paper", "crowdnav")
+#: How ORCA humans compute: "pyrvo" (RVO2's C++ through pyrvo, the reference) or "numba" (the
+#: bit-identical compiled port, socnav_envs.humans.orca_kernel).
+ORCA_BACKENDS = ("pyrvo", "numba")
 
 
 class ConfigError(ValueError):
@@ -69,13 +72,20 @@ def config_values(config: Any, kwargs: Mapping[str, Any]) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class OrcaConfig:
-    """ORCA (RVO2) parameters for human agents; defaults as CrowdNav."""
+    """ORCA (RVO2) parameters for human agents; defaults as CrowdNav.
+
+    ``backend`` picks the implementation of the human ORCA policy: ``"pyrvo"`` (default, the
+    reference: RVO2's C++ simulator through ``pyrvo``) or ``"numba"`` (RVO2's agent update ported
+    to Numba, bit-identical to the shipped ``pyrvo``; needs ``numba``, compiled on first use and
+    cached on disk). It does not change the ORCA robot baseline, which always uses ``pyrvo``.
+    """
 
     neighbor_dist_m: float = 10.0
     max_neighbors: int = 10
     time_horizon_s: float = 5.0
     time_horizon_obst_s: float = 5.0
     safety_space_m: float = 0.0
+    backend: str = "pyrvo"
 
     def __post_init__(self) -> None:
         _check_positive("neighbor_dist_m", self.neighbor_dist_m)
@@ -86,6 +96,7 @@ class OrcaConfig:
         _check_positive("time_horizon_s", self.time_horizon_s)
         _check_positive("time_horizon_obst_s", self.time_horizon_obst_s)
         _check_positive("safety_space_m", self.safety_space_m, allow_zero=True)
+        _check_choice("backend", self.backend, ORCA_BACKENDS)
 
 
 @dataclass(frozen=True)
@@ -246,6 +257,9 @@ class EnvConfig:
         sensor: the robot's sensor, a :class:`~socnav_envs.core.sensor.SensorConfig` or a dict
             of its fields (range, field of view, occlusion, noise, drop-out); ``None``
             (default): every human is observed exactly.
+        counterfactual_metrics: also report ``human_delay_s`` and ``human_extra_path_m`` in
+            the episode metrics: the episode re-simulated from the same seed without the robot
+            (about doubles an episode's cost; ``None`` in the metrics when off, the default).
     """
 
     scenario: str = "circle_crossing"
@@ -270,6 +284,7 @@ class EnvConfig:
     orca: OrcaConfig = field(default_factory=OrcaConfig)
     social_force: Mapping[str, Any] = field(default_factory=dict)
     sensor: SensorConfig | None = None
+    counterfactual_metrics: bool = False
 
     def __post_init__(self) -> None:
         from socnav_envs.core.sensor import sensor_config
@@ -321,7 +336,7 @@ class EnvConfig:
         _check_positive("square_width_m", self.square_width_m)
         _check_positive("start_noise_m", self.start_noise_m, allow_zero=True)
         _check_positive("progress_reward", self.progress_reward, allow_zero=True)
-        for flag in ("robot_visible", "humans_return"):
+        for flag in ("robot_visible", "humans_return", "counterfactual_metrics"):
             if not isinstance(getattr(self, flag), bool):
                 raise ConfigError(f"{flag}={getattr(self, flag)!r} must be True or False")
         obstacles = []

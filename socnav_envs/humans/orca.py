@@ -6,6 +6,11 @@ obstacles. Each step the simulator's agent positions and velocities are overwrit
 world state, so its result depends on the state alone (no drift from pymunk contacts, and a pure
 function as the :class:`HumanPolicy` contract requires). CrowdNav instead builds a new simulator
 per human per step, which makes a step cost quadratic in the crowd size.
+
+With ``OrcaConfig(backend="numba")`` no simulator is built: the same update runs in
+:mod:`socnav_envs.humans.orca_kernel` (RVO2 ported to Numba, bit-identical to ``pyrvo``), on
+the same state, with RVO2's k-d tree agent order carried from step to step as the simulator
+carries it. ``numba`` is imported only then.
 """
 
 from __future__ import annotations
@@ -32,14 +37,18 @@ class OrcaPolicy(HumanPolicy):
 
     def __init__(self, config: OrcaConfig | None = None) -> None:
         self.config = config or OrcaConfig()
-        self.sim: pyrvo.RVOSimulator | None = None
+        self.sim: pyrvo.RVOSimulator | _KernelSim | None = None
 
     def reset(self, state: CrowdState, indices: np.ndarray, rng: np.random.Generator) -> None:
         super().reset(state, indices, rng)
         self.sim = self._build(state)
 
-    def _build(self, state: CrowdState) -> pyrvo.RVOSimulator:
+    def _build(self, state: CrowdState) -> pyrvo.RVOSimulator | _KernelSim:
         cfg = self.config
+        if cfg.backend == "numba":
+            sim = _KernelSim(cfg, state)
+            self._num_agents = sim.num_agents
+            return sim
         sim = pyrvo.RVOSimulator()
         sim.set_time_step(state.time_step_s)
         sim.set_agent_defaults(
@@ -98,13 +107,9 @@ class OrcaPolicy(HumanPolicy):
                 f"expected {self._num_agents}"
             )
         idx = self.indices
-        if len(idx) == n:  # ORCA drives the whole crowd (the common case): no gather/scatter
-            pref = goal_velocity(state.positions, state.goals, state.v_pref, state.time_step_s)
-        else:
-            pref = state.velocities.copy()
-            pref[idx] = goal_velocity(
-                state.positions[idx], state.goals[idx], state.v_pref[idx], state.time_step_s
-            )
+        if isinstance(sim, _KernelSim):
+            return sim.velocities(state, idx)
+        pref = _preferred_velocities(state, idx)
         set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
         set_pref = sim.set_agent_pref_velocity
         # pyrvo takes [x, y] lists directly (cheaper than building tuples).
@@ -120,3 +125,58 @@ class OrcaPolicy(HumanPolicy):
         sim.do_step()
         rows = map(pyrvo.Vector2.to_tuple, map(sim.get_agent_velocity, idx.tolist()))
         return np.array(list(rows), dtype=np.float64).reshape(len(idx), 2)
+
+
+def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:
+    """The humans' preferred velocities: towards the goal for the driven humans ``idx``, the
+    current velocity for the others."""
+    if len(idx) == state.num_humans:  # ORCA drives the whole crowd: no gather/scatter
+        return goal_velocity(state.positions, state.goals, state.v_pref, state.time_step_s)
+    pref = state.velocities.copy()
+    pref[idx] = goal_velocity(
+        state.positions[idx], state.goals[idx], state.v_pref[idx], state.time_step_s
+    )
+    return pref
+
+
+class _KernelSim:
+    """What an RVO2 simulator holds, as the compiled kernel's arrays (float32 as RVO2 stores
+    them): the agents' radii and speed limits, the parameters and the processed obstacles, all
+    fixed when it is built, and RVO2's k-d tree agent order, carried between steps."""
+
+    def __init__(self, cfg: OrcaConfig, state: CrowdState) -> None:
+        from socnav_envs.humans import orca_kernel  # imports numba
+
+        self._kernel = orca_kernel.orca_velocities
+        _, _, agent_radii = state.visible_agents()
+        # The same float64 sums as the pyrvo path (radius + pad + safety), then RVO2's float.
+        radii = [float(r) + RADIUS_PAD_M + cfg.safety_space_m for r in state.radii]
+        radii += [float(r) + RADIUS_PAD_M + cfg.safety_space_m for r in agent_radii]
+        self.radii = np.array(radii, dtype=np.float32)
+        speeds = [float(v) for v in state.v_pref] + [10.0] * len(agent_radii)
+        self.max_speeds = np.array(speeds, dtype=np.float32)
+        self.num_agents = len(radii)
+        self.order = np.arange(self.num_agents, dtype=np.int64)
+        self.params = np.array(
+            [cfg.neighbor_dist_m, cfg.time_horizon_s, cfg.time_horizon_obst_s, state.time_step_s],
+            dtype=np.float32,
+        )
+        self.max_neighbors = int(cfg.max_neighbors)
+        obstacles = orca_kernel.build_obstacles(state.obstacles if state.obstacles else ())
+        self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
+
+    def velocities(self, state: CrowdState, idx: np.ndarray) -> np.ndarray:
+        agent_pos, agent_vel, _ = state.visible_agents()
+        pref = _preferred_velocities(state, idx)
+        if len(agent_pos):
+            pos = np.concatenate([state.positions, agent_pos])
+            vel = np.concatenate([state.velocities, agent_vel])
+            pref = np.concatenate([pref, agent_vel])
+        else:
+            pos, vel = state.positions, state.velocities
+        f32 = np.float32
+        out = self._kernel(
+            pos.astype(f32), vel.astype(f32), pref.astype(f32), self.radii, self.max_speeds,
+            self.order, idx, self.params, self.max_neighbors, *self.obstacles,
+        )  # fmt: skip
+        return out.astype(np.float64)

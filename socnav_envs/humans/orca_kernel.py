@@ -1,0 +1,867 @@
+# This file is a port to Python/Numba of the 2-D agent update of the RVO2 Library
+# (Agent.cc, KdTree.cc, RVOSimulator.cc, Vector2.cc, version 2.0.3):
+#
+#   RVO2 Library
+#
+#   SPDX-FileCopyrightText: 2008 University of North Carolina at Chapel Hill
+#   SPDX-License-Identifier: Apache-2.0
+#
+#   Licensed under the Apache License, Version 2.0 (the "License");
+#   you may not use this file except in compliance with the License.
+#   You may obtain a copy of the License at
+#
+#       https://www.apache.org/licenses/LICENSE-2.0
+#
+#   Unless required by applicable law or agreed to in writing, software
+#   distributed under the License is distributed on an "AS IS" BASIS,
+#   WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+#   See the License for the specific language governing permissions and
+#   limitations under the License.
+#
+#   The authors may be contacted via:
+#
+#   Jur van den Berg, Stephen J. Guy, Jamie Snape, Ming C. Lin, Dinesh Manocha
+#   Dept. of Computer Science
+#   201 S. Columbia St.
+#   Frederick P. Brooks, Jr. Computer Science Bldg.
+#   Chapel Hill, N.C. 27599-3175
+#   United States of America
+#
+#   <https://gamma.cs.unc.edu/RVO2/>
+#
+# Changes from the original: the C++ classes became flat arrays; recursion became explicit
+# stacks that visit in the same order; only the agents asked for compute a new velocity.
+"""RVO2's ORCA agent update, compiled with Numba: the ``"numba"`` backend of the ORCA humans.
+
+An exact port of what ``pyrvo``'s ``RVOSimulator.do_step`` computes for one agent: neighbour
+selection through RVO2's agent k-d tree (leaves of 10 agents, the tree's agent order kept from
+call to call as RVO2 keeps it, so that ties between equal distances resolve as RVO2 resolves them),
+the static-obstacle k-d tree (with RVO2's splitting of obstacle edges), the ORCA half-planes of
+obstacles and agents, and ``linearProgram1/2/3``. Every operation is written in single precision
+in RVO2's order of evaluation (RVO2's ``Vector2`` is ``float``; ``v / s`` is ``v * (1 / s)``,
+``normalize(v)`` is ``v / abs(v)``), compiled without ``fastmath`` and with IEEE division
+(``error_model="numpy"``), so no operation is fused or reordered.
+
+The shipped ``pyrvo`` wheel (0.4.3, manylinux, GCC 10, generic x86-64) computes in scalar SSE
+single precision with no fused multiply-add (its ``libRVO`` holds no ``vfmadd``), and its
+``Vector2`` operators are out-of-line calls, so every product and sum is rounded on its own: the
+port reproduces it bit for bit (``tests/humans/test_orca_kernel.py``).
+
+The obstacle tree is built once per obstacle set in Python on ``numpy.float32`` scalars
+(:func:`build_obstacles`); :func:`orca_velocities` is the compiled per-step kernel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = ["ObstacleArrays", "build_obstacles", "orca_velocities"]
+
+_F32 = np.float32
+F0 = _F32(0.0)
+F1 = _F32(1.0)
+HALF = _F32(0.5)
+EPS = _F32(0.00001)  # RVO_EPSILON
+NEG_EPS = _F32(-0.00001)
+INF = _F32(np.inf)
+#: RVO_MAX_LEAF_SIZE: the agent k-d tree's largest leaf.
+MAX_LEAF_SIZE = 10
+
+
+# --------------------------------------------------------------------------- obstacles (Python)
+
+
+@dataclass(frozen=True)
+class ObstacleArrays:
+    """RVO2's processed obstacles as flat arrays (one row per obstacle vertex, split ones too).
+
+    Attributes:
+        vertices: (m, 4) float32: point x, y and the unit direction x, y of the edge to the next
+            vertex.
+        links: (m, 3) int64: next vertex, previous vertex, 1 if the vertex is convex else 0.
+        tree: (t, 3) int64 obstacle k-d tree nodes: vertex, left node, right node (-1: none).
+        root: the root node of the tree, -1 when there are no obstacles.
+    """
+
+    vertices: np.ndarray
+    links: np.ndarray
+    tree: np.ndarray
+    root: int
+
+
+def _det(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+def _left_of(p1, p2, p3):
+    return _det(p1[0] - p3[0], p1[1] - p3[1], p2[0] - p1[0], p2[1] - p1[1])
+
+
+def build_obstacles(polygons) -> ObstacleArrays:
+    """RVO2's ``addObstacle`` for each polygon then ``processObstacles``, in float32.
+
+    Args:
+        polygons: sequence of (k, 2) vertex arrays, counter-clockwise (k == 2: a wall segment);
+            polygons of fewer than 2 vertices are skipped, as RVO2 skips them.
+
+    Returns:
+        The vertex arrays and the obstacle k-d tree, with the vertices RVO2 adds where the tree
+        splits an edge.
+    """
+    points: list[tuple] = []
+    directions: list[tuple] = []
+    nxt: list[int] = []
+    prv: list[int] = []
+    convex: list[bool] = []
+    with np.errstate(all="ignore"):
+        for poly in polygons:
+            verts = [(_F32(float(x)), _F32(float(y))) for x, y in np.asarray(poly).tolist()]
+            k = len(verts)
+            if k < 2:
+                continue
+            start = len(points)
+            for i in range(k):
+                me = len(points)
+                points.append(verts[i])
+                nxt.append(-1)
+                prv.append(-1)
+                if i != 0:
+                    prv[me] = me - 1
+                    nxt[me - 1] = me
+                if i == k - 1:
+                    nxt[me] = start
+                    prv[start] = me
+                after = verts[0 if i == k - 1 else i + 1]
+                dx, dy = after[0] - verts[i][0], after[1] - verts[i][1]
+                inv = F1 / np.sqrt(dx * dx + dy * dy)
+                directions.append((dx * inv, dy * inv))
+                if k == 2:
+                    convex.append(True)
+                else:
+                    before = verts[k - 1 if i == 0 else i - 1]
+                    convex.append(bool(_left_of(before, verts[i], after) >= F0))
+        tree: list[list[int]] = []
+
+        def build(obstacles: list[int]) -> int:
+            if not obstacles:
+                return -1
+            n = len(obstacles)
+            optimal, min_left, min_right = 0, n, n
+            for i in range(n):
+                left_size = right_size = 0
+                i1 = obstacles[i]
+                i2 = nxt[i1]
+                for j in range(n):
+                    if i == j:
+                        continue
+                    j1 = obstacles[j]
+                    j2 = nxt[j1]
+                    l1 = _left_of(points[i1], points[i2], points[j1])
+                    l2 = _left_of(points[i1], points[i2], points[j2])
+                    if l1 >= NEG_EPS and l2 >= NEG_EPS:
+                        left_size += 1
+                    elif l1 <= EPS and l2 <= EPS:
+                        right_size += 1
+                    else:
+                        left_size += 1
+                        right_size += 1
+                    key = (max(left_size, right_size), min(left_size, right_size))
+                    if key >= (max(min_left, min_right), min(min_left, min_right)):
+                        break
+                key = (max(left_size, right_size), min(left_size, right_size))
+                if key < (max(min_left, min_right), min(min_left, min_right)):
+                    min_left, min_right, optimal = left_size, right_size, i
+            left: list[int] = []
+            right: list[int] = []
+            i1 = obstacles[optimal]
+            i2 = nxt[i1]
+            for j in range(n):
+                if j == optimal:
+                    continue
+                j1 = obstacles[j]
+                j2 = nxt[j1]
+                l1 = _left_of(points[i1], points[i2], points[j1])
+                l2 = _left_of(points[i1], points[i2], points[j2])
+                if l1 >= NEG_EPS and l2 >= NEG_EPS:
+                    left.append(j1)
+                elif l1 <= EPS and l2 <= EPS:
+                    right.append(j1)
+                else:  # split edge j1 -> j2 where the line of edge i crosses it
+                    p_i1, p_i2, p_j1, p_j2 = points[i1], points[i2], points[j1], points[j2]
+                    ex, ey = p_i2[0] - p_i1[0], p_i2[1] - p_i1[1]
+                    t = _det(ex, ey, p_j1[0] - p_i1[0], p_j1[1] - p_i1[1]) / _det(
+                        ex, ey, p_j1[0] - p_j2[0], p_j1[1] - p_j2[1]
+                    )
+                    split = (
+                        p_j1[0] + t * (p_j2[0] - p_j1[0]),
+                        p_j1[1] + t * (p_j2[1] - p_j1[1]),
+                    )
+                    new = len(points)
+                    points.append(split)
+                    directions.append(directions[j1])
+                    nxt.append(j2)
+                    prv.append(j1)
+                    convex.append(True)
+                    nxt[j1] = new
+                    prv[j2] = new
+                    if l1 > F0:
+                        left.append(j1)
+                        right.append(new)
+                    else:
+                        right.append(j1)
+                        left.append(new)
+            node = len(tree)
+            tree.append([i1, -1, -1])
+            tree[node][1] = build(left)
+            tree[node][2] = build(right)
+            return node
+
+        root = build(list(range(len(points)))) if points else -1
+    rows = [(*p, *d) for p, d in zip(points, directions)]
+    vertices = np.array(rows, dtype=np.float32).reshape(-1, 4)
+    links = np.array(list(zip(nxt, prv, map(int, convex))), dtype=np.int64).reshape(-1, 3)
+    return ObstacleArrays(vertices, links, np.array(tree, dtype=np.int64).reshape(-1, 3), root)
+
+
+# ------------------------------------------------------------------------ the compiled kernel
+
+
+@njit(cache=True, error_model="numpy")
+def _build_agent_tree(pos, order, nodes, boxes):
+    """RVO2's ``buildAgentTree``: nodes (begin, end, left, right), boxes (maxX, maxY, minX,
+    minY); ``order`` (RVO2's ``agents_``) is permuted in place as RVO2 permutes it."""
+    n = order.shape[0]
+    stack = np.empty((2 * n + 2, 3), dtype=np.int64)
+    stack[0, 0], stack[0, 1], stack[0, 2] = 0, n, 0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        begin, end, node = stack[sp, 0], stack[sp, 1], stack[sp, 2]
+        nodes[node, 0] = begin
+        nodes[node, 1] = end
+        max_x = min_x = pos[order[begin], 0]
+        max_y = min_y = pos[order[begin], 1]
+        for i in range(begin + 1, end):
+            x = pos[order[i], 0]
+            y = pos[order[i], 1]
+            max_x = x if max_x < x else max_x
+            min_x = x if x < min_x else min_x
+            max_y = y if max_y < y else max_y
+            min_y = y if y < min_y else min_y
+        boxes[node, 0], boxes[node, 1], boxes[node, 2], boxes[node, 3] = max_x, max_y, min_x, min_y
+        if end - begin > MAX_LEAF_SIZE:
+            vertical = max_x - min_x > max_y - min_y
+            axis = 0 if vertical else 1
+            split = HALF * ((max_x + min_x) if vertical else (max_y + min_y))
+            left = begin
+            right = end
+            while left < right:
+                while left < right and pos[order[left], axis] < split:
+                    left += 1
+                while right > left and pos[order[right - 1], axis] >= split:
+                    right -= 1
+                if left < right:
+                    tmp = order[left]
+                    order[left] = order[right - 1]
+                    order[right - 1] = tmp
+                    left += 1
+                    right -= 1
+            if left == begin:
+                left += 1
+                right += 1
+            nodes[node, 2] = node + 1
+            nodes[node, 3] = node + 2 * (left - begin)
+            stack[sp, 0], stack[sp, 1], stack[sp, 2] = begin, left, node + 1
+            stack[sp + 1, 0], stack[sp + 1, 1] = left, end
+            stack[sp + 1, 2] = node + 2 * (left - begin)
+            sp += 2
+
+
+@njit(cache=True, error_model="numpy")
+def _box_dist_sq(boxes, node, px, py):
+    d_min_x = boxes[node, 2] - px
+    d_min_x = d_min_x if F0 < d_min_x else F0
+    d_max_x = px - boxes[node, 0]
+    d_max_x = d_max_x if F0 < d_max_x else F0
+    d_min_y = boxes[node, 3] - py
+    d_min_y = d_min_y if F0 < d_min_y else F0
+    d_max_y = py - boxes[node, 1]
+    d_max_y = d_max_y if F0 < d_max_y else F0
+    return d_min_x * d_min_x + d_max_x * d_max_x + d_min_y * d_min_y + d_max_y * d_max_y
+
+
+@njit(cache=True, error_model="numpy")
+def _agent_neighbors(a, pos, order, nodes, boxes, range_sq, max_neighbors, nb_dist, nb_id):
+    """RVO2's ``computeAgentNeighbors`` + ``insertAgentNeighbor`` for agent ``a``; returns the
+    count of neighbours written to ``nb_dist`` / ``nb_id`` (nearest first, RVO2's tie order)."""
+    n = order.shape[0]
+    px = pos[a, 0]
+    py = pos[a, 1]
+    count = 0
+    # Stack frames: node, whether to test dist < range_sq when popped, that dist.
+    st_node = np.empty(2 * n + 2, dtype=np.int64)
+    st_test = np.empty(2 * n + 2, dtype=np.bool_)
+    st_dist = np.empty(2 * n + 2, dtype=np.float32)
+    st_node[0] = 0
+    st_test[0] = False
+    st_dist[0] = F0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        node = st_node[sp]
+        if st_test[sp] and not (st_dist[sp] < range_sq):
+            continue
+        begin = nodes[node, 0]
+        end = nodes[node, 1]
+        if end - begin <= MAX_LEAF_SIZE:
+            for i in range(begin, end):
+                j = order[i]
+                if j == a:
+                    continue
+                dx = px - pos[j, 0]
+                dy = py - pos[j, 1]
+                dist_sq = dx * dx + dy * dy
+                if dist_sq < range_sq:
+                    if count < max_neighbors:
+                        count += 1
+                    k = count - 1
+                    while k != 0 and dist_sq < nb_dist[k - 1]:
+                        nb_dist[k] = nb_dist[k - 1]
+                        nb_id[k] = nb_id[k - 1]
+                        k -= 1
+                    nb_dist[k] = dist_sq
+                    nb_id[k] = j
+                    if count == max_neighbors:
+                        range_sq = nb_dist[count - 1]
+        else:
+            left = nodes[node, 2]
+            right = nodes[node, 3]
+            d_left = _box_dist_sq(boxes, left, px, py)
+            d_right = _box_dist_sq(boxes, right, px, py)
+            if d_left < d_right:
+                if d_left < range_sq:
+                    st_node[sp], st_test[sp], st_dist[sp] = right, True, d_right
+                    st_node[sp + 1], st_test[sp + 1], st_dist[sp + 1] = left, False, F0
+                    sp += 2
+            elif d_right < range_sq:
+                st_node[sp], st_test[sp], st_dist[sp] = left, True, d_left
+                st_node[sp + 1], st_test[sp + 1], st_dist[sp + 1] = right, False, F0
+                sp += 2
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def _obstacle_neighbors(px, py, range_sq, verts, links, tree, root, ob_dist, ob_id):
+    """RVO2's ``computeObstacleNeighbors`` + ``insertObstacleNeighbor``; returns the count."""
+    count = 0
+    if root < 0:
+        return count
+    t = tree.shape[0]
+    st_node = np.empty(t + 1, dtype=np.int64)
+    st_phase = np.empty(t + 1, dtype=np.int64)
+    st_left_of = np.empty(t + 1, dtype=np.float32)
+    st_node[0] = root
+    st_phase[0] = 0
+    sp = 1
+    while sp > 0:
+        top = sp - 1
+        node = st_node[top]
+        o1 = tree[node, 0]
+        o2 = links[o1, 0]
+        if st_phase[top] == 0:
+            # leftOf(obstacle1, obstacle2, agent) = det(p1 - agent, p2 - p1)
+            ax = verts[o1, 0] - px
+            ay = verts[o1, 1] - py
+            ex = verts[o2, 0] - verts[o1, 0]
+            ey = verts[o2, 1] - verts[o1, 1]
+            left_of = ax * ey - ay * ex
+            st_left_of[top] = left_of
+            st_phase[top] = 1
+            child = tree[node, 1] if left_of >= F0 else tree[node, 2]
+            if child >= 0:
+                st_node[sp] = child
+                st_phase[sp] = 0
+                sp += 1
+            continue
+        left_of = st_left_of[top]
+        sp -= 1  # this node is done after its far side is queued
+        ex = verts[o2, 0] - verts[o1, 0]
+        ey = verts[o2, 1] - verts[o1, 1]
+        dist_sq_line = left_of * left_of / (ex * ex + ey * ey)
+        if dist_sq_line < range_sq:
+            if left_of < F0:
+                # insertObstacleNeighbor(o1)
+                qx = px - verts[o1, 0]
+                qy = py - verts[o1, 1]
+                r = (qx * ex + qy * ey) / (ex * ex + ey * ey)
+                if r < F0:
+                    dist_sq = qx * qx + qy * qy
+                elif r > F1:
+                    dx = px - verts[o2, 0]
+                    dy = py - verts[o2, 1]
+                    dist_sq = dx * dx + dy * dy
+                else:
+                    dx = px - (verts[o1, 0] + r * ex)
+                    dy = py - (verts[o1, 1] + r * ey)
+                    dist_sq = dx * dx + dy * dy
+                if dist_sq < range_sq:
+                    count += 1
+                    k = count - 1
+                    while k != 0 and dist_sq < ob_dist[k - 1]:
+                        ob_dist[k] = ob_dist[k - 1]
+                        ob_id[k] = ob_id[k - 1]
+                        k -= 1
+                    ob_dist[k] = dist_sq
+                    ob_id[k] = o1
+            child = tree[node, 2] if left_of >= F0 else tree[node, 1]
+            if child >= 0:
+                st_node[sp] = child
+                st_phase[sp] = 0
+                sp += 1
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def _lp1(ld, lp, line_no, radius, opt_x, opt_y, direction_opt):
+    """linearProgram1; returns (success, result x, result y)."""
+    dx = ld[line_no, 0]
+    dy = ld[line_no, 1]
+    ptx = lp[line_no, 0]
+    pty = lp[line_no, 1]
+    dot = ptx * dx + pty * dy
+    disc = dot * dot + radius * radius - (ptx * ptx + pty * pty)
+    if disc < F0:
+        return False, F0, F0
+    sqrt_disc = np.sqrt(disc)
+    t_left = -dot - sqrt_disc
+    t_right = -dot + sqrt_disc
+    for i in range(line_no):
+        denominator = dx * ld[i, 1] - dy * ld[i, 0]
+        wx = ptx - lp[i, 0]
+        wy = pty - lp[i, 1]
+        numerator = ld[i, 0] * wy - ld[i, 1] * wx
+        if abs(denominator) <= EPS:
+            if numerator < F0:
+                return False, F0, F0
+            continue
+        t = numerator / denominator
+        if denominator >= F0:
+            t_right = t if t < t_right else t_right
+        else:
+            t_left = t if t_left < t else t_left
+        if t_left > t_right:
+            return False, F0, F0
+    if direction_opt:
+        if opt_x * dx + opt_y * dy > F0:
+            return True, ptx + t_right * dx, pty + t_right * dy
+        return True, ptx + t_left * dx, pty + t_left * dy
+    t = dx * (opt_x - ptx) + dy * (opt_y - pty)
+    if t < t_left:
+        return True, ptx + t_left * dx, pty + t_left * dy
+    if t > t_right:
+        return True, ptx + t_right * dx, pty + t_right * dy
+    return True, ptx + t * dx, pty + t * dy
+
+
+@njit(cache=True, error_model="numpy")
+def _lp2(ld, lp, num_lines, radius, opt_x, opt_y, direction_opt):
+    """linearProgram2; returns (line it failed on or num_lines, result x, result y)."""
+    if direction_opt:
+        rx = opt_x * radius
+        ry = opt_y * radius
+    elif opt_x * opt_x + opt_y * opt_y > radius * radius:
+        inv = F1 / np.sqrt(opt_x * opt_x + opt_y * opt_y)
+        rx = opt_x * inv * radius
+        ry = opt_y * inv * radius
+    else:
+        rx = opt_x
+        ry = opt_y
+    for i in range(num_lines):
+        if ld[i, 0] * (lp[i, 1] - ry) - ld[i, 1] * (lp[i, 0] - rx) > F0:
+            ok, nx, ny = _lp1(ld, lp, i, radius, opt_x, opt_y, direction_opt)
+            if not ok:
+                return i, rx, ry
+            rx = nx
+            ry = ny
+    return num_lines, rx, ry
+
+
+@njit(cache=True, error_model="numpy")
+def _lp3(ld, lp, num_lines, num_obst_lines, begin_line, radius, rx, ry, pd, pp):
+    """linearProgram3 (``pd`` / ``pp``: scratch for the projected lines); returns the result."""
+    distance = F0
+    for i in range(begin_line, num_lines):
+        dix = ld[i, 0]
+        diy = ld[i, 1]
+        if dix * (lp[i, 1] - ry) - diy * (lp[i, 0] - rx) > distance:
+            m = num_obst_lines
+            for k in range(num_obst_lines):
+                pd[k, 0] = ld[k, 0]
+                pd[k, 1] = ld[k, 1]
+                pp[k, 0] = lp[k, 0]
+                pp[k, 1] = lp[k, 1]
+            for j in range(num_obst_lines, i):
+                djx = ld[j, 0]
+                djy = ld[j, 1]
+                determinant = dix * djy - diy * djx
+                if abs(determinant) <= EPS:
+                    if dix * djx + diy * djy > F0:
+                        continue
+                    ptx = HALF * (lp[i, 0] + lp[j, 0])
+                    pty = HALF * (lp[i, 1] + lp[j, 1])
+                else:
+                    wx = lp[i, 0] - lp[j, 0]
+                    wy = lp[i, 1] - lp[j, 1]
+                    s = (djx * wy - djy * wx) / determinant
+                    ptx = lp[i, 0] + s * dix
+                    pty = lp[i, 1] + s * diy
+                ux = djx - dix
+                uy = djy - diy
+                inv = F1 / np.sqrt(ux * ux + uy * uy)
+                pd[m, 0] = ux * inv
+                pd[m, 1] = uy * inv
+                pp[m, 0] = ptx
+                pp[m, 1] = pty
+                m += 1
+            fail, nx, ny = _lp2(pd, pp, m, radius, -diy, dix, True)
+            if fail >= m:
+                rx = nx
+                ry = ny
+            distance = dix * (lp[i, 1] - ry) - diy * (lp[i, 0] - rx)
+    return rx, ry
+
+
+@njit(cache=True, error_model="numpy")
+def _obstacle_lines(a, pos, vel, radius, inv_tho, verts, links, ob_id, n_ob, ld, lp):
+    """The ORCA lines of agent ``a``'s obstacle neighbours; returns their count."""
+    px = pos[a, 0]
+    py = pos[a, 1]
+    vx = vel[a, 0]
+    vy = vel[a, 1]
+    n_lines = 0
+    for q in range(n_ob):
+        o1 = ob_id[q]
+        o2 = links[o1, 0]
+        r1x = verts[o1, 0] - px
+        r1y = verts[o1, 1] - py
+        r2x = verts[o2, 0] - px
+        r2y = verts[o2, 1] - py
+        covered = False
+        for j in range(n_lines):
+            ax = inv_tho * r1x - lp[j, 0]
+            ay = inv_tho * r1y - lp[j, 1]
+            bx = inv_tho * r2x - lp[j, 0]
+            by = inv_tho * r2y - lp[j, 1]
+            if (ax * ld[j, 1] - ay * ld[j, 0]) - inv_tho * radius >= NEG_EPS and (
+                bx * ld[j, 1] - by * ld[j, 0]
+            ) - inv_tho * radius >= NEG_EPS:
+                covered = True
+                break
+        if covered:
+            continue
+        dist_sq1 = r1x * r1x + r1y * r1y
+        dist_sq2 = r2x * r2x + r2y * r2y
+        radius_sq = radius * radius
+        ovx = verts[o2, 0] - verts[o1, 0]
+        ovy = verts[o2, 1] - verts[o1, 1]
+        s = ((-r1x) * ovx + (-r1y) * ovy) / (ovx * ovx + ovy * ovy)
+        qx = -r1x - s * ovx
+        qy = -r1y - s * ovy
+        dist_sq_line = qx * qx + qy * qy
+        if s < F0 and dist_sq1 <= radius_sq:
+            if links[o1, 2] != 0:
+                ux = -r1y
+                uy = r1x
+                inv = F1 / np.sqrt(ux * ux + uy * uy)
+                ld[n_lines, 0] = ux * inv
+                ld[n_lines, 1] = uy * inv
+                lp[n_lines, 0] = F0
+                lp[n_lines, 1] = F0
+                n_lines += 1
+            continue
+        if s > F1 and dist_sq2 <= radius_sq:
+            if links[o2, 2] != 0 and r2x * verts[o2, 3] - r2y * verts[o2, 2] >= F0:
+                ux = -r2y
+                uy = r2x
+                inv = F1 / np.sqrt(ux * ux + uy * uy)
+                ld[n_lines, 0] = ux * inv
+                ld[n_lines, 1] = uy * inv
+                lp[n_lines, 0] = F0
+                lp[n_lines, 1] = F0
+                n_lines += 1
+            continue
+        if s >= F0 and s <= F1 and dist_sq_line <= radius_sq:
+            ld[n_lines, 0] = -verts[o1, 2]
+            ld[n_lines, 1] = -verts[o1, 3]
+            lp[n_lines, 0] = F0
+            lp[n_lines, 1] = F0
+            n_lines += 1
+            continue
+        if s < F0 and dist_sq_line <= radius_sq:
+            if links[o1, 2] == 0:
+                continue
+            o2 = o1
+            leg1 = np.sqrt(dist_sq1 - radius_sq)
+            inv = F1 / dist_sq1
+            llx = (r1x * leg1 - r1y * radius) * inv
+            lly = (r1x * radius + r1y * leg1) * inv
+            rlx = (r1x * leg1 + r1y * radius) * inv
+            rly = ((-r1x) * radius + r1y * leg1) * inv
+        elif s > F1 and dist_sq_line <= radius_sq:
+            if links[o2, 2] == 0:
+                continue
+            o1 = o2
+            leg2 = np.sqrt(dist_sq2 - radius_sq)
+            inv = F1 / dist_sq2
+            llx = (r2x * leg2 - r2y * radius) * inv
+            lly = (r2x * radius + r2y * leg2) * inv
+            rlx = (r2x * leg2 + r2y * radius) * inv
+            rly = ((-r2x) * radius + r2y * leg2) * inv
+        else:
+            if links[o1, 2] != 0:
+                leg1 = np.sqrt(dist_sq1 - radius_sq)
+                inv = F1 / dist_sq1
+                llx = (r1x * leg1 - r1y * radius) * inv
+                lly = (r1x * radius + r1y * leg1) * inv
+            else:
+                llx = -verts[o1, 2]
+                lly = -verts[o1, 3]
+            if links[o2, 2] != 0:
+                leg2 = np.sqrt(dist_sq2 - radius_sq)
+                inv = F1 / dist_sq2
+                rlx = (r2x * leg2 + r2y * radius) * inv
+                rly = ((-r2x) * radius + r2y * leg2) * inv
+            else:
+                rlx = verts[o1, 2]
+                rly = verts[o1, 3]
+        left_neighbor = links[o1, 1]
+        left_foreign = False
+        right_foreign = False
+        nlx = -verts[left_neighbor, 2]
+        nly = -verts[left_neighbor, 3]
+        if links[o1, 2] != 0 and llx * nly - lly * nlx >= F0:
+            llx = nlx
+            lly = nly
+            left_foreign = True
+        if links[o2, 2] != 0 and rlx * verts[o2, 3] - rly * verts[o2, 2] <= F0:
+            rlx = verts[o2, 2]
+            rly = verts[o2, 3]
+            right_foreign = True
+        lcx = inv_tho * (verts[o1, 0] - px)
+        lcy = inv_tho * (verts[o1, 1] - py)
+        rcx = inv_tho * (verts[o2, 0] - px)
+        rcy = inv_tho * (verts[o2, 1] - py)
+        cvx = rcx - lcx
+        cvy = rcy - lcy
+        same = o1 == o2
+        if same:
+            t = HALF
+        else:
+            t = ((vx - lcx) * cvx + (vy - lcy) * cvy) / (cvx * cvx + cvy * cvy)
+        t_left = (vx - lcx) * llx + (vy - lcy) * lly
+        t_right = (vx - rcx) * rlx + (vy - rcy) * rly
+        scale = radius * inv_tho
+        if (t < F0 and t_left < F0) or (same and t_left < F0 and t_right < F0):
+            wx = vx - lcx
+            wy = vy - lcy
+            inv = F1 / np.sqrt(wx * wx + wy * wy)
+            ux = wx * inv
+            uy = wy * inv
+            ld[n_lines, 0] = uy
+            ld[n_lines, 1] = -ux
+            lp[n_lines, 0] = lcx + scale * ux
+            lp[n_lines, 1] = lcy + scale * uy
+            n_lines += 1
+            continue
+        if t > F1 and t_right < F0:
+            wx = vx - rcx
+            wy = vy - rcy
+            inv = F1 / np.sqrt(wx * wx + wy * wy)
+            ux = wx * inv
+            uy = wy * inv
+            ld[n_lines, 0] = uy
+            ld[n_lines, 1] = -ux
+            lp[n_lines, 0] = rcx + scale * ux
+            lp[n_lines, 1] = rcy + scale * uy
+            n_lines += 1
+            continue
+        if t < F0 or t > F1 or same:
+            dist_sq_cutoff = INF
+        else:
+            wx = vx - (lcx + t * cvx)
+            wy = vy - (lcy + t * cvy)
+            dist_sq_cutoff = wx * wx + wy * wy
+        if t_left < F0:
+            dist_sq_left = INF
+        else:
+            wx = vx - (lcx + t_left * llx)
+            wy = vy - (lcy + t_left * lly)
+            dist_sq_left = wx * wx + wy * wy
+        if t_right < F0:
+            dist_sq_right = INF
+        else:
+            wx = vx - (rcx + t_right * rlx)
+            wy = vy - (rcy + t_right * rly)
+            dist_sq_right = wx * wx + wy * wy
+        if dist_sq_cutoff <= dist_sq_left and dist_sq_cutoff <= dist_sq_right:
+            dx = -verts[o1, 2]
+            dy = -verts[o1, 3]
+            ld[n_lines, 0] = dx
+            ld[n_lines, 1] = dy
+            lp[n_lines, 0] = lcx + scale * (-dy)
+            lp[n_lines, 1] = lcy + scale * dx
+            n_lines += 1
+            continue
+        if dist_sq_left <= dist_sq_right:
+            if left_foreign:
+                continue
+            ld[n_lines, 0] = llx
+            ld[n_lines, 1] = lly
+            lp[n_lines, 0] = lcx + scale * (-lly)
+            lp[n_lines, 1] = lcy + scale * llx
+            n_lines += 1
+            continue
+        if right_foreign:
+            continue
+        dx = -rlx
+        dy = -rly
+        ld[n_lines, 0] = dx
+        ld[n_lines, 1] = dy
+        lp[n_lines, 0] = rcx + scale * (-dy)
+        lp[n_lines, 1] = rcy + scale * dx
+        n_lines += 1
+    return n_lines
+
+
+@njit(cache=True, error_model="numpy")
+def _agent_lines(a, pos, vel, radii, inv_th, time_step, nb_id, n_nb, ld, lp, n_lines):
+    """Appends the ORCA lines of agent ``a``'s agent neighbours; returns the new line count."""
+    px = pos[a, 0]
+    py = pos[a, 1]
+    vx = vel[a, 0]
+    vy = vel[a, 1]
+    for q in range(n_nb):
+        b = nb_id[q]
+        rpx = pos[b, 0] - px
+        rpy = pos[b, 1] - py
+        rvx = vx - vel[b, 0]
+        rvy = vy - vel[b, 1]
+        dist_sq = rpx * rpx + rpy * rpy
+        combined = radii[a] + radii[b]
+        combined_sq = combined * combined
+        if dist_sq > combined_sq:
+            wx = rvx - inv_th * rpx
+            wy = rvy - inv_th * rpy
+            w_len_sq = wx * wx + wy * wy
+            dot = wx * rpx + wy * rpy
+            if dot < F0 and dot * dot > combined_sq * w_len_sq:
+                w_len = np.sqrt(w_len_sq)
+                inv = F1 / w_len
+                ux = wx * inv
+                uy = wy * inv
+                dx = uy
+                dy = -ux
+                k = combined * inv_th - w_len
+                ux_ = k * ux
+                uy_ = k * uy
+            else:
+                leg = np.sqrt(dist_sq - combined_sq)
+                inv = F1 / dist_sq
+                if rpx * wy - rpy * wx > F0:
+                    dx = (rpx * leg - rpy * combined) * inv
+                    dy = (rpx * combined + rpy * leg) * inv
+                else:
+                    dx = -(rpx * leg + rpy * combined) * inv
+                    dy = -((-rpx) * combined + rpy * leg) * inv
+                proj = rvx * dx + rvy * dy
+                ux_ = proj * dx - rvx
+                uy_ = proj * dy - rvy
+        else:
+            inv_ts = F1 / time_step
+            wx = rvx - inv_ts * rpx
+            wy = rvy - inv_ts * rpy
+            w_len = np.sqrt(wx * wx + wy * wy)
+            inv = F1 / w_len
+            ux = wx * inv
+            uy = wy * inv
+            dx = uy
+            dy = -ux
+            k = combined * inv_ts - w_len
+            ux_ = k * ux
+            uy_ = k * uy
+        ld[n_lines, 0] = dx
+        ld[n_lines, 1] = dy
+        lp[n_lines, 0] = vx + HALF * ux_
+        lp[n_lines, 1] = vy + HALF * uy_
+        n_lines += 1
+    return n_lines
+
+
+@njit(cache=True, error_model="numpy")
+def orca_velocities(
+    pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links, tree,
+    root,
+):  # fmt: skip
+    """New velocities of the ``targets`` agents, as RVO2's ``doStep`` computes them.
+
+    Args:
+        pos, vel, pref: (n, 2) float32 positions, velocities and preferred velocities of all
+            agents.
+        radii, max_speeds: (n,) float32.
+        order: (n,) int64 RVO2's k-d tree agent order (``KdTree::agents_``): ``arange(n)`` for a
+            new simulator, then the array this kernel left (it is permuted in place).
+        targets: (k,) int64 the agents whose new velocity to compute.
+        params: (4,) float32 neighbour distance, time horizon, obstacle time horizon, time step.
+        max_neighbors: RVO2's ``maxNeighbors`` (>= 1).
+        verts, links, tree, root: the obstacles (:class:`ObstacleArrays`).
+
+    Returns:
+        (k, 2) float32 new velocities.
+    """
+    n = pos.shape[0]
+    k = targets.shape[0]
+    out = np.empty((k, 2), dtype=np.float32)
+    if n == 0:
+        return out
+    nodes = np.zeros((2 * n - 1, 4), dtype=np.int64)
+    boxes = np.zeros((2 * n - 1, 4), dtype=np.float32)
+    _build_agent_tree(pos, order, nodes, boxes)
+    neighbor_dist = params[0]
+    inv_th = F1 / params[1]
+    inv_tho = F1 / params[2]
+    time_step = params[3]
+    m = verts.shape[0]
+    nb_dist = np.empty(max_neighbors, dtype=np.float32)
+    nb_id = np.empty(max_neighbors, dtype=np.int64)
+    ob_dist = np.empty(max(m, 1), dtype=np.float32)
+    ob_id = np.empty(max(m, 1), dtype=np.int64)
+    cap = m + max_neighbors
+    ld = np.empty((cap, 2), dtype=np.float32)
+    lp = np.empty((cap, 2), dtype=np.float32)
+    pd = np.empty((cap, 2), dtype=np.float32)
+    pp = np.empty((cap, 2), dtype=np.float32)
+    for q in range(k):
+        a = targets[q]
+        radius = radii[a]
+        max_speed = max_speeds[a]
+        reach = params[2] * max_speed + radius
+        n_ob = _obstacle_neighbors(
+            pos[a, 0], pos[a, 1], reach * reach, verts, links, tree, root, ob_dist, ob_id
+        )
+        n_nb = _agent_neighbors(
+            a, pos, order, nodes, boxes, neighbor_dist * neighbor_dist, max_neighbors,
+            nb_dist, nb_id,
+        )  # fmt: skip
+        n_obst_lines = _obstacle_lines(a, pos, vel, radius, inv_tho, verts, links, ob_id, n_ob,
+                                       ld, lp)  # fmt: skip
+        n_lines = _agent_lines(a, pos, vel, radii, inv_th, time_step, nb_id, n_nb, ld, lp,
+                               n_obst_lines)  # fmt: skip
+        fail, rx, ry = _lp2(ld, lp, n_lines, max_speed, pref[a, 0], pref[a, 1], False)
+        if fail < n_lines:
+            rx, ry = _lp3(ld, lp, n_lines, n_obst_lines, fail, max_speed, rx, ry, pd, pp)
+        out[q, 0] = rx
+        out[q, 1] = ry
+    return out
