@@ -23,6 +23,7 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 #: Shared empty defaults (read-only, so no state can leak between snapshots through them).
 _NO_XY = _read_only(np.zeros((0, 2)))
 _NO_RADII = _read_only(np.zeros(0))
+_NO_IDS = _read_only(np.zeros(0, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ class CrowdState:
             treated like the robot. Empty by default.
         extra_agents_velocities: (m, 2).
         extra_agents_radii: (m,).
+        group_ids: (n,) int group of each human (humans sharing an id >= 0 walk together,
+            -1: alone), or empty (the default) when nobody is in a group.
     """
 
     positions: np.ndarray
@@ -64,6 +67,7 @@ class CrowdState:
     extra_agents_positions: np.ndarray = field(default_factory=lambda: _NO_XY)
     extra_agents_velocities: np.ndarray = field(default_factory=lambda: _NO_XY)
     extra_agents_radii: np.ndarray = field(default_factory=lambda: _NO_RADII)
+    group_ids: np.ndarray = field(default_factory=lambda: _NO_IDS)
 
     @property
     def num_humans(self) -> int:

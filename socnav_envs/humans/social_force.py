@@ -11,11 +11,21 @@ a policy drives at once with numpy broadcasting over (human, neighbour) pairs:
 * **obstacles** — an exponential repulsion summed over points sampled along every obstacle edge
   (``pysocialforce.forces.ObstacleForce``).
 
+Humans that share a group id (``CrowdState.group_ids``) also feel the three group terms of
+Moussaïd et al. (2010) in the variants ``pysocialforce.Simulator`` uses (``enable_group``):
+
+* **coherence** — a softened pull towards the group's centre of mass
+  (``pysocialforce.forces.GroupCoherenceForceAlt``);
+* **repulsion** — a push away from every other member closer than a threshold
+  (``pysocialforce.forces.GroupRepulsiveForce``);
+* **gaze** — an acceleration along the walking direction that keeps a member abreast of the
+  centre of mass of the others (``pysocialforce.forces.GroupGazeForceAlt``).
+
 These are exactly the terms that ``pysocialforce.Simulator`` (1.1.2) switches on by default; its
-group forces are zero without groups, and its elliptical ``PedRepulsiveForce`` and
-``SpaceRepulsiveForce`` are commented out of the simulator and are not implemented here. The
-defaults of :class:`SocialForceConfig` are ``pysocialforce``'s default config. See
-``docs/humans_social_force.md`` for the equations and for how the two were compared.
+elliptical ``PedRepulsiveForce`` and ``SpaceRepulsiveForce`` are commented out of the simulator
+and are not implemented here. The defaults of :class:`SocialForceConfig` are the values
+``pysocialforce`` applies by default. See ``docs/humans_social_force.md`` for the equations and
+for how the two were compared.
 """
 
 from __future__ import annotations
@@ -74,6 +84,29 @@ class SocialForceConfig:
             obstacle force is a sum over points, so its strength scales with this.
         max_speed_multiplier: desired speeds are capped at this times ``v_pref``
             (``scene.max_speed_multiplier``).
+        group_coherence_factor_per_s2: factor of the group coherence term
+            ``k * (c - p) * (tanh(|c - p| - (s - 1) / 2) + 1) / 2`` (c: the group's centre of
+            mass, s: its size). ``pysocialforce`` applies 1.0: its ``GroupCoherenceForceAlt``
+            reads a config section ``group_coherence_force_alt`` that its default config does
+            not have (the ``group_coherence_force`` factor 3.0 belongs to the paper variant,
+            which its simulator does not use).
+        soften_coherence_by_distance: the softening factor of the coherence term reads the
+            distance ``|c - p|`` to the centre of mass, as ``GroupCoherenceForceAlt`` intends
+            (the default). ``pysocialforce`` 1.1.2 computes that distance with
+            ``stateutils.speeds``, which reads columns 2:4 of the (k, 2) offsets, an empty
+            slice, so its distance is always 0 and the factor the constant
+            ``(1 - tanh((s - 1) / 2)) / 2``: ``False`` reproduces that exactly (the validation
+            test uses it).
+        group_repulsion_factor_per_s2: factor of the group repulsion term
+            ``k * sum(p - p_j)`` over the other members j within the threshold
+            (``group_repulsive_force.factor``).
+        group_repulsion_threshold_m: members whose centres are farther apart than this do not
+            repel each other (``group_repulsive_force.threshold``).
+        group_gaze_strength_mps2: factor of the group gaze term
+            ``k * ((c' - p) . e) / |g - p| * e`` (c': the centre of mass of the other members,
+            e: the unit vector to the goal g). ``pysocialforce`` applies 1.0, for the same
+            reason as the coherence factor (the ``group_gaze_force`` factor 4.0 and its
+            ``fov_phi`` belong to the variant its simulator does not use).
     """
 
     relaxation_time_s: float = 0.5
@@ -90,6 +123,11 @@ class SocialForceConfig:
     obstacle_threshold_m: float = 3.0
     obstacle_resolution_per_m: float = 10.0
     max_speed_multiplier: float = 1.3
+    group_coherence_factor_per_s2: float = 1.0
+    soften_coherence_by_distance: bool = True
+    group_repulsion_factor_per_s2: float = 1.0
+    group_repulsion_threshold_m: float = 0.55
+    group_gaze_strength_mps2: float = 1.0
 
     def __post_init__(self) -> None:
         strictly_positive = (
@@ -100,7 +138,7 @@ class SocialForceConfig:
         )
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name == "wrap_interaction_angle":
+            if f.name in ("wrap_interaction_angle", "soften_coherence_by_distance"):
                 if not isinstance(value, bool):
                     raise ConfigError(f"{f.name}={value!r} must be True or False")
                 continue
@@ -214,19 +252,21 @@ class SocialForcePolicy(HumanPolicy):
             agent_vel.reshape(-1, 2),
             state.obstacles,
             state.time_step_s,
+            state.group_ids,
         )
 
     @staticmethod
     def can_batch(policies: Sequence[HumanPolicy], states: Sequence[CrowdState]) -> bool:
         """Whether :meth:`batch_velocities` takes these (one per crowd): social-force policies
         of one config driving the same humans of crowds of one shape, seeing as many agents,
-        among the same obstacles, at one time step."""
+        among the same obstacles, at one time step, all with groups or all without."""
         first, state = policies[0], states[0]
         if not isinstance(first, SocialForcePolicy) or first.indices.size == 0:
             return False
         n = state.num_humans
         everyone = first._own(n) is _same
         shape = (n, _num_visible(state))
+        grouped = state.group_ids.size > 0
         return all(
             isinstance(p, SocialForcePolicy)
             and (p.config is first.config or p.config == first.config)
@@ -236,6 +276,7 @@ class SocialForcePolicy(HumanPolicy):
             )
             and (s.num_humans, _num_visible(s)) == shape
             and s.time_step_s == state.time_step_s
+            and (s.group_ids.size > 0) == grouped
             and (s.obstacles is state.obstacles or _same_obstacles(s.obstacles, state.obstacles))
             for p, s in zip(policies, states, strict=True)
         )
@@ -259,6 +300,7 @@ class SocialForcePolicy(HumanPolicy):
             np.stack([a[1].reshape(-1, 2) for a in agents]),
             state.obstacles,
             state.time_step_s,
+            np.stack([s.group_ids for s in states]) if state.group_ids.size else state.group_ids,
         )
 
     def _desired(
@@ -272,6 +314,7 @@ class SocialForcePolicy(HumanPolicy):
         agent_velocities: np.ndarray,
         obstacles: tuple[np.ndarray, ...],
         time_step_s: float,
+        group_ids: np.ndarray,
     ) -> np.ndarray:
         """The desired velocities (..., m, 2) of the driven humans; every array may carry
         leading batch axes (one crowd per index).
@@ -286,6 +329,7 @@ class SocialForcePolicy(HumanPolicy):
             agent_velocities: (..., a, 2) their velocities.
             obstacles: the static obstacles (shared).
             time_step_s: the step length.
+            group_ids: (..., n) every human's group (-1: alone), or empty: no groups.
         """
         own = self._own(positions.shape[-2])
         own_positions = own(positions)
@@ -298,6 +342,11 @@ class SocialForcePolicy(HumanPolicy):
             + self.neighbour_force(positions, velocities, agent_positions, agent_velocities)
             + self.obstacle_force(own_positions, own(radii[..., None])[..., 0], obstacles)
         )
+        if group_ids.size:
+            coherence, repulsion, gaze = self.group_forces(
+                positions, own_positions, direction, goal_dist, group_ids
+            )
+            force = force + coherence + repulsion + gaze
         desired = own_velocities + time_step_s * force
 
         max_speed = self.config.max_speed_multiplier * own_v_pref
@@ -383,6 +432,79 @@ class SocialForcePolicy(HumanPolicy):
         else:
             total = np.sum(pair_force, axis=-2)
         return total * cfg.agent_strength_mps2
+
+    def group_forces(
+        self,
+        positions: np.ndarray,
+        own_positions: np.ndarray,
+        direction: np.ndarray,
+        goal_dist: np.ndarray,
+        group_ids: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The coherence, repulsion and gaze accelerations (each (..., m, 2)) of the driven
+        humans from their groups (``pysocialforce``'s ``GroupCoherenceForceAlt``,
+        ``GroupRepulsiveForce`` and ``GroupGazeForceAlt``); zero for a human alone.
+
+        Args:
+            positions: (..., n, 2) every human's centre (members may be driven by any model).
+            own_positions: (..., m, 2) the driven humans' centres.
+            direction: (..., m, 2) their unit vectors to their goals (zero at the goal).
+            goal_dist: (..., m) their distances to their goals.
+            group_ids: (..., n) every human's group (-1: alone).
+
+        For a driven human at p in a group G of size s with centre of mass c, and c' the
+        centre of mass of the other members:
+
+        * coherence ``k_c * (c - p) * (tanh(|c - p| - (s - 1) / 2) + 1) / 2``;
+        * repulsion ``k_r * sum(p - p_j)`` over the members j != p with
+          ``|p - p_j| <= group_repulsion_threshold_m``;
+        * gaze ``k_g * ((c' - p) . e) / |g - p| * e`` with e the unit vector to the goal g
+          (s >= 2; zero at the goal, where ``pysocialforce`` divides by zero).
+
+        Member sums run over the humans in index order, one (..., m, 2) slice at a time, so a
+        batch of crowds gives each crowd's own result bit for bit.
+        """
+        cfg = self.config
+        n = positions.shape[-2]
+        own = self._own(n)
+        ids = group_ids.astype(np.int64, copy=False)
+        own_ids = own(ids[..., None])[..., 0]  # (..., m)
+        rows = np.arange(n) if own is _same else self.indices
+        # same[..., i, j]: driven human i and human j are in one group (i's own row included).
+        same = (own_ids[..., :, None] == ids[..., None, :]) & (own_ids >= 0)[..., :, None]
+        others = same & (rows[:, None] != np.arange(n)[None, :])
+        size = np.sum(same, axis=-1)  # (..., m) exact integer counts
+        threshold = cfg.group_repulsion_threshold_m
+        member_sum = np.zeros(own_positions.shape)
+        others_sum = np.zeros(own_positions.shape)
+        repulsion = np.zeros(own_positions.shape)
+        for j in range(n):
+            p_j = positions[..., j, :][..., None, :]  # (..., 1, 2)
+            member_sum = member_sum + np.where(same[..., :, j, None], p_j, 0.0)
+            others_sum = others_sum + np.where(others[..., :, j, None], p_j, 0.0)
+            apart = own_positions - p_j
+            near = others[..., :, j] & ~(_norm(apart) > threshold)
+            repulsion = repulsion + np.where(near[..., None], apart, 0.0)
+
+        grouped = size >= 1
+        com = member_sum / np.where(grouped, size, 1)[..., None]
+        to_com = np.where(grouped[..., None], com - own_positions, 0.0)
+        distance = _norm(to_com) if cfg.soften_coherence_by_distance else 0.0
+        soft = (np.tanh(distance - (size - 1) / 2) + 1) / 2
+        coherence = to_com * soft[..., None] * cfg.group_coherence_factor_per_s2
+
+        pair = size >= 2
+        others_com = others_sum / np.where(pair, size - 1, 1)[..., None]
+        com_direction, com_dist = _normalize(
+            np.where(pair[..., None], others_com - own_positions, 0.0)
+        )
+        cosine = (
+            direction[..., 0] * com_direction[..., 0] + direction[..., 1] * com_direction[..., 1]
+        )
+        moving = pair & (goal_dist > 0.0)
+        amount = np.where(moving, com_dist * cosine / np.where(moving, goal_dist, 1.0), 0.0)
+        gaze = amount[..., None] * direction * cfg.group_gaze_strength_mps2
+        return coherence, repulsion * cfg.group_repulsion_factor_per_s2, gaze
 
     def obstacle_force(
         self, positions: np.ndarray, radii: np.ndarray, obstacles: tuple[np.ndarray, ...]
