@@ -10,6 +10,7 @@ env's.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import os
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -31,6 +32,10 @@ from socnav_envs.scenarios import scenario_name
 STATE_FIELDS = ("px", "py", "vx", "vy", "radius", "gx", "gy", "is_robot", "is_agent")
 #: The env's own keywords (every other keyword is an :class:`EnvConfig` field).
 OWN_KWARGS = ("num_robots", "learnable_humans", "config", "render_mode")
+#: Most robots in one world: every robot's observation holds every other body, so a step costs
+#: R x (R + humans) rows (and the built-in arenas cannot place more than a few dozen bodies);
+#: a typo such as ``num_robots=10**6`` fails here instead of in a MemoryError.
+MAX_ROBOTS = 100
 
 
 class MultiRobotEnv(RenderMixin, ParallelEnv):
@@ -120,8 +125,17 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(num_robots, bool) or not isinstance(num_robots, int) or num_robots < 1:
+        if isinstance(num_robots, bool) or not isinstance(num_robots, numbers.Integral):
             raise ValueError(f"num_robots={num_robots!r} must be an int >= 1")
+        num_robots = int(num_robots)  # numpy integers are ints
+        if num_robots < 1:
+            raise ValueError(f"num_robots={num_robots!r} must be an int >= 1")
+        if num_robots > MAX_ROBOTS:
+            raise ValueError(
+                f"num_robots={num_robots!r} exceeds {MAX_ROBOTS}, the most robots in one world "
+                "(every robot observes every other body: R x (R + humans) rows per step; see "
+                "MAX_ROBOTS)"
+            )
         values = config_values(config, kwargs)
         config_keys = sorted(f.name for f in dataclasses.fields(EnvConfig))
         unknown = sorted(set(values) - set(config_keys))
@@ -172,7 +186,8 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         self.progress: dict[str, RouteProgress] = {}
         self.np_random, _ = seeding.np_random(None)
         #: Every agent's sensor (``None``: each observes every present body exactly).
-        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, cfg.obstacles)
+        # Its walls: the config's obstacles and the scenario's (the world holds both).
+        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, self.world.obstacles)
         self._sensor_seed = 0
         #: Per agent, the bodies its last observation shows ((bodies − 1,) bool, the order of
         #: its ``humans`` rows).
@@ -341,7 +356,7 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
 
     def episode_metrics(self) -> dict[str, dict[str, Any]]:
         """Every agent's metrics so far (complete once the agent has left)."""
-        return {a: p.metrics(self.config) for a, p in self.progress.items()}
+        return {a: self.episode.metrics(self._body[a]) for a in self.progress}
 
     # ------------------------------------------------------------------------------ render
     def render_state(self):
@@ -350,8 +365,23 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
 
         robots = [f"robot_{i}" for i in range(self.num_robots)]
         live = len(self.agents)
+        sensor = {}
+        if self.sensor is not None:
+            # A human is drawn as detected when some robot's last observation shows it.
+            R, n = self.num_robots, self.episode.num_humans
+            detected = np.zeros(n, dtype=bool)
+            for a in robots:
+                b = self._body[a]
+                detected |= np.insert(self.visible[a], b, False)[R:]
+            cfg = self.sensor.config
+            sensor = {
+                "sensor_range_m": cfg.range_m,
+                "sensor_fov_rad": cfg.fov_rad,
+                "human_detected": detected,
+            }
         return RenderState(
             **self._scene_fields(),
+            **sensor,
             robot_routes=tuple(
                 np.vstack([self.progress[a].route_start[None], self.progress[a].route_goals])
                 for a in robots

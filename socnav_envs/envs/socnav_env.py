@@ -20,6 +20,7 @@ from socnav_envs.observations import (
     robot_observation,
     stack_observations,
 )
+from socnav_envs.scenarios import scenario_defaults
 
 
 class SocNavEnv(RenderMixin, gym.Env):
@@ -134,6 +135,8 @@ class SocNavEnv(RenderMixin, gym.Env):
                     f"got scenario={values['scenario']!r} (use SocNavEnv for another)"
                 )
             values["scenario"] = self.scenario_name
+        # The scenario's own defaults (crowd size, time limit, ...) for the fields not given.
+        values = {**scenario_defaults(values.get("scenario", EnvConfig.scenario)), **values}
         self.config = cfg = EnvConfig.from_dict(values)
         self._set_render_mode(render_mode)
         self.episode = Episode(cfg)
@@ -144,7 +147,8 @@ class SocNavEnv(RenderMixin, gym.Env):
         self.num_slots = n = max(cfg.max_humans, 1)
         self.observation_space = dict_space(n) if cfg.observation == "dict" else flat_space(n)
         #: The robot's sensor (``None``: it observes every present human exactly).
-        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, cfg.obstacles)
+        # Its walls: the config's obstacles and the scenario's (the world holds both).
+        self.sensor = None if cfg.sensor is None else Sensor(cfg.sensor, self.world.obstacles)
         self._sensor_seed = 0
         #: Humans the last committed observation shows (``None`` before a reset).
         self.visible_humans: np.ndarray | None = None
@@ -283,7 +287,14 @@ class SocNavEnv(RenderMixin, gym.Env):
             ``(observations, rewards, terminated, truncated, infos)``: observations stacked
             along a leading batch axis (a dict of arrays, or a (B, D) array for ``"flat"``),
             float64 (B,) rewards, bool (B,) flags and a list of B info dicts.
+
+        Raises:
+            ValueError: an empty batch (B = 0).
         """
+        if np.size(actions) == 0:
+            raise ValueError(
+                f"peek needs at least one candidate action, got an empty batch {actions!r}"
+            )
         transitions = self._transitions(actions)
         step = self.episode.steps + 1
         seen = [self._candidate_observation(tr, step) for tr in transitions]
@@ -315,6 +326,17 @@ class SocNavEnv(RenderMixin, gym.Env):
         return out
 
     # ------------------------------------------------------------------------------ render
+    def _sensor_fields(self) -> dict[str, Any]:
+        """The :class:`RenderState` fields of the sensor (none when it is off)."""
+        if self.sensor is None:
+            return {}
+        cfg = self.sensor.config
+        return {
+            "sensor_range_m": cfg.range_m,
+            "sensor_fov_rad": cfg.fov_rad,
+            "human_detected": self.visible_humans.copy(),
+        }
+
     def render_state(self):
         """The :class:`~socnav_envs.rendering.state.RenderState` of the current frame."""
         from socnav_envs.rendering.state import RenderState
@@ -324,6 +346,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         num_goals = progress.num_goals
         return RenderState(
             **self._scene_fields(),
+            **self._sensor_fields(),
             robot_routes=(np.vstack([progress.route_start[None], progress.route_goals]),),
             robot_goal_index=np.array([progress.goal_index]),
             robot_collided=np.array([progress.collided]),

@@ -19,6 +19,7 @@ from socnav_envs.rendering.style import (
     BACKGROUND_COLOUR,
     BORDER_COLOUR,
     OUTLINE_COLOUR,
+    REACHED_EDGE,
     TEXT_ALPHA,
     TEXT_COLOUR,
     Colour,
@@ -130,6 +131,9 @@ class PanelsMixin:
         for name in dict.fromkeys(state.human_policies):  # order of first appearance
             colour = human_colour(name)
             entries.append((name.replace("_", " "), colour, darken(colour, 0.45)))
+        detected = state.human_detected
+        if detected is not None and not np.all(detected):  # the sensor missed someone
+            entries.append(("undetected", BACKGROUND_COLOUR, REACHED_EDGE))
         if not entries:
             return None
         font_px = self._font_px(14)

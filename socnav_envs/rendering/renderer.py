@@ -4,7 +4,10 @@
 only ``pygame.font``, draws on a plain offscreen ``pygame.Surface`` and copies its pixels out, so
 it works on a headless server without ``SDL_VIDEODRIVER`` or ``SDL_AUDIODRIVER`` set.
 ``Renderer.show`` (``render_mode="human"``) lazily initialises ``pygame.display``, opens a window
-and blits the same surface into it; ``Renderer.close`` shuts the display down again.
+and blits the same surface into it; ``Renderer.close`` shuts the display down again. On a
+headless Linux machine (neither ``DISPLAY`` nor ``WAYLAND_DISPLAY`` set) it uses SDL's ``dummy``
+video driver unless ``SDL_VIDEODRIVER`` is set, so no window opens and SDL prints nothing
+(it would otherwise probe Wayland and print an ``XDG_RUNTIME_DIR`` error before falling back).
 
 Example:
     >>> renderer = Renderer(640, 640)
@@ -20,6 +23,8 @@ names are importable from here as before.
 from __future__ import annotations
 
 import math
+import os
+import sys
 
 import numpy as np
 import pygame
@@ -47,6 +52,8 @@ from socnav_envs.rendering.style import (
     REACHED_EDGE,
     REACHED_FILL,
     ROBOT_COLOURS,
+    SENSOR_EDGE_ALPHA,
+    SENSOR_FILL_ALPHA,
     TEXT_ALPHA,
     TEXT_COLOUR,
     TICK_LABEL_COLOUR,
@@ -100,6 +107,13 @@ PX_LIMIT = 20_000  # clamp pixel coordinates (gfxdraw takes 16-bit integers)
 # crashed on 24-bit surfaces).
 READOUT_DEPTH = 24
 READOUT_RGB_MASKS = (0x0000FF, 0x00FF00, 0xFF0000, 0)
+
+
+def _default_headless_driver() -> None:
+    """``SDL_VIDEODRIVER=dummy`` on a Linux machine without a display, unless the user set one."""
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if sys.platform.startswith("linux") and headless:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 
 class Renderer(PanelsMixin):
@@ -158,6 +172,7 @@ class Renderer(PanelsMixin):
         """Draw ``state`` into a window (``render_mode="human"``), at most ``fps`` frames/s."""
         surface = self._draw(state)
         if self._window is None:
+            _default_headless_driver()
             pygame.display.init()
             self._window = pygame.display.set_mode((self.width_px, self.height_px))
             pygame.display.set_caption("socnav")
@@ -202,6 +217,7 @@ class Renderer(PanelsMixin):
             "_text_cache",
             "_background",
             "_veils",
+            "_overlay",
         ):
             state.pop(key, None)
         return state
@@ -219,6 +235,7 @@ class Renderer(PanelsMixin):
         self._text_cache: dict[tuple[str, int, Colour], pygame.Surface] = {}
         self._background: tuple[float, pygame.Surface] | None = None
         self._veils: dict[tuple[int, int], pygame.Surface] = {}
+        self._overlay: pygame.Surface | None = None
 
     # ------------------------------------------------------------------ drawing
 
@@ -233,6 +250,8 @@ class Renderer(PanelsMixin):
         scale = self.pixels_per_metre(half)
 
         surf.set_clip(self._arena_rect)
+        if state.sensor_range_m is not None:
+            self._draw_sensor(surf, state, half, scale)
         for polygon in state.obstacles:
             self._draw_obstacle(surf, polygon, half, scale)
         n_robots = len(state.robot_positions)
@@ -381,7 +400,43 @@ class Renderer(PanelsMixin):
         centre = self.to_pixels(state.human_positions[j], half)
         radius = max(2, int(round(float(state.human_radii[j]) * scale)))
         colour = human_colour(state.human_policies[j])
+        if state.human_detected is not None and not state.human_detected[j]:
+            # Undetected by the sensor: hollow, in the policy's colour.
+            outline = max(2, int(round(2 * self._ui_scale)))
+            disc(surf, centre, radius, BACKGROUND_COLOUR, colour, outline_px=outline)
+            return
         disc(surf, centre, radius, colour, darken(colour, 0.45), outline_px=1)
+
+    def _draw_sensor(self, surf, state: RenderState, half: float, scale: float) -> None:
+        """Each robot's field of view: a translucent wedge (a disc at 2π) out to the sensor
+        range, or to beyond the view when the range is unlimited (nothing at 2π then)."""
+        fov = float(state.sensor_fov_rad)
+        full = fov >= 2 * math.pi - 1e-9
+        if full and not math.isfinite(state.sensor_range_m):
+            return
+        if self._overlay is None:
+            size = (self.width_px, self.height_px)
+            self._overlay = pygame.Surface(size, pygame.SRCALPHA, 32)
+        overlay = self._overlay
+        overlay.fill((0, 0, 0, 0))
+        far = 3.0 * self._arena_rect.width  # "unlimited": past every corner of the view
+        reach = min(float(state.sensor_range_m) * scale, far)
+        for i, position in enumerate(np.asarray(state.robot_positions, dtype=float)):
+            cx, cy = (float(v) for v in self.to_pixels(position, half))
+            colour = robot_colour(i)
+            fill, edge = (*colour, SENSOR_FILL_ALPHA), (*darken(colour, 0.35), SENSOR_EDGE_ALPHA)
+            if full:
+                pygame.draw.circle(overlay, fill, (cx, cy), reach)
+                pygame.draw.circle(overlay, edge, (cx, cy), reach, 2)
+                continue
+            heading = float(state.robot_headings[i])
+            n = int(min(180, max(8, fov * min(reach, 2000.0) / 8.0)))
+            angles = heading + np.linspace(-fov / 2, fov / 2, n)
+            arc = [(cx + reach * math.cos(a), cy - reach * math.sin(a)) for a in angles]
+            points = [(cx, cy), *arc]
+            pygame.draw.polygon(overlay, fill, points)
+            pygame.draw.lines(overlay, edge, True, points, 2)
+        surf.blit(overlay, (0, 0))
 
     def _draw_robot(self, surf, state: RenderState, i: int, half: float, scale: float) -> bool:
         """Draw robot ``i``; ``False`` (nothing drawn) when it is outside the view."""

@@ -35,6 +35,12 @@ class RenderState:
         time_s: simulated time.
         step: control step count.
         text: extra lines to print (e.g. ``{"reward": "0.00", "min dist": "0.41 m"}``).
+        sensor_range_m: the robots' sensor range (``inf``: unlimited), drawn with
+            ``sensor_fov_rad`` as a field-of-view wedge (a circle at 2π) at every robot;
+            ``None``: no sensor, nothing drawn.
+        sensor_fov_rad: the sensor's field of view, centred on each robot's heading.
+        human_detected: (n,) bool, the humans the sensor reports this step (the others are
+            drawn hollow); ``None``: all drawn as detected.
     """
 
     arena_half_size_m: float
@@ -55,6 +61,9 @@ class RenderState:
     time_s: float = 0.0
     step: int = 0
     text: dict[str, str] = field(default_factory=dict)
+    sensor_range_m: float | None = None
+    sensor_fov_rad: float = 2.0 * np.pi
+    human_detected: np.ndarray | None = None
 
 
 def check_state(state: RenderState) -> None:
@@ -88,6 +97,18 @@ def check_state(state: RenderState) -> None:
             raise ValueError(
                 f"len({name}) = {len(getattr(state, name))}, expected {n_robots} (one per robot)"
             )
+    if state.human_detected is not None and len(state.human_detected) != n_humans:
+        raise ValueError(
+            f"len(human_detected) = {len(state.human_detected)}, expected {n_humans} (one per "
+            "human)"
+        )
+    if state.sensor_range_m is not None and not (
+        state.sensor_range_m > 0 and 0 < state.sensor_fov_rad <= 2 * np.pi + 1e-12
+    ):
+        raise ValueError(
+            f"sensor_range_m={state.sensor_range_m} must be > 0 and sensor_fov_rad="
+            f"{state.sensor_fov_rad} in (0, 2π]"
+        )
     for name in ("human_radii", "human_policies", "human_goals"):
         if len(getattr(state, name)) != n_humans:
             raise ValueError(

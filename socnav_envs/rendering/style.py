@@ -45,6 +45,8 @@ MAX_TICK_LABELS = 13
 LABEL_MULTIPLES = (1, 2, 5, 10, 20, 50)  # tick labels every k grid lines
 TEXT_ALPHA = 215  # text / legend box opacity, 0..255
 WALL_WIDTH_M = 0.08
+SENSOR_FILL_ALPHA = 38  # the sensor's field of view: a faint wedge in the robot's colour
+SENSOR_EDGE_ALPHA = 150
 GOAL_RADIUS_M = 0.25
 
 
