@@ -35,6 +35,10 @@ class RobotPolicy:
         config: an :class:`EnvConfig` (used when ``env`` is ``None``).
     """
 
+    #: What the policy acts on (the benchmark's mark): the observation, plus the static map of
+    #: the env's config (walls, known to a robot), never the simulator's humans.
+    information = "observations"
+
     def __init__(self, env: Any = None, config: EnvConfig | None = None) -> None:
         cfg = env_config(env) or config or EnvConfig()
         self.config = cfg

@@ -49,7 +49,6 @@ from socnav_agents.benchmark.policies import (
 )
 from socnav_agents.benchmark.runner import (
     DEFAULT_STEP_TIMEOUT_S,
-    METRIC_KEYS,
     Outcome,
     RunState,
     StepTimer,
@@ -61,6 +60,7 @@ from socnav_agents.benchmark.runner import (
     run_tasks,
 )
 from socnav_agents.benchmark.scenarios import BenchmarkScenario, get_scenarios
+from socnav_agents.benchmark.schema import METRIC_KEYS
 
 #: ``resume_benchmark(step_timeout_s=KEEP)``: the run's own step timeout.
 KEEP = "keep"
@@ -68,15 +68,19 @@ KEEP = "keep"
 
 class PolicyCrashed(PolicyError):
     """A policy that builds but raised (or hung) on its first action in the pre-check: the run
-    goes on and its cells fail with the traceback (see :func:`resolve_policies`)."""
+    goes on and its cells fail with the traceback (see :func:`resolve_policies`).
+    ``information``: what the built policy declared it acts on."""
+
+    information = "observations"
 
 
 def check_policy(
     spec: PolicySpec,
     scenario: BenchmarkScenario,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
-) -> None:
-    """Build ``spec`` for ``scenario`` and check its first action (fails fast, before workers).
+) -> str:
+    """Build ``spec`` for ``scenario`` and check its first action (fails fast, before workers);
+    returns what the policy acts on (``"observations"`` or ``"privileged"``).
 
     Raises:
         PolicyError: the policy cannot be built, or its action does not fit the action space.
@@ -98,10 +102,13 @@ def check_policy(
         except PolicyError:
             raise
         except Exception as e:
-            raise PolicyCrashed(
+            crashed = PolicyCrashed(
                 f"policy {spec.label!r} failed on its first action in scenario "
                 f"{scenario.name!r}, seed {scenario.base_seed}: {type(e).__name__}: {e}"
-            ) from e
+            )
+            crashed.information = policy.information
+            raise crashed from e
+        return policy.information
     finally:
         env.close()
         limit_torch_threads()
@@ -124,18 +131,19 @@ def resolve_policies(
     out = []
     for spec in parsed:
         try:
-            check_policy(spec, scenario, step_timeout_s)
+            information = check_policy(spec, scenario, step_timeout_s)
         except PolicyCrashed as e:
             log(f"warning: {e}; its cells will be marked failed")
+            information = e.information
         except PolicyError as e:
             if not defaults:
                 raise
             log(f"warning: skipping default policy {spec.label!r}: {e}")
             continue
-        out.append(spec)
+        out.append(dataclasses.replace(spec, information=information))
     if defaults and len(out) < len(parsed) and FALLBACK_POLICY not in [s.label for s in out]:
         spec = parse_policy_spec(FALLBACK_POLICY)
-        check_policy(spec, scenario, step_timeout_s)
+        spec = dataclasses.replace(spec, information=check_policy(spec, scenario, step_timeout_s))
         log(f"note: adding {FALLBACK_POLICY!r} as a floor while default policies are missing")
         out.append(spec)
     if not out:
@@ -203,7 +211,7 @@ def run_benchmark(
         run = {
             "run_id": new_run_id(),
             "command": command,
-            "policies": [policy_entry(s.label, s.spec, s.kind) for s in specs],
+            "policies": [policy_entry(s.label, s.spec, s.kind, s.information) for s in specs],
             "scenarios": {s.name: s.to_dict() for s in scens},
             "episodes": episodes,
             "seed_offset": seed_offset,
@@ -211,6 +219,7 @@ def run_benchmark(
             "videos": bool(videos),
             "plots": bool(plots),
             "step_timeout_s": step_timeout_s,
+            "metric_keys": list(METRIC_KEYS),
         }
         return _run(run, specs, scens, out_dir, True, workers, backend, address, progress, log, t0)
 
@@ -263,6 +272,7 @@ def _resumable(
     run: dict[str, Any], out: Path, log
 ) -> tuple[list[BenchmarkScenario], list[PolicySpec]]:
     """The run's scenarios and policies, as they resolve today; refused where they changed."""
+    check_metric_keys(run.get("metric_keys"), out)
     names = list(run["scenarios"])
     try:
         scens = shift_seeds(get_scenarios(names), run["seed_offset"])
@@ -296,12 +306,30 @@ def _resumable(
                 "versions of the policy; start a new run"
             )
         specs.append(dataclasses.replace(parsed, label=label))
+    checked = []
     for spec in specs:
         try:
-            check_policy(spec, scens[0], run.get("step_timeout_s"))
+            information = check_policy(spec, scens[0], run.get("step_timeout_s"))
         except PolicyCrashed as e:
             log(f"warning: {e}")
-    return scens, specs
+            information = e.information
+        checked.append(dataclasses.replace(spec, information=information))
+    return scens, checked
+
+
+def check_metric_keys(keys: Sequence[str] | None, out: Path, what: str = "run.json") -> None:
+    """Refuse to resume a run whose episodes record other metrics than this socnav's
+    (``keys``: the run's; ``None``: a run from before they were recorded, checked per entry)."""
+    if keys is None or list(keys) == list(METRIC_KEYS):
+        return
+    added = [k for k in METRIC_KEYS if k not in keys]
+    removed = [k for k in keys if k not in METRIC_KEYS]
+    raise ResumeError(
+        f"cannot resume {out}: its episodes ({what}) record the metrics {list(keys)}, this "
+        f"socnav records {list(METRIC_KEYS)} (new: {added}, gone: {removed}), so old and new "
+        "episodes would mix two record layouts; start a new run (socnav-bench --reanalyse "
+        "reads the finished episodes as they are)"
+    )
 
 
 def _restore(state: RunState, tasks: Sequence[Task], path: Path, run_id: str) -> int:
@@ -312,6 +340,9 @@ def _restore(state: RunState, tasks: Sequence[Task], path: Path, run_id: str) ->
         kind = entry["kind"]
         body = entry[kind]
         key = (body.get("scenario"), body.get("policy"), body.get("seed"))
+        if kind == "episode" and key in known and not set(METRIC_KEYS) <= body.keys():
+            # a journal of an older socnav (its run.json has no metric_keys)
+            check_metric_keys([k for k in body if k in METRIC_KEYS], path.parent, path.name)
         ok = key in known and (kind == "failure" or set(METRIC_KEYS) <= body.keys())
         if not ok:
             warnings.warn(
@@ -420,6 +451,8 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
                 )
             if run["plots"]:
                 outputs.write_plots(out, payload)
+            outputs.write_pictures(out, scens)
+            outputs.write_report(out, payload)
         except Interrupted as e:  # the numbers are complete; a resume renders the rest
             e.resume = resume_command(out)
             e.payload = payload

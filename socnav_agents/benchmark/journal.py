@@ -68,13 +68,16 @@ def spec_files(spec: str, kind: str) -> str | None:
     return None
 
 
-def policy_entry(label: str, spec: str, kind: str) -> dict[str, Any]:
+def policy_entry(
+    label: str, spec: str, kind: str, information: str | None = None
+) -> dict[str, Any]:
     path = spec_files(spec, kind)
     return {
         "label": label,
         "spec": spec,
         "kind": kind,
         "file_sha256": file_digest(path) if path else None,
+        "information": information,
     }
 
 

@@ -4,6 +4,7 @@ earlier run back (:func:`load_results`, :func:`reanalyse`)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import sys
@@ -11,9 +12,10 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from socnav_agents.benchmark import report
-from socnav_agents.benchmark.policies import REFERENCE_POLICY
-from socnav_agents.benchmark.runner import METRIC_KEYS, VideoTask, record_videos
+from socnav_agents.benchmark import report, report_html
+from socnav_agents.benchmark.policies import INFORMATION, REFERENCE_POLICY
+from socnav_agents.benchmark.runner import VideoTask, record_videos
+from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
 from socnav_agents.benchmark.stats import summarize
 
 #: The keys of a failure in ``results.json`` (the traceback goes to ``failures.log``).
@@ -59,7 +61,14 @@ def build_payload(
         "reference": reference if note is None else None,
         "reference_note": note,
         "policies": [
-            {"label": s.label, "display": s.display, "spec": s.spec, "kind": s.kind} for s in specs
+            {
+                "label": s.label,
+                "display": s.display,
+                "spec": s.spec,
+                "kind": s.kind,
+                "information": s.information or "observations",
+            }
+            for s in specs
         ],
         "scenarios": scen_defs,
         "summary": rows,
@@ -71,12 +80,31 @@ def build_payload(
     }
 
 
+def information(payload: dict[str, Any]) -> dict[str, str]:
+    """Policy label -> what it acts on (``"observations"`` for runs that predate the mark)."""
+    return {p["label"]: p.get("information") or "observations" for p in payload["policies"]}
+
+
+def privileged(payload: dict[str, Any]) -> list[str]:
+    """The labels of the privileged policies of ``payload``."""
+    return [label for label, what in information(payload).items() if what == "privileged"]
+
+
 def write_numbers(out: Path, payload: dict[str, Any]) -> None:
     """results.json, results.csv, episodes.csv and results.md of ``payload`` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     report.write_json(out / "results.json", payload)
-    report.write_csvs(out, payload["summary"], payload["paired"], payload["episodes"])
-    md = report.markdown_table(
+    report.write_csvs(
+        out, payload["summary"], payload["paired"], payload["episodes"], information(payload)
+    )
+    md = markdown(payload)
+    report.atomic_write_text(out / "results.md", md)
+    write_report(out, payload, md=md)
+
+
+def markdown(payload: dict[str, Any]) -> str:
+    """The text of ``results.md`` of ``payload``."""
+    return report.markdown_table(
         payload["summary"],
         payload["paired"],
         payload["scenarios"],
@@ -84,25 +112,52 @@ def write_numbers(out: Path, payload: dict[str, Any]) -> None:
         payload["reference_note"],
         failures=payload.get("failures"),
         partial=payload.get("partial"),
+        privileged=privileged(payload),
+        policies=payload["policies"],
     )
-    report.atomic_write_text(out / "results.md", md)
+
+
+def write_report(
+    out: Path, payload: dict[str, Any], md: str | None = None, pictures: tuple[Path, ...] = ()
+) -> Path:
+    """``out/report.html``: the tables, the plots and scenario pictures found in ``out`` (and
+    in the ``pictures`` folders), the videos of ``payload``."""
+    marked = privileged(payload)
+    labels = {p["label"]: report.display(p["label"], marked) for p in payload["policies"]}
+    return report_html.write_report(
+        out,
+        payload,
+        md if md is not None else markdown(payload),
+        labels,
+        plots=(report.PLOT_SUCCESS, report.PLOT_TIME),
+        pictures=pictures,
+    )
+
+
+def write_pictures(out: Path, scens) -> None:
+    """Each scenario's picture in ``out/scenarios/`` (see :mod:`report_html`)."""
+    report_html.write_pictures(out, scens)
 
 
 def write_plots(out: Path, payload: dict[str, Any]) -> None:
     labels = [p["label"] for p in payload["policies"]]
     names = list(payload["scenarios"])
-    report.plot_rates(out / report.PLOT_SUCCESS, payload["summary"], labels, names)
-    report.plot_time_distance(out / report.PLOT_TIME, payload["summary"], labels, names)
+    marked = privileged(payload)
+    report.plot_rates(out / report.PLOT_SUCCESS, payload["summary"], labels, names, marked)
+    report.plot_time_distance(out / report.PLOT_TIME, payload["summary"], labels, names, marked)
 
 
-_FLAGS = ("success", "collision", "timeout")
+_FLAGS = RATE_METRICS
 
 
 def _valid_metric(key: str, value: Any) -> bool:
     """An episode flag is a bool; every other metric a number (not a bool) or None."""
     if key in _FLAGS:
         return isinstance(value, bool)
-    return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
+    if value is None:
+        return True
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return number and not math.isnan(value)
 
 
 def load_results(path: str | Path) -> dict[str, Any]:
@@ -135,20 +190,40 @@ def load_results(path: str | Path) -> dict[str, Any]:
     if wrong:
         raise ValueError(f"{path}: {wrong} must be {[shapes[k].__name__ for k in wrong]}")
     labels = {p.get("label") for p in payload["policies"] if isinstance(p, dict)}
-    needed = {"scenario", "policy", "seed", *METRIC_KEYS}
-    for i, ep in enumerate(payload["episodes"]):
+    for p in payload["policies"]:
+        what = p.get("information") if isinstance(p, dict) else None
+        if what is not None and what not in INFORMATION:
+            raise ValueError(
+                f"{path}: policy {p.get('label')!r} has information={what!r}; expected one of "
+                f"{list(INFORMATION)}"
+            )
+    needed = {"scenario", "policy", "seed", *RATE_METRICS}
+    episodes = payload["episodes"]
+    # a run of an older socnav records fewer metrics: the same ones in every episode
+    recorded = [k for k in METRIC_KEYS if episodes and k in episodes[0]]
+    for i, ep in enumerate(episodes):
         if not isinstance(ep, dict) or not needed <= ep.keys():
             have = sorted(ep) if isinstance(ep, dict) else type(ep).__name__
             raise ValueError(f"{path}: episode {i} lacks {sorted(needed)} (has {have})")
+        if [k for k in METRIC_KEYS if k in ep] != recorded:
+            raise ValueError(
+                f"{path}: episode {i} records the metrics {[k for k in METRIC_KEYS if k in ep]}, "
+                f"episode 0 {recorded}: the episodes of one run record the same metrics"
+            )
         if ep["policy"] not in labels or ep["scenario"] not in payload["scenarios"]:
             raise ValueError(
                 f"{path}: episode {i} is of policy {ep['policy']!r} @ {ep['scenario']!r}, which "
                 f"the run does not list (policies {sorted(labels)})"
             )
-        for key in (*METRIC_KEYS, *(("retrains",) if "retrains" in ep else ())):
+        for key in (*recorded, *(("retrains",) if "retrains" in ep else ())):
+            ep[key] = report.decode_number(ep[key])
             if not _valid_metric(key, ep[key]):
-                allowed = "true or false" if key in _FLAGS else "a number or null"
+                allowed = "true or false" if key in _FLAGS else 'a number, "inf" or null'
                 raise ValueError(f"{path}: episode {i} has {key}={ep[key]!r}; expected {allowed}")
+    payload["metrics_not_recorded"] = [k for k in METRIC_KEYS if k not in recorded]
+    for ep in episodes:  # metrics the run did not record: no value (left out of the statistics)
+        for key in payload["metrics_not_recorded"]:
+            ep[key] = None
     if not all(isinstance(v, dict) and isinstance(v.get("path"), str) for v in payload["videos"]):
         raise ValueError(f"{path}: every entry of 'videos' needs a 'path' string")
     return payload
@@ -179,6 +254,9 @@ def reanalyse(
     source = Path(results)
     source_dir = source if source.is_dir() else source.parent
     payload = load_results(source)
+    missing = payload.pop("metrics_not_recorded")
+    if missing:
+        log(f"note: {source} does not record {missing} (an older socnav); they show no values")
     labels = [p["label"] for p in payload["policies"]]
     records = payload["episodes"]
     rows, paired, note = analyse(records, labels, list(payload["scenarios"]), reference, log)
@@ -195,6 +273,7 @@ def reanalyse(
     write_numbers(out, payload)
     if plots:
         write_plots(out, payload)
+    write_report(out, payload, pictures=(source_dir / report_html.PICTURE_DIR,))
     return payload
 
 

@@ -20,6 +20,11 @@ on an env's defaults (e.g. ``CircleCrossing-v0``, 5 humans) runs in the 5-10-hum
 its slots only the nearest humans are kept). Another policy whose ``observation_space`` is a
 ``Box`` of the scenario's flat size gets the flat vector; every other policy gets the env's
 ``Dict`` observation.
+A policy declares what it acts on with an ``information`` attribute: ``"observations"`` (the
+default when it has none: a third-party policy is observation-only unless it says otherwise) or
+``"privileged"`` (the simulator's human model or future states; the bundled SARL's ``query_env``
+lookahead and SOCSARL(-OL) over it); the results record it per policy and the tables mark
+privileged ones with :data:`PRIVILEGED_MARK`.
 A policy with a ``reset()`` method has it called at every episode start (policies that adapt
 online, e.g. SOCSARL-OL, start each episode afresh, so an episode is a pure function of the
 policy spec, the scenario and the seed). Every action is checked against the env's action space.
@@ -77,6 +82,13 @@ DEFAULT_POLICIES = ("socsarl-ol", "sarl", "orca")
 FALLBACK_POLICY = "goal-seeking"
 #: The reference of the paired tests.
 REFERENCE_POLICY = "socsarl-ol"
+#: What a policy acts on, as it declares with an ``information`` attribute: ``"observations"``
+#: (the env's observation, and the static map of its config), or ``"privileged"`` (the
+#: simulator's human model or future states, e.g. SARL's ``query_env`` lookahead). A policy
+#: without the attribute counts as observation-only.
+INFORMATION = ("observations", "privileged")
+#: The mark of a privileged policy in every table.
+PRIVILEGED_MARK = "†"
 
 _LABEL_RE = re.compile(r"^([A-Za-z0-9_.+-]+)=(.+)$")
 _SB3_HINT = "expected sb3:ALGO:path/to/model.zip, e.g. sb3:PPO:ppo_flat.zip"
@@ -91,11 +103,14 @@ class PolicySpec:
             file paths are made absolute so that any worker can resolve them.
         label: the name in results (``LABEL=`` prefix, else the spec as given).
         kind: ``"builtin"``, ``"entry_point"`` or ``"sb3"``.
+        information: what the built policy acts on (:data:`INFORMATION`); ``None`` until the
+            policy was built once (:func:`socnav_agents.benchmark.bench.check_policy`).
     """
 
     spec: str
     label: str
     kind: str
+    information: str | None = None
 
     @property
     def display(self) -> str:
@@ -264,6 +279,22 @@ def build_policy_object(spec: PolicySpec, env: Any) -> Any:
     return obj(env=env) if _accepts(obj, "env") else obj()
 
 
+def policy_information(obj: Any, label: str = "") -> str:
+    """What ``obj`` acts on: its ``information`` attribute (:data:`INFORMATION`), by default
+    ``"observations"``.
+
+    Raises:
+        PolicyError: a declared value that is not one of :data:`INFORMATION`.
+    """
+    value = getattr(obj, "information", "observations")
+    if value not in INFORMATION:
+        raise PolicyError(
+            f"policy {label!r} declares information={value!r}; allowed: "
+            f"{', '.join(map(repr, INFORMATION))} (or no attribute: observations)"
+        )
+    return value
+
+
 def _space_hint(space: spaces.Space) -> str:
     if isinstance(space, spaces.Discrete):
         return f"an integer in [{space.start}, {space.start + space.n})"
@@ -291,6 +322,8 @@ class BenchPolicy:
         self.env = env
         self.scenario = scenario
         self.action_space = env.action_space
+        #: What the policy acts on (:data:`INFORMATION`).
+        self.information = policy_information(obj, spec.label)
         predict = getattr(obj, "predict", None)
         if callable(predict):
             extra = {"env": env} if _accepts(predict, "env") else {}

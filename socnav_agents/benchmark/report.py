@@ -2,6 +2,12 @@
 
 Every file is written to a temporary file in the output folder and renamed into place, so a
 reader sees either the previous complete file or the new complete one.
+
+Non-finite numbers: ``results.json`` is strict JSON, so NaN (no value: an interval of fewer than
+two values, the rate of no episode) is written ``null`` and an infinity (a time to collision
+that never came) the string ``"inf"`` (``"-inf"``); :func:`decode_number` reads it back. The
+CSVs write ``inf`` (``float("inf")`` reads it) and leave ``None`` and NaN empty; the tables
+write ``∞`` and ``–``.
 """
 
 from __future__ import annotations
@@ -14,9 +20,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from socnav_agents.benchmark.policies import DISPLAY_NAMES
-from socnav_agents.benchmark.runner import METRIC_KEYS
-from socnav_agents.benchmark.stats import MEAN_METRICS, RATE_METRICS
+from socnav_agents.benchmark.policies import DISPLAY_NAMES, PRIVILEGED_MARK
+from socnav_agents.benchmark.schema import PAIRED_CONTINUOUS, RECORD_KEYS, SOCIAL_METRICS, title
+from socnav_agents.benchmark.stats import MEAN_METRICS, MEDIAN_METRICS, RATE_METRICS
 from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
 RESULTS_VERSION = 1
@@ -34,7 +40,7 @@ def _json_default(value: Any) -> Any:
 
 def _nan_to_none(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
-        return None
+        return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
     if isinstance(obj, dict):
         return {k: _nan_to_none(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -42,70 +48,93 @@ def _nan_to_none(obj: Any) -> Any:
     return obj
 
 
+def decode_number(value: Any) -> Any:
+    """A number of ``results.json`` as written: ``"inf"`` / ``"-inf"`` -> ``±inf``."""
+    if value == "inf":
+        return math.inf
+    if value == "-inf":
+        return -math.inf
+    return value
+
+
 def write_json(path: Path, payload: dict[str, Any]) -> Path:
-    """Strict JSON (NaN -> null)."""
+    """Strict JSON (NaN -> null, ±inf -> "inf" / "-inf")."""
     text = json.dumps(_nan_to_none(payload), indent=1, default=_json_default, allow_nan=False)
     return atomic_write_text(path, text + "\n")
 
 
 def summary_columns() -> list[str]:
-    cols = ["scenario", "policy", "episodes"]
+    """The columns of ``results.csv``."""
+    cols = ["scenario", "policy", "information", "episodes"]
     for k in RATE_METRICS:
         cols += [k, f"{k}_ci_low", f"{k}_ci_high"]
     for k in MEAN_METRICS:
-        cols += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n"]
-    cols += [
-        "reference",
-        "success_b",
-        "success_c",
-        "success_diff",
-        "success_p",
-        "success_p_holm",
-        "collision_b",
-        "collision_c",
-        "collision_diff",
-        "collision_p",
-        "collision_p_holm",
-    ]
+        cols += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n", f"{k}_missing"]
+    for k in MEDIAN_METRICS:
+        cols += [k, f"{k}_ci_low", f"{k}_ci_high", f"{k}_n", f"{k}_missing"]
+        cols += [f"{k}_finite_fraction"]
+    cols.append("reference")
+    for k in ("success", "collision"):
+        cols += [f"{k}_b", f"{k}_c", f"{k}_diff", f"{k}_p", f"{k}_p_holm"]
+    for k in PAIRED_CONTINUOUS:
+        cols += [f"{k}_pairs", f"{k}_diff", f"{k}_p", f"{k}_p_holm"]
     return cols
 
 
 def _fmt_csv(v: Any) -> Any:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+    if v is None or (isinstance(v, float) and math.isnan(v)):
         return ""
     if isinstance(v, float):
-        return repr(v)
+        return repr(v)  # inf -> "inf"
     return v
 
 
-def write_csvs(out: Path, rows: Sequence[dict], paired: Sequence[dict], episodes) -> None:
-    """``results.csv`` (one row per scenario x policy) and ``episodes.csv`` (one per episode)."""
+def _summary_line(r: dict, p: dict | None, information: str) -> list[Any]:
+    line = [r["scenario"], r["policy"], information, r["episodes"]]
+    for k in RATE_METRICS:
+        line += [r[k]["rate"], *r[k]["ci95"]]
+    for k in MEAN_METRICS:
+        m = r.get(k) or {"mean": None, "ci95": [None, None], "n": 0}
+        line += [m["mean"], *m["ci95"], m["n"], m.get("missing")]
+    for k in MEDIAN_METRICS:
+        m = r[k]
+        line += [m["median"], *m["ci95"], m["n"], m["missing"], m["finite_fraction"]]
+    if p is None:
+        return line + [""] * (1 + 10 + 4 * len(PAIRED_CONTINUOUS))
+    line.append(p["reference"])
+    for k in ("success", "collision"):
+        m = p[k]
+        line += [m["b"], m["c"], m["difference"], m["p_value"], m.get("p_holm")]
+    for k in PAIRED_CONTINUOUS:
+        m = p[k]
+        line += [m["n"], m["difference"], m["p_value"], m.get("p_holm")]
+    return line
+
+
+def write_csvs(
+    out: Path,
+    rows: Sequence[dict],
+    paired: Sequence[dict],
+    episodes,
+    information: dict[str, str] | None = None,
+) -> None:
+    """``results.csv`` (one row per scenario x policy) and ``episodes.csv`` (one per episode);
+    ``information``: label -> what the policy acts on (default observations)."""
+    information = information or {}
     pmap = {(p["scenario"], p["policy"]): p for p in paired}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(summary_columns())
     for r in rows:
-        line = [r["scenario"], r["policy"], r["episodes"]]
-        for k in RATE_METRICS:
-            line += [r[k]["rate"], *r[k]["ci95"]]
-        for k in MEAN_METRICS:
-            line += [r[k]["mean"], *r[k]["ci95"], r[k]["n"]]
         p = pmap.get((r["scenario"], r["policy"]))
-        if p is None:
-            line += [""] * 11
-        else:
-            line.append(p["reference"])
-            for k in ("success", "collision"):
-                m = p[k]
-                line += [m["b"], m["c"], m["difference"], m["p_value"], m.get("p_holm")]
+        line = _summary_line(r, p, information.get(r["policy"], "observations"))
         w.writerow([_fmt_csv(v) for v in line])
     atomic_write_text(out / "results.csv", buf.getvalue())
     buf = io.StringIO()
-    cols = ["scenario", "policy", "seed", *METRIC_KEYS, "steps", "retrains"]
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(cols)
+    w.writerow(RECORD_KEYS)
     for e in episodes:  # runs before "retrains" was recorded have no such key
-        w.writerow([_fmt_csv(e.get(c)) for c in cols])
+        w.writerow([_fmt_csv(e.get(c)) for c in RECORD_KEYS])
     atomic_write_text(out / "episodes.csv", buf.getvalue())
 
 
@@ -116,13 +145,38 @@ def _rate(m: dict) -> str:
     return f"{m['rate']:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
-def _mean(m: dict, digits: int = 2) -> str:
-    if not m["n"] or not math.isfinite(m["mean"]):
-        return "–"
+def _mean(m: dict, digits: int = 2, show_n: bool = False) -> str:
+    """``mean [lo, hi]``; with ``show_n``, `` (n = k)`` when values were left out (None, inf)."""
+    left_out = show_n and (m.get("missing") or m.get("infinite"))
+    if not m["n"] or m["mean"] is None or not math.isfinite(m["mean"]):
+        return "– (n = 0)" if left_out else "–"
     lo, hi = m["ci95"]
     if lo is None or not (math.isfinite(lo) and math.isfinite(hi)):  # one value: no interval
         return f"{m['mean']:.{digits}f} (1 episode)"
-    return f"{m['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    text = f"{m['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    return f"{text} (n = {m['n']})" if left_out else text
+
+
+def _num(x: float | None, digits: int) -> str:
+    if x is None or math.isnan(x):
+        return "–"
+    return ("∞" if x > 0 else "-∞") if math.isinf(x) else f"{x:.{digits}f}"
+
+
+def _median(m: dict, digits: int = 2) -> str:
+    """``median [lo, hi]; finite k %`` (``∞`` where the time to collision never came)."""
+    if not m["n"]:
+        return "–"
+    lo, hi = m["ci95"]
+    text = _num(m["median"], digits)
+    if lo is not None and not math.isnan(lo):
+        text += f" [{_num(lo, digits)}, {_num(hi, digits)}]"
+    return f"{text}; finite {100 * m['finite_fraction']:.0f} %"
+
+
+def _stat(m: dict, digits: int = 3) -> str:
+    """A social metric's cell: its median or its mean, with the counts left out."""
+    return _median(m, 2) if "median" in m else _mean(m, digits, show_n=True)
 
 
 def _p(p: float) -> str:
@@ -134,13 +188,82 @@ def _p_holm(test: dict) -> str:
 
 
 def _diff(d: float | None) -> str:
-    return "–" if d is None or not math.isfinite(d) else f"{d:+.3f}"
+    if d is None or math.isnan(d):
+        return "–"
+    return ("+∞" if d > 0 else "-∞") if math.isinf(d) else f"{d:+.3f}"
 
 
 def _cell_text(text: str, limit: int = 160) -> str:
     """One line of a table cell: no pipes or newlines, at most ``limit`` characters."""
     text = " ".join(str(text).split()).replace("|", "\\|")
     return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def display(label: str, privileged: Sequence[str] = ()) -> str:
+    """The table name of a policy: its display name, marked if it is privileged."""
+    text = DISPLAY_NAMES.get(label, label)
+    return f"{text} {PRIVILEGED_MARK}" if label in privileged else text
+
+
+def privileged_note(privileged: Sequence[str]) -> list[str]:
+    """The footnote of the mark (nothing when no policy is privileged)."""
+    if not privileged:
+        return []
+    return [
+        f"{PRIVILEGED_MARK} privileged: the policy uses the simulator's human model or future "
+        "states (e.g. SARL's `query_env` lookahead), which a real robot does not have; the other "
+        "policies act on the observation alone.",
+        "",
+    ]
+
+
+def social_table(rows: Sequence[dict], name) -> list[str]:
+    """The "Social metrics" section: mean [95 % interval] per policy x scenario (the minimum
+    time to collision: median, with its fraction of finite values)."""
+    keys = [k for k in SOCIAL_METRICS if rows and k in rows[0]]
+    if not keys:
+        return []
+    lines = [
+        "",
+        "## Social metrics",
+        "",
+        "Means over all episodes with their 95 % bootstrap interval; the minimum time to "
+        "collision is the median over all episodes (∞: no human ever on a collision course) "
+        "with the fraction of episodes where it is finite. An episode without a value (e.g. the "
+        "humans' counterfactual delay when the scenario does not compute it) is left out; "
+        "(n = k) then gives the episodes counted.",
+        "",
+        "| scenario | method | " + " | ".join(title(k) for k in keys) + " |",
+        "|---|---|" + "---|" * len(keys),
+    ]
+    for r in rows:
+        cells = " | ".join(_stat(r[k]) for k in keys)
+        lines.append(f"| {r['scenario']} | {name(r['policy'])} | {cells} |")
+    return lines
+
+
+def social_paired_table(paired: Sequence[dict], name) -> list[str]:
+    """Wilcoxon signed-rank tests of the social metrics: difference (Holm-adjusted p)."""
+    keys = [k for k in PAIRED_CONTINUOUS if paired and k in paired[0]]
+    if not keys:
+        return []
+    lines = [
+        "",
+        "Social metrics: two-sided Wilcoxon signed-rank tests on the seeds where both policies "
+        "have a value; each cell is the difference method − reference (mean of the paired "
+        "differences; for the time to collision their median) and, in brackets, the p-value "
+        "adjusted (Holm) over this run's scenarios, per method and metric.",
+        "",
+        "| scenario | method | " + " | ".join(title(k) for k in keys) + " |",
+        "|---|---|" + "---|" * len(keys),
+    ]
+    for p in paired:
+        cells = []
+        for k in keys:
+            t = p[k]
+            cells.append("–" if not t["n"] else f"{_diff(t['difference'])} ({_p_holm(t)})")
+        lines.append(f"| {p['scenario']} | {name(p['policy'])} | {' | '.join(cells)} |")
+    return lines
 
 
 def partial_banner(partial: dict) -> list[str]:
@@ -154,7 +277,7 @@ def partial_banner(partial: dict) -> list[str]:
     ]
 
 
-def failed_section(failures: Sequence[dict]) -> list[str]:
+def failed_section(failures: Sequence[dict], privileged: Sequence[str] = ()) -> list[str]:
     """The "Failed" section: one row per failed policy x scenario."""
     lines = [
         "## Failed",
@@ -169,7 +292,7 @@ def failed_section(failures: Sequence[dict]) -> list[str]:
     ]
     for f in failures:
         lines.append(
-            f"| {f['scenario']} | {DISPLAY_NAMES.get(f['policy'], f['policy'])} | {f['seed']} | "
+            f"| {f['scenario']} | {display(f['policy'], privileged)} | {f['seed']} | "
             f"{f['kind']} | {_cell_text(f['error'])} |"
         )
     return [*lines, ""]
@@ -183,11 +306,14 @@ def markdown_table(
     reference_note: str | None = None,
     failures: Sequence[dict] | None = None,
     partial: dict | None = None,
+    privileged: Sequence[str] = (),
+    policies: Sequence[dict] = (),
 ) -> str:
     """The paper's table layout (scenario | method | success | collision | time | extra distance),
-    the failed cells, then the other metrics and the paired tests; an interrupted run
-    (``partial``) is marked as such at the top."""
-    name = lambda p: DISPLAY_NAMES.get(p, p)  # noqa: E731
+    the failed cells, then the other metrics, the social metrics and the paired tests; an
+    interrupted run (``partial``) is marked as such at the top; the labels in ``privileged``
+    (policies that use the simulator's human model) carry :data:`PRIVILEGED_MARK`."""
+    name = lambda p: display(p, privileged)  # noqa: E731
     failed = {(f["scenario"], f["policy"]) for f in failures or ()}
     lines = [
         "# Benchmark results" + (" (partial)" if partial else ""),
@@ -197,6 +323,7 @@ def markdown_table(
         "means). Time, extra-distance ratio (d_plan / d_real) and path length are over successful "
         "episodes; discomfort frequency and minimum distance over all episodes.",
         "",
+        *privileged_note(privileged),
         "| scenario | method | success | collision | time (s) | extra-distance ratio |",
         "|---|---|---|---|---|---|",
     ]
@@ -209,7 +336,7 @@ def markdown_table(
         )
     lines.append("")
     if failures:
-        lines += failed_section(failures)
+        lines += failed_section(failures, privileged)
     lines += [
         "## Other metrics",
         "",
@@ -224,6 +351,7 @@ def markdown_table(
             f"{_mean(r['path_length_m'])} | {_mean(r['discomfort_frequency'], 3)} | "
             f"{_mean(r['min_distance_m'])} | {_mean(retrains) if retrains else '–'} |"
         )
+    lines += social_table(rows, name)
     lines += ["", f"## Paired tests against {name(reference) if reference else 'a reference'}", ""]
     if paired:
         lines += [
@@ -244,8 +372,23 @@ def markdown_table(
                 f"{c['b']} / {c['c']} | {_diff(c['difference'])} | {_p(c['p_value'])} | "
                 f"{_p_holm(c)} |"
             )
+        lines += social_paired_table(paired, name)
     else:
         lines.append(reference_note or "No paired tests.")
+    if policies:
+        lines += [
+            "",
+            "## Policies",
+            "",
+            "| method | spec | kind | acts on |",
+            "|---|---|---|---|",
+        ]
+        for p in policies:
+            what = p.get("information") or "observations"
+            lines.append(
+                f"| {name(p['label'])} | `{_cell_text(p['spec'])}` | {p['kind']} | "
+                f"{'privileged information' if what == 'privileged' else 'observations'} |"
+            )
     lines += ["", "## Scenarios", ""]
     for s in scenarios.values():
         lines.append(f"* `{s['name']}`: {s['description']} (`{s['env_id']}`, seeds {s['seeds']})")
@@ -268,7 +411,7 @@ def _err(value, lo, hi):
     return [np.nan_to_num(np.maximum(v - lo, 0.0)), np.nan_to_num(np.maximum(hi - v, 0.0))]
 
 
-def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
+def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios, privileged=()) -> Path:
     """Success and collision rates with Wilson intervals, grouped by scenario."""
     import matplotlib
 
@@ -294,7 +437,7 @@ def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
                 yerr=_err(rate, lo, hi),
                 capsize=2,
                 color=colors[pol],
-                label=DISPLAY_NAMES.get(pol, pol),
+                label=display(pol, privileged),
             )
         ax.set_ylabel(f"{key} rate")
         ax.set_ylim(0, 1.05)
@@ -314,7 +457,9 @@ def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
     return _save(fig, path)
 
 
-def plot_time_distance(path: Path, rows: Sequence[dict], policies, scenarios) -> Path:
+def plot_time_distance(
+    path: Path, rows: Sequence[dict], policies, scenarios, privileged=()
+) -> Path:
     """Mean time vs. extra-distance ratio of successful episodes, one panel per scenario."""
     import matplotlib
 
@@ -341,7 +486,7 @@ def plot_time_distance(path: Path, rows: Sequence[dict], policies, scenarios) ->
                 fmt="o",
                 capsize=2,
                 color=colors[pol],
-                label=DISPLAY_NAMES.get(pol, pol),
+                label=display(pol, privileged),
             )
         if not any(by[(scen, pol)]["time_s"]["n"] for pol in policies):
             ax.text(0.5, 0.5, "no successful episode", ha="center", transform=ax.transAxes)

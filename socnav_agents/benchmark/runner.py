@@ -32,20 +32,9 @@ from socnav_agents.benchmark.backends import run_local as _run_local  # noqa: F4
 from socnav_agents.benchmark.interrupts import Interrupted, critical
 from socnav_agents.benchmark.policies import BenchPolicy, PolicyError, PolicySpec, build_policy
 from socnav_agents.benchmark.scenarios import BenchmarkScenario
+from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
 
 BACKENDS = ("local", "ray")
-METRIC_KEYS = (
-    "success",
-    "collision",
-    "timeout",
-    "time_s",
-    "path_length_m",
-    "extra_distance_ratio",
-    "discomfort_frequency",
-    "min_distance_m",
-    "goals_reached",
-    "num_goals",
-)
 #: A policy call (one ``act``, or ``reset``) taking longer than this fails its cell.
 DEFAULT_STEP_TIMEOUT_S = 60.0
 #: Failure kinds: the policy could not be built in the worker, returned an action outside the
@@ -235,7 +224,7 @@ def run_episode(
                 break
     metrics = info["metrics"]
     rec = {k: _plain(metrics.get(k)) for k in METRIC_KEYS}
-    for k in ("success", "collision", "timeout"):
+    for k in RATE_METRICS:
         rec[k] = bool(rec[k])
     rec["steps"] = steps
     events = getattr(policy.obj, "adaptation_events", None)

@@ -2,12 +2,16 @@
 
 * Rates (success, collision, timeout): Wilson score interval, 95 %.
 * Means (time, extra-distance ratio, path length, discomfort, minimum distance, online
-  retrains per episode): percentile
-  bootstrap of the mean, 95 %, 2 000 resamples from a fixed seed (so the intervals, like
-  everything else in the results, are a pure function of the episodes).
+  retrains per episode, the social metrics): percentile bootstrap of the mean, 95 %, 2 000
+  resamples from a fixed seed (so the intervals, like everything else in the results, are a
+  pure function of the episodes). The minimum time to collision: its median, with a bootstrap
+  interval of the median and the fraction of finite values. Which episodes each metric is over,
+  and how ``None`` and ``inf`` are treated: :mod:`socnav_agents.benchmark.schema`.
 * Paired comparison with the reference policy (SOCSARL-OL by default) on the same seeds: exact
-  McNemar test (two-sided binomial test on the discordant pairs) for success and for collision,
-  and its Holm adjustment over the scenarios of the run (per policy and metric).
+  McNemar test (two-sided binomial test on the discordant pairs) for success and for collision;
+  for each social metric the Wilcoxon signed-rank test (two-sided, normal approximation with
+  the tie correction, zero differences dropped) on the seeds where both values exist; each
+  with its Holm adjustment over the scenarios of the run (per policy and metric).
 """
 
 from __future__ import annotations
@@ -18,21 +22,16 @@ from typing import Any
 
 import numpy as np
 
+from socnav_agents.benchmark.schema import AGGREGATES, PAIRED_CONTINUOUS, RATE_METRICS
+
 Z_95 = 1.959963984540054  # the 0.975 quantile of the standard normal
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 
-RATE_METRICS = ("success", "collision", "timeout")
-#: Mean metrics -> which episodes they average over.
-MEAN_METRICS = {
-    "time_s": "success",
-    "extra_distance_ratio": "success",
-    "path_length_m": "success",
-    "discomfort_frequency": "all",
-    "min_distance_m": "all",
-    # online retrains of the social module per episode (policies that adapt; None elsewhere)
-    "retrains": "all",
-}
+#: Mean metrics -> which episodes they average over ("success" or "all").
+MEAN_METRICS = {k: over for k, (stat, over) in AGGREGATES.items() if stat == "mean"}
+#: Median metrics -> which episodes they are over.
+MEDIAN_METRICS = {k: over for k, (stat, over) in AGGREGATES.items() if stat == "median"}
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -53,19 +52,34 @@ def bootstrap_mean_interval(
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,
     level: float = 0.95,
+    statistic: str = "mean",
 ) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean; ``(nan, nan)`` for fewer than two values (one
-    value gives no interval: resampling it would claim a zero-width one), ``(x, x)`` for
-    constant values."""
+    """Percentile bootstrap interval of the mean (or, ``statistic="median"``, of the median,
+    which may be ``inf``); ``(nan, nan)`` for fewer than two values (one value gives no
+    interval: resampling it would claim a zero-width one), ``(x, x)`` for constant values."""
+    if statistic not in ("mean", "median"):
+        raise ValueError(f"statistic={statistic!r}; allowed: 'mean', 'median'")
     x = np.asarray(values, dtype=np.float64)
     if x.size < 2:
         return (math.nan, math.nan)
     if np.all(x == x[0]):  # constant values (no resampling round-off)
         return (float(x[0]), float(x[0]))
     rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    sample = x[rng.integers(0, x.size, size=(resamples, x.size))]
+    if statistic == "mean":
+        stats = sample.mean(axis=1)
+    else:  # the lower median (an order statistic: no inf - inf in an average of two)
+        stats = np.sort(sample, axis=1)[:, (x.size - 1) // 2]
+    # "lower" for the median: an interpolation between inf and a number would be nan
+    method = "linear" if statistic == "mean" else "lower"
+    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2], method=method)
     return (float(lo), float(hi))
+
+
+def lower_median(values: Sequence[float]) -> float:
+    """The lower median (``inf`` allowed); ``nan`` for no values."""
+    x = np.sort(np.asarray(values, dtype=np.float64))
+    return float(x[(x.size - 1) // 2]) if x.size else math.nan
 
 
 def mcnemar_exact(b: int, c: int) -> float:
@@ -88,8 +102,21 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
+def _values(pool: Sequence[dict[str, Any]], key: str) -> tuple[list[float], int]:
+    """The non-``None`` values of ``key`` in ``pool`` and the count of ``None`` ones."""
+    vals = [float(e[key]) for e in pool if e.get(key) is not None]
+    return vals, len(pool) - len(vals)
+
+
 def summarize_group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Rates and means (each with its 95 % interval) over one policy x scenario's episodes."""
+    """Rates, means and medians (each with its 95 % interval) over one policy x scenario's
+    episodes.
+
+    A mean entry is ``{"mean", "n", "ci95", "over", "missing", "infinite"}``: ``n`` values used,
+    ``missing`` episodes of its pool without a value (``None``), ``infinite`` with a non-finite
+    one (both left out). A median entry is ``{"median", "n", "ci95", "over", "missing",
+    "finite", "finite_fraction"}`` (``inf`` values kept in the median).
+    """
     n = len(episodes)
     out: dict[str, Any] = {"episodes": n}
     for key in RATE_METRICS:
@@ -99,9 +126,33 @@ def summarize_group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     succ = [e for e in episodes if e["success"]]
     for key, over in MEAN_METRICS.items():
         pool = succ if over == "success" else episodes
-        vals = [float(e[key]) for e in pool if e.get(key) is not None]
-        lo, hi = bootstrap_mean_interval(vals)
-        out[key] = {"mean": _mean(vals), "n": len(vals), "ci95": [lo, hi], "over": over}
+        vals, missing = _values(pool, key)
+        finite = [v for v in vals if math.isfinite(v)]
+        lo, hi = bootstrap_mean_interval(finite)
+        out[key] = {
+            "mean": _mean(finite),
+            "n": len(finite),
+            "ci95": [lo, hi],
+            "over": over,
+            "missing": missing,
+            "infinite": len(vals) - len(finite),
+        }
+    for key, over in MEDIAN_METRICS.items():
+        pool = succ if over == "success" else episodes
+        vals, missing = _values(pool, key)
+        if any(math.isnan(v) for v in vals):
+            raise ValueError(f"{key} has a NaN value: a metric is a number, inf or None")
+        finite = sum(math.isfinite(v) for v in vals)
+        lo, hi = bootstrap_mean_interval(vals, statistic="median")
+        out[key] = {
+            "median": lower_median(vals),
+            "n": len(vals),
+            "ci95": [lo, hi],
+            "over": over,
+            "missing": missing,
+            "finite": finite,
+            "finite_fraction": finite / len(vals) if vals else math.nan,
+        }
     return out
 
 
@@ -127,6 +178,81 @@ def paired_test(
         "difference": (c - b) / n if n else math.nan,
         "p_value": mcnemar_exact(b, c),
     }
+
+
+def _ranks(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Average ranks (1-based) of ``x`` (``inf`` ranks last) and the sizes of its tie groups."""
+    order = np.argsort(x, kind="stable")
+    xs = x[order]
+    ranks = np.empty(x.size, dtype=np.float64)
+    sizes = []
+    i = 0
+    while i < x.size:
+        j = i
+        while j + 1 < x.size and xs[j + 1] == xs[i]:
+            j += 1
+        ranks[order[i : j + 1]] = (i + j) / 2 + 1
+        sizes.append(j - i + 1)
+        i = j + 1
+    return ranks, np.asarray(sizes, dtype=np.float64)
+
+
+def wilcoxon_signed_rank(differences: Sequence[float]) -> tuple[float, float]:
+    """Two-sided Wilcoxon signed-rank test of paired differences; ``(W+, p)``.
+
+    Zero differences are dropped (Wilcoxon's method); ties get average ranks and the variance
+    its tie correction; the p-value is the normal approximation without continuity correction
+    (``scipy.stats.wilcoxon(d, zero_method="wilcox", correction=False, method="approx")``).
+    An infinite difference ranks above every finite one. No non-zero difference: ``p = 1``.
+    """
+    d = np.asarray(differences, dtype=np.float64)
+    if np.any(np.isnan(d)):
+        raise ValueError("a paired difference is NaN")
+    d = d[d != 0]
+    m = d.size
+    if m == 0:
+        return 0.0, 1.0
+    ranks, ties = _ranks(np.abs(d))
+    w_plus = float(ranks[d > 0].sum())
+    mean = m * (m + 1) / 4
+    var = m * (m + 1) * (2 * m + 1) / 24 - float(np.sum(ties**3 - ties)) / 48
+    if var <= 0:
+        return w_plus, 1.0
+    z = (w_plus - mean) / math.sqrt(var)
+    return w_plus, min(1.0, math.erfc(abs(z) / math.sqrt(2)))
+
+
+def paired_metric_test(
+    reference: Sequence[dict[str, Any]], other: Sequence[dict[str, Any]], key: str
+) -> dict[str, Any]:
+    """Wilcoxon signed-rank test of a continuous metric between two policies on the same seeds.
+
+    Pairs: the seeds both ran where both values exist (not ``None``), and, for a metric over
+    successes (:data:`MEAN_METRICS`), where both succeeded. A difference of two equal
+    infinities is 0.
+
+    Returns:
+        ``n`` (pairs), ``w_plus`` (rank sum of the positive differences, other − reference),
+        ``difference`` (mean of the finite paired differences for a mean metric, the lower
+        median of the paired differences for a median one; ``nan`` without pairs) and
+        ``p_value``.
+    """
+    stat, over = AGGREGATES[key]
+    ok = (lambda e: e["success"]) if over == "success" else (lambda e: True)  # noqa: E731
+    ref = {e["seed"]: e[key] for e in reference if e.get(key) is not None and ok(e)}
+    oth = {e["seed"]: e[key] for e in other if e.get(key) is not None and ok(e)}
+    seeds = sorted(set(ref) & set(oth))
+    diffs = []
+    for s in seeds:
+        a, b = float(ref[s]), float(oth[s])
+        diffs.append(0.0 if a == b else b - a)  # inf == inf: 0, not nan
+    w_plus, p = wilcoxon_signed_rank(diffs)
+    if stat == "median":
+        difference = lower_median(diffs)
+    else:
+        finite = [x for x in diffs if math.isfinite(x)]
+        difference = _mean(finite)
+    return {"n": len(seeds), "w_plus": w_plus, "difference": difference, "p_value": p}
 
 
 def holm_adjust(p_values: Sequence[float]) -> list[float]:
@@ -172,12 +298,13 @@ def summarize(
                         "reference": reference,
                         "success": paired_test(ref, eps, "success"),
                         "collision": paired_test(ref, eps, "collision"),
+                        **{k: paired_metric_test(ref, eps, k) for k in PAIRED_CONTINUOUS},
                     }
                 )
-    # Holm over the scenarios of each policy, for success and for collision separately.
+    # Holm over the scenarios of each policy, for each metric separately.
     for pol in policies:
         family = [p for p in paired if p["policy"] == pol]
-        for key in ("success", "collision"):
+        for key in ("success", "collision", *PAIRED_CONTINUOUS):
             adjusted = holm_adjust([p[key]["p_value"] for p in family])
             for p, q in zip(family, adjusted):
                 p[key]["p_holm"] = q

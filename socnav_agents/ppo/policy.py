@@ -123,6 +123,9 @@ class PPOPolicy:
         record: the training record of the checkpoint.
     """
 
+    #: Acts on the observation alone (the benchmark's mark).
+    information = "observations"
+
     def __init__(
         self, policy: ActorCriticPolicy, num_slots: int, record: dict | None = None
     ) -> None:

@@ -236,6 +236,12 @@ class SarlPolicy(BasePolicy):
             (to float32 rounding); training's gradient steps always run in torch.
     """
 
+    @property
+    def information(self) -> str:
+        """``"privileged"`` with ``query_env`` (the env's own human policies), else
+        ``"observations"`` (the benchmark's mark)."""
+        return "privileged" if self.query_env else "observations"
+
     def __init__(
         self,
         observation_space: spaces.Space,

@@ -232,6 +232,12 @@ class SARL(BaseAlgorithm):
         return [*super()._excluded_save_params(), "replay_buffer", "_rng", "_eps"]
 
     @property
+    def information(self) -> str:
+        """``"privileged"`` with ``query_env`` (the lookahead reads the env's own human
+        policies), else ``"observations"`` (the benchmark's mark)."""
+        return "privileged" if self.query_env else "observations"
+
+    @property
     def num_slots(self) -> int:
         space = self.observation_space
         if isinstance(space, spaces.Dict):

@@ -258,6 +258,12 @@ class SocialNavigationPolicy:
         )
 
     @property
+    def information(self) -> str:
+        """The base's (``"privileged"`` over a ``query_env`` SARL, else ``"observations"``; S and
+        its online learner see only observations): the benchmark's mark."""
+        return getattr(self.base, "information", "observations")
+
+    @property
     def adaptation_events(self) -> list[AdaptationEvent]:
         return self.learner.events
 

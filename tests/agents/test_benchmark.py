@@ -177,7 +177,7 @@ def test_reanalyse_recomputes_an_earlier_run_without_running(tiny, tmp_path, cap
         ),
         (
             json.dumps({**res, "episodes": [{**res["episodes"][0], "time_s": "9"}]}),
-            "episode 0 has time_s='9'; expected a number or null",
+            "episode 0 has time_s='9'; expected a number, \"inf\" or null",
         ),
         (json.dumps({**res, "videos": [{}]}), "needs a 'path' string"),
     ):
@@ -416,7 +416,7 @@ def test_online_retrains_are_recorded_per_episode(tiny, tmp_path):
     data = json.loads((tmp_path / "results.json").read_text())
     data["episodes"][0]["retrains"] = "many"
     (tmp_path / "results.json").write_text(json.dumps(data))
-    with pytest.raises(ValueError, match="retrains='many'; expected a number or null"):
+    with pytest.raises(ValueError, match="retrains='many'; expected a number, \"inf\" or null"):
         load_results(tmp_path)
 
 

@@ -174,3 +174,93 @@ def test_summarize_adds_holm_over_the_scenarios_of_each_policy():
     raw = [p["success"]["p_value"] for p in paired]
     holm = [p["success"]["p_holm"] for p in paired]
     assert raw[0] < raw[1] and holm[0] == min(1.0, 2 * raw[0]) and holm[1] == max(holm[0], raw[1])
+
+
+@pytest.mark.parametrize(
+    "d",
+    [
+        [0.3, -1.2, 2.5, 0.7, 1.1, -0.4, 0.9, 1.8],
+        [1.0, 1.0, -1.0, 2.0, 2.0, 0.0, 3.0, -2.0, 0.5],  # ties and a zero
+        [5.0, 4.0, 3.0],
+    ],
+)
+def test_wilcoxon_signed_rank_matches_scipy(d):
+    from socnav_agents.benchmark.stats import wilcoxon_signed_rank
+
+    w_plus, p = wilcoxon_signed_rank(d)
+    ref = stats.wilcoxon(d, zero_method="wilcox", correction=False, method="approx")
+    nz = np.asarray(d)[np.asarray(d) != 0]
+    assert w_plus + stats.rankdata(np.abs(nz))[nz < 0].sum() == len(nz) * (len(nz) + 1) / 2
+    assert min(w_plus, len(nz) * (len(nz) + 1) / 2 - w_plus) == pytest.approx(ref.statistic)
+    assert p == pytest.approx(ref.pvalue, rel=1e-12)
+    assert wilcoxon_signed_rank([0.0, 0.0]) == (0.0, 1.0)  # no difference: p = 1
+    with pytest.raises(ValueError, match="NaN"):
+        wilcoxon_signed_rank([1.0, math.nan])
+
+
+def _social(seed, policy, ttc, cost, delay=None, success=True):
+    return {
+        **_ep(seed, success, policy=policy),
+        "min_time_to_collision_s": ttc,
+        "personal_space_cost": cost,
+        "human_delay_s": delay,
+    }
+
+
+def test_ttc_is_a_median_with_its_finite_fraction_and_none_is_left_out():
+    from socnav_agents.benchmark.report import _stat
+
+    inf = math.inf
+    eps = [_social(s, "a", t, 0.1 * s) for s, t in enumerate([2.0, inf, 1.0, inf, inf])]
+    eps[0]["personal_space_cost"] = None
+    g = summarize_group(eps)
+    ttc = g["min_time_to_collision_s"]
+    # sorted: 1, 2, inf, inf, inf -> the (lower) median is inf; 2 of 5 finite
+    assert ttc["median"] == inf and ttc["finite"] == 2 and ttc["finite_fraction"] == 0.4
+    assert ttc["n"] == 5 and ttc["missing"] == 0
+    assert _stat(ttc).startswith("∞ [") and _stat(ttc).endswith("finite 40 %")
+    cost = g["personal_space_cost"]
+    assert cost["n"] == 4 and cost["missing"] == 1  # None excluded, counted
+    assert cost["mean"] == pytest.approx((0.1 + 0.2 + 0.3 + 0.4) / 4)
+    assert _stat(cost).endswith("(n = 4)")
+    delay = g["human_delay_s"]  # never computed: no value, the count says so
+    assert delay["n"] == 0 and delay["missing"] == 5 and _stat(delay) == "– (n = 0)"
+    g = summarize_group([_social(s, "a", t, 0.1) for s, t in enumerate([3.0, 1.0, 2.0, inf])])
+    assert g["min_time_to_collision_s"]["median"] == 2.0  # lower median of 1, 2, 3, inf
+    # an infinite value is left out of a mean and counted
+    g = summarize_group(
+        [{**_social(0, "a", 1.0, 0.1), "min_distance_m": inf}, _social(1, "a", 1.0, 0.1)]
+    )
+    assert g["min_distance_m"]["mean"] == 0.3 and g["min_distance_m"]["infinite"] == 1
+
+
+def test_social_metrics_are_paired_tested_and_holm_adjusted():
+    inf = math.inf
+    eps = []
+    for scen, shift in (("s1", 0.05), ("s2", 0.0)):
+        for seed in range(12):
+            ref_cost = 0.1 + 0.01 * seed
+            eps.append(
+                {**_social(seed, "ref", inf if seed % 3 else 2.0, ref_cost), "scenario": scen}
+            )
+            other = {**_social(seed, "x", inf, ref_cost + shift * (1 + seed % 2)), "scenario": scen}
+            eps.append(other)
+    eps[-1]["personal_space_cost"] = None  # seed 11 of s2 unpaired for this metric
+    _, paired = summarize(eps, ["ref", "x"], ["s1", "s2"], "ref")
+    s1, s2 = paired
+    t = s1["personal_space_cost"]
+    assert t["n"] == 12 and t["w_plus"] == 78.0  # every difference positive: W+ = 12*13/2
+    costs = [0.1 + 0.01 * s for s in range(12)]  # the same floats as above
+    d = np.array([(c + 0.05 * (1 + s % 2)) - c for s, c in enumerate(costs)])
+    ref = stats.wilcoxon(d, correction=False, method="approx")
+    assert t["p_value"] == pytest.approx(ref.pvalue) and t["difference"] == pytest.approx(d.mean())
+    assert s2["personal_space_cost"]["n"] == 11 and s2["personal_space_cost"]["p_value"] == 1.0
+    holm = [p["personal_space_cost"]["p_holm"] for p in paired]
+    assert holm == [min(1.0, 2 * t["p_value"]), 1.0]
+    # TTC: inf - inf counts as no difference; x is inf where ref was 2.0 (seeds 0, 3, 6, 9)
+    ttc = s1["min_time_to_collision_s"]
+    assert ttc["n"] == 12 and ttc["w_plus"] == pytest.approx(4 * 2.5)  # 4 tied +inf diffs
+    assert ttc["difference"] == 0.0  # the lower median of 8 zeros and 4 infinities
+    delay = s1["human_delay_s"]  # no values: no pairs, no difference, p = 1
+    assert (delay["n"], delay["p_value"], delay["p_holm"]) == (0, 1.0, 1.0)
+    assert math.isnan(delay["difference"])
