@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, TypeVar
 
 if TYPE_CHECKING:  # core/sensor.py imports this module; the field is normalised lazily
     from socnav_envs.core.sensor import SensorConfig
+    from socnav_envs.replay.config import ReplayConfig
 
 T = TypeVar("T")
 
@@ -24,6 +26,11 @@ REWARD_TYPES = ("paper", "crowdnav")
 #: How ORCA humans compute: "pyrvo" (RVO2's C++ through pyrvo, the reference) or "numba" (the
 #: bit-identical compiled port, socnav_envs.humans.orca_kernel).
 ORCA_BACKENDS = ("pyrvo", "numba")
+#: Largest crowd (humans per episode). Every human is an observation slot and social force and
+#: the contact checks are pairwise (N^2 per step): at 1000 humans a social-force step takes about
+#: 0.35 s on one core, so bigger crowds are beyond what the env is for, and a typo such as
+#: ``num_humans=10**9`` fails here with this message instead of in a MemoryError.
+MAX_HUMANS = 1000
 
 
 class ConfigError(ValueError):
@@ -257,6 +264,9 @@ class EnvConfig:
         sensor: the robot's sensor, a :class:`~socnav_envs.core.sensor.SensorConfig` or a dict
             of its fields (range, field of view, occlusion, noise, drop-out); ``None``
             (default): every human is observed exactly.
+        replay: the ``"replay"`` scenario's recording, window and reactive option, a
+            :class:`~socnav_envs.replay.config.ReplayConfig` or a dict of its fields; ``None``
+            (default): its defaults (other scenarios ignore it).
         counterfactual_metrics: also report ``human_delay_s`` and ``human_extra_path_m`` in
             the episode metrics: the episode re-simulated from the same seed without the robot
             (about doubles an episode's cost; ``None`` in the metrics when off, the default).
@@ -284,12 +294,16 @@ class EnvConfig:
     orca: OrcaConfig = field(default_factory=OrcaConfig)
     social_force: Mapping[str, Any] = field(default_factory=dict)
     sensor: SensorConfig | None = None
+    replay: ReplayConfig | None = None
     counterfactual_metrics: bool = False
 
     def __post_init__(self) -> None:
         from socnav_envs.core.sensor import sensor_config
 
         object.__setattr__(self, "sensor", sensor_config(self.sensor))
+        from socnav_envs.replay.config import replay_config
+
+        object.__setattr__(self, "replay", replay_config(self.replay))
         # Normalise nested configs given as dicts (the gymnasium.make kwargs path).
         if isinstance(self.world, Mapping):
             object.__setattr__(self, "world", config_from_dict(WorldConfig, self.world))
@@ -303,9 +317,19 @@ class EnvConfig:
             raise ConfigError(f"social_force={self.social_force!r} must be a dict")
         object.__setattr__(self, "social_force", dict(self.social_force))
         low, high = self.num_humans_range
+        if not isinstance(self.num_humans, int):  # numpy integers are ints
+            n = self.num_humans
+            n = int(n) if isinstance(n, numbers.Integral) else type(n)(int(v) for v in n)
+            object.__setattr__(self, "num_humans", n)
         if low < 0 or high < low:
             raise ConfigError(
                 f"num_humans={self.num_humans!r}: need 0 <= low <= high (an int or (low, high))"
+            )
+        if high > MAX_HUMANS:
+            raise ConfigError(
+                f"num_humans={self.num_humans!r} exceeds {MAX_HUMANS}, the largest crowd "
+                "(every human is an observation slot and the crowd's forces are pairwise, N^2 "
+                "per step; see MAX_HUMANS)"
             )
         if isinstance(self.human_policy, (list, tuple)):
             object.__setattr__(self, "human_policy", tuple(self.human_policy))
@@ -354,12 +378,12 @@ class EnvConfig:
         n = self.num_humans
         if isinstance(n, bool):
             raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair")
-        if isinstance(n, int):
-            return n, n
+        if isinstance(n, numbers.Integral):  # int or a numpy integer (not numpy's bool)
+            return int(n), int(n)
         if (
             isinstance(n, (list, tuple))
             and len(n) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) for v in n)
+            and all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in n)
         ):
             return int(n[0]), int(n[1])
         raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair of ints")

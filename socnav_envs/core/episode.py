@@ -22,6 +22,7 @@ Nothing here imports gymnasium, pettingzoo, pygame or torch.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -32,6 +33,7 @@ from socnav_envs.core.checks import all_finite
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.progress import AgentStep, RouteProgress
+from socnav_envs.core.social_metrics import Counterfactual, CrowdRecord, agent_crowd_metrics
 from socnav_envs.core.world import StepOutcome, World
 from socnav_envs.core.worlds import simulate_worlds
 from socnav_envs.humans import (
@@ -158,8 +160,12 @@ class Episode:
     :class:`~socnav_envs.core.progress.RouteProgress` per tracked agent), ``human_starts``,
     ``human_goals``, ``human_group_ids``, ``human_present``, ``human_policy_names``,
     ``robot_visible``, ``context_phase``,
-    ``num_learnable``, ``num_humans``, ``time_s``, ``steps``, ``trail``.
+    ``num_learnable``, ``num_humans``, ``time_s``, ``steps``, ``trail``, ``record`` (the
+    bodies' states after each step, for the metrics), ``context_switches``.
     """
+
+    #: True in the counterfactual replay of the metrics: humans never see the robots.
+    robots_absent = False
 
     def __init__(self, config: EnvConfig, num_robots: int = 1, max_learnable: int = 0) -> None:
         self.config = cfg = config
@@ -180,9 +186,14 @@ class Episode:
         self.human_kinematics = RobotKinematics(
             "holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s
         )
-        obstacles = tuple(np.asarray(p, dtype=np.float64) for p in cfg.obstacles)
+        # The config's obstacles, then the scenario's own walls.
+        obstacles = tuple(
+            np.asarray(p, dtype=np.float64) for p in (*cfg.obstacles, *self.scenario.obstacles())
+        )
         self.world = World(cfg.world, obstacles)
         self.progress: list[RouteProgress] = []
+        #: The replayed crowd of a replay scenario's episode (``socnav_envs.replay``), else None.
+        self.replay = None
 
     def _check_context_shift(self) -> None:
         """Every phase names a known human model and a goal of the route."""
@@ -228,19 +239,35 @@ class Episode:
         """
         cfg = self.config
         self._rng = rng
+        #: The reset's generator and arguments, kept for the counterfactual replay.
+        self._replay_args = None
+        if cfg.counterfactual_metrics and not self.robots_absent:
+            self._replay_args = (copy.deepcopy(rng), options, learnable_humans)
+        self._counterfactual: Counterfactual | None = None
+        #: (step, goal index, generator copy) of each context switch after the reset.
+        self.context_switches: list[tuple[int, int, np.random.Generator]] = []
         R = self.num_robots
         self.num_humans = num_humans = sample_num_humans(cfg, rng, options)
         self.num_learnable = L = num_humans if learnable_humans is True else self.max_learnable
+        # A replay scenario draws its window first: the robot's route comes with it.
+        self.replay = self.scenario.draw_replay(rng) if self.scenario.replays else None
+        if self.replay is not None:
+            if L:
+                raise ValueError("a replayed crowd has no learnable humans")
+            self.routes = [self.replay.robot_route]
         starts = np.array([s for s, _ in self.routes])
         first_goals = np.array([g[0] for _, g in self.routes])
         self.human_starts, self.human_goals = self.scenario.sample_humans(
             num_humans, rng, starts, first_goals
         )
+        self._scenario_v_pref = self._scenario_speeds(num_humans, rng)
         #: Group of each human (humans of one group walk together; -1: walks alone).
         self.human_group_ids = np.full(num_humans, -1, dtype=np.int64)
         #: Whether each human is in the scene now (a replayed pedestrian who has not entered yet
         #: or has left is parked off-stage and hidden from observations).
-        self.human_present = np.ones(num_humans, dtype=bool)
+        self.human_present = (
+            np.ones(num_humans, dtype=bool) if self.replay is None else self.replay.present
+        )
         headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
         human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
         self.world.reset(
@@ -250,6 +277,7 @@ class Episode:
             robot_radii=np.concatenate(
                 [np.full(R, cfg.world.robot_radius_m), np.full(L, cfg.world.human_radius_m)]
             ),
+            kinematic_humans=None if self.replay is None else self.replay.kinematic,
         )
         if isinstance(cfg.human_policy, tuple):
             self._scripted_names = list(cfg.human_policy[L:])
@@ -265,7 +293,11 @@ class Episode:
         self._enter_context(0)
         self.time_s = 0.0
         self.steps = 0
-        self.trail: deque[np.ndarray] = deque([self.world.positions.copy()], maxlen=TRAIL_LENGTH)
+        self.trail: deque[np.ndarray] = deque(
+            [self._trail_row(self.world.positions)], maxlen=TRAIL_LENGTH
+        )
+        w = self.world
+        self.record = CrowdRecord(w.positions, w.velocities, self.human_present, self.human_goals)
 
     # ------------------------------------------------------------------------------ crowd
     def _enter_context(self, goal_index: int) -> None:
@@ -277,12 +309,51 @@ class Episode:
         scripted = self._scripted_names if policy is None else [policy] * len(self._scripted_names)
         L = self.num_learnable
         self.human_policy_names = [LEARNED] * L + list(scripted)
-        self._human_v_pref = np.full(self.num_humans, v_pref)
+        speeds = self._scenario_v_pref
+        if speeds is not None and not any(
+            p.from_goal <= goal_index and p.human_v_pref_mps is not None for p in cfg.context_shift
+        ):
+            self._human_v_pref = speeds.copy()  # the scenario's speeds (no phase overrides them)
+        else:
+            self._human_v_pref = np.full(self.num_humans, v_pref)
         self._human_v_pref.flags.writeable = False
-        self.robot_visible = visible
+        self.robot_visible = visible and not self.robots_absent
         self.context_phase = sum(p.from_goal <= goal_index for p in cfg.context_shift) - 1
         self._human_velocities: np.ndarray | None = None
+        if self.replay is not None:  # the recording drives the crowd (socnav_envs/replay)
+            R = self.num_robots
+            self.replay.update(self.world.positions[:R], self.world.positions[R:])
+            self._replay_policies()
+            return
         self._policies = build_policies(cfg, scripted, self.crowd_state(), self._rng, offset=L)
+
+    def _trail_row(self, positions: np.ndarray) -> np.ndarray:
+        """Body positions for the render trail; absent humans NaN (no trail is drawn)."""
+        row = positions.copy()
+        if not self.human_present.all():
+            row[self.num_robots :][~self.human_present] = np.nan
+        return row
+
+    def _replay_policies(self) -> None:
+        """A replayed crowd's names, speeds, kinematic bodies and reactive policies now."""
+        replay = self.replay
+        self.human_policy_names = replay.policy_names
+        self._human_v_pref = replay.v_pref(self.config.world.human_v_pref_mps)
+        self.world.set_kinematic_humans(replay.kinematic)
+        self._policies = replay.build_policies(self.crowd_state(), self._rng)
+
+    def _scenario_speeds(self, num_humans: int, rng: np.random.Generator) -> np.ndarray | None:
+        """The scenario's per-human preferred speeds (``Scenario.human_speeds``), checked."""
+        speeds = self.scenario.human_speeds(num_humans, rng)
+        if speeds is None:
+            return None
+        speeds = np.asarray(speeds, dtype=np.float64)
+        if speeds.shape != (num_humans,) or not all_finite(speeds) or (speeds <= 0).any():
+            raise ValueError(
+                f"scenario {self.scenario.name!r}: human_speeds must be {num_humans} finite "
+                f"speeds > 0 (m/s), got {speeds!r}"
+            )
+        return speeds
 
     def crowd_state(self) -> CrowdState:
         """What the human policies see now: every human (learnable ones first), robot 0 and,
@@ -294,7 +365,8 @@ class Episode:
         return CrowdState(
             positions=w.positions[R:],
             velocities=w.velocities[R:],
-            goals=self.human_goals,
+            # Where each human heads now: its goal, or a scenario's way point round a wall.
+            goals=self.scenario.human_targets(w.positions[R:], self.human_goals),
             radii=w.radii[R:],
             v_pref=self._human_v_pref,
             robot_position=w.positions[0],
@@ -312,7 +384,10 @@ class Episode:
         """Desired velocities (n, 2) of every human for the coming step (zero rows for learnable
         humans; cached until the state changes)."""
         if self._human_velocities is None:
-            self._human_velocities = desired_velocities(self._policies, self.crowd_state())
+            if self.replay is not None:
+                self._human_velocities = self.replay.velocities(self.crowd_state())
+            else:
+                self._human_velocities = desired_velocities(self._policies, self.crowd_state())
         return self._human_velocities
 
     # ------------------------------------------------------------------------------ step
@@ -363,6 +438,8 @@ class Episode:
         progress = self.progress
         result = []
         for outcome in outcomes:
+            if self.replay is not None:  # the crowd where the recording puts it
+                outcome = self.replay.settle(outcome, R, radii)
             pos = outcome.positions
             agents = [
                 progress[b].advance(
@@ -379,8 +456,10 @@ class Episode:
                 for b in range(T)
             ]
             new_starts, new_goals = walk_back(
-                cfg.humans_return, pos[T:], starts, goals, crowd_radii
+                cfg.humans_return and self.replay is None, pos[T:], starts, goals, crowd_radii
             )
+            if self.replay is not None:
+                new_goals = self.replay.next_goals()
             if L:
                 new_starts = np.concatenate([self.human_starts[:L], new_starts])
                 new_goals = np.concatenate([self.human_goals[:L], new_goals])
@@ -400,18 +479,38 @@ class Episode:
             progress.commit(step, out.positions[b])
             if b >= R:  # the crowd sees a learnable human's current goal
                 self.human_goals[b - R] = progress.goal()
+        if self.replay is not None:  # pedestrians enter, leave, may switch to reacting
+            if self.replay.commit(out.positions[:R], out.positions[R:]):
+                self._replay_policies()
+            self.human_present = self.replay.present
         self.time_s = transition.time_s
         self.steps += 1
         self._human_velocities = None
-        self.trail.append(out.positions.copy())
+        self.trail.append(self._trail_row(out.positions))
+        self.record.append(out.positions, out.velocities, self.human_present)
         robot = transition.agents[0]
         if robot is not None and robot.reached_goal:
             if any(p.from_goal == robot.goal_index for p in self.config.context_shift):
+                if self._replay_args is not None:
+                    self.context_switches.append(
+                        (self.steps, robot.goal_index, copy.deepcopy(self._rng))
+                    )
                 self._enter_context(robot.goal_index)
+
+    @property
+    def counterfactual(self) -> Counterfactual:
+        """This episode re-simulated without its robots (``counterfactual_metrics`` only)."""
+        if self._replay_args is None:
+            raise RuntimeError("the counterfactual replay needs counterfactual_metrics=True")
+        if self._counterfactual is None:
+            self._counterfactual = Counterfactual(self, *self._replay_args)
+        return self._counterfactual
 
     def metrics(self, agent: int = 0) -> dict:
         """Episode metrics of tracked agent ``agent`` so far (complete once it has left)."""
-        return self.progress[agent].metrics(self.config)
+        progress = self.progress[agent]
+        crowd = agent_crowd_metrics(self, agent, len(progress.path) - 1)
+        return progress.metrics(self.config, crowd)
 
 
 def step_episodes(
@@ -446,7 +545,7 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
     groups: dict[tuple, list[Episode]] = {}
     for ep in episodes:
         policies = ep._policies
-        if ep._human_velocities is not None or len(policies) != 1:
+        if ep._human_velocities is not None or len(policies) != 1 or ep.replay is not None:
             continue
         policy = policies[0]
         if len(policy.indices) != ep.num_humans or not hasattr(policy, "batch_velocities"):

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # social_metrics imports this module
+    from socnav_envs.core.social_metrics import CrowdMetrics
 
 
 def min_distance_over_step(
@@ -81,6 +85,26 @@ class EpisodeMetrics:
             there were no humans).
         goals_reached: number of route goals reached.
         num_goals: number of goals in the route.
+        personal_space_cost: mean over the steps of the largest Kirby (2010) asymmetric
+            Gaussian personal-space cost, in [0, 1], of the robot's centre among the present
+            humans (σ_front = max(2 v, 0.5) m, σ_rear = σ_front/2, σ_side = 2/3 σ_front).
+        intrusion_frequency: fraction of steps that end with a present human within 0.45 m,
+            edge to edge.
+        min_time_to_collision_s: smallest constant-velocity time until the robot's disc meets
+            a present human's, over the states after each step (0: touching; ``inf``: never on
+            a collision course).
+        mean_jerk_mps3: mean |third finite difference| / Δt³ of the robot's positions
+            (``None`` for episodes of fewer than 3 steps).
+        path_irregularity_rad: mean angle between each step's motion and the direction to the
+            goal the robot heads for (SocNavBench, after Guzzi et al. 2013; ``None`` when the
+            robot never moved).
+        mean_speed_mps: path length over episode duration (0 before the first step).
+        group_intrusions: times the robot's disc entered the convex hull of a group's members
+            (the segment joining two members).
+        human_delay_s: mean over the humans of their time to reach their first goal in this
+            episode minus in the same seeded episode re-simulated without the robot
+            (``counterfactual_metrics``; ``None`` when off or with learnable humans).
+        human_extra_path_m: the same difference for their path to the first goal.
     """
 
     success: bool
@@ -93,6 +117,15 @@ class EpisodeMetrics:
     min_distance_m: float
     goals_reached: int
     num_goals: int
+    personal_space_cost: float
+    intrusion_frequency: float
+    min_time_to_collision_s: float
+    mean_jerk_mps3: float | None
+    path_irregularity_rad: float | None
+    mean_speed_mps: float
+    group_intrusions: int
+    human_delay_s: float | None
+    human_extra_path_m: float | None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -111,8 +144,18 @@ def episode_metrics(
     step_min_distances: Sequence[float],
     discomfort_dist_m: float,
     goals_reached: int,
+    step_goals: np.ndarray,
+    time_step_s: float,
+    crowd: CrowdMetrics,
 ) -> EpisodeMetrics:
-    """Compute :class:`EpisodeMetrics` from an episode's record."""
+    """Compute :class:`EpisodeMetrics` from an episode's record.
+
+    ``step_goals`` (K, 2) is the goal the robot headed for during each of its K steps,
+    ``crowd`` the metrics relative to the humans
+    (:func:`~socnav_envs.core.social_metrics.crowd_metrics`).
+    """
+    from socnav_envs.core.social_metrics import mean_jerk, path_irregularity
+
     travelled = path_length(robot_path)
     ratio = None
     if success and travelled > 0:
@@ -132,4 +175,13 @@ def episode_metrics(
         min_distance_m=float(dists.min()) if dists.size else float("inf"),
         goals_reached=int(goals_reached),
         num_goals=int(num_goals),
+        personal_space_cost=float(crowd.personal_space_cost),
+        intrusion_frequency=float(crowd.intrusion_frequency),
+        min_time_to_collision_s=float(crowd.min_time_to_collision_s),
+        mean_jerk_mps3=mean_jerk(robot_path, time_step_s),
+        path_irregularity_rad=path_irregularity(robot_path, step_goals),
+        mean_speed_mps=travelled / time_s if time_s > 0 else 0.0,
+        group_intrusions=int(crowd.group_intrusions),
+        human_delay_s=crowd.human_delay_s,
+        human_extra_path_m=crowd.human_extra_path_m,
     )

@@ -16,6 +16,7 @@ import numpy as np
 
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.metrics import episode_metrics
+from socnav_envs.core.social_metrics import CrowdMetrics
 from socnav_envs.rewards import StepEvents, step_reward
 
 #: Truncation tolerance on the time limit (floating-point sums of Δt).
@@ -68,6 +69,8 @@ class RouteProgress:
         self.segment_length = 0.0
         self.path: list[np.ndarray] = [start.copy()]
         self.reach_points: list[np.ndarray] = []
+        #: The step (1-based) on which each reached goal was reached.
+        self.reach_steps: list[int] = []
         self.step_min_distances: list[float] = []
         self.collided = False
         self.time_s = 0.0
@@ -150,6 +153,7 @@ class RouteProgress:
         """Apply ``step``; ``position`` is the agent's centre at its end."""
         if step.reached_goal:
             self.reach_points.append(position.copy())
+            self.reach_steps.append(len(self.path))
         self.goal_index = step.goal_index
         self.segment_start, self.segment_length = step.segment_start, step.segment_length
         self.time_s = step.time_s
@@ -170,8 +174,15 @@ class RouteProgress:
             "rewards": step.reward_terms,
         }
 
-    def metrics(self, cfg: EnvConfig) -> dict[str, Any]:
-        """Episode metrics so far (complete once the agent's episode has ended)."""
+    def step_goals(self) -> np.ndarray:
+        """(K, 2) the goal the agent headed for during each of its K committed steps."""
+        steps = np.arange(1, len(self.path))
+        index = np.searchsorted(np.array(self.reach_steps, dtype=np.int64), steps, side="left")
+        return self.route_goals[np.minimum(index, self.num_goals - 1)].reshape(-1, 2)
+
+    def metrics(self, cfg: EnvConfig, crowd: CrowdMetrics) -> dict[str, Any]:
+        """Episode metrics so far (complete once the agent's episode has ended); ``crowd``:
+        the agent's metrics relative to the humans (``Episode.metrics`` computes them)."""
         success = self.goal_index >= self.num_goals and not self.collided
         return episode_metrics(
             success=success,
@@ -185,4 +196,7 @@ class RouteProgress:
             step_min_distances=self.step_min_distances,
             discomfort_dist_m=cfg.discomfort_dist_m,
             goals_reached=min(self.goal_index, self.num_goals),
+            step_goals=self.step_goals(),
+            time_step_s=cfg.world.time_step_s,
+            crowd=crowd,
         ).as_dict()

@@ -1,0 +1,477 @@
+"""Social-navigation metrics: pure functions over an episode's recorded tracks, and the
+crowd-free counterfactual replay behind ``human_delay_s`` / ``human_extra_path_m``.
+
+Every function here takes plain arrays (the states after each committed step, sampled every
+Δt) and returns plain numbers, so each metric can be checked on a hand-made track. The
+episode records what they need (:class:`CrowdRecord`, one entry per committed step); the
+metrics are computed once, at the end of an agent's episode. Formulas, parameters and sources:
+docs/envs.md, "Rewards and metrics".
+
+Nothing here imports gymnasium, pygame or torch.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from socnav_envs.core.metrics import point_segment_distance
+
+#: Edge-to-edge distance below which a human counts as intruded upon (SocNavBench, HuNavSim).
+INTRUSION_DISTANCE_M = 0.45
+#: Kirby (2010): σ_front = max(FRONT_SPEED_GAIN_S · v, MIN_FRONT_SIGMA_M) along the heading.
+FRONT_SPEED_GAIN_S = 2.0
+MIN_FRONT_SIGMA_M = 0.5
+#: σ_rear = REAR_RATIO · σ_front, σ_side = SIDE_RATIO · σ_front (Kirby 2010, ch. 6).
+REAR_RATIO = 0.5
+SIDE_RATIO = 2.0 / 3.0
+#: Below this speed a human is standing: its heading stays the last one it walked with.
+STANDING_SPEED_MPS = 1e-3
+#: Where the counterfactual replay parks the robots (far from any scene; at rest, unseen).
+PARKED_ROBOT_XY_M = (1.0e6, 1.0e6)
+
+
+# ---------------------------------------------------------------------------------- record
+class CrowdRecord:
+    """The bodies' states after each committed step (entry 0: the reset state).
+
+    Args:
+        positions: (m, 2) body positions at reset (robots, learnable humans, the crowd).
+        velocities: (m, 2) body velocities at reset.
+        present: (n,) which crowd humans are in the scene at reset.
+        first_goals: (n,) crowd humans' goals at reset (their first goals).
+    """
+
+    def __init__(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        present: np.ndarray,
+        first_goals: np.ndarray,
+    ) -> None:
+        self.positions = [positions.copy()]
+        self.velocities = [velocities.copy()]
+        self.present = [present.copy()]
+        self.first_starts = positions[len(positions) - len(present) :].copy()
+        self.first_goals = first_goals.copy()
+
+    def append(self, positions: np.ndarray, velocities: np.ndarray, present: np.ndarray) -> None:
+        """Record the state after one committed step (copies: the world may reuse arrays)."""
+        self.positions.append(positions.copy())
+        self.velocities.append(velocities.copy())
+        self.present.append(present.copy())
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def arrays(self, states: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The first ``states`` entries as (states, m, 2), (states, m, 2), (states, n) arrays."""
+        return (
+            np.stack(self.positions[:states]),
+            np.stack(self.velocities[:states]),
+            np.stack(self.present[:states]).reshape(states, -1),
+        )
+
+
+# ---------------------------------------------------------------------------------- proxemics
+def human_headings(
+    velocities: np.ndarray, initial: np.ndarray, standing_mps: float = STANDING_SPEED_MPS
+) -> np.ndarray:
+    """Each human's heading (rad) at each state: the direction of its velocity while it walks
+    (speed ≥ ``standing_mps``), else the last heading it walked with, else ``initial``.
+
+    Args:
+        velocities: (K, n, 2) velocities per state.
+        initial: (n,) headings before the first state (the direction to the first goal).
+    """
+    K, n = velocities.shape[:2]
+    speed = np.hypot(velocities[..., 0], velocities[..., 1])
+    moving = speed >= standing_mps
+    walked = np.arctan2(velocities[..., 1], velocities[..., 0])
+    # Forward fill: the index of the last walking state at or before each state (-1: none).
+    last = np.where(moving, np.arange(K)[:, None], -1)
+    last = np.maximum.accumulate(last, axis=0) if K else last
+    headings = np.broadcast_to(np.asarray(initial, dtype=np.float64), (K, n)).copy()
+    has = last >= 0
+    cols = np.broadcast_to(np.arange(n), (K, n))
+    headings[has] = walked[last[has], cols[has]]
+    return headings
+
+
+def personal_space_cost(
+    relative: np.ndarray, heading: np.ndarray, speed: np.ndarray
+) -> np.ndarray:
+    """Kirby's asymmetric Gaussian personal-space cost of a point around a human, in [0, 1].
+
+    ``exp(-(x'²/(2σ_x²) + y'²/(2σ_s²)))`` with x' along the human's heading and y' to its
+    left, σ_x = σ_front = max(2 v, 0.5 m) in front (x' ≥ 0), σ_x = σ_front / 2 behind,
+    σ_s = 2/3 σ_front to the sides (Kirby 2010, "Social Robot Navigation", CMU thesis, ch. 6;
+    SocNavBench's ``asym_gauss``).
+
+    Args:
+        relative: (..., 2) point minus the human's centre (m).
+        heading: (...) the human's heading (rad).
+        speed: (...) the human's speed v (m/s).
+    """
+    cos, sin = np.cos(heading), np.sin(heading)
+    x = relative[..., 0] * cos + relative[..., 1] * sin
+    y = relative[..., 1] * cos - relative[..., 0] * sin
+    front = np.maximum(FRONT_SPEED_GAIN_S * np.asarray(speed), MIN_FRONT_SIGMA_M)
+    sigma_x = np.where(x >= 0, front, REAR_RATIO * front)
+    sigma_s = SIDE_RATIO * front
+    return np.exp(-(x * x / (2 * sigma_x * sigma_x) + y * y / (2 * sigma_s * sigma_s)))
+
+
+def time_to_collision(
+    relative: np.ndarray, relative_velocity: np.ndarray, radius_sum: np.ndarray | float
+) -> np.ndarray:
+    """Constant-velocity time (s) until two discs touch: the smallest t ≥ 0 with
+    ``|d + u t| = r_sum``; 0 when they overlap already, ``inf`` when never on a collision course.
+
+    Args:
+        relative: (..., 2) the other disc's centre minus this one's, d (m).
+        relative_velocity: (..., 2) its velocity minus this one's, u (m/s).
+        radius_sum: the radii summed (m), broadcast against the leading axes.
+    """
+    d, u = relative, relative_velocity
+    c = np.einsum("...i,...i->...", d, d) - np.square(radius_sum)
+    a = np.einsum("...i,...i->...", u, u)
+    b = np.einsum("...i,...i->...", d, u)
+    disc = b * b - a * c
+    course = (b < 0) & (disc >= 0) & (a > 0)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t = np.where(course, (-b - root) / np.where(a > 0, a, 1.0), np.inf)
+    return np.where(c <= 0, 0.0, t)
+
+
+# ---------------------------------------------------------------------------------- motion
+def mean_jerk(positions: np.ndarray, dt: float) -> float | None:
+    """Mean magnitude (m/s³) of the third finite difference of a track sampled every ``dt``:
+    ``mean_k |p_k − 3p_{k−1} + 3p_{k−2} − p_{k−3}| / dt³``; ``None`` below 4 samples."""
+    p = np.asarray(positions, dtype=np.float64)
+    if len(p) < 4:
+        return None
+    j = np.diff(p, n=3, axis=0) / dt**3
+    return float(np.mean(np.hypot(j[:, 0], j[:, 1])))
+
+
+def path_irregularity(positions: np.ndarray, goals: np.ndarray) -> float | None:
+    """Mean angle (rad, in [0, π]) between the direction of each step's motion and the
+    direction from the step's start to the goal the agent then heads for (SocNavBench's
+    ``path_irregularity``, after Guzzi et al. 2013). Steps without motion, or that start on
+    their goal, are left out; ``None`` when no step is left.
+
+    Args:
+        positions: (K + 1, 2) the track.
+        goals: (K, 2) the goal the agent heads for during each step.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    step = np.diff(p, axis=0)
+    to_goal = np.asarray(goals, dtype=np.float64) - p[:-1]
+    ok = (np.hypot(step[:, 0], step[:, 1]) > 0) & (np.hypot(to_goal[:, 0], to_goal[:, 1]) > 0)
+    if not ok.any():
+        return None
+    s, g = step[ok], to_goal[ok]
+    angle = np.arctan2(s[:, 0] * g[:, 1] - s[:, 1] * g[:, 0], np.einsum("ij,ij->i", s, g))
+    return float(np.mean(np.abs(angle)))
+
+
+# ---------------------------------------------------------------------------------- groups
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Vertices (h, 2) of the convex hull of (k, 2) points, counter-clockwise (Andrew's
+    monotone chain); collinear points give the two ends, one point itself."""
+    pts = sorted(set(map(tuple, np.asarray(points, dtype=np.float64).tolist())))
+    if len(pts) <= 2:
+        return np.array(pts, dtype=np.float64).reshape(-1, 2)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+
+
+def hull_distance(point: np.ndarray, hull: np.ndarray) -> float:
+    """Distance (m) from ``point`` (2,) to a convex polygon / segment / point ``hull`` (h, 2)
+    (counter-clockwise, as :func:`convex_hull` gives it); 0 inside."""
+    point = np.asarray(point, dtype=np.float64)
+    if len(hull) == 1:
+        return float(np.hypot(*(point - hull[0])))
+    edges = [(hull[i], hull[(i + 1) % len(hull)]) for i in range(len(hull) if len(hull) > 2 else 1)]
+    if len(hull) > 2 and all(
+        (b[0] - a[0]) * (point[1] - a[1]) - (b[1] - a[1]) * (point[0] - a[0]) >= 0
+        for a, b in edges
+    ):
+        return 0.0
+    return float(min(point_segment_distance(point[None], a, b)[0] for a, b in edges))
+
+
+def group_intrusions(
+    robot: np.ndarray,
+    robot_radius: float,
+    humans: np.ndarray,
+    present: np.ndarray,
+    group_ids: np.ndarray,
+) -> int:
+    """Times the robot enters a group: the number of states at which its disc meets the convex
+    hull of the centres of a group's present members (≥ 2 of them; for two members, the
+    segment joining them) while it did not at the previous state, summed over groups (a robot
+    that starts inside one counts once).
+
+    Args:
+        robot: (K, 2) robot centre per state.
+        robot_radius: its radius (m).
+        humans: (K, n, 2) human centres per state.
+        present: (K, n) which humans are in the scene.
+        group_ids: (n,) group of each human (-1: walks alone).
+    """
+    count = 0
+    ids = np.asarray(group_ids)
+    for g in np.unique(ids[ids >= 0]).tolist():
+        members = np.flatnonzero(ids == g)
+        if len(members) < 2:
+            continue
+        inside_before = False
+        for k in range(len(robot)):
+            here = members[present[k, members]]
+            inside = len(here) >= 2 and (
+                hull_distance(robot[k], convex_hull(humans[k, here])) <= robot_radius
+            )
+            count += inside and not inside_before
+            inside_before = inside
+    return count
+
+
+# ---------------------------------------------------------------------------------- crowd
+@dataclass(frozen=True)
+class CrowdMetrics:
+    """The metrics of one agent with respect to the humans around it (see
+    :class:`~socnav_envs.core.metrics.EpisodeMetrics` for each field)."""
+
+    personal_space_cost: float
+    intrusion_frequency: float
+    min_time_to_collision_s: float
+    group_intrusions: int
+    human_delay_s: float | None = None
+    human_extra_path_m: float | None = None
+
+
+def crowd_metrics(
+    robot_positions: np.ndarray,
+    robot_velocities: np.ndarray,
+    robot_radius: float,
+    human_positions: np.ndarray,
+    human_velocities: np.ndarray,
+    human_radii: np.ndarray,
+    present: np.ndarray,
+    group_ids: np.ndarray,
+    initial_headings: np.ndarray,
+) -> CrowdMetrics:
+    """Personal space, intrusions, time to collision and group intrusions of one agent over
+    the states 0..K of its episode (state 0, the reset, only seeds the humans' headings and
+    the group test; the per-step metrics run over the states 1..K after each step).
+
+    Args:
+        robot_positions, robot_velocities: (K + 1, 2) the agent's state.
+        robot_radius: its radius (m).
+        human_positions, human_velocities: (K + 1, n, 2) the humans' states.
+        human_radii: (n,) their radii (m).
+        present: (K + 1, n) which humans are in the scene (absent ones count nowhere).
+        group_ids: (n,) their groups (-1: alone).
+        initial_headings: (n,) their headings before state 0 (rad).
+    """
+    K = len(robot_positions) - 1
+    inter = group_intrusions(robot_positions, robot_radius, human_positions, present, group_ids)
+    if K == 0 or human_positions.shape[1] == 0:
+        return CrowdMetrics(0.0, 0.0, float("inf"), inter)
+    headings = human_headings(human_velocities, initial_headings)[1:]
+    hp, hv, mask = human_positions[1:], human_velocities[1:], present[1:]
+    rel = robot_positions[1:, None] - hp  # (K, n, 2), the robot seen from each human
+    speed = np.hypot(hv[..., 0], hv[..., 1])
+    cost = np.where(mask, personal_space_cost(rel, headings, speed), 0.0).max(axis=1)
+    gap = np.hypot(rel[..., 0], rel[..., 1]) - (robot_radius + human_radii)
+    intruded = (mask & (gap < INTRUSION_DISTANCE_M)).any(axis=1)
+    ttc = time_to_collision(-rel, hv - robot_velocities[1:, None], robot_radius + human_radii)
+    ttc = np.where(mask, ttc, np.inf)
+    return CrowdMetrics(
+        personal_space_cost=float(cost.mean()),
+        intrusion_frequency=float(intruded.mean()),
+        min_time_to_collision_s=float(ttc.min()),
+        group_intrusions=inter,
+    )
+
+
+# ---------------------------------------------------------------------------------- counterfactual
+def first_goal_costs(
+    positions: np.ndarray,
+    present: np.ndarray,
+    goals: np.ndarray,
+    radii: np.ndarray,
+    v_pref: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each human's time (s) and path (m) to its first goal over the states 0..K.
+
+    A human arrives at the first present state k whose centre is within one radius of the
+    goal (the walk-back rule): time k·Δt, path the length walked between present states up to
+    k. A human that has not arrived by its last present state k_last is charged the rest at
+    its preferred speed along the straight line: time k_last·Δt + |p − g| / v_pref, path the
+    length walked plus |p − g|.
+
+    Args:
+        positions: (K + 1, n, 2) centres per state.
+        present: (K + 1, n) which humans are in the scene.
+        goals: (n, 2) first goals; ``radii``, ``v_pref``: (n,).
+        dt: time between states (s).
+
+    Returns:
+        ``(times, paths, counted)``: (n,) arrays; ``counted`` is False for humans never present.
+    """
+    n = positions.shape[1]
+    times, paths, counted = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+    for i in range(n):
+        ks = np.flatnonzero(present[:, i])
+        if len(ks) == 0:
+            continue
+        counted[i] = True
+        p = positions[ks, i]
+        dist = np.hypot(*(p - goals[i]).T)
+        steps = np.hypot(*np.diff(p, axis=0).T)
+        steps[np.diff(ks) != 1] = 0.0  # no path across an absence
+        arrived = np.flatnonzero(dist < radii[i])
+        if len(arrived):
+            a = int(arrived[0])
+            times[i], paths[i] = ks[a] * dt, float(steps[:a].sum())
+        else:
+            times[i] = ks[-1] * dt + dist[-1] / v_pref[i]
+            paths[i] = float(steps.sum()) + dist[-1]
+    return times, paths, counted
+
+
+def counterfactual_costs(
+    real: tuple[np.ndarray, np.ndarray], replay: tuple[np.ndarray, np.ndarray], counted: np.ndarray
+) -> tuple[float, float]:
+    """``(human_delay_s, human_extra_path_m)``: the mean over the counted humans of
+    time (and path) to the first goal in the real run minus in the robot-free replay (0 when
+    no human counts). ``real`` and ``replay`` are the ``(times, paths)`` of
+    :func:`first_goal_costs`."""
+    if not counted.any():
+        return 0.0, 0.0
+    delay = real[0][counted] - replay[0][counted]
+    extra = real[1][counted] - replay[1][counted]
+    return float(delay.mean()), float(extra.mean())
+
+
+class Counterfactual:
+    """The episode re-simulated without its robots, for as many steps as asked.
+
+    The replay is a fresh episode of the same config, reset from a copy of the real episode's
+    generator as it was at reset (so the crowd, its policies and goals are drawn identically),
+    in which humans never see the robots (``robots_absent``: ``robot_visible`` is False in
+    every phase) and the robots are parked far away at rest (nothing can touch them). Context
+    phases switch after the same steps as in the real run, each from a copy of the generator
+    as the real switch found it. The real episode and its generator are never touched.
+
+    Args:
+        episode: the real :class:`~socnav_envs.core.episode.Episode` (just reset).
+        rng: a copy of its generator as it was at the start of the reset.
+        options, learnable_humans: the reset's arguments.
+    """
+
+    def __init__(self, episode: Any, rng: np.random.Generator, options, learnable_humans) -> None:
+        self._real = episode
+        replay = type(episode)(episode.config, episode.num_robots, episode.max_learnable)
+        replay.robots_absent = True
+        replay.reset(copy.deepcopy(rng), options, learnable_humans)
+        w = replay.world
+        R = replay.num_robots
+        parked = w.positions.copy()
+        parked[:R] = np.asarray(PARKED_ROBOT_XY_M) + np.arange(R)[:, None] * [10.0, 0.0]
+        w.positions = parked
+        replay.record.positions[0] = parked.copy()
+        self.replay = replay
+
+    def run(self, steps: int) -> Any:
+        """The replay, stepped until it has ``steps`` committed steps; returns it."""
+        replay = self.replay
+        T = replay.num_tracked
+        zero = np.zeros((1, T, 2))
+        switches = self._real.context_switches
+        while replay.steps < steps:
+            headings = replay.world.robot_headings[None]
+            (tr,) = replay.simulate(zero, headings)
+            replay.commit(tr)
+            for step, goal_index, rng in switches:
+                if step == replay.steps:
+                    replay._rng = copy.deepcopy(rng)
+                    replay._enter_context(goal_index)
+        return replay
+
+
+def human_costs(episode: Any, steps: int) -> tuple[float, float]:
+    """``(human_delay_s, human_extra_path_m)`` of an episode's first ``steps`` steps against
+    its robot-free replay (:class:`Counterfactual`, kept on the episode and extended on
+    demand). Every crowd human present in both runs counts."""
+    replay = episode.counterfactual.run(steps)
+    R = episode.num_robots
+    dt = episode.config.world.time_step_s
+    radii = episode.world.radii[R:]
+    costs = []
+    for ep in (episode, replay):
+        pos, _, present = ep.record.arrays(steps + 1)
+        costs.append(
+            first_goal_costs(
+                pos[:, R:], present, ep.record.first_goals, radii, ep._human_v_pref, dt
+            )
+        )
+    counted = costs[0][2] & costs[1][2]
+    return counterfactual_costs(costs[0][:2], costs[1][:2], counted)
+
+
+def agent_crowd_metrics(episode: Any, agent: int, steps: int) -> CrowdMetrics:
+    """:class:`CrowdMetrics` of tracked agent ``agent`` over its ``steps`` committed steps of
+    an :class:`~socnav_envs.core.episode.Episode` (from its :class:`CrowdRecord`). The humans
+    are the crowd (learnable humans included, the agent itself excluded); the counterfactual
+    fields are set when the config's ``counterfactual_metrics`` is on and the episode has no
+    learnable humans (whose actions a replay cannot re-ask), ``None`` otherwise."""
+    R = episode.num_robots
+    pos, vel, present = episode.record.arrays(steps + 1)
+    n = pos.shape[1] - R
+    keep = np.array([R + i != agent for i in range(n)], dtype=bool)
+    rec = episode.record
+    d = rec.first_goals - rec.first_starts
+    initial = np.where(np.hypot(d[:, 0], d[:, 1]) > 0, np.arctan2(d[:, 1], d[:, 0]), 0.0)
+    metrics = crowd_metrics(
+        pos[:, agent],
+        vel[:, agent],
+        float(episode.world.radii[agent]),
+        pos[:, R:][:, keep],
+        vel[:, R:][:, keep],
+        episode.world.radii[R:][keep],
+        present[:, keep],
+        np.asarray(episode.human_group_ids)[keep],
+        initial[keep],
+    )
+    if not episode.config.counterfactual_metrics or episode.num_learnable:
+        return metrics
+    delay, extra = human_costs(episode, steps)
+    return CrowdMetrics(
+        metrics.personal_space_cost,
+        metrics.intrusion_frequency,
+        metrics.min_time_to_collision_s,
+        metrics.group_intrusions,
+        human_delay_s=delay,
+        human_extra_path_m=extra,
+    )
+
