@@ -1,0 +1,367 @@
+"""The Numba ORCA kernel against pyrvo (RVO2's C++): bit-identical agent updates and episodes.
+
+The shipped pyrvo computes in single precision without fused multiply-add, so the port is held
+to exact equality (``np.array_equal`` on the float32 results): no tolerance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import pickle
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pyrvo
+import pytest
+
+import socnav_envs  # noqa: F401  (registers the envs)
+from socnav_envs import multi_robot_v0
+from socnav_envs.core.config import ConfigError, EnvConfig, OrcaConfig
+from socnav_envs.humans.base import CrowdState
+from socnav_envs.humans.orca import OrcaPolicy
+from socnav_envs.humans.orca_kernel import build_obstacles, orca_velocities
+
+# A room of four walls, a convex pillar (counter-clockwise) and a wall crossing the pillar's
+# line, so that RVO2's obstacle tree splits edges.
+WALLS = (
+    np.array([[-4.0, -4.0], [4.0, -4.0]]),
+    np.array([[4.0, -4.0], [4.0, 4.0]]),
+    np.array([[4.0, 4.0], [-4.0, 4.0]]),
+    np.array([[-4.0, 4.0], [-4.0, -4.0]]),
+    np.array([[1.0, 0.5], [3.0, 0.5], [3.0, 0.8], [1.0, 0.8]]),
+    np.array([[-2.0, -3.0], [-2.0, 1.5]]),
+    np.array([[-3.5, -1.0], [0.5, -1.0]]),
+)
+PARAMS = np.array([10.0, 5.0, 5.0, 0.25], dtype=np.float32)  # CrowdNav's ORCA, dt = 0.25 s
+
+
+def _pyrvo_sim(radii, max_speeds, polygons, max_neighbors=10) -> pyrvo.RVOSimulator:
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(float(PARAMS[3]))
+    sim.set_agent_defaults(10.0, max_neighbors, 5.0, 5.0, 0.3, 1.0)
+    for r, v in zip(radii, max_speeds):
+        sim.add_agent((0.0, 0.0), 10.0, max_neighbors, 5.0, 5.0, float(r), float(v))
+    for poly in polygons:
+        sim.add_obstacle([(float(x), float(y)) for x, y in poly])
+    if polygons:
+        sim.process_obstacles()
+    return sim
+
+
+def _pyrvo_step(sim, pos, vel, pref) -> np.ndarray:
+    for i, (p, v, pv) in enumerate(zip(pos.tolist(), vel.tolist(), pref.tolist())):
+        sim.set_agent_position(i, p)
+        sim.set_agent_velocity(i, v)
+        sim.set_agent_pref_velocity(i, pv)
+    sim.do_step()
+    rows = [sim.get_agent_velocity(i).to_tuple() for i in range(len(pos))]
+    return np.array(rows, dtype=np.float32).reshape(-1, 2)
+
+
+def _kernel_step(pos, vel, pref, radii, max_speeds, order, obstacles, max_neighbors=10):
+    f32 = np.float32
+    return orca_velocities(
+        pos.astype(f32), vel.astype(f32), pref.astype(f32), radii.astype(f32),
+        max_speeds.astype(f32), order, np.arange(len(pos)), PARAMS, max_neighbors,
+        obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- hand-built cases
+
+
+def test_lone_agent_takes_its_preferred_velocity_clipped_to_its_speed():
+    empty = build_obstacles(())
+    pos = np.zeros((1, 2))
+    for pref, expected in (([0.3, 0.4], [0.3, 0.4]), ([2.0, 0.0], [1.0, 0.0])):
+        out = _kernel_step(pos, pos, np.array([pref]), np.array([0.3]), np.array([1.0]),
+                           np.arange(1), empty)  # fmt: skip
+        assert out.dtype == np.float32
+        np.testing.assert_array_equal(out, np.array([expected], dtype=np.float32))
+
+
+def test_head_on_pair_swerves_symmetrically_and_slows():
+    """Two agents walking at each other: each gives way half (ORCA's reciprocity), mirrored."""
+    pos = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    out = _kernel_step(pos, vel, vel, np.full(2, 0.3), np.ones(2), np.arange(2),
+                       build_obstacles(()))  # fmt: skip
+    np.testing.assert_array_equal(out[0], -out[1])
+    assert out[0, 0] < 1.0 and out[0, 1] != 0.0
+
+
+def test_obstacle_build_matches_rvo2_vertices_links_and_splits():
+    """Crossing walls: a wall is two edges (there and back); RVO2's tree splits both edges of
+    the crossed wall at the crossing, adding two vertices at (0, 0)."""
+    crossing = (np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([[0.0, -1.0], [0.0, 1.0]]))
+    built = build_obstacles(crossing)
+    assert len(built.vertices) == 6
+    np.testing.assert_array_equal(built.vertices[4:, :2], np.zeros((2, 2)))
+    for polygons in (crossing, WALLS):
+        built = build_obstacles(polygons)
+        sim = _pyrvo_sim([], [], polygons)
+        m = sim.get_num_obstacle_vertices()
+        assert len(built.vertices) == m
+        points = np.array([sim.get_obstacle_vertex(i).to_tuple() for i in range(m)])
+        np.testing.assert_array_equal(built.vertices[:, :2], points.astype(np.float32))
+        nxt = [sim.get_next_obstacle_vertex(i) for i in range(m)]
+        prv = [sim.get_prev_obstacle_vertex(i) for i in range(m)]
+        np.testing.assert_array_equal(built.links[:, 0], nxt)
+        np.testing.assert_array_equal(built.links[:, 1], prv)
+    square = build_obstacles((np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]),))
+    np.testing.assert_array_equal(square.links[:, 2], [1, 1, 1, 1])  # all convex
+    np.testing.assert_array_equal(square.vertices[:, 2:], [[1, 0], [0, 1], [-1, 0], [0, -1]])
+
+
+def test_backend_is_validated():
+    with pytest.raises(ConfigError, match=r"backend='cuda'.*'pyrvo', 'numba'"):
+        OrcaConfig(backend="cuda")
+    with pytest.raises(ConfigError, match="backend"):
+        EnvConfig(orca={"backend": 1})
+    assert OrcaConfig().backend == "pyrvo"
+
+
+# ------------------------------------------------------------------- fidelity: random crowds
+
+
+# (humans, half-width of the square they stand in, m): 0.05 to 1.6 humans per m², the densest
+# with overlapping discs (RVO2's collision branch) and infeasible programs (linearProgram3).
+DENSITIES = ((6, 4.0), (15, 2.5), (25, 2.0), (40, 2.5))
+
+
+@pytest.mark.parametrize("with_walls", [False, True])
+def test_random_crowds_bit_identical_to_pyrvo(with_walls):
+    """Random crowds at four densities, moved by RVO2's own velocities for 25 steps each."""
+    polygons = WALLS if with_walls else ()
+    obstacles = build_obstacles(polygons)
+    updates = 0
+    for seed in range(3):
+        for n, half in DENSITIES:
+            rng = np.random.default_rng(1000 * seed + n)
+            radii = rng.uniform(0.2, 0.4, n)
+            max_speeds = rng.uniform(0.5, 1.5, n)
+            sim = _pyrvo_sim(radii, max_speeds, polygons)
+            order = np.arange(n, dtype=np.int64)
+            pos = rng.uniform(-half, half, (n, 2))
+            vel = rng.uniform(-1.0, 1.0, (n, 2))
+            goals = rng.uniform(-half, half, (n, 2))
+            for _ in range(25):
+                pref = goals - pos
+                pref /= np.maximum(np.linalg.norm(pref, axis=1, keepdims=True), 1.0)
+                ref = _pyrvo_step(sim, pos, vel, pref)
+                out = _kernel_step(pos, vel, pref, radii, max_speeds, order, obstacles)
+                bad = np.flatnonzero((out != ref).any(axis=1))
+                assert bad.size == 0, f"seed {seed}, n {n}: agents {bad}: {out[bad]} != {ref[bad]}"
+                updates += n
+                vel = ref.astype(np.float64) + rng.normal(0.0, 0.05, (n, 2))
+                pos = pos + 0.25 * ref + rng.normal(0.0, 0.01, (n, 2))
+    assert updates == 3 * 25 * sum(n for n, _ in DENSITIES)  # 6 450 per parametrisation
+
+
+def test_kd_tree_order_is_carried_as_rvo2_carries_it():
+    """Humans on a grid tie on distances; with more than 10 agents RVO2 breaks ties by its k-d
+    tree's agent order, which it permutes in place each step. Carrying ``order`` reproduces it;
+    a fresh order each step does not (the test would notice a kernel that dropped it)."""
+    rng = np.random.default_rng(1)
+    n = 30
+    radii, max_speeds = np.full(n, 0.31), np.ones(n)
+    sim = _pyrvo_sim(radii, max_speeds, ())
+    empty = build_obstacles(())
+    order = np.arange(n, dtype=np.int64)
+    fresh_differs = 0
+    grid = np.stack(np.meshgrid(np.arange(7), np.arange(7)), -1).reshape(-1, 2) * 0.7
+    for _ in range(40):
+        pos = grid[rng.permutation(len(grid))[:n]].astype(np.float64)
+        vel = rng.uniform(-1.0, 1.0, (n, 2))
+        pref = rng.uniform(-1.0, 1.0, (n, 2))
+        ref = _pyrvo_step(sim, pos, vel, pref)
+        np.testing.assert_array_equal(
+            _kernel_step(pos, vel, pref, radii, max_speeds, order, empty), ref
+        )
+        fresh = _kernel_step(pos, vel, pref, radii, max_speeds, np.arange(n), empty)
+        fresh_differs += int((fresh != ref).any(axis=1).sum())
+    assert fresh_differs > 0
+    assert not np.array_equal(order, np.arange(n))
+
+
+# ---------------------------------------------------------- fidelity: recorded episode states
+
+
+def _record(monkeypatch, run) -> list[list[tuple[CrowdState, np.ndarray]]]:
+    """Every (state, indices) each OrcaPolicy of the episodes ``run()`` plays was asked about,
+    per policy instance, in call order (the states copied: buffers may be reused)."""
+    calls: dict[int, list] = {}
+    original = OrcaPolicy.velocities
+
+    def recording(self, state):
+        copy = dataclasses.replace(
+            state,
+            **{
+                f.name: np.array(getattr(state, f.name))
+                for f in dataclasses.fields(state)
+                if isinstance(getattr(state, f.name), np.ndarray)
+            },
+        )
+        calls.setdefault(id(self), (self, []))[1].append((copy, self.indices.copy()))
+        return original(self, state)
+
+    monkeypatch.setattr(OrcaPolicy, "velocities", recording)
+    run()
+    monkeypatch.undo()
+    return [sequence for _, sequence in calls.values()]
+
+
+def _play_episodes(env_id: str, episodes: int, **kwargs) -> None:
+    env = gym.make(env_id, **kwargs)
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        done = False
+        while not done:
+            *_, terminated, truncated, _ = env.step(env.action_space.sample())
+            done = terminated or truncated
+    env.close()
+
+
+def test_recorded_episode_states_bit_identical(monkeypatch):
+    """States recorded from pyrvo episodes (walls, a visible robot, mixed crowds where ORCA
+    drives a subset), replayed through both backends in the same call order."""
+    runs = [
+        lambda: _play_episodes("socnav_envs:CircleCrossing-v0", 4, num_humans=20),
+        lambda: _play_episodes(
+            "socnav_envs:SquareCrossing-v0",
+            4,
+            num_humans=12,
+            obstacles=tuple(tuple(map(tuple, w)) for w in WALLS[4:]),
+            human_policy={"orca": 0.6, "social_force": 0.4},
+        ),  # fmt: skip
+        lambda: _play_episodes("socnav_envs:LongMultiGoal-v0", 2, num_humans=10),
+    ]
+    updates = 0
+    subset_seen = False
+    for run in runs:
+        for sequence in _record(monkeypatch, run):
+            ref = OrcaPolicy(OrcaConfig())
+            port = OrcaPolicy(OrcaConfig(backend="numba"))
+            first, indices = sequence[0]
+            ref.reset(first, indices, np.random.default_rng(0))
+            port.reset(first, indices, np.random.default_rng(0))
+            for state, idx in sequence:
+                expected = ref.velocities(state)
+                got = port.velocities(state)
+                assert got.dtype == np.float64 and got.shape == (len(idx), 2)
+                np.testing.assert_array_equal(got, expected)
+                updates += len(idx)
+                subset_seen |= len(idx) < state.num_humans
+    assert subset_seen
+    assert updates > 4_000, updates
+
+
+# --------------------------------------------------------------------------- whole episodes
+
+
+def _trajectory_hash(make, episodes: int) -> str:
+    h = hashlib.sha256()
+    env = make()
+    for seed in range(episodes):
+        h.update(pickle.dumps(env.reset(seed=seed)))
+        env.action_space.seed(seed)
+        done = False
+        while not done:
+            out = env.step(env.action_space.sample())
+            h.update(pickle.dumps(out))
+            done = out[2] or out[3]
+    env.close()
+    return h.hexdigest()
+
+
+EPISODE_CONFIGS = {
+    "circle-10": ("socnav_envs:CircleCrossing-v0", {"num_humans": 10}),
+    "circle-invisible-robot": (
+        "socnav_envs:CircleCrossing-v0",
+        {"num_humans": 15, "robot_visible": False},
+    ),
+    "square-walls-mixed": (
+        "socnav_envs:SquareCrossing-v0",
+        {
+            "num_humans": 8,
+            "obstacles": (((1.0, 0.5), (3.0, 0.5), (3.0, 0.8), (1.0, 0.8)),),
+            "human_policy": {"orca": 0.5, "linear": 0.5},
+        },
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(EPISODE_CONFIGS))
+def test_whole_episodes_identical(name):
+    env_id, kwargs = EPISODE_CONFIGS[name]
+    pyrvo_run, numba_run = (
+        _trajectory_hash(lambda b=b: gym.make(env_id, orca={"backend": b}, **kwargs), 3)
+        for b in ("pyrvo", "numba")
+    )
+    assert pyrvo_run == numba_run
+
+
+def test_multi_robot_episodes_identical():
+    """Three robots: the extra visible agents of the multi-robot env."""
+
+    def run(backend: str) -> list:
+        env = multi_robot_v0.parallel_env(num_robots=3, num_humans=5, orca={"backend": backend})
+        steps = []
+        for seed in range(2):
+            obs, _ = env.reset(seed=seed)
+            for k, agent in enumerate(env.possible_agents):
+                env.action_space(agent).seed(seed * 10 + k)
+            while env.agents:
+                out = env.step({a: env.action_space(a).sample() for a in env.agents})
+                steps.append(pickle.dumps(out[:4]))
+        return steps
+
+    assert run("pyrvo") == run("numba")
+
+
+# ----------------------------------------------------------------------------- the policy shell
+
+
+def test_numba_policy_pickles_and_rebuilds_like_pyrvo():
+    """Pickling drops the simulator (and with it RVO2's tree order) for both backends."""
+    rng = np.random.default_rng(3)
+    n = 14
+    state = CrowdState(
+        positions=rng.uniform(-2, 2, (n, 2)),
+        velocities=rng.uniform(-1, 1, (n, 2)),
+        goals=rng.uniform(-2, 2, (n, 2)),
+        radii=np.full(n, 0.3),
+        v_pref=np.ones(n),
+        robot_position=np.array([0.0, 0.0]),
+        robot_velocity=np.array([0.5, 0.0]),
+        robot_radius=0.3,
+        robot_visible=True,
+        obstacles=WALLS[4:5],
+    )
+    policies = [OrcaPolicy(OrcaConfig(backend=b)) for b in ("pyrvo", "numba")]
+    for p in policies:
+        p.reset(state, np.arange(n), np.random.default_rng(0))
+        p.velocities(state)
+    clones = [pickle.loads(pickle.dumps(p)) for p in policies]
+    assert all(c.sim is None for c in clones)
+    np.testing.assert_array_equal(clones[0].velocities(state), clones[1].velocities(state))
+    bigger = dataclasses.replace(state, extra_agents_positions=np.zeros((1, 2)),
+                                 extra_agents_velocities=np.zeros((1, 2)),
+                                 extra_agents_radii=np.array([0.3]))  # fmt: skip
+    with pytest.raises(ValueError, match="crowd changed size"):
+        policies[1].velocities(bigger)
+
+
+def test_import_and_default_backend_do_not_import_numba():
+    code = (
+        "import sys, gymnasium as gym, socnav_envs\n"
+        "env = gym.make('socnav_envs:CircleCrossing-v0', num_humans=3)\n"
+        "env.reset(seed=0); env.step(env.action_space.sample())\n"
+        "assert 'numba' not in sys.modules, 'numba imported'\n"
+        "assert 'socnav_envs.humans.orca_kernel' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
