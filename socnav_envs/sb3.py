@@ -124,8 +124,21 @@ def make_vec_env(
         seed: world i's first reset uses ``seed + i`` (``None``: unseeded).
         render_mode: ``"rgb_array"`` or ``None``.
         **kwargs: the env's arguments (every ``EnvConfig`` field, or ``config=...``).
+
+    Raises:
+        ValueError: ``env_id`` is not one of ``socnav_envs.ENV_IDS`` (the native vector env
+            runs the socnav worlds only; wrap other envs in SB3's own ``make_vec_env``).
     """
-    name = env_id if ":" in env_id else f"socnav_envs:{env_id}"
+    from socnav_envs import ENV_IDS
+
+    bare = env_id.removeprefix("socnav_envs:") if isinstance(env_id, str) else env_id
+    if bare not in ENV_IDS:
+        raise ValueError(
+            f"{env_id!r} is not a socnav_envs id; allowed: {', '.join(ENV_IDS)} (optionally "
+            "with the 'socnav_envs:' prefix); for other envs use "
+            "stable_baselines3.common.env_util.make_vec_env"
+        )
+    name = f"socnav_envs:{bare}"
     venv = gym.make_vec(
         name,
         num_envs=n_envs,
