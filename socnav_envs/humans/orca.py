@@ -157,6 +157,7 @@ class _KernelSim:
         self.max_speeds = np.array(speeds, dtype=np.float32)
         self.num_agents = len(radii)
         self.order = np.arange(self.num_agents, dtype=np.int64)
+        self._buffers = np.empty((3, self.num_agents, 2), dtype=np.float32)
         self.params = np.array(
             [cfg.neighbor_dist_m, cfg.time_horizon_s, cfg.time_horizon_obst_s, state.time_step_s],
             dtype=np.float32,
@@ -166,17 +167,19 @@ class _KernelSim:
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
 
     def velocities(self, state: CrowdState, idx: np.ndarray) -> np.ndarray:
-        agent_pos, agent_vel, _ = state.visible_agents()
-        pref = _preferred_velocities(state, idx)
-        if len(agent_pos):
-            pos = np.concatenate([state.positions, agent_pos])
-            vel = np.concatenate([state.velocities, agent_vel])
-            pref = np.concatenate([pref, agent_vel])
-        else:
-            pos, vel = state.positions, state.velocities
-        f32 = np.float32
+        # Assigning float64 to the float32 buffers rounds to nearest, as pyrvo's cast does.
+        pos, vel, pref = self._buffers
+        n = state.num_humans
+        pos[:n] = state.positions
+        vel[:n] = state.velocities
+        pref[:n] = _preferred_velocities(state, idx)
+        if self.num_agents > n:
+            agent_pos, agent_vel, _ = state.visible_agents()
+            pos[n:] = agent_pos
+            vel[n:] = agent_vel
+            pref[n:] = agent_vel
         out = self._kernel(
-            pos.astype(f32), vel.astype(f32), pref.astype(f32), self.radii, self.max_speeds,
-            self.order, idx, self.params, self.max_neighbors, *self.obstacles,
+            pos, vel, pref, self.radii, self.max_speeds, self.order, idx, self.params,
+            self.max_neighbors, *self.obstacles,
         )  # fmt: skip
         return out.astype(np.float64)

@@ -1,0 +1,278 @@
+"""ORCA humans: the ``pyrvo`` backend against the ``numba`` kernel, per world-step, side by side.
+
+    python benchmarks/orca_kernel.py          # print the table, write docs/benchmarks/orca_kernel.md
+    python benchmarks/orca_kernel.py --quick    # fewer rounds; do not write docs
+
+For 5, 10 and 20 humans (CircleCrossing, visible robot) the crowd states of seeded episodes are
+recorded once, then replayed, in rounds that alternate the measurements within one process:
+
+* *pyrvo policy*: ``OrcaPolicy.velocities`` with ``backend="pyrvo"`` (the per-agent exchange
+  with an RVO2 simulator, ``do_step``, reading the velocities back);
+* *numba policy*: the same call with ``backend="numba"`` (float32 arrays in, one compiled call);
+* *numba kernel*: :func:`~socnav_envs.humans.orca_kernel.orca_velocities` alone on prepared
+  float32 arrays (what the policy adds is the conversion around it);
+* *bare pyrvo loop*: the floor of ``benchmarks/env_throughput.py``: one RVO2 simulator with the
+  same number of agents, set preferred velocities, ``do_step``, read velocities;
+* *env step*: a whole ``CircleCrossing-v0`` step (random actions, resets included) with each
+  backend.
+
+Each figure is the best round's mean (µs per world-step). The cold and warm first-call times
+are measured in fresh processes: cold with an empty Numba cache (compiles), warm with the cache
+the cold one wrote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pyrvo
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _table import machine_line, markdown_table, write_report  # noqa: E402
+
+import socnav_envs  # noqa: E402, F401  (registers the envs)
+from socnav_envs.core.config import OrcaConfig  # noqa: E402
+from socnav_envs.humans.orca import OrcaPolicy  # noqa: E402
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "orca_kernel.md"
+CROWDS = (5, 10, 20)
+
+
+def record_states(num_humans: int, count: int) -> list:
+    """``count`` crowd states that ORCA policies of seeded random-action episodes were given,
+    with the indices they drove, grouped per policy: ``[(first state, indices, [states])]``."""
+    calls: dict[int, list] = {}
+    original = OrcaPolicy.velocities
+
+    def recording(self, state):
+        calls.setdefault(id(self), [self.indices.copy(), []])[1].append(state)
+        return original(self, state)
+
+    OrcaPolicy.velocities = recording
+    try:
+        env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=num_humans)
+        seed, total = 0, 0
+        while total < count:
+            env.reset(seed=seed)
+            env.action_space.seed(seed)
+            done = False
+            while not done and total < count:
+                *_, terminated, truncated, _ = env.step(env.action_space.sample())
+                done = terminated or truncated
+                total += 1
+            seed += 1
+        env.close()
+    finally:
+        OrcaPolicy.velocities = original
+    return [(states[0], idx, states) for idx, states in calls.values()]
+
+
+def policy_us(episodes: list, backend: str) -> float:
+    """Mean µs of ``OrcaPolicy.velocities`` over the recorded states (one policy per episode)."""
+    total, calls = 0.0, 0
+    for first, idx, states in episodes:
+        policy = OrcaPolicy(OrcaConfig(backend=backend))
+        policy.reset(first, idx, np.random.default_rng(0))
+        policy.velocities(first)  # not timed: builds the simulator
+        t0 = time.perf_counter()
+        for state in states:
+            policy.velocities(state)
+        total += time.perf_counter() - t0
+        calls += len(states)
+    return total / calls * 1e6
+
+
+def kernel_us(episodes: list) -> float:
+    """Mean µs of the bare compiled call on the recorded states' float32 arrays."""
+    from socnav_envs.humans import orca_kernel
+
+    total, calls = 0.0, 0
+    for first, idx, states in episodes:
+        policy = OrcaPolicy(OrcaConfig(backend="numba"))
+        policy.reset(first, idx, np.random.default_rng(0))
+        sim = policy.sim
+        f32 = np.float32
+        prepared = []
+        for s in states:
+            agent_pos, agent_vel, _ = s.visible_agents()
+            pref = np.concatenate([s.velocities, agent_vel])  # any preferred velocity will do
+            pos = np.concatenate([s.positions, agent_pos]).astype(f32)
+            vel = np.concatenate([s.velocities, agent_vel]).astype(f32)
+            prepared.append((pos, vel, pref.astype(f32)))
+        t0 = time.perf_counter()
+        for pos, vel, pref in prepared:
+            orca_kernel.orca_velocities(
+                pos, vel, pref, sim.radii, sim.max_speeds, sim.order, idx, sim.params,
+                sim.max_neighbors, *sim.obstacles,
+            )  # fmt: skip
+        total += time.perf_counter() - t0
+        calls += len(prepared)
+    return total / calls * 1e6
+
+
+def bare_pyrvo_us(num_humans: int, steps: int) -> float:
+    """``benchmarks/env_throughput.py``'s floor: one RVO2 simulator of the same agents."""
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(0.25)
+    sim.set_agent_defaults(10.0, 10, 5.0, 5.0, 0.31, 1.0)
+    n = num_humans + 1  # + the visible robot
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        sim.add_agent((4 * math.cos(a), 4 * math.sin(a)))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for i in range(n):
+            p = sim.get_agent_position(i)
+            sim.set_agent_pref_velocity(i, (-p.x / 4, -p.y / 4))
+        sim.do_step()
+        for i in range(n):
+            sim.get_agent_velocity(i)
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def env_step_us(num_humans: int, backend: str, steps: int) -> float:
+    env = gym.make(
+        "socnav_envs:CircleCrossing-v0", num_humans=num_humans, orca={"backend": backend}
+    )
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    elapsed = time.perf_counter() - t0
+    env.close()
+    return elapsed / steps * 1e6
+
+
+FIRST_CALL = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from socnav_envs.core.config import OrcaConfig
+from socnav_envs.humans.base import CrowdState
+from socnav_envs.humans.orca import OrcaPolicy
+n = 10
+state = CrowdState(
+    positions=np.random.default_rng(0).uniform(-3, 3, (n, 2)), velocities=np.zeros((n, 2)),
+    goals=np.zeros((n, 2)), radii=np.full(n, 0.3), v_pref=np.ones(n),
+    robot_position=np.zeros(2), robot_velocity=np.zeros(2), robot_radius=0.3,
+    robot_visible=True, obstacles=(np.array([[-4.0, -4.0], [4.0, -4.0]]),),
+)
+policy = OrcaPolicy(OrcaConfig(backend="numba"))
+policy.reset(state, np.arange(n), np.random.default_rng(0))
+t1 = time.perf_counter()
+policy.velocities(state)
+t2 = time.perf_counter()
+print(f"{t2 - t1:.6f}")
+"""
+
+
+def first_call_s() -> tuple[float, float]:
+    """Seconds of the first ``velocities`` call of a fresh process (``import numba``, the
+    kernel's compile or cache load): with an empty cache, then with the cache it wrote."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", FIRST_CALL]
+        cold = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
+        warm = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
+    return cold, warm
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer rounds; do not write docs")
+    parser.add_argument("--rounds", type=int, default=5, help="rounds per figure (best kept)")
+    parser.add_argument("--states", type=int, default=400, help="recorded states per crowd")
+    args = parser.parse_args()
+    rounds = 1 if args.quick else args.rounds
+    states = 100 if args.quick else args.states
+    cold, warm = first_call_s()
+    print(f"first call: cold {cold:.2f} s, warm {warm:.3f} s", flush=True)
+    rows = []
+    for n in CROWDS:
+        episodes = record_states(n, states)
+        best = {k: math.inf for k in ("pyrvo", "numba", "kernel", "bare", "env_p", "env_n")}
+        for _ in range(rounds):
+            best["pyrvo"] = min(best["pyrvo"], policy_us(episodes, "pyrvo"))
+            best["numba"] = min(best["numba"], policy_us(episodes, "numba"))
+            best["kernel"] = min(best["kernel"], kernel_us(episodes))
+            best["bare"] = min(best["bare"], bare_pyrvo_us(n, states * 2))
+            best["env_p"] = min(best["env_p"], env_step_us(n, "pyrvo", states))
+            best["env_n"] = min(best["env_n"], env_step_us(n, "numba", states))
+        b = best
+        rows.append(
+            [
+                n,
+                f"{b['pyrvo']:.1f}",
+                f"{b['numba']:.1f}",
+                f"{b['kernel']:.1f}",
+                f"{b['bare']:.1f}",
+                f"{b['pyrvo'] / b['numba']:.2f}x",
+                f"{b['numba'] / b['bare']:.2f}x",
+                f"{b['env_p']:.0f}",
+                f"{b['env_n']:.0f}",
+                f"{b['env_p'] / b['env_n']:.2f}x",
+            ]
+        )
+        print(rows[-1], flush=True)
+    header = [
+        "humans",
+        "pyrvo policy µs",
+        "numba policy µs",
+        "numba kernel µs",
+        "bare pyrvo loop µs",
+        "pyrvo / numba policy",
+        "numba policy / bare pyrvo",
+        "env step µs (pyrvo)",
+        "env step µs (numba)",
+        "env speed-up",
+    ]
+    table = markdown_table(header, rows)
+    print(table)
+    if args.quick:
+        return
+    text = (
+        "# ORCA backends: pyrvo against the Numba kernel\n\n"
+        f"`python benchmarks/orca_kernel.py` — {machine_line()}, "
+        f"numpy {np.__version__}, pyrvo {_version('pyrvo')}, numba {_version('numba')}; "
+        f"best of {rounds} rounds, µs per world-step (one call for the whole crowd), "
+        f"{states} recorded CircleCrossing states per crowd size (visible robot: "
+        "humans + 1 agents).\n\n"
+        f"{table}\n\n"
+        "*pyrvo policy* / *numba policy*: `OrcaPolicy.velocities` with each backend on the same "
+        "recorded states (bit-identical results); *numba kernel*: the compiled call alone on "
+        "prepared float32 arrays; *bare pyrvo loop*: one RVO2 simulator of the same agents, "
+        "set preferred velocities, `do_step`, read velocities (the floor of "
+        "`benchmarks/env_throughput.py`); *env step*: a whole `CircleCrossing-v0` step with "
+        "random actions, resets included.\n\n"
+        f"First `velocities` call of a fresh process with the numba backend (imports numba, "
+        f"loads or compiles the kernel): **cold {cold:.1f} s** (empty Numba cache: compiles), "
+        f"**warm {warm:.2f} s** (the on-disk cache of `@njit(cache=True)`, in the package's "
+        "`__pycache__` or `NUMBA_CACHE_DIR`).\n"
+    )
+    write_report(DOC, text)
+    print(f"wrote {DOC}")
+
+
+def _version(name: str) -> str:
+    from importlib.metadata import version
+
+    return version(name)
+
+
+if __name__ == "__main__":
+    main()
