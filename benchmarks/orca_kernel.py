@@ -1,7 +1,7 @@
 """ORCA humans: the ``pyrvo`` backend against the ``numba`` kernel, per world-step, side by side.
 
-    python benchmarks/orca_kernel.py          # print the table, write docs/benchmarks/orca_kernel.md
-    python benchmarks/orca_kernel.py --quick    # fewer rounds; do not write docs
+    python benchmarks/orca_kernel.py           # the table, written to docs/benchmarks/
+    python benchmarks/orca_kernel.py --quick   # fewer rounds; do not write docs
 
 For 5, 10 and 20 humans (CircleCrossing, visible robot) the crowd states of seeded episodes are
 recorded once, then replayed, in rounds that alternate the measurements within one process:
