@@ -123,3 +123,22 @@ def make_crashing_with_two_humans():
             return super().predict(obs, state, episode_start, deterministic)
 
     return CrashingWithTwo()
+
+
+class PrivilegedGoalSeeker(GoalSeeker):
+    """The goal seeker, declaring that it uses privileged information (the benchmark marks it)."""
+
+    information = "privileged"
+
+
+def make_privileged(env=None):
+    return PrivilegedGoalSeeker(env)
+
+
+def make_bad_information():
+    """Declares an ``information`` value the benchmark does not know."""
+
+    class Oracle(GoalSeeker):
+        information = "oracle"
+
+    return Oracle()
