@@ -6,12 +6,37 @@ import sys
 
 import gymnasium as gym
 
-ENV_IDS = ("CircleCrossing-v0", "SquareCrossing-v0", "LongMultiGoal-v0")
+ENV_IDS = (
+    "CircleCrossing-v0",
+    "SquareCrossing-v0",
+    "LongMultiGoal-v0",
+    # The named interaction scenarios (socnav_envs/scenarios/interactions.py).
+    "FrontalApproach-v0",
+    "Overtaking-v0",
+    "Intersection-v0",
+    "NarrowCorridor-v0",
+    "Doorway-v0",
+    "BlindCorner-v0",
+    "ParallelTraffic-v0",
+    # Groups of social-force humans (socnav_envs/scenarios/groups.py).
+    "GroupCrossing-v0",
+    # Real recorded pedestrians replayed (socnav_envs/replay).
+    "ReplayCrowd-v0",
+)
 
 _ENTRY_POINTS = {
     "CircleCrossing-v0": "socnav_envs.envs.scenarios:CircleCrossingEnv",
     "SquareCrossing-v0": "socnav_envs.envs.scenarios:SquareCrossingEnv",
     "LongMultiGoal-v0": "socnav_envs.envs.scenarios:LongMultiGoalEnv",
+    "FrontalApproach-v0": "socnav_envs.envs.scenarios:FrontalApproachEnv",
+    "Overtaking-v0": "socnav_envs.envs.scenarios:OvertakingEnv",
+    "Intersection-v0": "socnav_envs.envs.scenarios:IntersectionEnv",
+    "NarrowCorridor-v0": "socnav_envs.envs.scenarios:NarrowCorridorEnv",
+    "Doorway-v0": "socnav_envs.envs.scenarios:DoorwayEnv",
+    "BlindCorner-v0": "socnav_envs.envs.scenarios:BlindCornerEnv",
+    "ParallelTraffic-v0": "socnav_envs.envs.scenarios:ParallelTrafficEnv",
+    "GroupCrossing-v0": "socnav_envs.envs.scenarios:GroupCrossingEnv",
+    "ReplayCrowd-v0": "socnav_envs.envs.scenarios:ReplayCrowdEnv",
 }
 
 #: ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``: the native
@@ -20,6 +45,15 @@ _VECTOR_ENTRY_POINTS = {
     "CircleCrossing-v0": "socnav_envs.envs.vector:CircleCrossingVectorEnv",
     "SquareCrossing-v0": "socnav_envs.envs.vector:SquareCrossingVectorEnv",
     "LongMultiGoal-v0": "socnav_envs.envs.vector:LongMultiGoalVectorEnv",
+    "FrontalApproach-v0": "socnav_envs.envs.vector:FrontalApproachVectorEnv",
+    "Overtaking-v0": "socnav_envs.envs.vector:OvertakingVectorEnv",
+    "Intersection-v0": "socnav_envs.envs.vector:IntersectionVectorEnv",
+    "NarrowCorridor-v0": "socnav_envs.envs.vector:NarrowCorridorVectorEnv",
+    "Doorway-v0": "socnav_envs.envs.vector:DoorwayVectorEnv",
+    "BlindCorner-v0": "socnav_envs.envs.vector:BlindCornerVectorEnv",
+    "ParallelTraffic-v0": "socnav_envs.envs.vector:ParallelTrafficVectorEnv",
+    "GroupCrossing-v0": "socnav_envs.envs.vector:GroupCrossingVectorEnv",
+    "ReplayCrowd-v0": "socnav_envs.envs.vector:ReplayCrowdVectorEnv",
 }
 
 #: PettingZoo ids -> module whose ``env`` (AEC) and ``parallel_env`` entry points they name.

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 if TYPE_CHECKING:  # core/sensor.py imports this module; the field is normalised lazily
     from socnav_envs.core.sensor import SensorConfig
     from socnav_envs.replay.config import ReplayConfig
+    from socnav_envs.scenarios.groups import GroupConfig
 
 T = TypeVar("T")
 
@@ -270,6 +271,10 @@ class EnvConfig:
         counterfactual_metrics: also report ``human_delay_s`` and ``human_extra_path_m`` in
             the episode metrics: the episode re-simulated from the same seed without the robot
             (about doubles an episode's cost; ``None`` in the metrics when off, the default).
+        groups: the crowd walks partly in groups, a
+            :class:`~socnav_envs.scenarios.groups.GroupConfig` or a dict of its fields (sizes,
+            fraction, member spacing); needs social-force (or linear / static) humans.
+            ``None`` (default): everyone walks alone.
     """
 
     scenario: str = "circle_crossing"
@@ -296,6 +301,7 @@ class EnvConfig:
     sensor: SensorConfig | None = None
     replay: ReplayConfig | None = None
     counterfactual_metrics: bool = False
+    groups: GroupConfig | None = None
 
     def __post_init__(self) -> None:
         from socnav_envs.core.sensor import sensor_config
@@ -371,6 +377,10 @@ class EnvConfig:
             obstacles.append(verts)
         object.__setattr__(self, "obstacles", tuple(obstacles))
         object.__setattr__(self, "context_shift", _context_phases(self.context_shift))
+        from socnav_envs.scenarios.groups import check_groups, group_config
+
+        object.__setattr__(self, "groups", group_config(self.groups))
+        check_groups(self)
 
     @property
     def num_humans_range(self) -> tuple[int, int]:

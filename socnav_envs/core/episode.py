@@ -44,6 +44,7 @@ from socnav_envs.humans import (
     check_policy_name,
 )
 from socnav_envs.scenarios import make_scenario
+from socnav_envs.scenarios.groups import sample_grouped_humans
 
 #: Body positions kept for the renderer's motion trails (the last this many steps).
 TRAIL_LENGTH = 12
@@ -53,6 +54,8 @@ _NO_XY = np.zeros((0, 2))
 _NO_XY.flags.writeable = False
 _NO_RADII = np.zeros(0)
 _NO_RADII.flags.writeable = False
+_NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_IDS.flags.writeable = False
 
 
 class Transition(NamedTuple):
@@ -257,12 +260,17 @@ class Episode:
             self.routes = [self.replay.robot_route]
         starts = np.array([s for s, _ in self.routes])
         first_goals = np.array([g[0] for _, g in self.routes])
-        self.human_starts, self.human_goals = self.scenario.sample_humans(
-            num_humans, rng, starts, first_goals
-        )
-        self._scenario_v_pref = self._scenario_speeds(num_humans, rng)
         #: Group of each human (humans of one group walk together; -1: walks alone).
         self.human_group_ids = np.full(num_humans, -1, dtype=np.int64)
+        if cfg.groups is None:
+            self.human_starts, self.human_goals = self.scenario.sample_humans(
+                num_humans, rng, starts, first_goals
+            )
+        else:  # the crowd walks partly in groups (scenarios/groups.py)
+            self.human_starts, self.human_goals, self.human_group_ids = sample_grouped_humans(
+                self.scenario, cfg.groups, num_humans, rng, starts, first_goals
+            )
+        self._scenario_v_pref = self._scenario_speeds(num_humans, rng)
         #: Whether each human is in the scene now (a replayed pedestrian who has not entered yet
         #: or has left is parked off-stage and hidden from observations).
         self.human_present = (
@@ -378,6 +386,8 @@ class Episode:
             extra_agents_positions=w.positions[1:R] if others else _NO_XY,
             extra_agents_velocities=w.velocities[1:R] if others else _NO_XY,
             extra_agents_radii=w.radii[1:R] if others else _NO_RADII,
+            # Empty (no group terms at all) unless someone walks in a group.
+            group_ids=self.human_group_ids if self.config.groups is not None else _NO_IDS,
         )
 
     def human_velocities(self) -> np.ndarray:

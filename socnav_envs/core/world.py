@@ -56,6 +56,8 @@ from socnav_envs.core.metrics import (
 ROBOT_TYPE = 1
 HUMAN_TYPE = 2
 OBSTACLE_TYPE = 3
+#: pymunk shape group of kinematic humans: shapes of one group never touch each other.
+KINEMATIC_GROUP = 1
 COLLISION_SLOP_M = 1e-4
 _POSITION = pb.BodyFields.POSITION
 _VELOCITY = pb.BodyFields.VELOCITY
@@ -142,11 +144,13 @@ class World:
         human_positions: np.ndarray,
         robot_radii: np.ndarray | None = None,
         human_radii: np.ndarray | None = None,
+        kinematic_humans: np.ndarray | None = None,
     ) -> None:
         """Start a new episode with one disc per robot and human (robots first), at rest.
 
         No pymunk state survives from the previous episode: pymunk spaces are built fresh from
-        these arrays for every step that needs contact resolution.
+        these arrays for every step that needs contact resolution. ``kinematic_humans`` ((n,)
+        bool, default none): see :meth:`set_kinematic_humans`.
         """
         robot_positions = np.asarray(robot_positions, dtype=np.float64).reshape(-1, 2)
         human_positions = np.asarray(human_positions, dtype=np.float64).reshape(-1, 2)
@@ -164,6 +168,7 @@ class World:
         # Added to centre distances: edge gaps, with +inf on the diagonal (no self pairs).
         self._gap_offset = -self._radius_sums
         np.fill_diagonal(self._gap_offset, np.inf)
+        self._kinematic = np.zeros(len(self.radii), dtype=bool)
         self._no_contact = np.zeros(self.num_robots, dtype=bool)
         self._no_contact.flags.writeable = False
         self._no_distance = np.full(self.num_robots, np.inf)
@@ -174,13 +179,41 @@ class World:
         self._substep_bound[self.num_robots :, self.num_robots :] = (
             self.config.human_substep_travel_m
         )
+        if kinematic_humans is not None:
+            self.set_kinematic_humans(kinematic_humans)
+
+    def set_kinematic_humans(self, kinematic: np.ndarray) -> None:
+        """Mark humans as kinematic ((n,) bool, every human's flag; robots never are).
+
+        A kinematic human moves at its desired velocity whatever touches it (a pymunk
+        kinematic body: contacts push the others, never it), and two kinematic humans never
+        touch (their pairs are left out of the contact checks and share a pymunk shape group),
+        so replayed pedestrians, who walk closer than two radii, keep their recorded tracks. A
+        robot that touches one collides as with any human. The flags hold until the next
+        :meth:`reset` or call; a world that never sets any steps exactly as before.
+        """
+        flags = np.zeros(len(self.radii), dtype=bool)
+        flags[self.num_robots :] = np.asarray(kinematic, dtype=bool).reshape(self.num_humans)
+        changed = np.flatnonzero(flags != self._kinematic)
+        self._kinematic = flags
+        offset = -self._radius_sums
+        np.fill_diagonal(offset, np.inf)
+        offset[np.ix_(flags, flags)] = np.inf
+        self._gap_offset = offset
+        for i in changed.tolist():
+            self._pool[i] = None  # rebuilt with its new body type on next use
 
     def _body(self, i: int) -> tuple[pymunk.Body, pymunk.Circle]:
         """The pymunk body and disc of body ``i``, made on first use in an episode."""
         pair = self._pool[i]
         if pair is None:
-            body = pymunk.Body(1.0, float("inf"))  # unit mass; discs do not spin
+            if self._kinematic[i]:
+                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            else:
+                body = pymunk.Body(1.0, float("inf"))  # unit mass; discs do not spin
             shape = pymunk.Circle(body, float(self.radii[i]))
+            if self._kinematic[i]:
+                shape.filter = pymunk.ShapeFilter(group=KINEMATIC_GROUP)
             shape.collision_type = ROBOT_TYPE if i < self.num_robots else HUMAN_TYPE
             shape.friction = 0.0
             shape.elasticity = 0.0

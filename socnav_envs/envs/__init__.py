@@ -1,6 +1,33 @@
 """Gymnasium envs of the family."""
 
-from socnav_envs.envs.scenarios import CircleCrossingEnv, LongMultiGoalEnv, SquareCrossingEnv
+from socnav_envs.envs.scenarios import (
+    BlindCornerEnv,
+    CircleCrossingEnv,
+    DoorwayEnv,
+    FrontalApproachEnv,
+    GroupCrossingEnv,
+    IntersectionEnv,
+    LongMultiGoalEnv,
+    NarrowCorridorEnv,
+    OvertakingEnv,
+    ParallelTrafficEnv,
+    ReplayCrowdEnv,
+    SquareCrossingEnv,
+)
 from socnav_envs.envs.socnav_env import SocNavEnv
 
-__all__ = ["CircleCrossingEnv", "LongMultiGoalEnv", "SocNavEnv", "SquareCrossingEnv"]
+__all__ = [
+    "BlindCornerEnv",
+    "CircleCrossingEnv",
+    "DoorwayEnv",
+    "FrontalApproachEnv",
+    "GroupCrossingEnv",
+    "IntersectionEnv",
+    "LongMultiGoalEnv",
+    "NarrowCorridorEnv",
+    "OvertakingEnv",
+    "ParallelTrafficEnv",
+    "ReplayCrowdEnv",
+    "SocNavEnv",
+    "SquareCrossingEnv",
+]

@@ -33,21 +33,25 @@ class RenderMixin:
 
         The robots are the world's first ``num_robots`` bodies, everything after them is drawn
         as a human (learnable humans too, which the world tracks like robots); routes, goals,
-        names and text are each env's own.
+        names and text are each env's own. Only the humans present are drawn (a replayed
+        pedestrian who has not entered yet or has left is not, ``Episode.human_present``).
         """
         ep = self.episode
         w = ep.world
         r = ep.num_robots
+        here = ep.human_present
+        bodies = np.concatenate([np.ones(r, dtype=bool), here])
         return {
             "arena_half_size_m": ep.scenario.arena_half_size_m,
             "robot_positions": w.positions[:r].copy(),
             "robot_radii": w.radii[:r].copy(),
             "robot_headings": w.robot_headings[:r].copy(),
-            "human_positions": w.positions[r:].copy(),
-            "human_radii": w.radii[r:].copy(),
-            "human_policies": tuple(ep.human_policy_names),
-            "human_goals": ep.human_goals.copy(),
-            "trails": np.array(ep.trail),
+            "human_positions": w.positions[r:][here],
+            "human_radii": w.radii[r:][here],
+            "human_policies": tuple(n for n, p in zip(ep.human_policy_names, here) if p),
+            "human_goals": ep.human_goals[here],
+            "human_group_ids": ep.human_group_ids[here],
+            "trails": np.array(ep.trail)[:, bodies],
             "discomfort_dist_m": ep.config.discomfort_dist_m,
             "obstacles": w.obstacles,
             "time_s": ep.time_s,

@@ -30,3 +30,108 @@ class LongMultiGoalEnv(SocNavEnv):
     """
 
     scenario_name = "long_multi_goal"
+
+
+# ------------------------------------------------------------- named interaction scenarios
+# Geometry, placement, randomisation and defaults: socnav_envs/scenarios/interactions.py and
+# docs/scenarios.md. Each id's own defaults apply to the fields the caller leaves out.
+class FrontalApproachEnv(SocNavEnv):
+    """``FrontalApproach-v0``: humans walk head-on towards the robot along its path, (0, −4) →
+    (0, 4); their goals lie behind its start. Defaults: 3 humans, no walk-back, 20 s.
+    Spec: :class:`SocNavEnv`; scenario: :class:`~socnav_envs.scenarios.interactions.
+    FrontalApproachScenario`."""
+
+    scenario_name = "frontal_approach"
+
+
+class OvertakingEnv(SocNavEnv):
+    """``Overtaking-v0``: slower humans (0.3–0.5 m/s) ahead walk the robot's way; it must
+    overtake them. Defaults: 2 humans, no walk-back, 25 s. Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.OvertakingScenario`."""
+
+    scenario_name = "overtaking"
+
+
+class IntersectionEnv(SocNavEnv):
+    """``Intersection-v0``: a perpendicular crossing flow at the middle of the robot's path.
+    Defaults: 4 humans, no walk-back, 20 s. Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.IntersectionScenario`."""
+
+    scenario_name = "intersection"
+
+
+class NarrowCorridorEnv(SocNavEnv):
+    """``NarrowCorridor-v0``: a 2.2 m wide corridor (walls x = ±1.1), traffic both ways.
+    Defaults: 4 humans, walk-back, 30 s. Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.NarrowCorridorScenario`."""
+
+    scenario_name = "narrow_corridor"
+
+
+class DoorwayEnv(SocNavEnv):
+    """``Doorway-v0``: a wall across the robot's path (y = 0) with a 1.1 m door; humans pass it
+    both ways. Defaults: 4 humans, walk-back, 30 s. Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.DoorwayScenario`."""
+
+    scenario_name = "doorway"
+
+
+class BlindCornerEnv(SocNavEnv):
+    """``BlindCorner-v0``: an L-shaped corridor, route (0, −4) → (0, 2) → (4.5, 2); humans come
+    round the corner from the hidden arm. Defaults: 3 humans, walk-back, 15 s per route goal.
+    Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.BlindCornerScenario`."""
+
+    scenario_name = "blind_corner"
+
+
+class ParallelTrafficEnv(SocNavEnv):
+    """``ParallelTraffic-v0``: four lanes of humans walking parallel to the robot, two each
+    way. Defaults: 8 humans, no walk-back, 20 s. Spec: :class:`SocNavEnv`; scenario:
+    :class:`~socnav_envs.scenarios.interactions.ParallelTrafficScenario`."""
+
+    scenario_name = "parallel_traffic"
+
+
+class GroupCrossingEnv(SocNavEnv):
+    """``GroupCrossing-v0``: groups of social-force humans cross the robot's path, (0, −4) →
+    (0, 4), from the left and the right.
+
+    Randomisation (from the env's generator): the group sizes (2–3 members, uniform, until the
+    crowd is used up; a last human left over walks alone), each group's side (left or right,
+    p = ½), its anchor at |x| ~ U(2.5, 6), y ~ U(−1.5, 1.5); members stand abreast 0.8 m apart
+    across their walking direction and walk 12 m straight across to goals side by side. The
+    social force's group terms (coherence, repulsion, gaze) keep them together. Defaults: 6
+    humans, ``human_policy="social_force"``, ``groups={"sizes": (2, 3), "fraction": 1.0}``,
+    no walk-back, 20 s; ``groups=`` replaces the group option as a whole. Spec:
+    :class:`SocNavEnv`; scenario: :class:`~socnav_envs.scenarios.groups.
+    GroupCrossingScenario`; docs/scenarios.md ("Group crossing").
+    """
+
+    scenario_name = "group_crossing"
+
+
+# ------------------------------------------------------------------ replayed pedestrians
+class ReplayCrowdEnv(SocNavEnv):
+    """``ReplayCrowd-v0``: the humans are real pedestrians replayed from a recording in the
+    ETH/UCY format (``replay={"recording": ...}``: a shipped scene, default ``"biwi_eth"``, or
+    any file ``frame id x y``), interpolated to Δt; the robot crosses their dominant flow
+    through the busy part of the window on a straight 8 m route.
+
+    Non-reactive by default (each human is where the recording puts it, whatever the robot
+    does); ``replay={"reactive": "orca" | "social_force", "reactive_radius_m": r}`` switches a
+    pedestrian to that model once the robot comes within r. ``num_humans`` is the scene's slot
+    count (the most pedestrians present at once); absent pedestrians are masked out of the
+    observation. Time limit 25 s, window 30 s drawn per seed. Spec: :class:`SocNavEnv`;
+    arguments, route rule and scenes: :class:`~socnav_envs.replay.config.ReplayConfig`,
+    docs/replay.md.
+    """
+
+    scenario_name = "replay"
+
+    def __init__(self, config=None, render_mode: str | None = None, **kwargs) -> None:
+        from socnav_envs.core.config import config_values
+        from socnav_envs.replay.crowd import replay_values
+
+        values = replay_values(config_values(config, kwargs))
+        super().__init__(values, render_mode=render_mode)

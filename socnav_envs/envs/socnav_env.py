@@ -80,7 +80,14 @@ class SocNavEnv(RenderMixin, gym.Env):
     ``info`` holds, every step, ``min_distance_m``, ``collision``, ``goal_index``,
     ``reached_goal``, ``time_s`` and ``rewards``; at the end ``metrics`` (success, collision,
     timeout, time_s, path_length_m, extra_distance_ratio, discomfort_frequency, min_distance_m,
-    goals_reached, num_goals) and ``is_success``.
+    goals_reached, num_goals; and the social-navigation metrics over the states after each step,
+    present humans only: personal_space_cost (mean of the largest Kirby asymmetric Gaussian
+    cost, σ_front = max(2v, 0.5) m), intrusion_frequency (steps with a human within 0.45 m edge
+    to edge), min_time_to_collision_s (constant velocity; ``inf``: never on a collision course),
+    mean_jerk_mps3, path_irregularity_rad, mean_speed_mps, group_intrusions, and
+    human_delay_s / human_extra_path_m, the humans' extra time and path to their first goals
+    against the same seeded episode re-simulated without the robot, with
+    ``counterfactual_metrics=True``, else ``None``; docs/envs.md) and ``is_success``.
 
     ## Arguments
     Every field of :class:`~socnav_envs.core.config.EnvConfig` as a keyword (``num_humans``,
@@ -88,7 +95,8 @@ class SocNavEnv(RenderMixin, gym.Env):
     ``reward``, ``progress_reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``,
     ``circle_radius_m``, ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``,
     ``obstacles``, ``context_shift``, ``world``,
-    ``orca``, ``social_force``), or ``config=EnvConfig(...)``; then ``render_mode``
+    ``orca``, ``social_force``, ``counterfactual_metrics``), or ``config=EnvConfig(...)``;
+    then ``render_mode``
     (``"rgb_array"`` or ``"human"``). Unknown keys and invalid values raise ``ValueError``.
 
     ## Context shift
@@ -200,11 +208,13 @@ class SocNavEnv(RenderMixin, gym.Env):
                 self._sensor_seed, step, 0, positions[0], theta,
                 positions[1:], velocities[1:], radii[1:], present,
             )  # fmt: skip
-            visible = seen.visible
+            visible = shown = seen.visible
             positions = np.concatenate([positions[:1], seen.positions])
             velocities = np.concatenate([velocities[:1], seen.velocities])
         else:
-            visible = present  # all True unless a replay crowd hides someone
+            # Everyone is there unless a replay crowd parks someone (the cheapest full check).
+            visible = present
+            shown = None if np.count_nonzero(present) == len(present) else present
         obs = robot_observation(
             cfg.observation,
             self.num_slots,
@@ -214,7 +224,7 @@ class SocNavEnv(RenderMixin, gym.Env):
             ep.progress[0].goal(goal_index),
             cfg.world.robot_v_pref_mps,
             theta,
-            visible=None if self.sensor is None and present.all() else visible,
+            visible=shown,
         )
         return obs, visible
 
@@ -334,7 +344,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         return {
             "sensor_range_m": cfg.range_m,
             "sensor_fov_rad": cfg.fov_rad,
-            "human_detected": self.visible_humans.copy(),
+            "human_detected": self.visible_humans[self.episode.human_present],
         }
 
     def render_state(self):

@@ -13,7 +13,20 @@ from gymnasium.vector.utils import batch_space
 from socnav_envs.core.config import EnvConfig, config_values
 from socnav_envs.core.episode import step_episodes
 from socnav_envs.core.progress import AgentStep
-from socnav_envs.envs.scenarios import CircleCrossingEnv, LongMultiGoalEnv, SquareCrossingEnv
+from socnav_envs.envs.scenarios import (
+    BlindCornerEnv,
+    CircleCrossingEnv,
+    DoorwayEnv,
+    FrontalApproachEnv,
+    GroupCrossingEnv,
+    IntersectionEnv,
+    LongMultiGoalEnv,
+    NarrowCorridorEnv,
+    OvertakingEnv,
+    ParallelTrafficEnv,
+    ReplayCrowdEnv,
+    SquareCrossingEnv,
+)
 from socnav_envs.envs.socnav_env import SocNavEnv
 from socnav_envs.observations import stack_observations
 
@@ -34,7 +47,8 @@ class SocNavVectorEnv(VectorEnv):
 
     ``gymnasium.make_vec("socnav_envs:<Id>", num_envs=N, vectorization_mode="vector_entry_point",
     **kwargs)`` builds it for every registered id (``CircleCrossing-v0``, ``SquareCrossing-v0``,
-    ``LongMultiGoal-v0``); ``SocNavVectorEnv(N, **kwargs)`` takes the scenario from the config.
+    ``LongMultiGoal-v0`` and the interaction scenarios of docs/scenarios.md);
+    ``SocNavVectorEnv(N, **kwargs)`` takes the scenario from the config.
 
     ## Description
     World i is one :class:`~socnav_envs.envs.socnav_env.SocNavEnv` (``envs[i]``, with its own
@@ -373,3 +387,57 @@ class LongMultiGoalVectorEnv(SocNavVectorEnv):
     """``LongMultiGoal-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
 
     env_class = LongMultiGoalEnv
+
+
+class FrontalApproachVectorEnv(SocNavVectorEnv):
+    """``FrontalApproach-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = FrontalApproachEnv
+
+
+class OvertakingVectorEnv(SocNavVectorEnv):
+    """``Overtaking-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = OvertakingEnv
+
+
+class IntersectionVectorEnv(SocNavVectorEnv):
+    """``Intersection-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = IntersectionEnv
+
+
+class NarrowCorridorVectorEnv(SocNavVectorEnv):
+    """``NarrowCorridor-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = NarrowCorridorEnv
+
+
+class DoorwayVectorEnv(SocNavVectorEnv):
+    """``Doorway-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = DoorwayEnv
+
+
+class BlindCornerVectorEnv(SocNavVectorEnv):
+    """``BlindCorner-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = BlindCornerEnv
+
+
+class ParallelTrafficVectorEnv(SocNavVectorEnv):
+    """``ParallelTraffic-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = ParallelTrafficEnv
+
+
+class GroupCrossingVectorEnv(SocNavVectorEnv):
+    """``GroupCrossing-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = GroupCrossingEnv
+
+
+class ReplayCrowdVectorEnv(SocNavVectorEnv):
+    """``ReplayCrowd-v0``'s vector entry point (spec: :class:`SocNavVectorEnv`)."""
+
+    env_class = ReplayCrowdEnv

@@ -15,6 +15,7 @@ HUMAN_COLOURS: dict[str, Colour] = {
     "linear": (230, 159, 0),  # orange
     "static": (150, 150, 150),  # grey
     "learned": (117, 112, 179),  # purple
+    "replay": (86, 180, 233),  # sky blue: a replayed recorded pedestrian
 }
 UNKNOWN_HUMAN_COLOUR: Colour = (255, 0, 255)  # magenta: a policy name without a colour
 ROBOT_COLOURS: tuple[Colour, ...] = (
@@ -48,6 +49,7 @@ WALL_WIDTH_M = 0.08
 SENSOR_FILL_ALPHA = 38  # the sensor's field of view: a faint wedge in the robot's colour
 SENSOR_EDGE_ALPHA = 150
 GOAL_RADIUS_M = 0.25
+GROUP_LINK_COLOUR: Colour = (110, 110, 110)  # the thin line joining the members of a group
 
 
 def mix(colour: Colour, other: Colour, t: float) -> Colour:

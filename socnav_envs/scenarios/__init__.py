@@ -2,11 +2,14 @@
 
 ``ALIASES`` are the short names (``"circle"``, ``"square"``) that every env also accepts
 (:func:`scenario_name` resolves them); ``config.scenario`` always holds the registry name.
+A scenario may carry its own config defaults (``SCENARIO_DEFAULTS``, :func:`scenario_defaults`):
+the single-robot envs use them for the fields their caller leaves out.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.scenarios.base import Scenario
@@ -15,6 +18,8 @@ from socnav_envs.scenarios.crossing import (
     LongMultiGoalScenario,
     SquareCrossingScenario,
 )
+from socnav_envs.scenarios.groups import GroupCrossingScenario
+from socnav_envs.scenarios.interactions import INTERACTION_SCENARIOS
 
 
 def _common(cfg: EnvConfig) -> dict:
@@ -42,11 +47,30 @@ def _long(cfg: EnvConfig) -> Scenario:
     return LongMultiGoalScenario(route=cfg.route, crowd=CROWDS[cfg.crowd](cfg), **_common(cfg))
 
 
+def _replay(cfg: EnvConfig) -> Scenario:
+    from socnav_envs.replay.crowd import ReplayScenario  # (the recording reader on demand)
+
+    return ReplayScenario(cfg)
+
+
 SCENARIOS: dict[str, Callable[[EnvConfig], Scenario]] = {
     "circle_crossing": _circle,
     "square_crossing": _square,
     "long_multi_goal": _long,
+    "replay": _replay,  # humans replayed from a recording (socnav_envs/replay)
+    # The named interaction scenarios (scenarios/interactions.py), each its own geometry.
+    **{
+        name: (lambda cfg, cls=cls: cls(**_common(cfg)))
+        for name, cls in INTERACTION_SCENARIOS.items()
+    },
+    # Groups of social-force humans cross the robot's path (scenarios/groups.py).
+    "group_crossing": lambda cfg: GroupCrossingScenario(**_common(cfg)),
 }
+
+#: The EnvConfig defaults of the scenarios that carry their own (crowd size, time limit, ...).
+SCENARIO_DEFAULTS: dict[str, Mapping[str, Any]] = {
+    name: cls.config_defaults for name, cls in INTERACTION_SCENARIOS.items()
+} | {"group_crossing": GroupCrossingScenario.config_defaults}
 
 
 #: Short scenario names -> registry names.
@@ -63,9 +87,26 @@ def scenario_name(name: str) -> str:
     return name
 
 
+def scenario_defaults(name: Any) -> dict[str, Any]:
+    """The :class:`EnvConfig` values that scenario ``name`` (a registry name or an alias) uses
+    unless the caller sets them; ``{}`` for a scenario without its own (or an unknown name,
+    which the config rejects later)."""
+    if not isinstance(name, str):
+        return {}
+    return dict(SCENARIO_DEFAULTS.get(ALIASES.get(name, name), {}))
+
+
 def make_scenario(cfg: EnvConfig) -> Scenario:
     """Build the scenario named by ``cfg.scenario`` (a registry name or an alias)."""
     return SCENARIOS[scenario_name(cfg.scenario)](cfg)
 
 
-__all__ = ["ALIASES", "SCENARIOS", "Scenario", "make_scenario", "scenario_name"]
+__all__ = [
+    "ALIASES",
+    "SCENARIOS",
+    "SCENARIO_DEFAULTS",
+    "Scenario",
+    "make_scenario",
+    "scenario_defaults",
+    "scenario_name",
+]

@@ -26,6 +26,9 @@ class Scenario(ABC):
     name: str = "base"
     #: Half the side of the square that the renderer shows, metres.
     arena_half_size_m: float = 6.0
+    #: Whether the crowd is replayed from a recording: the episode then asks the scenario for
+    #: its crowd and route with ``draw_replay(rng)`` (``socnav_envs.replay.ReplayScenario``).
+    replays: bool = False
 
     def __init__(self, human_radius_m: float, robot_radius_m: float, discomfort_dist_m: float):
         self.human_radius_m = human_radius_m
@@ -54,6 +57,30 @@ class Scenario(ABC):
             routes.append((np.round(rot @ start, 12), np.round(goals @ rot.T, 12)))
         return routes
 
+    def obstacles(self) -> tuple[np.ndarray, ...]:
+        """The scenario's static walls, each a (k, 2) vertex array (k == 2: a segment); the
+        episode adds them to ``EnvConfig.obstacles``. None by default."""
+        return ()
+
+    def human_speeds(self, num_humans: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Preferred speeds (num_humans,) in m/s of this episode's humans, drawn once per reset
+        right after :meth:`sample_humans`; ``None`` (default, draws nothing): every human walks
+        at ``WorldConfig.human_v_pref_mps``. A context phase that sets ``human_v_pref_mps``
+        overrides them while it holds."""
+        return None
+
+    def human_targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Where each human heads now, (n, 2), from its position and goal (n, 2): the point the
+        human policies steer to. A scenario with walls returns a way point (a door, a corner)
+        for a human whose straight line to its goal the walls block; by default (open ground)
+        ``goals`` itself."""
+        return goals
+
+    def _feasible(self, start: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether a sampled human start and goal may be used (e.g. clear of the walls); a
+        rejected pair is drawn again. Everything is feasible by default."""
+        return True
+
     @abstractmethod
     def _sample_start(self, rng: np.random.Generator) -> np.ndarray: ...
 
@@ -70,7 +97,8 @@ class Scenario(ABC):
         """Rejection-sample human starts and goals (CrowdNav's scheme).
 
         A start must keep ``r_sum + discomfort_dist`` from every other start and from the
-        ``avoid_starts`` (the robots' starts); likewise goals among goals and ``avoid_goals``.
+        ``avoid_starts`` (the robots' starts); likewise goals among goals and ``avoid_goals``;
+        and the pair must pass :meth:`_feasible`.
         """
         min_gap = 2 * max(self.human_radius_m, self.robot_radius_m) + self.discomfort_dist_m
         # Plain-float points for the distance checks (math.dist: no numpy call per pair).
@@ -82,8 +110,10 @@ class Scenario(ABC):
                 start = self._sample_start(rng)
                 goal = self._sample_goal(start, rng)
                 s_xy, g_xy = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
-                if all(math.dist(s_xy, s) >= min_gap for s in start_xy) and all(
-                    math.dist(g_xy, g) >= min_gap for g in goal_xy
+                if (
+                    all(math.dist(s_xy, s) >= min_gap for s in start_xy)
+                    and all(math.dist(g_xy, g) >= min_gap for g in goal_xy)
+                    and self._feasible(start, goal)
                 ):
                     break
             else:

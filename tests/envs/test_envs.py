@@ -18,10 +18,20 @@ from socnav_envs import ENV_IDS
 from socnav_envs.core.config import ConfigError
 
 FAST = {"num_humans": 5}
+#: Ids whose recording fixes the crowd size: they take no ``num_humans`` (docs/replay.md).
+RECORDED_CROWDS = ("ReplayCrowd-v0",)
+#: Ids whose humans walk in groups by default: ORCA humans cannot (docs/humans_social_force.md),
+#: so a test that asks for ORCA humans there drops the groups, as a user must.
+GROUPED_CROWDS = ("GroupCrossing-v0",)
 
 
 def make(env_id: str, **kwargs) -> gym.Env:
-    return gym.make(f"socnav_envs:{env_id}", **{**FAST, **kwargs})
+    kwargs = {**FAST, **kwargs}
+    if env_id in RECORDED_CROWDS:
+        del kwargs["num_humans"]
+    if env_id in GROUPED_CROWDS and "orca" in str(kwargs.get("human_policy", "")):
+        kwargs.setdefault("groups", None)
+    return gym.make(f"socnav_envs:{env_id}", **kwargs)
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

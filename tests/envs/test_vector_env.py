@@ -15,7 +15,19 @@ from socnav_envs import ENV_IDS
 from socnav_envs.envs.vector import SocNavVectorEnv
 
 
+def _crowd(env_id: str, kwargs: dict) -> dict:
+    """``kwargs`` without ``num_humans`` for an id whose recording fixes the crowd size, and
+    without groups for ORCA humans where the id's humans walk in groups by default (ORCA
+    humans cannot, docs/humans_social_force.md)."""
+    if env_id == "ReplayCrowd-v0":
+        return {k: v for k, v in kwargs.items() if k != "num_humans"}
+    if env_id == "GroupCrossing-v0" and "orca" in str(kwargs.get("human_policy", "")):
+        return {"groups": None, **kwargs}
+    return kwargs
+
+
 def native(env_id: str, num_envs: int, **kwargs) -> SocNavVectorEnv:
+    kwargs = _crowd(env_id, kwargs)
     return gym.make_vec(
         f"socnav_envs:{env_id}",
         num_envs=num_envs,
@@ -25,6 +37,7 @@ def native(env_id: str, num_envs: int, **kwargs) -> SocNavVectorEnv:
 
 
 def reference(env_id: str, num_envs: int, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
+    kwargs = _crowd(env_id, kwargs)
     return gym.make_vec(
         f"socnav_envs:{env_id}",
         num_envs=num_envs,
