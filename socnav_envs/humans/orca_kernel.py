@@ -294,17 +294,16 @@ def _box_dist_sq(boxes, node, px, py):
 
 
 @njit(cache=True, error_model="numpy")
-def _agent_neighbors(a, pos, order, nodes, boxes, range_sq, max_neighbors, nb_dist, nb_id):
+def _agent_neighbors(
+    a, pos, order, nodes, boxes, range_sq, max_neighbors, nb_dist, nb_id, st_node, st_test, st_dist
+):  # fmt: skip
     """RVO2's ``computeAgentNeighbors`` + ``insertAgentNeighbor`` for agent ``a``; returns the
-    count of neighbours written to ``nb_dist`` / ``nb_id`` (nearest first, RVO2's tie order)."""
-    n = order.shape[0]
+    count of neighbours written to ``nb_dist`` / ``nb_id`` (nearest first, RVO2's tie order).
+    ``st_*``: scratch of 2 n + 2 stack frames (node, whether to test its distance against the
+    range when popped, that distance)."""
     px = pos[a, 0]
     py = pos[a, 1]
     count = 0
-    # Stack frames: node, whether to test dist < range_sq when popped, that dist.
-    st_node = np.empty(2 * n + 2, dtype=np.int64)
-    st_test = np.empty(2 * n + 2, dtype=np.bool_)
-    st_dist = np.empty(2 * n + 2, dtype=np.float32)
     st_node[0] = 0
     st_test[0] = False
     st_dist[0] = F0
@@ -354,15 +353,14 @@ def _agent_neighbors(a, pos, order, nodes, boxes, range_sq, max_neighbors, nb_di
 
 
 @njit(cache=True, error_model="numpy")
-def _obstacle_neighbors(px, py, range_sq, verts, links, tree, root, ob_dist, ob_id):
-    """RVO2's ``computeObstacleNeighbors`` + ``insertObstacleNeighbor``; returns the count."""
+def _obstacle_neighbors(
+    px, py, range_sq, verts, links, tree, root, ob_dist, ob_id, st_node, st_phase, st_left_of
+):  # fmt: skip
+    """RVO2's ``computeObstacleNeighbors`` + ``insertObstacleNeighbor``; returns the count.
+    ``st_*``: scratch of t + 1 stack frames (node, phase, the agent's side of its line)."""
     count = 0
     if root < 0:
         return count
-    t = tree.shape[0]
-    st_node = np.empty(t + 1, dtype=np.int64)
-    st_phase = np.empty(t + 1, dtype=np.int64)
-    st_left_of = np.empty(t + 1, dtype=np.float32)
     st_node[0] = root
     st_phase[0] = 0
     sp = 1
@@ -843,17 +841,25 @@ def orca_velocities(
     lp = np.empty((cap, 2), dtype=np.float32)
     pd = np.empty((cap, 2), dtype=np.float32)
     pp = np.empty((cap, 2), dtype=np.float32)
+    st_node = np.empty(2 * n + 2, dtype=np.int64)
+    st_test = np.empty(2 * n + 2, dtype=np.bool_)
+    st_dist = np.empty(2 * n + 2, dtype=np.float32)
+    t = tree.shape[0]
+    ost_node = np.empty(t + 1, dtype=np.int64)
+    ost_phase = np.empty(t + 1, dtype=np.int64)
+    ost_left_of = np.empty(t + 1, dtype=np.float32)
     for q in range(k):
         a = targets[q]
         radius = radii[a]
         max_speed = max_speeds[a]
         reach = params[2] * max_speed + radius
         n_ob = _obstacle_neighbors(
-            pos[a, 0], pos[a, 1], reach * reach, verts, links, tree, root, ob_dist, ob_id
-        )
+            pos[a, 0], pos[a, 1], reach * reach, verts, links, tree, root, ob_dist, ob_id,
+            ost_node, ost_phase, ost_left_of,
+        )  # fmt: skip
         n_nb = _agent_neighbors(
             a, pos, order, nodes, boxes, neighbor_dist * neighbor_dist, max_neighbors,
-            nb_dist, nb_id,
+            nb_dist, nb_id, st_node, st_test, st_dist,
         )  # fmt: skip
         n_obst_lines = _obstacle_lines(a, pos, vel, radius, inv_tho, verts, links, ob_id, n_ob,
                                        ld, lp)  # fmt: skip
