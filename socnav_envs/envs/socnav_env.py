@@ -194,14 +194,21 @@ class SocNavEnv(RenderMixin, gym.Env):
         return obs, info
 
     def _observation(
-        self, positions: np.ndarray, velocities: np.ndarray, goal_index: int, theta, step: int
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        goal_index: int,
+        theta,
+        step: int,
+        present: np.ndarray | None = None,
     ):
         """Observation of a state and the humans it shows ((n,) bool). ``theta``: the
         unicycle's heading, or for a holonomic robot its last direction of motion; ``step``:
-        the control step whose end the state is (the sensor's draws depend on it)."""
+        the control step whose end the state is (the sensor's draws depend on it);
+        ``present``: the humans in the scene then (default: now, ``Episode.human_present``)."""
         cfg = self.config
         ep = self.episode
-        present = ep.human_present
+        present = ep.human_present if present is None else present
         radii = self.world.radii
         if self.sensor is not None:
             seen = self.sensor.detect(
@@ -244,8 +251,9 @@ class SocNavEnv(RenderMixin, gym.Env):
         humans it shows; changes nothing."""
         out = tr.outcome
         return self._observation(
-            out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0], step
-        )
+            out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0], step,
+            tr.human_present,
+        )  # fmt: skip
 
     def _transition_observation(self, tr: Transition):
         """The observation after the committed transition ``tr`` (``step``, the vector env);
