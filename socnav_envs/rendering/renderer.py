@@ -41,6 +41,7 @@ from socnav_envs.rendering.style import (
     GOAL_RADIUS_M,
     GRID_COLOUR,
     GRID_STEPS_M,
+    GROUP_LINK_COLOUR,
     HUMAN_COLOURS,
     LABEL_MULTIPLES,
     MARGIN_COLOUR,
@@ -260,6 +261,8 @@ class Renderer(PanelsMixin):
         self._draw_trails(surf, state, half, n_robots)
         for i in range(n_robots):
             self._draw_route(surf, state, i, half, scale)
+        if state.human_group_ids is not None:
+            self._draw_group_links(surf, state, half)
         for j in range(len(state.human_positions)):
             self._draw_human(surf, state, j, half, scale)
         off_view = [i for i in range(n_robots) if not self._draw_robot(surf, state, i, half, scale)]
@@ -327,6 +330,17 @@ class Renderer(PanelsMixin):
         pygame.gfxdraw.filled_polygon(surf, pts, OBSTACLE_FILL)
         pygame.gfxdraw.aapolygon(surf, pts, OBSTACLE_EDGE)
         pygame.draw.polygon(surf, OBSTACLE_EDGE, pts, width=2)
+
+    def _draw_group_links(self, surf, state: RenderState, half: float) -> None:
+        """A thin line from each member of a group to the next (in index order)."""
+        ids = np.asarray(state.human_group_ids)
+        centres = self.to_pixels(state.human_positions, half)
+        width = max(1, int(round(2 * self._ui_scale)))
+        for group in np.unique(ids[ids >= 0]):
+            members = np.flatnonzero(ids == group)
+            for a, b in zip(members[:-1], members[1:]):
+                start, end = tuple(centres[a]), tuple(centres[b])
+                pygame.draw.line(surf, GROUP_LINK_COLOUR, start, end, width)
 
     def _draw_human_goals(self, surf, state: RenderState, half: float) -> None:
         starts = self.to_pixels(state.human_positions, half)

@@ -41,6 +41,8 @@ class RenderState:
         sensor_fov_rad: the sensor's field of view, centred on each robot's heading.
         human_detected: (n,) bool, the humans the sensor reports this step (the others are
             drawn hollow); ``None``: all drawn as detected.
+        human_group_ids: (n,) int, each human's group (members are joined by a thin line; -1:
+            alone); ``None``: nobody is in a group.
     """
 
     arena_half_size_m: float
@@ -64,6 +66,7 @@ class RenderState:
     sensor_range_m: float | None = None
     sensor_fov_rad: float = 2.0 * np.pi
     human_detected: np.ndarray | None = None
+    human_group_ids: np.ndarray | None = None
 
 
 def check_state(state: RenderState) -> None:
@@ -108,6 +111,11 @@ def check_state(state: RenderState) -> None:
         raise ValueError(
             f"sensor_range_m={state.sensor_range_m} must be > 0 and sensor_fov_rad="
             f"{state.sensor_fov_rad} in (0, 2π]"
+        )
+    if state.human_group_ids is not None and len(state.human_group_ids) != n_humans:
+        raise ValueError(
+            f"len(human_group_ids) = {len(state.human_group_ids)}, expected {n_humans} (one per "
+            "human)"
         )
     for name in ("human_radii", "human_policies", "human_goals"):
         if len(getattr(state, name)) != n_humans:
