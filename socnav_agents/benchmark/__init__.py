@@ -24,20 +24,25 @@ from socnav_agents.benchmark.scenarios import (
     BenchmarkScenario,
     get_scenarios,
 )
+from socnav_agents.benchmark.schema import METRIC_KEYS, SOCIAL_METRICS
 from socnav_agents.benchmark.stats import (
     bootstrap_mean_interval,
     mcnemar_exact,
+    paired_metric_test,
     paired_test,
     summarize,
+    wilcoxon_signed_rank,
     wilson_interval,
 )
 
 __all__ = [
     "BUILTIN_POLICIES",
     "DEFAULT_POLICIES",
+    "METRIC_KEYS",
     "REFERENCE_POLICY",
     "SCENARIOS",
     "SCENARIO_GROUPS",
+    "SOCIAL_METRICS",
     "BenchPolicy",
     "PolicyError",
     "PolicySpec",
@@ -48,11 +53,13 @@ __all__ = [
     "get_scenarios",
     "load_results",
     "mcnemar_exact",
+    "paired_metric_test",
     "paired_test",
     "parse_policy_spec",
     "reanalyse",
     "run_benchmark",
     "run_episodes",
     "summarize",
+    "wilcoxon_signed_rank",
     "wilson_interval",
 ]
