@@ -203,6 +203,10 @@ def main() -> None:
     cold, warm = first_call_s()
     print(f"first call: cold {cold:.2f} s, warm {warm:.3f} s", flush=True)
     rows = []
+    warm_up = record_states(CROWDS[0], states)
+    for backend in ("pyrvo", "numba"):  # the first measurements of a process run slow
+        policy_us(warm_up, backend)
+        env_step_us(CROWDS[0], backend, states)
     for n in CROWDS:
         episodes = record_states(n, states)
         best = {k: math.inf for k in ("pyrvo", "numba", "kernel", "bare", "env_p", "env_n")}

@@ -20,6 +20,7 @@ import pytest
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_envs import multi_robot_v0
 from socnav_envs.core.config import ConfigError, EnvConfig, OrcaConfig
+from socnav_envs.humans import orca_kernel
 from socnav_envs.humans.base import CrowdState
 from socnav_envs.humans.orca import OrcaPolicy
 from socnav_envs.humans.orca_kernel import build_obstacles, orca_velocities
@@ -114,6 +115,17 @@ def test_obstacle_build_matches_rvo2_vertices_links_and_splits():
     square = build_obstacles((np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]),))
     np.testing.assert_array_equal(square.links[:, 2], [1, 1, 1, 1])  # all convex
     np.testing.assert_array_equal(square.vertices[:, 2:], [[1, 0], [0, 1], [-1, 0], [0, -1]])
+
+
+def test_kernel_compiles_without_fastmath_and_with_ieee_division():
+    """Exactness needs every operation rounded on its own: no fastmath (which would allow
+    fused multiply-adds and reordering) and IEEE division by zero (inf/nan as RVO2's C++)."""
+    kernels = [f for f in vars(orca_kernel).values() if hasattr(f, "targetoptions")]
+    assert len(kernels) == 10
+    for f in kernels:
+        assert not f.targetoptions.get("fastmath"), f.__name__
+        assert f.targetoptions.get("error_model") == "numpy", f.__name__
+        assert type(f._cache).__name__ == "FunctionCache", f.__name__  # cache=True: on disk
 
 
 def test_backend_is_validated():
