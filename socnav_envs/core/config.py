@@ -270,7 +270,7 @@ class EnvConfig:
             (default): its defaults (other scenarios ignore it).
         counterfactual_metrics: also report ``human_delay_s`` and ``human_extra_path_m`` in
             the episode metrics: the episode re-simulated from the same seed without the robot
-            (about doubles an episode's cost; ``None`` in the metrics when off, the default).
+            (≈ 1.8× an episode's CPU time; ``None`` in the metrics when off, the default).
         groups: the crowd walks partly in groups, a
             :class:`~socnav_envs.scenarios.groups.GroupConfig` or a dict of its fields (sizes,
             fraction, member spacing); needs social-force (or linear / static) humans.

@@ -70,9 +70,9 @@ class CrowdRecord:
     def arrays(self, states: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The first ``states`` entries as (states, m, 2), (states, m, 2), (states, n) arrays."""
         return (
-            np.stack(self.positions[:states]),
-            np.stack(self.velocities[:states]),
-            np.stack(self.present[:states]).reshape(states, -1),
+            np.array(self.positions[:states]),
+            np.array(self.velocities[:states]),
+            np.array(self.present[:states]).reshape(states, -1),
         )
 
 
