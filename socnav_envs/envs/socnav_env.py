@@ -72,7 +72,10 @@ class SocNavEnv(RenderMixin, gym.Env):
     drawn from an inclusive ``(low, high)`` range each episode) are placed by the scenario:
     circle crossing — on a radius-4 m circle with ±0.5 m uniform noise, goal at the antipode;
     square crossing — in the left or right half of a 10 m square, goal in the other half.
-    Starts keep 0.8 m apart (and from the robot's start), goals likewise.
+    Starts keep 0.8 m apart (and from the robot's start), goals likewise. The interaction
+    scenarios (``FrontalApproach-v0`` … ``ParallelTraffic-v0``, docs/scenarios.md) bring their
+    own route, walls, placement and defaults (``socnav_envs.scenarios.scenario_defaults``: the
+    fields a caller leaves out).
 
     ## Episode End
     *Terminated*: the robot collided (contact with a human or obstacle), or reached its last
