@@ -74,6 +74,11 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
     and in the others' observations. ``robot``, ``humans`` and ``mask`` are exactly the
     single-agent format, so :func:`socnav_envs.observations.joint_state` applies unchanged.
     ``observation="flat"``: ``Box(9 + 7N)`` = robot, humans (row-major), mask, is_robot.
+    With ``sensor=`` (:class:`~socnav_envs.core.sensor.SensorConfig`) each agent observes
+    through its own sensor, from its centre along its heading, every other body (robots too) a
+    candidate and an occluder; an unseen entry is padding (mask, row and ``is_robot`` 0), and
+    ``info[agent]["num_visible"]`` counts the entries shown. Humans not in the scene
+    (``Episode.human_present``) are hidden with the sensor off too.
 
     ## Rewards
     Each agent gets the single-robot reward (``reward="paper"`` or ``"crowdnav"``) for its own

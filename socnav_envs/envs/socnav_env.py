@@ -51,9 +51,12 @@ class SocNavEnv(RenderMixin, gym.Env):
     |---|---|---|
     | ``robot`` | (9,) | px, py, vx, vy, radius, gx, gy, v_pref, θ (m, m/s, rad); g = current goal |
     | ``humans`` | (N, 5) | px, py, vx, vy, radius per human (m, m/s); zeros in padded slots |
-    | ``mask`` | (N,) | 1 for a real human, 0 for padding |
+    | ``mask`` | (N,) | 1 for an observed human, 0 for padding or an unseen human |
 
-    (N = max(1, max humans): a crowd-free env keeps one padded slot.)
+    (N = max(1, max humans): a crowd-free env keeps one padded slot.) Human i is in slot i.
+    A human the robot does not see — outside its sensor (``sensor=``, below), or not in the
+    scene (``Episode.human_present``, a replayed pedestrian off-stage) — has mask 0 and a zero
+    row.
 
     ``observation="flat"``: ``Box(9 + 6N)`` = robot, humans (row-major), mask. The SARL joint
     state is :func:`socnav_envs.observations.joint_state`.
@@ -98,9 +101,21 @@ class SocNavEnv(RenderMixin, gym.Env):
     ``reward``, ``progress_reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``,
     ``circle_radius_m``, ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``,
     ``obstacles``, ``context_shift``, ``world``,
-    ``orca``, ``social_force``, ``counterfactual_metrics``), or ``config=EnvConfig(...)``;
-    then ``render_mode``
+    ``orca``, ``social_force``, ``counterfactual_metrics``, ``sensor``), or
+    ``config=EnvConfig(...)``; then ``render_mode``
     (``"rgb_array"`` or ``"human"``). Unknown keys and invalid values raise ``ValueError``.
+
+    ## Partial observability
+    ``sensor=`` (a :class:`~socnav_envs.core.sensor.SensorConfig` or a dict of its fields;
+    ``None``, the default: every present human observed exactly): ``range_m`` (robot centre to
+    human centre, default ``inf``), ``fov_rad`` (≤ 2π, centred on θ), ``occlusion`` (the sight
+    line robot → human centre blocked by an obstacle segment or passing strictly inside a
+    nearer body's disc), ``position_noise_m`` and ``velocity_noise_mps`` (Gaussian σ on the
+    reported rows) and ``dropout_prob`` (a visible human missed per step). ``info`` then holds
+    ``num_visible`` (humans in the observation) at reset and every step. The sensor's draws
+    come from ``default_rng([sensor_seed, step, 0])`` with ``sensor_seed`` read from a copy of
+    ``np_random`` after the reset: the crowd is identical with the sensor on or off, and
+    ``peek([a])`` equals ``step(a)`` bit for bit (docs/envs.md, "Partial observability").
 
     ## Context shift
     ``context_shift=[{"from_goal": k, "human_policy": ..., "human_v_pref_mps": ...,

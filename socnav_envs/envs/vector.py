@@ -93,7 +93,8 @@ class SocNavVectorEnv(VectorEnv):
     ## Info
     The single env's keys, batched as ``gymnasium.vector.SyncVectorEnv`` batches them: one
     array per key with a ``_key`` bool mask of the worlds that hold it (nested for ``rewards``
-    and ``metrics``); a reset world holds the reset keys (``num_humans``, ``human_policies``).
+    and ``metrics``); a reset world holds the reset keys (``num_humans``, ``human_policies``);
+    with ``sensor=`` every world's ``num_visible``.
 
     ## Arguments
     ``num_envs`` (N ≥ 1); every :class:`SocNavEnv` argument (``config=...`` or its fields as
