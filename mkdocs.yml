@@ -64,6 +64,8 @@ nav:
   - Home: index.md
   - Guide:
       - The env family: envs.md
+      - Replay crowds (ETH/UCY): replay.md
+      - Interaction scenarios: scenarios.md
       - Social-force humans: humans_social_force.md
       - Multi-robot env: multi_agent.md
       - Agents: agents.md
@@ -75,6 +77,7 @@ nav:
       - Benchmarks: benchmarks.md
       - Env throughput: benchmarks/env_throughput.md
       - Env step against a base revision: benchmarks/step_ab.md
+      - ORCA backends (pyrvo, numba): benchmarks/orca_kernel.md
       - Multi-robot env throughput: benchmarks/env_throughput_multi.md
       - SARL predict latency: benchmarks/sarl_predict.md
       - SOCSARL predict latency: benchmarks/socsarl_predict.md
@@ -89,6 +92,7 @@ nav:
       - Rewards: api/rewards.md
       - Humans: api/humans.md
       - Scenarios: api/scenarios.md
+      - Replay crowds: api/replay.md
       - Rendering and video: api/rendering.md
       - Multi-robot env: api/multi_robot.md
       - Pretrained models: api/pretrained.md

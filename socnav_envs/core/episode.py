@@ -66,6 +66,8 @@ class Transition(NamedTuple):
         human_starts, human_goals: (n, 2) crowd starts and goals after the step (walk-back).
         agents: one :class:`AgentStep` per tracked agent, ``None`` for an agent that has left.
         time_s: episode time at the end of the step.
+        human_present: (n,) bool, which humans are in the scene after the step (``None``:
+            unchanged, the episode's ``human_present``; a replayed crowd's entries and exits).
     """
 
     outcome: StepOutcome
@@ -73,6 +75,7 @@ class Transition(NamedTuple):
     human_goals: np.ndarray
     agents: tuple[AgentStep | None, ...]
     time_s: float
+    human_present: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------- crowd
@@ -473,7 +476,10 @@ class Episode:
             if L:
                 new_starts = np.concatenate([self.human_starts[:L], new_starts])
                 new_goals = np.concatenate([self.human_goals[:L], new_goals])
-            result.append(Transition(outcome, new_starts, new_goals, tuple(agents), time_s))
+            present = None if self.replay is None else self.replay.next_present()
+            result.append(
+                Transition(outcome, new_starts, new_goals, tuple(agents), time_s, present)
+            )
         return result
 
     def commit(self, transition: Transition) -> None:
@@ -492,6 +498,9 @@ class Episode:
         if self.replay is not None:  # pedestrians enter, leave, may switch to reacting
             if self.replay.commit(out.positions[:R], out.positions[R:]):
                 self._replay_policies()
+            entered = np.flatnonzero(self.replay.present & ~self.human_present)
+            for row in self.trail:  # a slot's new pedestrian starts a trail of its own
+                row[R + entered] = np.nan
             self.human_present = self.replay.present
         self.time_s = transition.time_s
         self.steps += 1

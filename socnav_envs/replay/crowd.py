@@ -202,6 +202,10 @@ class ReplayCrowd:
             raise FloatingPointError("the reactive model returned a non-finite velocity")
         return vel
 
+    def next_present(self) -> np.ndarray:
+        """(n,) bool, which slots hold a pedestrian after the coming step."""
+        return self.window.present[min(self.step + 1, self.window.num_steps)].copy()
+
     def next_goals(self) -> np.ndarray:
         """(n, 2) the occupants' goals after the coming step."""
         return self.window.goals[min(self.step + 1, self.window.num_steps)].copy()

@@ -442,3 +442,20 @@ def test_replay_config_defaults():
         None,
     )
     assert set(SCENES) == {p.stem for p in SHIPPED.glob("*.txt")}
+
+
+def test_peek_equals_step_also_where_pedestrians_enter_and_leave(tmp_path):
+    path = _new_recording(tmp_path / "peek.txt")
+    env = make(replay={"recording": str(path), **NEW_REPLAY}, **NEW).unwrapped
+    env.reset(seed=0)
+    changes = 0
+    for k in range(19):
+        action = np.array([0.1, 0.0])
+        before = env.episode.human_present.copy()
+        obs, rewards, terminated, truncated, _ = env.peek([action])
+        step_obs, reward, term, trunc, _ = env.step(action)
+        for key in step_obs:
+            assert obs[key][0].tobytes() == step_obs[key].tobytes(), (k, key)
+        assert rewards[0] == reward and terminated[0] == term and truncated[0] == trunc
+        changes += int((before != env.episode.human_present).any())
+    assert changes >= 3  # 4 leaves, 3 enters, 5 enters, 3 leaves within the 19 steps
