@@ -99,7 +99,8 @@ def write_numbers(out: Path, payload: dict[str, Any]) -> None:
     )
     md = markdown(payload)
     report.atomic_write_text(out / "results.md", md)
-    write_report(out, payload, md=md)
+    # the tables only: plots or pictures in the folder may be an earlier run's until redrawn
+    write_report(out, payload, md=md, plots=False, pictures=None)
 
 
 def markdown(payload: dict[str, Any]) -> str:
@@ -118,19 +119,25 @@ def markdown(payload: dict[str, Any]) -> str:
 
 
 def write_report(
-    out: Path, payload: dict[str, Any], md: str | None = None, pictures: tuple[Path, ...] = ()
+    out: Path,
+    payload: dict[str, Any],
+    md: str | None = None,
+    plots: bool = True,
+    pictures: tuple[Path, ...] | None = (),
 ) -> Path:
-    """``out/report.html``: the tables, the plots and scenario pictures found in ``out`` (and
-    in the ``pictures`` folders), the videos of ``payload``."""
+    """``out/report.html``: the tables, the videos of ``payload`` and, with ``plots``, the plots
+    in ``out``; the scenario pictures of ``out/scenarios`` and the ``pictures`` folders
+    (``None``: no pictures)."""
     marked = privileged(payload)
     labels = {p["label"]: report.display(p["label"], marked) for p in payload["policies"]}
+    folders = () if pictures is None else (out / report_html.PICTURE_DIR, *pictures)
     return report_html.write_report(
         out,
         payload,
         md if md is not None else markdown(payload),
         labels,
-        plots=(report.PLOT_SUCCESS, report.PLOT_TIME),
-        pictures=pictures,
+        plots=(report.PLOT_SUCCESS, report.PLOT_TIME) if plots else (),
+        pictures=folders,
     )
 
 
@@ -273,7 +280,7 @@ def reanalyse(
     write_numbers(out, payload)
     if plots:
         write_plots(out, payload)
-    write_report(out, payload, pictures=(source_dir / report_html.PICTURE_DIR,))
+    write_report(out, payload, plots=plots, pictures=(source_dir / report_html.PICTURE_DIR,))
     return payload
 
 

@@ -262,13 +262,9 @@ def write_report(
     plots: Sequence[str] = (),
     pictures: Sequence[Path] = (),
 ) -> Path:
-    """``out/report.html`` (atomic); ``plots``: file names in ``out``; ``pictures``: folders
-    of scenario pictures besides ``out/scenarios``."""
+    """``out/report.html`` (atomic); ``plots``: file names in ``out``; ``pictures``: the
+    folders of scenario pictures to look in, in order."""
     page = render_report(
-        payload,
-        markdown,
-        labels,
-        plots=[out / p for p in plots],
-        pictures=[out / PICTURE_DIR, *pictures],
+        payload, markdown, labels, plots=[out / p for p in plots], pictures=pictures
     )
     return atomic_write_text(out / REPORT_FILE, page)
