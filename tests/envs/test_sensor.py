@@ -479,3 +479,53 @@ def test_render_draws_the_field_of_view_and_hollow_undetected_humans():
     off.reset(seed=2)
     x, y = renderer.to_pixels(p + 1.5 * ahead - 0.1 * side, half)
     assert np.array_equal(off.render()[y, x], white)  # no sensor, no wedge
+
+
+# ---------------------------------------------------------------------------------- the rest
+_PROBE = """
+import hashlib, numpy as np
+from socnav_envs.envs.socnav_env import SocNavEnv
+env = SocNavEnv(num_humans=6, sensor={sensor!r})
+obs, _ = env.reset(seed=21)
+h = hashlib.sha256(obs["humans"].tobytes() + obs["mask"].tobytes())
+for t in range(15):
+    obs, *_ = env.step(t * 5 % 80)
+    h.update(obs["humans"].tobytes() + obs["mask"].tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_same_observations_across_processes():
+    import subprocess
+    import sys
+
+    code = _PROBE.format(sensor=NOISY)
+    here = {}
+    exec(compile(code.replace("print(h.hexdigest())", "out = h.hexdigest()"), "probe", "exec"),
+         here)  # fmt: skip
+    there = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert there == here["out"]
+
+
+def test_pickle_round_trip_mid_episode_keeps_the_sensor_stream():
+    import pickle
+
+    env = SocNavEnv(num_humans=5, sensor=NOISY)
+    env.reset(seed=4)
+    for a in (3, 19, 40):
+        env.step(a)
+    clone = pickle.loads(pickle.dumps(env))
+    for a in (7, 66, 12, 0):
+        out, clone_out = env.step(a), clone.step(a)
+        assert_same(out[0], clone_out[0])
+        assert out[4]["num_visible"] == clone_out[4]["num_visible"]
+
+
+def test_a_crowd_free_env_with_a_sensor():
+    env = SocNavEnv(num_humans=0, sensor=NOISY)
+    obs, info = env.reset(seed=0)
+    assert info["num_visible"] == 0 and obs["mask"].tolist() == [0]
+    obs, *_, info = env.step(0)
+    assert info["num_visible"] == 0
