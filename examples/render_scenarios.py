@@ -31,6 +31,7 @@ SCENES = {
     "Doorway-v0": ("doorway", 8),
     "BlindCorner-v0": ("blind_corner", 14),
     "ParallelTraffic-v0": ("parallel_traffic", 8),
+    "GroupCrossing-v0": ("group_crossing", 10),
 }
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "img" / "scenarios"
 

@@ -101,9 +101,12 @@ class SocNavEnv(RenderMixin, gym.Env):
     ``reward``, ``progress_reward``, ``discomfort_dist_m``, ``time_limit_per_goal_s``,
     ``circle_radius_m``, ``square_width_m``, ``start_noise_m``, ``route``, ``crowd``,
     ``obstacles``, ``context_shift``, ``world``,
-    ``orca``, ``social_force``, ``counterfactual_metrics``, ``sensor``), or
+    ``orca``, ``social_force``, ``counterfactual_metrics``, ``sensor``, ``groups``), or
     ``config=EnvConfig(...)``; then ``render_mode``
     (``"rgb_array"`` or ``"human"``). Unknown keys and invalid values raise ``ValueError``.
+    ``groups={"sizes": (2, 3), "fraction": 0.5}`` (social-force, linear or static humans) spawns
+    part of the crowd in groups that start abreast and share a goal; the social force's group
+    terms keep them together (``Episode.human_group_ids``; docs/humans_social_force.md).
 
     ## Partial observability
     ``sensor=`` (a :class:`~socnav_envs.core.sensor.SensorConfig` or a dict of its fields;

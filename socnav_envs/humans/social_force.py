@@ -220,8 +220,9 @@ def obstacle_points(obstacles: tuple[np.ndarray, ...], resolution_per_m: float) 
 class SocialForcePolicy(HumanPolicy):
     """Humans driven by the social-force model, vectorised over humans.
 
-    :meth:`velocities` adds up the goal, neighbour and obstacle accelerations at the state, takes
-    one semi-implicit Euler step of length ``state.time_step_s`` from the current velocities
+    :meth:`velocities` adds up the goal, neighbour and obstacle accelerations at the state (and
+    the group terms of :meth:`group_forces` when ``state.group_ids`` is not empty), takes one
+    semi-implicit Euler step of length ``state.time_step_s`` from the current velocities
     (``v + dt * F``, exactly ``pysocialforce``'s ``PedState.step`` with ``step_width = dt``), caps
     the speed at ``max_speed_multiplier * v_pref`` and zeroes it within ``stop_distance_m`` of the
     goal. The world then integrates positions (``pysocialforce`` uses ``p += v * dt``).

@@ -166,6 +166,22 @@ def test_groups_walk_together_in_group_crossing():
         assert together < spread(seed, off) - 0.2
 
 
+def test_a_robot_cutting_through_a_group_is_counted():
+    # Seed 0: the robot walks straight up into the triple that crosses from the left (see
+    # docs/img/scenarios/group_crossing.png); the same crowd without groups counts nothing.
+    def intrusions(**kwargs):
+        env = gym.make("socnav_envs:GroupCrossing-v0", **kwargs)
+        env.reset(seed=0)
+        for _ in range(100):
+            *_, terminated, truncated, info = env.step(4 * 16 + 4)  # full speed, +y
+            if terminated or truncated:
+                return info["metrics"]["group_intrusions"]
+        raise AssertionError("the episode did not end")
+
+    assert intrusions() == 1
+    assert intrusions(groups=None) == 0
+
+
 # --- the env -------------------------------------------------------------------------------------
 
 
