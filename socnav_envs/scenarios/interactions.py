@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -35,7 +36,7 @@ DOOR_HALF_WIDTH_M = 0.55
 #: points per metre of wall) with its 0.2 m decay keeps humans ~0.45 m off every wall, so that
 #: none ever passes a 1.1 m door, nor two each other in a 2.2 m corridor; a 0.1 m decay lets
 #: them (they keep ~0.1 m off). Replaced as a whole by a ``social_force=`` argument.
-WALLED_SOCIAL_FORCE = {"obstacle_sigma_m": 0.1}
+WALLED_SOCIAL_FORCE = MappingProxyType({"obstacle_sigma_m": 0.1})
 
 
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -87,8 +88,8 @@ class InteractionScenario(Scenario):
     robot_start_m: tuple[float, float] = (0.0, -4.0)
     robot_goals_m: tuple[tuple[float, float], ...] = ((0.0, 4.0),)
     walls: tuple[np.ndarray, ...] = ()
-    #: EnvConfig values this scenario's env uses unless the caller sets them.
-    config_defaults: Mapping[str, Any] = {}
+    #: EnvConfig values this scenario's env uses unless the caller sets them (read-only).
+    config_defaults: Mapping[str, Any] = MappingProxyType({})
     arena_half_size_m = 6.5
 
     def robot_route(self) -> tuple[np.ndarray, np.ndarray]:
@@ -130,7 +131,9 @@ class FrontalApproachScenario(InteractionScenario):
     """
 
     name = "frontal_approach"
-    config_defaults = {"num_humans": 3, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    config_defaults = MappingProxyType(
+        {"num_humans": 3, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    )
     LATERAL_M = 0.5
     START_Y_M = (0.0, 4.5)
     TRAVEL_M = 11.0
@@ -154,7 +157,9 @@ class OvertakingScenario(InteractionScenario):
     """
 
     name = "overtaking"
-    config_defaults = {"num_humans": 2, "humans_return": False, "time_limit_per_goal_s": 25.0}
+    config_defaults = MappingProxyType(
+        {"num_humans": 2, "humans_return": False, "time_limit_per_goal_s": 25.0}
+    )
     LATERAL_M = 0.5
     START_Y_M = (-3.0, 1.5)
     TRAVEL_M = 12.0
@@ -182,7 +187,9 @@ class IntersectionScenario(InteractionScenario):
     """
 
     name = "intersection"
-    config_defaults = {"num_humans": 4, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    config_defaults = MappingProxyType(
+        {"num_humans": 4, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    )
     START_X_M = (2.0, 6.0)
     LATERAL_M = 1.0
     TRAVEL_M = 12.0
@@ -208,12 +215,14 @@ class NarrowCorridorScenario(InteractionScenario):
     """
 
     name = "narrow_corridor"
-    config_defaults = {
-        "num_humans": 4,
-        "humans_return": True,
-        "time_limit_per_goal_s": 30.0,
-        "social_force": WALLED_SOCIAL_FORCE,
-    }
+    config_defaults = MappingProxyType(
+        {
+            "num_humans": 4,
+            "humans_return": True,
+            "time_limit_per_goal_s": 30.0,
+            "social_force": WALLED_SOCIAL_FORCE,
+        }
+    )
     LATERAL_M = 0.55
     START_Y_M = (-2.5, 5.5)
     TRAVEL_M = 9.0
@@ -247,12 +256,14 @@ class DoorwayScenario(InteractionScenario):
     """
 
     name = "doorway"
-    config_defaults = {
-        "num_humans": 4,
-        "humans_return": True,
-        "time_limit_per_goal_s": 30.0,
-        "social_force": WALLED_SOCIAL_FORCE,
-    }
+    config_defaults = MappingProxyType(
+        {
+            "num_humans": 4,
+            "humans_return": True,
+            "time_limit_per_goal_s": 30.0,
+            "social_force": WALLED_SOCIAL_FORCE,
+        }
+    )
     START_X_M = 2.5
     START_Y_M = (1.5, 5.5)
     DOOR_AIM_M = 0.15
@@ -308,13 +319,15 @@ class BlindCornerScenario(InteractionScenario):
     """
 
     name = "blind_corner"
-    config_defaults = {
-        "num_humans": 3,
-        "humans_return": True,
-        "time_limit_per_goal_s": 15.0,
-        "social_force": WALLED_SOCIAL_FORCE,
-        "sensor": {"occlusion": True},
-    }
+    config_defaults = MappingProxyType(
+        {
+            "num_humans": 3,
+            "humans_return": True,
+            "time_limit_per_goal_s": 15.0,
+            "social_force": WALLED_SOCIAL_FORCE,
+            "sensor": MappingProxyType({"occlusion": True}),
+        }
+    )
     robot_goals_m = ((0.0, 2.0), (4.5, 2.0))
     CORNER_Y_M = 2.0
     #: A human heading for the robot's arm turns to its goal once x < this; one heading for the
@@ -372,7 +385,9 @@ class ParallelTrafficScenario(InteractionScenario):
     """
 
     name = "parallel_traffic"
-    config_defaults = {"num_humans": 8, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    config_defaults = MappingProxyType(
+        {"num_humans": 8, "humans_return": False, "time_limit_per_goal_s": 20.0}
+    )
     LANES_X_M = (-2.2, -1.1, 1.1, 2.2)
     LANE_JITTER_M = 0.15
     START_Y_M = (-6.5, 6.5)

@@ -308,3 +308,17 @@ def test_straight_to_goal_succeeds_past_static_humans_off_its_path(env_id):
     for seed in range(5):
         metrics = _go_straight(env, seed)
         assert metrics["success"] and not metrics["collision"]
+
+
+@pytest.mark.parametrize("env_id", ["Doorway-v0", "BlindCorner-v0", "Overtaking-v0"])
+def test_pickle_round_trip_mid_episode(env_id):
+    import pickle
+
+    env = make(env_id, human_policy="social_force").unwrapped
+    env.reset(seed=2)
+    for _ in range(5):
+        env.step(76)  # full speed, heading -y (away from the humans and the walls)
+    copy = pickle.loads(pickle.dumps(env))
+    for action in (72, 64, 76, 76):
+        a, b = env.step(action), copy.step(action)
+        assert a[0]["humans"].tobytes() == b[0]["humans"].tobytes() and a[1:4] == b[1:4]
