@@ -250,7 +250,8 @@ class Sensor:
             agent: the observing agent's body index.
             origin: (2,) the agent's centre.
             heading: its heading θ.
-            positions, velocities: (m, 2) true states of the candidates.
+            positions: (m, 2) true positions of the candidates.
+            velocities: (m, 2) their true velocities.
             radii: (m,) their radii.
             present: (m,) bool, candidates in the scene (absent ones are never detected and
                 hide nothing).
