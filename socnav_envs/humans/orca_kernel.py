@@ -58,7 +58,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["ObstacleArrays", "build_obstacles", "orca_velocities"]
+__all__ = [
+    "ObstacleArrays",
+    "build_obstacles",
+    "orca_velocities",
+    "orca_velocities_batch",
+    "pack_obstacles",
+]
 
 _F32 = np.float32
 F0 = _F32(0.0)
@@ -819,11 +825,70 @@ def orca_velocities(
     Returns:
         (k, 2) float32 new velocities.
     """
+    out = np.empty((targets.shape[0], 2), dtype=np.float32)
+    _world_velocities(
+        pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links,
+        tree, root, out,
+    )  # fmt: skip
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def orca_velocities_batch(
+    pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
+    max_neighbors, verts, links, tree, roots, vertex_start, node_start,
+):  # fmt: skip
+    """:func:`orca_velocities` for B worlds in one call (each world as its own RVO2 simulator).
+
+    World ``w`` holds the agent rows ``agent_start[w]:agent_start[w + 1]`` of ``pos``, ``vel``,
+    ``pref``, ``radii``, ``max_speeds`` and ``order``, the targets
+    ``targets[target_start[w]:target_start[w + 1]]``, the obstacle vertex rows
+    ``vertex_start[w]:vertex_start[w + 1]`` of ``verts`` / ``links`` and the tree rows
+    ``node_start[w]:node_start[w + 1]`` of ``tree``, with root ``roots[w]``. Indices in
+    ``order``, ``targets``, ``links`` and ``tree`` are local to their world (as
+    :func:`pack_obstacles` packs them). ``params`` and ``max_neighbors`` are shared.
+
+    Returns:
+        (sum of k, 2) float32 new velocities, world after world.
+    """
+    out = np.empty((targets.shape[0], 2), dtype=np.float32)
+    for w in range(agent_start.shape[0] - 1):
+        a0, a1 = agent_start[w], agent_start[w + 1]
+        t0, t1 = target_start[w], target_start[w + 1]
+        v0, v1 = vertex_start[w], vertex_start[w + 1]
+        n0, n1 = node_start[w], node_start[w + 1]
+        _world_velocities(
+            pos[a0:a1], vel[a0:a1], pref[a0:a1], radii[a0:a1], max_speeds[a0:a1],
+            order[a0:a1], targets[t0:t1], params, max_neighbors, verts[v0:v1], links[v0:v1],
+            tree[n0:n1], roots[w], out[t0:t1],
+        )  # fmt: skip
+    return out
+
+
+def pack_obstacles(worlds) -> tuple[np.ndarray, ...]:
+    """The obstacles of B worlds (a sequence of :class:`ObstacleArrays`) as
+    :func:`orca_velocities_batch` takes them: ``verts, links, tree, roots, vertex_start,
+    node_start``."""
+    worlds = list(worlds)
+    vertex_start = np.cumsum([0] + [len(w.vertices) for w in worlds], dtype=np.int64)
+    node_start = np.cumsum([0] + [len(w.tree) for w in worlds], dtype=np.int64)
+    verts = np.concatenate([w.vertices for w in worlds] or [np.zeros((0, 4), np.float32)])
+    links = np.concatenate([w.links for w in worlds] or [np.zeros((0, 3), np.int64)])
+    tree = np.concatenate([w.tree for w in worlds] or [np.zeros((0, 3), np.int64)])
+    roots = np.array([w.root for w in worlds], dtype=np.int64)
+    return verts, links, tree, roots, vertex_start, node_start
+
+
+@njit(cache=True, error_model="numpy")
+def _world_velocities(
+    pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links, tree,
+    root, out,
+):  # fmt: skip
+    """The body of :func:`orca_velocities`, writing into ``out``."""
     n = pos.shape[0]
     k = targets.shape[0]
-    out = np.empty((k, 2), dtype=np.float32)
     if n == 0:
-        return out
+        return
     nodes = np.zeros((2 * n - 1, 4), dtype=np.int64)
     boxes = np.zeros((2 * n - 1, 4), dtype=np.float32)
     _build_agent_tree(pos, order, nodes, boxes)
@@ -870,4 +935,3 @@ def orca_velocities(
             rx, ry = _lp3(ld, lp, n_lines, n_obst_lines, fail, max_speed, rx, ry, pd, pp)
         out[q, 0] = rx
         out[q, 1] = ry
-    return out

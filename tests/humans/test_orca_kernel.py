@@ -121,7 +121,7 @@ def test_kernel_compiles_without_fastmath_and_with_ieee_division():
     """Exactness needs every operation rounded on its own: no fastmath (which would allow
     fused multiply-adds and reordering) and IEEE division by zero (inf/nan as RVO2's C++)."""
     kernels = [f for f in vars(orca_kernel).values() if hasattr(f, "targetoptions")]
-    assert len(kernels) == 10
+    assert len(kernels) == 12
     for f in kernels:
         assert not f.targetoptions.get("fastmath"), f.__name__
         assert f.targetoptions.get("error_model") == "numpy", f.__name__
@@ -197,6 +197,47 @@ def test_kd_tree_order_is_carried_as_rvo2_carries_it():
         fresh_differs += int((fresh != ref).any(axis=1).sum())
     assert fresh_differs > 0
     assert not np.array_equal(order, np.arange(n))
+
+
+def test_batch_of_worlds_equals_one_simulator_per_world():
+    """Eight worlds of different sizes and obstacles (none, the walls, a pillar; one world
+    empty) in one call: each equals its own pyrvo simulator, step after step, and each world's
+    tree order is carried in its own rows."""
+    rng = np.random.default_rng(7)
+    sizes = [6, 15, 0, 25, 11, 3, 40, 12]
+    polygon_sets = [(), WALLS, (), WALLS[4:5], WALLS, (), WALLS[:4], WALLS[4:]]
+    worlds = []
+    for n, polygons in zip(sizes, polygon_sets):
+        radii = rng.uniform(0.2, 0.4, n)
+        max_speeds = rng.uniform(0.5, 1.5, n)
+        worlds.append((radii, max_speeds, _pyrvo_sim(radii, max_speeds, polygons), polygons))
+    agent_start = np.cumsum([0] + sizes, dtype=np.int64)
+    packed = orca_kernel.pack_obstacles(build_obstacles(w[3]) for w in worlds)
+    radii = np.concatenate([w[0] for w in worlds]).astype(np.float32)
+    max_speeds = np.concatenate([w[1] for w in worlds]).astype(np.float32)
+    order = np.concatenate([np.arange(n) for n in sizes]).astype(np.int64)
+    # Every other agent is a target (ORCA driving part of each crowd).
+    targets = [np.arange(0, n, 2) for n in sizes]
+    target_start = np.cumsum([0] + [len(t) for t in targets], dtype=np.int64)
+    verts, links, tree, roots, vertex_start, node_start = packed
+    for _ in range(10):
+        pos = rng.uniform(-3.5, 3.5, (agent_start[-1], 2))
+        vel = rng.uniform(-1.0, 1.0, pos.shape)
+        pref = rng.uniform(-1.2, 1.2, pos.shape)
+        f32 = np.float32
+        out = orca_kernel.orca_velocities_batch(
+            pos.astype(f32), vel.astype(f32), pref.astype(f32), radii, max_speeds, order,
+            agent_start, np.concatenate(targets), target_start, PARAMS, 10, verts, links, tree,
+            roots, vertex_start, node_start,
+        )  # fmt: skip
+        assert out.shape == (target_start[-1], 2)
+        for w, (_, _, sim, _) in enumerate(worlds):
+            if sizes[w] == 0:
+                continue
+            rows = slice(agent_start[w], agent_start[w + 1])
+            ref = _pyrvo_step(sim, pos[rows], vel[rows], pref[rows])
+            np.testing.assert_array_equal(out[target_start[w] : target_start[w + 1]],
+                                          ref[targets[w]])  # fmt: skip
 
 
 # ---------------------------------------------------------- fidelity: recorded episode states
