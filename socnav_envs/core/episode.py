@@ -333,7 +333,8 @@ class Episode:
         self._human_velocities: np.ndarray | None = None
         if self.replay is not None:  # the recording drives the crowd (socnav_envs/replay)
             R = self.num_robots
-            self.replay.update(self.world.positions[:R], self.world.positions[R:])
+            if not self.robots_absent:  # (the robot-free replay of the metrics: nobody reacts)
+                self.replay.update(self.world.positions[:R], self.world.positions[R:])
             self._replay_policies()
             return
         self._policies = build_policies(cfg, scripted, self.crowd_state(), self._rng, offset=L)
@@ -341,7 +342,7 @@ class Episode:
     def _trail_row(self, positions: np.ndarray) -> np.ndarray:
         """Body positions for the render trail; absent humans NaN (no trail is drawn)."""
         row = positions.copy()
-        if not self.human_present.all():
+        if self.replay is not None:  # (only a replayed crowd has absent humans)
             row[self.num_robots :][~self.human_present] = np.nan
         return row
 
@@ -496,7 +497,8 @@ class Episode:
             if b >= R:  # the crowd sees a learnable human's current goal
                 self.human_goals[b - R] = progress.goal()
         if self.replay is not None:  # pedestrians enter, leave, may switch to reacting
-            if self.replay.commit(out.positions[:R], out.positions[R:]):
+            robots = out.positions[:0] if self.robots_absent else out.positions[:R]
+            if self.replay.commit(robots, out.positions[R:]):
                 self._replay_policies()
             entered = np.flatnonzero(self.replay.present & ~self.human_present)
             for row in self.trail:  # a slot's new pedestrian starts a trail of its own

@@ -459,3 +459,29 @@ def test_peek_equals_step_also_where_pedestrians_enter_and_leave(tmp_path):
         assert rewards[0] == reward and terminated[0] == term and truncated[0] == trunc
         changes += int((before != env.episode.human_present).any())
     assert changes >= 3  # 4 leaves, 3 enters, 5 enters, 3 leaves within the 19 steps
+
+
+def test_the_robot_free_counterfactual_replays_the_recording_untouched(tmp_path):
+    path = _new_recording(tmp_path / "cf.txt")
+    replay = {
+        **NEW_REPLAY, "recording": str(path), "path_length_m": 4.0, "reactive": "orca",
+        "reactive_radius_m": 3.0,
+    }  # fmt: skip
+    env = make(replay=replay, counterfactual_metrics=True, **NEW)
+    env.reset(seed=0)
+    ep = env.unwrapped.episode
+    assert ep.replay.reactive.any()  # someone within 3 m of the robot's start reacts at once
+    slot = int(np.flatnonzero(ep.replay.window.pedestrian[0] == 2)[0])
+    for _ in range(20):  # (the time limit: 20 steps)
+        d = ep.world.positions[1 + slot] - ep.world.positions[0]
+        _, _, terminated, truncated, info = env.step(_full_speed_at(d))
+        if terminated or truncated:
+            break
+    assert ep.replay.reactive.any()  # the robot made someone react
+    free = ep.counterfactual.run(ep.steps)
+    assert not free.replay.reactive.any()  # without the robot nobody reacts ...
+    window = free.replay.window
+    here = window.present[free.steps]
+    got = free.world.positions[1:][here]
+    assert np.abs(got - window.positions[free.steps][here]).max() <= 1e-9  # ... or deviates
+    assert info["metrics"]["human_delay_s"] is not None
