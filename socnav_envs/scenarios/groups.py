@@ -11,7 +11,10 @@ Placement, drawn from the env's generator (so a seed fixes the groups):
 1. Group sizes: with ``n`` humans, ``m = floor(fraction * n + 1/2)`` of them are meant to walk
    in groups; sizes are drawn uniformly from ``sizes = (low, high)`` (capped at what is left)
    while at least ``low`` of the ``m`` are left; the rest of the crowd walks alone. Group
-   members get the first indices (group 0 first), the humans alone the last ones (id -1).
+   members get the first indices (group 0 first), the humans alone the last ones (id -1). (In
+   the multi-robot env the learnable humans are the crowd's first ones, so they are group
+   members first: their scripted mates feel them through the group terms, while they move
+   as their agents choose.)
 2. Each group, then each human alone, draws an anchor start and goal from the scenario (its
    ``_sample_start`` / ``_sample_goal``, as a single human would). The members stand abreast,
    ``member_spacing_m`` apart (centre to centre) on the line through the anchor perpendicular
@@ -108,7 +111,8 @@ def group_config(value: Any) -> GroupConfig | None:
 
 
 def check_groups(config: Any) -> None:
-    """Reject ``groups`` the env cannot honour: members that would overlap, ORCA humans.
+    """Reject ``groups`` the env cannot honour: a replayed crowd, members that would overlap,
+    ORCA humans.
 
     Args:
         config: the :class:`~socnav_envs.core.config.EnvConfig` (``groups`` normalised).
@@ -116,6 +120,11 @@ def check_groups(config: Any) -> None:
     groups = config.groups
     if groups is None:
         return
+    if config.scenario == "replay":
+        raise ConfigError(
+            "groups are not supported with the replayed crowd of scenario 'replay' (its "
+            "pedestrians walk as recorded): use groups=None"
+        )
     radius = config.world.human_radius_m
     if groups.member_spacing_m < 2 * radius:
         raise ConfigError(

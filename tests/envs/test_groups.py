@@ -279,6 +279,11 @@ def test_groups_with_orca_humans_are_rejected(kwargs):
     EnvConfig(**kwargs)  # fine without groups
 
 
+def test_groups_with_a_replayed_crowd_are_rejected():
+    with pytest.raises(ConfigError, match="replayed crowd"):
+        EnvConfig(scenario="replay", human_policy="social_force", groups={})
+
+
 def test_linear_and_static_humans_may_walk_in_groups():
     ep = reset_episode(0, human_policy={"linear": 0.5, "static": 0.5}, groups={})
     assert (ep.human_group_ids >= 0).any()
