@@ -11,6 +11,8 @@ recorded once, then replayed, in rounds that alternate the measurements within o
 * *numba policy*: the same call with ``backend="numba"`` (float32 arrays in, one compiled call);
 * *numba kernel*: :func:`~socnav_envs.humans.orca_kernel.orca_velocities` alone on prepared
   float32 arrays (what the policy adds is the conversion around it);
+* *numba batch*: :func:`~socnav_envs.humans.orca_kernel.orca_velocities_batch` on 64
+  recorded states as 64 worlds, per world (goal velocities and float32 conversion included);
 * *bare pyrvo loop*: the floor of ``benchmarks/env_throughput.py``: one RVO2 simulator with the
   same number of agents, set preferred velocities, ``do_step``, read velocities;
 * *env step*: a whole ``CircleCrossing-v0`` step (random actions, resets included) with each
@@ -48,6 +50,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "orca_kernel.md"
 CROWDS = (5, 10, 20)
+BATCH_WORLDS = 64
 
 
 def record_states(num_humans: int, count: int) -> list:
@@ -120,6 +123,57 @@ def kernel_us(episodes: list) -> float:
         total += time.perf_counter() - t0
         calls += len(prepared)
     return total / calls * 1e6
+
+
+def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> float:
+    """µs per world of one :func:`orca_velocities_batch` call over ``worlds`` recorded states
+    (each its own world), with the goal velocities of all humans in one NumPy call and the
+    float32 conversion of the batch included."""
+    from socnav_envs.humans import orca_kernel
+    from socnav_envs.humans.simple import goal_velocity
+
+    picked = [(idx, s) for _, idx, states in episodes for s in states][:worlds]
+    sims, pos, vel, goals, v_pref, human_rows = [], [], [], [], [], []
+    start = 0
+    for idx, s in picked:
+        policy = OrcaPolicy(OrcaConfig(backend="numba"))
+        policy.reset(s, idx, np.random.default_rng(0))
+        sims.append(policy.sim)
+        agent_pos, agent_vel, _ = s.visible_agents()
+        pos.append(np.concatenate([s.positions, agent_pos]))
+        vel.append(np.concatenate([s.velocities, agent_vel]))
+        goals.append(s.goals)
+        v_pref.append(s.v_pref)
+        human_rows.append(start + np.arange(s.num_humans))
+        start += len(pos[-1])
+    pos64, vel64 = np.concatenate(pos), np.concatenate(vel)
+    goals64, v_pref64 = np.concatenate(goals), np.concatenate(v_pref)
+    rows = np.concatenate(human_rows)
+    pref64 = vel64.copy()
+    sizes = [len(p) for p in pos]
+    agent_start = np.cumsum([0] + sizes, dtype=np.int64)
+    targets = np.concatenate([np.arange(s.num_humans) for _, s in picked]).astype(np.int64)
+    target_start = np.cumsum([0] + [s.num_humans for _, s in picked], dtype=np.int64)
+    radii = np.concatenate([sim.radii for sim in sims])
+    max_speeds = np.concatenate([sim.max_speeds for sim in sims])
+    order = np.concatenate([sim.order for sim in sims])
+    obstacles = [orca_kernel.ObstacleArrays(*sim.obstacles) for sim in sims]
+    packed = orca_kernel.pack_obstacles(obstacles)
+    f32 = np.float32
+    dt = picked[0][1].time_step_s
+
+    def call():
+        pref64[rows] = goal_velocity(pos64[rows], goals64, v_pref64, dt)
+        orca_kernel.orca_velocities_batch(
+            pos64.astype(f32), vel64.astype(f32), pref64.astype(f32), radii, max_speeds, order,
+            agent_start, targets, target_start, sims[0].params, sims[0].max_neighbors, *packed,
+        )  # fmt: skip
+
+    call()
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        call()
+    return (time.perf_counter() - t0) / calls / len(picked) * 1e6
 
 
 def bare_pyrvo_us(num_humans: int, steps: int) -> float:
@@ -209,11 +263,13 @@ def main() -> None:
         env_step_us(CROWDS[0], backend, states)
     for n in CROWDS:
         episodes = record_states(n, states)
-        best = {k: math.inf for k in ("pyrvo", "numba", "kernel", "bare", "env_p", "env_n")}
+        keys = ("pyrvo", "numba", "kernel", "batch", "bare", "env_p", "env_n")
+        best = {k: math.inf for k in keys}
         for _ in range(rounds):
             best["pyrvo"] = min(best["pyrvo"], policy_us(episodes, "pyrvo"))
             best["numba"] = min(best["numba"], policy_us(episodes, "numba"))
             best["kernel"] = min(best["kernel"], kernel_us(episodes))
+            best["batch"] = min(best["batch"], batch_us(episodes))
             best["bare"] = min(best["bare"], bare_pyrvo_us(n, states * 2))
             best["env_p"] = min(best["env_p"], env_step_us(n, "pyrvo", states))
             best["env_n"] = min(best["env_n"], env_step_us(n, "numba", states))
@@ -224,9 +280,11 @@ def main() -> None:
                 f"{b['pyrvo']:.1f}",
                 f"{b['numba']:.1f}",
                 f"{b['kernel']:.1f}",
+                f"{b['batch']:.1f}",
                 f"{b['bare']:.1f}",
                 f"{b['pyrvo'] / b['numba']:.2f}x",
                 f"{b['numba'] / b['bare']:.2f}x",
+                f"{b['batch'] / b['bare']:.2f}x",
                 f"{b['env_p']:.0f}",
                 f"{b['env_n']:.0f}",
                 f"{b['env_p'] / b['env_n']:.2f}x",
@@ -238,9 +296,11 @@ def main() -> None:
         "pyrvo policy µs",
         "numba policy µs",
         "numba kernel µs",
+        f"numba batch µs/world (B={BATCH_WORLDS})",
         "bare pyrvo loop µs",
         "pyrvo / numba policy",
         "numba policy / bare pyrvo",
+        "batch / bare pyrvo",
         "env step µs (pyrvo)",
         "env step µs (numba)",
         "env speed-up",
@@ -259,7 +319,10 @@ def main() -> None:
         f"{table}\n\n"
         "*pyrvo policy* / *numba policy*: `OrcaPolicy.velocities` with each backend on the same "
         "recorded states (bit-identical results); *numba kernel*: the compiled call alone on "
-        "prepared float32 arrays; *bare pyrvo loop*: one RVO2 simulator of the same agents, "
+        "prepared float32 arrays; *numba batch*: `orca_velocities_batch` over "
+        f"{BATCH_WORLDS} recorded states as {BATCH_WORLDS} worlds in one call, with the goal "
+        "velocities of all their humans in one NumPy call and the float32 conversion, per "
+        "world; *bare pyrvo loop*: one RVO2 simulator of the same agents, "
         "set preferred velocities, `do_step`, read velocities (the floor of "
         "`benchmarks/env_throughput.py`); *env step*: a whole `CircleCrossing-v0` step with "
         "random actions, resets included.\n\n"
