@@ -12,7 +12,6 @@ cell: ``results.json`` lists it under ``failures``, ``failures.log`` has its tra
 from __future__ import annotations
 
 import dataclasses
-import os
 import shlex
 import time
 import warnings
@@ -53,8 +52,9 @@ from socnav_agents.benchmark.runner import (
     RunState,
     StepTimer,
     Task,
+    check_backend,
     check_step_timeout,
-    default_workers,
+    check_workers,
     limit_torch_threads,
     make_tasks,
     run_tasks,
@@ -119,15 +119,30 @@ def resolve_policies(
     scenario: BenchmarkScenario,
     log=print,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
+    allow_pickle: bool = False,
 ) -> list[PolicySpec]:
     """Parse and check the specs; ``None`` means :data:`DEFAULT_POLICIES`, of which those that
     cannot be built (weights or modules not there yet) are skipped with a warning, and then
     :data:`FALLBACK_POLICY` is added as a floor. A policy that builds but crashes on its first
-    action stays in (with a warning): its cells will fail, the others run."""
+    action stays in (with a warning): its cells will fail, the others run. Two specs with one
+    label raise :class:`PolicyError` (their rows would merge). ``allow_pickle`` is set on every
+    spec (:attr:`PolicySpec.allow_pickle`)."""
     defaults = specs is None
-    parsed = [parse_policy_spec(s) for s in (DEFAULT_POLICIES if defaults else specs)]
+    texts = list(DEFAULT_POLICIES if defaults else specs)
+    parsed = [
+        dataclasses.replace(parse_policy_spec(s), allow_pickle=allow_pickle) for s in texts
+    ]
     if not parsed:
         raise PolicyError("no policy given")
+    labels = [s.label for s in parsed]
+    for label in labels:
+        if labels.count(label) > 1:
+            given = [t for t, s in zip(texts, parsed) if s.label == label]
+            raise PolicyError(
+                f"policy label {label!r} is given twice ({' and '.join(map(repr, given))}): a "
+                "label names its policy's rows in the results, so each must be unique (name "
+                "them with LABEL=SPEC)"
+            )
     out = []
     for spec in parsed:
         try:
@@ -142,7 +157,7 @@ def resolve_policies(
             continue
         out.append(dataclasses.replace(spec, information=information))
     if defaults and len(out) < len(parsed) and FALLBACK_POLICY not in [s.label for s in out]:
-        spec = parse_policy_spec(FALLBACK_POLICY)
+        spec = dataclasses.replace(parse_policy_spec(FALLBACK_POLICY), allow_pickle=allow_pickle)
         spec = dataclasses.replace(spec, information=check_policy(spec, scenario, step_timeout_s))
         log(f"note: adding {FALLBACK_POLICY!r} as a floor while default policies are missing")
         out.append(spec)
@@ -170,6 +185,7 @@ def run_benchmark(
     seed_offset: int = 0,
     log=print,
     step_timeout_s: float | None = DEFAULT_STEP_TIMEOUT_S,
+    allow_pickle: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark and write its output folder.
 
@@ -194,20 +210,29 @@ def run_benchmark(
         step_timeout_s: a policy call (one action, or ``reset``) taking longer fails its
             policy x scenario (``None`` or 0: no limit).
 
+        allow_pickle: load ``sb3:`` models with SB3's own loader, which unpickles (warns;
+            only for files you trust; ``socnav-bench --allow-pickle``). Default: pickle-free.
+
     Returns:
         The content of ``results.json``; its ``failures`` lists the failed cells.
 
     Raises:
+        ValueError: a bad argument (``backend``, ``workers``, ``episodes``, ...), before
+            anything runs or is written; :class:`PolicyError` (a ``ValueError``) for a policy
+            spec that cannot be built or a label given twice.
         Interrupted: SIGINT/SIGTERM; the partial tables are written first (``.payload``), and
             ``.resume`` is the command that continues the run (``None`` without ``out_dir``).
     """
     t0 = time.perf_counter()
+    check_backend(backend)
+    check_workers(workers)
+    check_allow_pickle(allow_pickle)
     with catch_signals():
         scens = shift_seeds(get_scenarios(scenarios), seed_offset)
         for s in scens:
             s.seeds(episodes)  # a bad count fails before anything is written
         step_timeout_s = check_step_timeout(step_timeout_s)
-        specs = resolve_policies(policies, scens[0], log=log, step_timeout_s=step_timeout_s)
+        specs = resolve_policies(policies, scens[0], log, step_timeout_s, allow_pickle)
         run = {
             "run_id": new_run_id(),
             "command": command,
@@ -233,6 +258,7 @@ def resume_benchmark(
     command: str | None = None,
     log=print,
     step_timeout_s: float | None | str = KEEP,
+    allow_pickle: bool = False,
 ) -> dict[str, Any]:
     """Continue the run in ``folder``: run the episodes its journal lacks, then write what an
     uninterrupted run writes (``results.json`` identical but for the run's times and commands).
@@ -246,6 +272,7 @@ def resume_benchmark(
         command: this command line, recorded in ``run.resumed_by``.
         log: where status and warning lines go (default ``print``).
         step_timeout_s: :data:`KEEP` (the run's), or another limit for the episodes still to run.
+        allow_pickle: as :func:`run_benchmark` (not part of the results).
 
     Raises:
         ResumeError: no run there, or a scenario or policy file that changed since it started.
@@ -253,23 +280,33 @@ def resume_benchmark(
         Interrupted: as :func:`run_benchmark`.
     """
     t0 = time.perf_counter()
+    check_backend(backend)
+    check_workers(workers)
+    check_allow_pickle(allow_pickle)
     with catch_signals():
         out = Path(folder)
         run = read_run(out)
-        scens, specs = _resumable(run, out, log)
+        scens, specs = _resumable(run, out, log, allow_pickle)
         if step_timeout_s != KEEP:
             run = {**run, "step_timeout_s": check_step_timeout(step_timeout_s)}
         run["resumed_by"] = [*run.get("resumed_by", []), command]
         return _run(run, specs, scens, out, False, workers, backend, address, progress, log, t0)
 
 
-def resume_command(out: Path) -> str:
-    flags = " --allow-pickle" if os.environ.get("SOCNAV_ALLOW_PICKLE") == "1" else ""
+def resume_command(out: Path, allow_pickle: bool = False) -> str:
+    flags = " --allow-pickle" if allow_pickle else ""
     return f"socnav-bench --resume {shlex.quote(str(out))}{flags}"
 
 
+def check_allow_pickle(allow_pickle: bool) -> bool:
+    """``allow_pickle`` if it is a bool, else a ``ValueError`` (a switch that runs code)."""
+    if not isinstance(allow_pickle, bool):
+        raise ValueError(f"allow_pickle={allow_pickle!r} must be True or False")
+    return allow_pickle
+
+
 def _resumable(
-    run: dict[str, Any], out: Path, log
+    run: dict[str, Any], out: Path, log, allow_pickle: bool = False
 ) -> tuple[list[BenchmarkScenario], list[PolicySpec]]:
     """The run's scenarios and policies, as they resolve today; refused where they changed."""
     check_metric_keys(run.get("metric_keys"), out)
@@ -305,7 +342,7 @@ def _resumable(
                 "run started (SHA-256 differs from run.json), so the episodes would mix two "
                 "versions of the policy; start a new run"
             )
-        specs.append(dataclasses.replace(parsed, label=label))
+        specs.append(dataclasses.replace(parsed, label=label, allow_pickle=allow_pickle))
     checked = []
     for spec in specs:
         try:
@@ -361,7 +398,8 @@ def _restore(state: RunState, tasks: Sequence[Task], path: Path, run_id: str) ->
 
 def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress, log, t0):
     """Run (or continue) ``run`` and write its outputs; the shared body of run and resume."""
-    workers = default_workers() if workers is None else int(workers)
+    workers = check_workers(workers)
+    pickled = any(s.allow_pickle for s in specs)  # a resume must allow it again
     episodes = run["episodes"]
     labels, names = [s.label for s in specs], [s.name for s in scens]
     tasks = make_tasks(specs, scens, episodes, workers, run["step_timeout_s"])
@@ -421,7 +459,7 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
         )
     except Interrupted as e:
         done, total = len(state.kept()), len(tasks)
-        e.resume = resume_command(out) if out is not None else None
+        e.resume = resume_command(out, pickled) if out is not None else None
         partial = {"signal": e.name, "episodes_done": done, "episodes_total": total}
         e.payload = payload_of({**partial, "resume": e.resume})
         if out is not None:
@@ -432,7 +470,7 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
         if out is not None and state.records:
             log(
                 f"note: the {len(state.records)} finished episodes are kept in "
-                f"{out / JOURNAL_FILE}; continue with: {resume_command(out)}"
+                f"{out / JOURNAL_FILE}; continue with: {resume_command(out, pickled)}"
             )
         raise
     finally:
@@ -454,7 +492,7 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
             outputs.write_pictures(out, scens)
             outputs.write_report(out, payload)
         except Interrupted as e:  # the numbers are complete; a resume renders the rest
-            e.resume = resume_command(out)
+            e.resume = resume_command(out, pickled)
             e.payload = payload
             raise
     payload["run"]["wall_time_s"] = round(time.perf_counter() - t0, 2)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -47,6 +46,17 @@ written; continue with --resume OUT)
 EXIT_FAILED_CELLS = 3
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (``-n 0`` is an error, not "the default")."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="socnav-bench",
@@ -76,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--episodes",
         "-n",
-        type=int,
+        type=positive_int,
         default=None,
         help=f"episodes per scenario, the first seeds of each (default {EPISODES}; "
         f"{QUICK_EPISODES} with --quick)",
@@ -98,7 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", "-o", default=None, help="output folder (default results/bench[-quick])"
     )
-    p.add_argument("--workers", "-j", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument(
+        "--workers", "-j", type=positive_int, default=None, help="processes (default: all cores)"
+    )
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument(
         "--address", default=None, help="address of an existing Ray cluster (--backend ray)"
@@ -159,8 +171,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.allow_pickle:  # read by the sb3: loader, in this process and in the workers
-        os.environ["SOCNAV_ALLOW_PICKLE"] = "1"
     if args.list:
         print(format_scenario_list())
         return 0
@@ -173,7 +183,9 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.resume is not None:
         return _resume(parser, args, argv)
     scenarios = args.scenarios or (["quick"] if args.quick else ["protocol"])
-    episodes = args.episodes or (QUICK_EPISODES if args.quick else None)
+    episodes = (
+        args.episodes if args.episodes is not None else (QUICK_EPISODES if args.quick else None)
+    )
     out = args.out or ("results/bench-quick" if args.quick else "results/bench")
     command = _command(argv)
     from socnav_agents.benchmark.bench import run_benchmark
@@ -197,6 +209,7 @@ def _main(argv: Sequence[str] | None) -> int:
             step_timeout_s=(
                 DEFAULT_STEP_TIMEOUT_S if args.step_timeout is None else args.step_timeout
             ),
+            allow_pickle=args.allow_pickle,
         )
     except (PolicyError, ValueError, RuntimeError) as e:
         print(f"socnav-bench: error: {e}", file=sys.stderr)
@@ -208,7 +221,7 @@ def _finish(out: str, payload: dict) -> int:
     """Print the table and what was written; the exit status (3 if cells failed)."""
     _print_table(out)
     print(
-        f"wrote {out}/results.json, results.csv, episodes.csv, results.md, plots"
+        f"wrote {out}/report.html, results.json, results.csv, episodes.csv, results.md, plots"
         f"{', videos/' if payload['videos'] else ''} in {payload['run']['wall_time_s']:.1f} s "
         f"(episodes: {payload['run']['episodes_wall_time_s']:.1f} s wall, "
         f"{payload['run']['episodes_cpu_time_s']:.1f} s CPU in the workers)"
@@ -314,7 +327,10 @@ def _reanalyse(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) 
         print(f"socnav-bench: error: {e}", file=sys.stderr)
         return 2
     _print_table(out)
-    print(f"wrote {out}/results.json, results.csv, episodes.csv, results.md, plots (no run)")
+    print(
+        f"wrote {out}/report.html, results.json, results.csv, episodes.csv, results.md, plots "
+        "(no run)"
+    )
     return 0
 
 
@@ -343,6 +359,7 @@ def _resume(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) -> 
             command=_command(argv),
             log=_log,
             step_timeout_s=KEEP if args.step_timeout is None else args.step_timeout,
+            allow_pickle=args.allow_pickle,
         )
     except (PolicyError, ValueError, RuntimeError) as e:
         print(f"socnav-bench: error: {e}", file=sys.stderr)

@@ -10,7 +10,9 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 * a Python entry point ``package.module:factory`` or ``path/to/file.py:factory``: the factory is
   called with ``env=`` (the scenario's env) if it takes an ``env`` argument, else with no
   arguments, and returns an object with ``predict(obs, deterministic=True) -> (action, state)``
-  or a plain callable ``obs -> action``;
+  or a plain callable ``obs -> action``; a policy file's own folder is put first on
+  ``sys.path`` when it is imported (in every worker), so it imports the modules beside it, as
+  ``python path/to/file.py`` would;
 * a saved Stable-Baselines3 model ``sb3:ALGO:path/to/model.zip`` (e.g. ``sb3:PPO:ppo.zip``).
 
 A saved SB3 model gets the observation in its own layout (the ``Dict`` or the flat vector)
@@ -105,12 +107,16 @@ class PolicySpec:
         kind: ``"builtin"``, ``"entry_point"`` or ``"sb3"``.
         information: what the built policy acts on (:data:`INFORMATION`); ``None`` until the
             policy was built once (:func:`socnav_agents.benchmark.bench.check_policy`).
+        allow_pickle: an ``sb3:`` model is loaded with SB3's own loader, which unpickles (for
+            files you trust; ``run_benchmark(allow_pickle=True)``, ``--allow-pickle``); it
+            travels with the spec to the workers.
     """
 
     spec: str
     label: str
     kind: str
     information: str | None = None
+    allow_pickle: bool = False
 
     @property
     def display(self) -> str:
@@ -195,6 +201,9 @@ def _import_target(target: str):
             raise PolicyError(f"cannot import {target!r}")
         module = importlib.util.module_from_spec(spec)
         sys.modules[mod_name] = module
+        folder = str(Path(target).parent)
+        if folder not in sys.path:  # its own modules import, as in `python file.py`
+            sys.path.insert(0, folder)
         try:
             spec.loader.exec_module(module)
         except BaseException:
@@ -235,7 +244,7 @@ def _build_builtin(name: str, env: Any) -> Any:
         ) from e
 
 
-def _build_sb3(spec: str) -> Any:
+def _build_sb3(spec: str, allow_pickle: bool = False) -> Any:
     _, algo, path = spec.split(":", 2)
     cls = None
     for mod_name in ("stable_baselines3", "sb3_contrib"):
@@ -250,11 +259,11 @@ def _build_sb3(spec: str) -> Any:
             f"unknown SB3 algorithm {algo!r} in {spec!r}: expected one of stable_baselines3's "
             "(A2C, DDPG, DQN, PPO, SAC, TD3) or sb3_contrib's classes"
         )
-    # Pickle-free unless `socnav-bench --allow-pickle` (see socnav_agents.common.sb3_loading).
-    from socnav_agents.common.sb3_loading import allow_pickle_from_env, load_sb3
+    # Pickle-free unless the spec allows it (socnav-bench --allow-pickle; common.sb3_loading).
+    from socnav_agents.common.sb3_loading import load_sb3
 
     try:
-        return load_sb3(cls, path, allow_pickle=allow_pickle_from_env(), device="cpu")
+        return load_sb3(cls, path, allow_pickle=allow_pickle, device="cpu")
     except Exception as e:  # reported with the spec
         raise PolicyError(f"cannot load SB3 model {spec!r}: {type(e).__name__}: {e}") from e
 
@@ -264,7 +273,7 @@ def build_policy_object(spec: PolicySpec, env: Any) -> Any:
     if spec.kind == "builtin":
         return _build_builtin(spec.spec, env)
     if spec.kind == "sb3":
-        return _build_sb3(spec.spec)
+        return _build_sb3(spec.spec, spec.allow_pickle)
     target, _, attr = spec.spec.rpartition(":")
     try:
         obj: Any = _import_target(target)

@@ -17,6 +17,7 @@ counts and the episodes above it are dropped, so what is kept does not depend on
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import signal
 import sys
@@ -113,7 +114,7 @@ def describe(failure: dict[str, Any]) -> str:
     )
 
 
-_CACHE: dict[tuple[str, str, str], tuple[Any, BenchPolicy]] = {}
+_CACHE: dict[tuple[str, str, str, bool], tuple[Any, BenchPolicy]] = {}
 
 
 def limit_torch_threads() -> None:
@@ -123,8 +124,8 @@ def limit_torch_threads() -> None:
         torch.set_num_threads(1)
 
 
-def _cache_key(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[str, str, str]:
-    return (spec.spec, scenario.name, scenario.fingerprint)
+def _cache_key(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[str, str, str, bool]:
+    return (spec.spec, scenario.name, scenario.fingerprint, spec.allow_pickle)
 
 
 def _policy_for(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[Any, BenchPolicy]:
@@ -456,14 +457,11 @@ def run_episodes(
     Raises:
         Interrupted: SIGINT/SIGTERM; ``.state`` holds what finished.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend={backend!r} is not valid; allowed: {', '.join(BACKENDS)}")
+    check_backend(backend)
     labels = [p.label for p in policies]
     if len(set(labels)) != len(labels):
         raise ValueError(f"policy labels must be unique, got {labels} (use LABEL=SPEC)")
-    workers = default_workers() if workers is None else int(workers)
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+    workers = check_workers(workers)
     step_timeout_s = check_step_timeout(step_timeout_s)
     state = RunState()
     tasks = make_tasks(policies, scenarios, episodes, workers, step_timeout_s)
@@ -478,6 +476,22 @@ def run_episodes(
     elif failed:
         raise EpisodeFailures(records, failed)
     return records
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else a ``ValueError`` naming them."""
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is not valid; allowed: {', '.join(BACKENDS)}")
+    return backend
+
+
+def check_workers(workers: int | None) -> int:
+    """``workers`` as an int >= 1 (``None``: :func:`default_workers`), else a ``ValueError``."""
+    if workers is None:
+        return default_workers()
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1 (or None: all cores), got {workers!r}")
+    return int(workers)
 
 
 def check_step_timeout(seconds: float | None) -> float | None:

@@ -50,8 +50,6 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-#: Set to ``"1"`` by ``socnav-bench --allow-pickle`` (workers inherit it): SB3's own loader.
-ALLOW_PICKLE_ENV = "SOCNAV_ALLOW_PICKLE"
 PICKLE_WARNING = (
     "{path}: loading with Stable-Baselines3's own loader (allow_pickle=True), which unpickles "
     "the objects stored in the zip and so runs any code they carry; use it only for files "
@@ -80,11 +78,6 @@ _INIT_RE = re.compile(r"^<function ([\w.]+)\.__init__ at 0x[0-9a-f]+>$")
 
 class PickledObjectError(ValueError):
     """An SB3 zip holds an object that only unpickling could rebuild (or is not an SB3 zip)."""
-
-
-def allow_pickle_from_env() -> bool:
-    """Whether :data:`ALLOW_PICKLE_ENV` asks for SB3's own loader."""
-    return os.environ.get(ALLOW_PICKLE_ENV, "") == "1"
 
 
 def warn_pickle(path: str | os.PathLike) -> None:
@@ -392,9 +385,7 @@ def _constant_schedule(record: dict, data: dict) -> float:
 
 
 __all__ = [
-    "ALLOW_PICKLE_ENV",
     "PickledObjectError",
-    "allow_pickle_from_env",
     "load_sb3",
     "pickle_free_objects",
     "warn_pickle",

@@ -144,6 +144,20 @@ class PPOPolicy:
         return robot_centric(stacked), goal_bearing(stacked)
 
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic=True):
+        """``(action, None)`` for ``obs``.
+
+        Raises:
+            ValueError: a non-finite value (NaN or inf) in the observation, naming where.
+        """
+        for key, value in as_dict_obs(obs).items():
+            values = np.asarray(value, dtype=np.float64)
+            bad = ~np.isfinite(values)
+            if bad.any():
+                where = np.argwhere(bad)[0].tolist()
+                raise ValueError(
+                    f"the observation has a non-finite value in {key!r} at {where} "
+                    f"({values[tuple(where)]}); PPOPolicy.predict needs finite observations"
+                )
         single = np.asarray(as_dict_obs(obs)["robot"]).ndim == 1
         view, bearing = self._view(obs)
         with th.no_grad():

@@ -81,6 +81,11 @@ class StateBuffer:
     def __len__(self) -> int:
         return len(self._robot)
 
+    @property
+    def last_robot_xy(self) -> np.ndarray | None:
+        """The robot position (2,) of the last entry, ``None`` when empty."""
+        return self._robot[-1] if self._robot else None
+
     def append(self, robot_xy: np.ndarray, humans_xy: np.ndarray, mask: np.ndarray) -> None:
         """Record one step: robot position (2,), human positions (N, 2), mask (N,) (m)."""
         robot_xy = np.asarray(robot_xy, dtype=np.float64).reshape(2)

@@ -57,6 +57,9 @@ INFERENCE = ("numpy", "torch")
 COMBINATIONS = ("trust_region", "paper")
 #: δ of the default trust region (docs/social.md: measured on the protocol's long routes).
 TRUST_REGION_DELTA = 0.002
+#: A robot farther than this many steps' reach (v_pref · Δt) from its previous observed
+#: position is in a new episode (SocialNavigationPolicy, Episodes).
+NEW_EPISODE_JUMP_STEPS = 3.0
 
 
 class SocialNavigationPolicy:
@@ -118,6 +121,17 @@ class SocialNavigationPolicy:
             the choice was ``last_actions[argmax(where(last_eligible, last_base_q +
             last_social_term, -inf))]`` (before the ORCA fallback).
         last_actions: (A,) the candidate actions of the last ``predict``.
+        episodes_detected: new episodes that ``predict`` detected by itself (see below).
+
+    **Episodes.** Call :meth:`reset` (or pass ``episode_start``) at every episode start; the
+    benchmark runner does. A caller that does not is caught by the observation itself: a robot
+    moves at most ``v_pref · Δt`` per step, so a robot position more than
+    :data:`NEW_EPISODE_JUMP_STEPS` such steps (at least 0.5 m/s) from the previous
+    observation's is a new episode, and ``predict`` resets first (SOCSARL-OL: every tracklet
+    dropped, S restored unless ``carry_over``; SOCSARL: that env's history) and counts it in
+    :attr:`episodes_detected`. A new episode that starts within that reach of where the last
+    one ended (a robot that never left its start, on a fixed-start scenario) is not detected:
+    only ``reset()`` is certain.
     """
 
     def __init__(
@@ -237,6 +251,7 @@ class SocialNavigationPolicy:
         self.last_actions: np.ndarray | None = None
         self.last_used_orca: np.ndarray | None = None
         self.num_timesteps = 0
+        self.episodes_detected = 0
         # The base's SARL checkpoint, for save(); load_socsarl sets them.
         self.sarl_path: Any = None
         self.sarl_kwargs: dict[str, Any] = {}
@@ -312,6 +327,15 @@ class SocialNavigationPolicy:
         for buffer in self._buffers:
             buffer.clear()
         self.learner.reset()
+
+    def _new_episode(self, buffer: StateBuffer, robot: np.ndarray) -> bool:
+        """Whether ``robot`` (an observation's robot row) jumped out of the previous step's
+        reach: a new episode the caller did not announce (class docstring, Episodes)."""
+        last = buffer.last_robot_xy
+        if last is None:
+            return False
+        reach_m = NEW_EPISODE_JUMP_STEPS * max(float(robot[7]), 0.5) * self.time_step_s
+        return bool(np.hypot(*(np.asarray(robot[0:2], dtype=np.float64) - last)) > reach_m)
 
     def _buffer(self, i: int) -> StateBuffer:
         while len(self._buffers) <= i:
@@ -401,6 +425,12 @@ class SocialNavigationPolicy:
         try:
             for i in range(b):
                 buffer = self._buffer(i)
+                if self._new_episode(buffer, batch["robot"][i]):
+                    self.episodes_detected += 1
+                    if self.online:
+                        self.reset()
+                    else:
+                        buffer.clear()
                 mask = batch["mask"][i]
                 buffer.append(batch["robot"][i, 0:2], batch["humans"][i, :, 0:2], mask)
                 if self.online:

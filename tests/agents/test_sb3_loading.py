@@ -2,6 +2,7 @@
 not write it (SARL.load, sb3:ALGO:file.zip); a real PPO zip predicts as SB3's own loader does."""
 
 import base64
+import dataclasses
 import io
 import json
 import os
@@ -16,8 +17,9 @@ from conftest import TINY_NET
 
 from socnav_agents.benchmark import cli
 from socnav_agents.benchmark.policies import PolicyError, build_policy_object, parse_policy_spec
+from socnav_agents.benchmark.runner import run_episodes
+from socnav_agents.benchmark.scenarios import BenchmarkScenario
 from socnav_agents.common.sb3_loading import (
-    ALLOW_PICKLE_ENV,
     PickledObjectError,
     load_sb3,
     pickle_free_objects,
@@ -225,8 +227,7 @@ def test_crafted_sarl_zip_never_runs(sarl_zip, tmp_path):
 
 
 # ---------------------------------------------------------------- socnav-bench sb3:ALGO:file
-def test_bench_sb3_spec_never_runs_a_crafted_zip(ppo_zip, tmp_path, monkeypatch):
-    monkeypatch.delenv(ALLOW_PICKLE_ENV, raising=False)
+def test_bench_sb3_spec_never_runs_a_crafted_zip(ppo_zip, tmp_path):
     marker = tmp_path / "marker"
     evil = _rewrite(ppo_zip, tmp_path / "evil.zip", data=_evil_entry(marker))
     spec = parse_policy_spec(f"sb3:PPO:{evil}")
@@ -235,16 +236,49 @@ def test_bench_sb3_spec_never_runs_a_crafted_zip(ppo_zip, tmp_path, monkeypatch)
     assert not marker.exists()
     good = build_policy_object(parse_policy_spec(f"sb3:PPO:{ppo_zip}"), _flat_env())
     assert good.observation_space.shape == (15,)
-    monkeypatch.setenv(ALLOW_PICKLE_ENV, "1")  # what --allow-pickle sets
-    with pytest.warns(UserWarning, match="unpickles"):
-        build_policy_object(spec, _flat_env())
+    with pytest.warns(UserWarning, match="unpickles"):  # what --allow-pickle sets on the spec
+        build_policy_object(dataclasses.replace(spec, allow_pickle=True), _flat_env())
     assert marker.exists()
 
 
-def test_cli_allow_pickle_flag_sets_the_loader_switch(monkeypatch, capsys):
-    monkeypatch.setenv(ALLOW_PICKLE_ENV, "0")  # restored by monkeypatch afterwards
-    assert cli.main(["--list"]) == 0
-    assert os.environ[ALLOW_PICKLE_ENV] == "0"
-    assert cli.main(["--allow-pickle", "--list"]) == 0
-    assert os.environ[ALLOW_PICKLE_ENV] == "1"
+def test_allow_pickle_travels_with_the_spec_to_the_workers(ppo_zip, tmp_path):
+    """No process-wide switch: a worker unpickles only a spec that allows it."""
+    scenario = BenchmarkScenario(
+        name="tiny-pickle-v0",
+        env_id="socnav_envs:CircleCrossing-v0",
+        env_kwargs=(("num_humans", 2),),
+        base_seed=0,
+        episodes=1,
+        description="test scenario",
+        route_m=8.0,
+    )
+    marker = tmp_path / "marker"
+    evil = _rewrite(ppo_zip, tmp_path / "evil.zip", data=_evil_entry(marker))
+    spec = parse_policy_spec(f"evil=sb3:PPO:{evil}")
+    failures: list = []
+    assert run_episodes([spec], [scenario], workers=2, progress=False, failures=failures) == []
+    assert failures[0]["kind"] == "build" and "PickledObjectError" in failures[0]["error"]
+    assert not marker.exists()
+    pickled = dataclasses.replace(spec, allow_pickle=True)
+    records = run_episodes([pickled], [scenario], workers=2, progress=False)
+    assert [r["policy"] for r in records] == ["evil"]
+    assert marker.exists()  # unpickled in a worker process, the main one never built it
+
+
+def test_cli_allow_pickle_flag_is_passed_as_an_argument(monkeypatch):
+    from socnav_agents.benchmark import bench
+
+    seen = {}
+
+    def fake_run(**kwargs):
+        seen.update(kwargs)
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(bench, "run_benchmark", fake_run)
+    before = dict(os.environ)
+    assert cli.main(["--allow-pickle", "-p", "orca", "--no-progress"]) == 2
+    assert seen["allow_pickle"] is True
+    assert cli.main(["-p", "orca", "--no-progress"]) == 2
+    assert seen["allow_pickle"] is False
+    assert dict(os.environ) == before
     assert "--allow-pickle" in cli.build_parser().format_help()
