@@ -283,9 +283,11 @@ def crowd_metrics(
     the group test; the per-step metrics run over the states 1..K after each step).
 
     Args:
-        robot_positions, robot_velocities: (K + 1, 2) the agent's state.
+        robot_positions: (K + 1, 2) the agent's centre per state.
+        robot_velocities: (K + 1, 2) its velocity per state.
         robot_radius: its radius (m).
-        human_positions, human_velocities: (K + 1, n, 2) the humans' states.
+        human_positions: (K + 1, n, 2) the humans' centres per state.
+        human_velocities: (K + 1, n, 2) their velocities per state.
         human_radii: (n,) their radii (m).
         present: (K + 1, n) which humans are in the scene (absent ones count nowhere).
         group_ids: (n,) their groups (-1: alone).
@@ -332,7 +334,9 @@ def first_goal_costs(
     Args:
         positions: (K + 1, n, 2) centres per state.
         present: (K + 1, n) which humans are in the scene.
-        goals: (n, 2) first goals; ``radii``, ``v_pref``: (n,).
+        goals: (n, 2) first goals.
+        radii: (n,) radii (m).
+        v_pref: (n,) preferred speeds (m/s).
         dt: time between states (s).
 
     Returns:
@@ -386,7 +390,8 @@ class Counterfactual:
     Args:
         episode: the real :class:`~socnav_envs.core.episode.Episode` (just reset).
         rng: a copy of its generator as it was at the start of the reset.
-        options, learnable_humans: the reset's arguments.
+        options: the reset's ``options``.
+        learnable_humans: the reset's ``learnable_humans``.
     """
 
     def __init__(self, episode: Any, rng: np.random.Generator, options, learnable_humans) -> None:
