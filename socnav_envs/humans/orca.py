@@ -108,7 +108,7 @@ class OrcaPolicy(HumanPolicy):
             )
         idx = self.indices
         if isinstance(sim, _KernelSim):
-            return sim.velocities(state, idx)
+            return sim.velocities(state, idx, agent_pos, agent_vel)
         pref = _preferred_velocities(state, idx)
         set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
         set_pref = sim.set_agent_pref_velocity
@@ -147,7 +147,7 @@ class _KernelSim:
     def __init__(self, cfg: OrcaConfig, state: CrowdState) -> None:
         from socnav_envs.humans import orca_kernel  # imports numba
 
-        self._kernel = orca_kernel.orca_velocities
+        self._kernel = orca_kernel.crowd_velocities
         _, _, agent_radii = state.visible_agents()
         # The same float64 sums as the pyrvo path (radius + pad + safety), then RVO2's float.
         radii = [float(r) + RADIUS_PAD_M + cfg.safety_space_m for r in state.radii]
@@ -166,20 +166,11 @@ class _KernelSim:
         obstacles = orca_kernel.build_obstacles(state.obstacles if state.obstacles else ())
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
 
-    def velocities(self, state: CrowdState, idx: np.ndarray) -> np.ndarray:
-        # Assigning float64 to the float32 buffers rounds to nearest, as pyrvo's cast does.
-        pos, vel, pref = self._buffers
-        n = state.num_humans
-        pos[:n] = state.positions
-        vel[:n] = state.velocities
-        pref[:n] = _preferred_velocities(state, idx)
-        if self.num_agents > n:
-            agent_pos, agent_vel, _ = state.visible_agents()
-            pos[n:] = agent_pos
-            vel[n:] = agent_vel
-            pref[n:] = agent_vel
-        out = self._kernel(
-            pos, vel, pref, self.radii, self.max_speeds, self.order, idx, self.params,
+    def velocities(
+        self, state: CrowdState, idx: np.ndarray, agent_pos: np.ndarray, agent_vel: np.ndarray
+    ) -> np.ndarray:
+        return self._kernel(
+            state.positions, state.velocities, _preferred_velocities(state, idx), agent_pos,
+            agent_vel, self._buffers, self.radii, self.max_speeds, self.order, idx, self.params,
             self.max_neighbors, *self.obstacles,
         )  # fmt: skip
-        return out.astype(np.float64)

@@ -61,6 +61,7 @@ from numba import njit
 __all__ = [
     "ObstacleArrays",
     "build_obstacles",
+    "crowd_velocities",
     "orca_velocities",
     "orca_velocities_batch",
     "pack_obstacles",
@@ -831,6 +832,45 @@ def orca_velocities(
         tree, root, out,
     )  # fmt: skip
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def crowd_velocities(
+    positions, velocities, pref, agent_pos, agent_vel, buffers, radii, max_speeds, order,
+    targets, params, max_neighbors, verts, links, tree, root,
+):  # fmt: skip
+    """:func:`orca_velocities` on a crowd state's float64 arrays, as the ORCA policy calls it.
+
+    The humans' ``positions``, ``velocities`` and preferred velocities ``pref`` (n, 2), then the
+    other visible agents' ``agent_pos`` and ``agent_vel`` (m, 2) (their preferred velocity is
+    their velocity) are rounded to float32 into ``buffers`` (3, n + m, 2), as ``pyrvo`` rounds
+    them; the result comes back as float64 (exact).
+    """
+    n = positions.shape[0]
+    pos = buffers[0]
+    vel = buffers[1]
+    pv = buffers[2]
+    for i in range(n):
+        for c in range(2):
+            pos[i, c] = np.float32(positions[i, c])
+            vel[i, c] = np.float32(velocities[i, c])
+            pv[i, c] = np.float32(pref[i, c])
+    for j in range(agent_pos.shape[0]):
+        for c in range(2):
+            pos[n + j, c] = np.float32(agent_pos[j, c])
+            vel[n + j, c] = np.float32(agent_vel[j, c])
+            pv[n + j, c] = np.float32(agent_vel[j, c])
+    k = targets.shape[0]
+    out = np.empty((k, 2), dtype=np.float32)
+    _world_velocities(
+        pos, vel, pv, radii, max_speeds, order, targets, params, max_neighbors, verts, links,
+        tree, root, out,
+    )  # fmt: skip
+    result = np.empty((k, 2), dtype=np.float64)
+    for q in range(k):
+        result[q, 0] = out[q, 0]
+        result[q, 1] = out[q, 1]
+    return result
 
 
 @njit(cache=True, error_model="numpy")
