@@ -38,13 +38,13 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def _nan_to_none(obj: Any) -> Any:
+def _strict_numbers(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
     if isinstance(obj, dict):
-        return {k: _nan_to_none(v) for k, v in obj.items()}
+        return {k: _strict_numbers(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_nan_to_none(v) for v in obj]
+        return [_strict_numbers(v) for v in obj]
     return obj
 
 
@@ -59,7 +59,7 @@ def decode_number(value: Any) -> Any:
 
 def write_json(path: Path, payload: dict[str, Any]) -> Path:
     """Strict JSON (NaN -> null, ±inf -> "inf" / "-inf")."""
-    text = json.dumps(_nan_to_none(payload), indent=1, default=_json_default, allow_nan=False)
+    text = json.dumps(_strict_numbers(payload), indent=1, default=_json_default, allow_nan=False)
     return atomic_write_text(path, text + "\n")
 
 

@@ -33,7 +33,7 @@ th { background: #e8edf4; }
 tr:nth-child(even) td { background: #f6f8fb; }
 code { background: #f0f2f5; padding: 0 3px; border-radius: 3px; }
 blockquote { border-left: 4px solid #c93; margin: 1em 0; padding: .3em 1em; background: #fff7e6; }
-.plots img { max-width: 49%; border: 1px solid #ddd; margin: .5em 0; }
+.plots img { max-width: 100%; vertical-align: top; border: 1px solid #ddd; margin: .5em 0; }
 .scenario { border: 1px solid #ccd; border-radius: 6px; padding: .6em 1em; margin: 1em 0; }
 .media { display: flex; flex-wrap: wrap; gap: 12px; align-items: flex-start; }
 figure { margin: 0; }
