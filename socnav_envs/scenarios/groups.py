@@ -188,7 +188,8 @@ def sample_grouped_humans(
         groups: the group option.
         num_humans: crowd size n.
         rng: the env's generator.
-        avoid_starts, avoid_goals: the robots' starts and first goals (kept clear).
+        avoid_starts: the robots' starts (kept clear).
+        avoid_goals: the robots' first goals (kept clear).
 
     Raises:
         ValueError: the scenario replays a recorded crowd (its pedestrians are who they are).
