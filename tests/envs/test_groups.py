@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import gymnasium as gym
@@ -12,6 +13,8 @@ from gymnasium.utils.env_checker import check_env
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_envs.core.config import ConfigError, EnvConfig
 from socnav_envs.core.episode import Episode
+from socnav_envs.rendering import Renderer
+from socnav_envs.rendering.style import GROUP_LINK_COLOUR
 from socnav_envs.scenarios import make_scenario
 from socnav_envs.scenarios.groups import (
     GroupConfig,
@@ -233,6 +236,23 @@ def test_group_crossing_vector_env_is_bit_identical_to_single_envs():
             assert rewards[i] == reward
         if (terminated | truncated).any():
             break
+
+
+def test_renderer_joins_group_members_with_a_line():
+    env = gym.make("socnav_envs:GroupCrossing-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    state = env.unwrapped.render_state()
+    renderer = Renderer()
+    ids = state.human_group_ids
+    a, b = members(ids)[0][:2]  # neighbours, 0.8 m apart: a 0.2 m gap between their discs
+    mid = renderer.to_pixels((state.human_positions[a] + state.human_positions[b]) / 2,
+                             state.arena_half_size_m)  # fmt: skip
+    with_links = renderer.render(state)
+    without = renderer.render(dataclasses.replace(state, human_group_ids=None))
+    assert tuple(with_links[mid[1], mid[0]]) == GROUP_LINK_COLOUR
+    assert tuple(without[mid[1], mid[0]]) != GROUP_LINK_COLOUR
+    with pytest.raises(ValueError, match="human_group_ids"):
+        renderer.render(dataclasses.replace(state, human_group_ids=ids[:-1]))
 
 
 # --- bad input ------------------------------------------------------------------------------------
