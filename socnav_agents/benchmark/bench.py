@@ -490,7 +490,7 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
             if run["plots"]:
                 outputs.write_plots(out, payload)
             outputs.write_pictures(out, scens)
-            outputs.write_report(out, payload)
+            outputs.write_report(out, payload, plots=run["plots"])
         except Interrupted as e:  # the numbers are complete; a resume renders the rest
             e.resume = resume_command(out, pickled)
             e.payload = payload
