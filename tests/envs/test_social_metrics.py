@@ -247,6 +247,30 @@ def test_time_to_collision_of_a_robot_heading_at_a_standing_human():
     assert m["collision"] is False
 
 
+def test_group_intrusion_in_an_episode_with_hand_set_group_ids():
+    """Seed 1's two static humans stand 7 m apart on either side of the robot's way; the robot
+    drives through their midpoint: one intrusion when they are one group, none otherwise."""
+    from socnav_envs.core.kinematics import disc_to_square
+
+    def run(ids, direction_sign):
+        env = continuous_env(num_humans=2, human_policy="static")
+        env.reset(seed=1)
+        ep = env.unwrapped.episode
+        ep.human_group_ids[:] = ids
+        mid = ep.world.positions[1:3].mean(axis=0)
+        d = direction_sign * (mid - np.array([0.0, -4.0]))
+        action = disc_to_square(d / np.linalg.norm(d))
+        for _ in range(20):
+            env.step(action)
+        return env.unwrapped.episode_metrics()
+
+    m = run([0, 0], 1.0)
+    assert m["group_intrusions"] == 1 and not m["collision"]
+    assert run([0, 1], 1.0)["group_intrusions"] == 0  # two groups of one
+    assert run([-1, -1], 1.0)["group_intrusions"] == 0
+    assert run([0, 0], -1.0)["group_intrusions"] == 0  # away from the pair
+
+
 def test_counterfactual_is_zero_when_the_unseen_robot_never_comes_near():
     env = continuous_env(num_humans=5, robot_visible=False, counterfactual_metrics=True)
     m = drive(env, [(0.0, -1.0)] * 60, seed=3)  # straight away from the crowd
@@ -285,6 +309,34 @@ def test_counterfactual_is_deterministic_and_leaves_the_episode_alone():
         k: v for k, v in off.items() if not k.startswith("human_")
     }
     assert on["human_delay_s"] is not None and off["human_delay_s"] is None
+
+
+COUNTERFACTUAL_RUN = """
+import gymnasium as gym, numpy as np
+env = gym.make("socnav_envs:CircleCrossing-v0", action_type="continuous", num_humans=5,
+               counterfactual_metrics=True)
+env.reset(seed=4)
+for a in [(0.0, 1.0)] * 16 + [(0.0, 0.0)] * 60:
+    env.step(np.array(a))
+m = env.unwrapped.episode_metrics()
+print(repr((float(m["human_delay_s"]).hex(), float(m["human_extra_path_m"]).hex())))
+"""
+
+
+def test_counterfactual_is_the_same_across_processes():
+    import subprocess
+    import sys
+
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", COUNTERFACTUAL_RUN], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(2)
+    ]
+    here = {}
+    exec(COUNTERFACTUAL_RUN.replace("print(", "here['out'] = ("), {"here": here})
+    assert runs[0] == runs[1] == here["out"] + "\n"
+    assert float.fromhex(eval(runs[0])[1]) != 0.0  # the robot does cost the crowd something
 
 
 def test_counterfactual_switches_context_phases_at_the_real_steps():
