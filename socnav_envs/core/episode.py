@@ -166,6 +166,7 @@ class Episode:
     :class:`~socnav_envs.core.progress.RouteProgress` per tracked agent), ``human_starts``,
     ``human_goals``, ``human_group_ids``, ``human_present``, ``human_policy_names``,
     ``robot_visible``, ``context_phase``,
+    ``replay`` (the replayed crowd of a replay scenario, else ``None``),
     ``num_learnable``, ``num_humans``, ``time_s``, ``steps``, ``trail``, ``record`` (the
     bodies' states after each step, for the metrics), ``context_switches``.
     """

@@ -113,18 +113,48 @@ class GroupCrossingEnv(SocNavEnv):
 
 # ------------------------------------------------------------------ replayed pedestrians
 class ReplayCrowdEnv(SocNavEnv):
-    """``ReplayCrowd-v0``: the humans are real pedestrians replayed from a recording in the
-    ETH/UCY format (``replay={"recording": ...}``: a shipped scene, default ``"biwi_eth"``, or
-    any file ``frame id x y``), interpolated to Δt; the robot crosses their dominant flow
-    through the busy part of the window on a straight 8 m route.
+    """``ReplayCrowd-v0``: the robot crosses a crowd of real recorded pedestrians.
 
-    Non-reactive by default (each human is where the recording puts it, whatever the robot
-    does); ``replay={"reactive": "orca" | "social_force", "reactive_radius_m": r}`` switches a
-    pedestrian to that model once the robot comes within r. ``num_humans`` is the scene's slot
-    count (the most pedestrians present at once); absent pedestrians are masked out of the
-    observation. Time limit 25 s, window 30 s drawn per seed. Spec: :class:`SocNavEnv`;
-    arguments, route rule and scenes: :class:`~socnav_envs.replay.config.ReplayConfig`,
-    docs/replay.md.
+    ## Description
+    Every human follows the track of a pedestrian of a recording in the ETH/UCY format
+    (``frame id x y``, 2.5 Hz, metres), interpolated linearly to Δt = 0.25 s: a shipped scene
+    (``"biwi_eth"`` default, ``"biwi_hotel"``, ``"crowds_zara01"``, ``"students003"``) or any
+    file. Non-reactive by default: each human is exactly where the recording puts it whatever
+    the robot does (recorded humans are kinematic bodies that never touch each other). With
+    ``replay={"reactive": "orca" | "social_force"}`` a pedestrian switches to that model, for
+    good, once the robot's centre comes within ``reactive_radius_m`` (2 m) of its centre,
+    heading for the end of its recorded track; it leaves when its recorded track ends.
+
+    ## Action Space, Rewards
+    As :class:`SocNavEnv`.
+
+    ## Observation Space
+    As :class:`SocNavEnv` with N = the scene's human slots, the most pedestrians present at
+    once in any window the env can draw (a slot rests one step between two pedestrians). A slot
+    without a pedestrian (not entered yet, or left) has ``mask`` 0 and a zero row; its body is
+    parked off-stage (no contacts) and not drawn (``Episode.human_present``).
+
+    ## Starting State
+    A window of ``window_length_s`` (30 s) starts at a controller step drawn from the env's
+    generator (or at ``window_start_s``). The robot's route is a straight ``path_length_m``
+    (8 m) segment through the window's busy point, perpendicular to the dominant flow axis
+    (principal axis of the recorded velocities near it), its direction drawn, its start clear
+    of the pedestrians of the first second (docs/replay.md has the rule); robot at rest.
+
+    ## Episode End
+    As :class:`SocNavEnv`: terminated on reaching the goal or on a collision (touching a
+    replayed human included; a pedestrian entering onto the robot counts), truncated at the
+    time limit (25 s; the window must be at least that long).
+
+    ## Arguments
+    ``replay=`` a :class:`~socnav_envs.replay.config.ReplayConfig` or a dict of its fields
+    (``recording``, ``window_length_s``, ``window_start_s``, ``path_length_m``, ``reactive``,
+    ``reactive_radius_m``, ``sample_period_s``), and every other :class:`SocNavEnv` argument;
+    ``num_humans`` is the recording's (another value raises), ``human_policy`` does not apply,
+    ``context_shift`` raises. Guide: docs/replay.md.
+
+    ## Version History
+    * v0: initial release.
     """
 
     scenario_name = "replay"

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from socnav_envs.replay.config import ReplayConfig
-from socnav_envs.replay.recording import Recording, parse_recording
+from socnav_envs.replay.recording import Recording, Track, parse_recording
 
 #: Shipped scenes (``socnav_envs/data/replay/<name>.txt``), cut from ETH/UCY.
 SCENES = ("biwi_eth", "biwi_hotel", "crowds_zara01", "students003")
@@ -116,7 +116,7 @@ class ReplayScene:
         self.origin_m = (low + high) / 2
         self.half_extent_m = float(np.max((high - low) / 2))
         self.tracks = [
-            type(t)(t.pedestrian_id, t.first_step, t.positions - self.origin_m) for t in tracks
+            Track(t.pedestrian_id, t.first_step, t.positions - self.origin_m) for t in tracks
         ]
         self.first = np.array([t.first_step for t in self.tracks])
         self.last = np.array([t.last_step for t in self.tracks])

@@ -485,3 +485,30 @@ def test_the_robot_free_counterfactual_replays_the_recording_untouched(tmp_path)
     got = free.world.positions[1:][here]
     assert np.abs(got - window.positions[free.steps][here]).max() <= 1e-9  # ... or deviates
     assert info["metrics"]["human_delay_s"] is not None
+
+
+def _digest(seed: int) -> str:
+    """A hash of a seeded replay rollout (random actions, reactive ORCA)."""
+    import hashlib
+
+    env = make(replay={"recording": "crowds_zara01", "reactive": "orca"})
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    h = hashlib.sha256(obs["humans"].tobytes())
+    for _ in range(40):
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        h.update(obs["humans"].tobytes() + obs["robot"].tobytes() + np.float64(reward).tobytes())
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return h.hexdigest()
+
+
+def test_replay_episodes_are_identical_across_processes():
+    import subprocess
+    import sys
+
+    code = "from tests.envs.test_replay import _digest; print(_digest(5))"
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert out.stdout.strip() == _digest(5)
