@@ -81,10 +81,12 @@ class StateBuffer:
     def __len__(self) -> int:
         return len(self._robot)
 
-    @property
-    def last_robot_xy(self) -> np.ndarray | None:
-        """The robot position (2,) of the last entry, ``None`` when empty."""
-        return self._robot[-1] if self._robot else None
+    def last_entry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The last entry's robot position (2,), human positions (N, 2) and mask (N,);
+        ``None`` when empty."""
+        if not self._robot:
+            return None
+        return self._robot[-1], self._humans[-1], self._mask[-1]
 
     def append(self, robot_xy: np.ndarray, humans_xy: np.ndarray, mask: np.ndarray) -> None:
         """Record one step: robot position (2,), human positions (N, 2), mask (N,) (m)."""

@@ -60,6 +60,9 @@ TRUST_REGION_DELTA = 0.002
 #: A robot farther than this many steps' reach (v_pref · Δt) from its previous observed
 #: position is in a new episode (SocialNavigationPolicy, Episodes).
 NEW_EPISODE_JUMP_STEPS = 3.0
+#: So is a human (a slot real in both observations) that moved faster than this (m/s): a
+#: walker's 1-1.3 m/s times 4 and more; humans are placed afresh at every reset.
+NEW_EPISODE_HUMAN_JUMP_MPS = 6.0
 
 
 class SocialNavigationPolicy:
@@ -124,14 +127,18 @@ class SocialNavigationPolicy:
         episodes_detected: new episodes that ``predict`` detected by itself (see below).
 
     **Episodes.** Call :meth:`reset` (or pass ``episode_start``) at every episode start; the
-    benchmark runner does. A caller that does not is caught by the observation itself: a robot
-    moves at most ``v_pref · Δt`` per step, so a robot position more than
-    :data:`NEW_EPISODE_JUMP_STEPS` such steps (at least 0.5 m/s) from the previous
-    observation's is a new episode, and ``predict`` resets first (SOCSARL-OL: every tracklet
-    dropped, S restored unless ``carry_over``; SOCSARL: that env's history) and counts it in
-    :attr:`episodes_detected`. A new episode that starts within that reach of where the last
-    one ended (a robot that never left its start, on a fixed-start scenario) is not detected:
-    only ``reset()`` is certain.
+    benchmark runner does. A caller that does not is caught by the observation itself, since
+    bodies do not teleport within an episode: the robot moves at most ``v_pref · Δt`` per step
+    and a human (one slot, real in both observations: the env keeps a human in its slot) at
+    walking speed, while a reset places them afresh. A robot more than
+    :data:`NEW_EPISODE_JUMP_STEPS` such steps (v_pref at least 0.5 m/s) from its previous
+    position, or a human faster than :data:`NEW_EPISODE_HUMAN_JUMP_MPS`, starts a new episode:
+    ``predict`` resets first (SOCSARL-OL: every tracklet dropped, S restored unless
+    ``carry_over``; SOCSARL: that env's history) and counts it in :attr:`episodes_detected`.
+    The humans matter on the loop routes (``LongMultiGoal-v0`` ends where it starts). A new
+    episode in which the robot and every human start within that reach of where they were is
+    not detected (an empty crowd on a loop route, or a robot that never moved on a fixed-start
+    scenario): only ``reset()`` is certain.
     """
 
     def __init__(
@@ -328,14 +335,24 @@ class SocialNavigationPolicy:
             buffer.clear()
         self.learner.reset()
 
-    def _new_episode(self, buffer: StateBuffer, robot: np.ndarray) -> bool:
-        """Whether ``robot`` (an observation's robot row) jumped out of the previous step's
-        reach: a new episode the caller did not announce (class docstring, Episodes)."""
-        last = buffer.last_robot_xy
+    def _new_episode(
+        self, buffer: StateBuffer, robot: np.ndarray, humans: np.ndarray, mask: np.ndarray
+    ) -> bool:
+        """Whether the robot or a human jumped out of the previous step's reach: a new episode
+        the caller did not announce (class docstring, Episodes)."""
+        last = buffer.last_entry()
         if last is None:
             return False
+        last_robot, last_humans, last_mask = last
         reach_m = NEW_EPISODE_JUMP_STEPS * max(float(robot[7]), 0.5) * self.time_step_s
-        return bool(np.hypot(*(np.asarray(robot[0:2], dtype=np.float64) - last)) > reach_m)
+        if np.hypot(*(np.asarray(robot[0:2], dtype=np.float64) - last_robot)) > reach_m:
+            return True
+        humans = np.asarray(humans, dtype=np.float64)[:, 0:2]
+        if humans.shape != last_humans.shape:
+            return True  # another env's layout
+        both = np.asarray(mask, dtype=bool) & last_mask
+        moved = np.hypot(*(humans[both] - last_humans[both]).T)
+        return bool(np.any(moved > NEW_EPISODE_HUMAN_JUMP_MPS * self.time_step_s))
 
     def _buffer(self, i: int) -> StateBuffer:
         while len(self._buffers) <= i:
@@ -425,13 +442,13 @@ class SocialNavigationPolicy:
         try:
             for i in range(b):
                 buffer = self._buffer(i)
-                if self._new_episode(buffer, batch["robot"][i]):
+                mask = batch["mask"][i]
+                if self._new_episode(buffer, batch["robot"][i], batch["humans"][i], mask):
                     self.episodes_detected += 1
                     if self.online:
                         self.reset()
                     else:
                         buffer.clear()
-                mask = batch["mask"][i]
                 buffer.append(batch["robot"][i, 0:2], batch["humans"][i, :, 0:2], mask)
                 if self.online:
                     self.learner.after_step(buffer, int(mask.sum()))

@@ -153,3 +153,28 @@ def test_socsarl_ol_detects_a_new_episode_without_reset():
     assert learner.robot_tracklets == [] and learner.human_tracklets == []
     state = policy.social_module.state_dict()
     assert all(np.array_equal(state[k], v) for k, v in learner.initial_state.items())
+
+
+def _moved(obs, robot_dx_m=0.0, humans_dx_m=0.0):
+    out = {k: v.copy() for k, v in obs.items()}
+    out["robot"][0] += robot_dx_m
+    out["humans"][out["mask"], 0] += humans_dx_m
+    return out
+
+
+def test_socsarl_ol_detects_a_new_episode_from_the_humans_on_a_loop_route():
+    """LongMultiGoal's routes end where they start: the robot does not jump, the humans do."""
+    env = gym.make("socnav_envs:LongMultiGoal-v0", num_humans=5, human_policy="social_force")
+    policy = _socsarl_ol()
+    obs, _ = env.reset(seed=0)
+    walk = [obs, _moved(obs, 0.2, 0.3), _moved(obs, 0.4, 0.6)]  # 0.8 m/s and 1.2 m/s
+    for o in walk:
+        policy.predict(o, env=env.unwrapped)
+    assert policy.episodes_detected == 0 and policy.learner.total_steps == 3
+    teleported = _moved(walk[-1], 0.0, 2.0)  # robot in place, every human 2 m away: 8 m/s
+    policy.predict(teleported, env=env.unwrapped)
+    assert policy.episodes_detected == 1 and policy.learner.episode == 1
+    one = _moved(teleported, 0.0, 0.0)
+    one["humans"][0, 1] += 1.6  # a single human 1.6 m in one step (6.4 m/s) suffices
+    policy.predict(one, env=env.unwrapped)
+    assert policy.episodes_detected == 2
