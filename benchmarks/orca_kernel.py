@@ -18,7 +18,8 @@ recorded once, then replayed, in rounds that alternate the measurements within o
 * *env step*: a whole ``CircleCrossing-v0`` step (random actions, resets included) with each
   backend.
 
-Each figure is the best round's mean (µs per world-step). The cold and warm first-call times
+Each figure is the best round's mean (µs of the process's CPU time per world-step, so that
+other jobs on a shared machine do not count). The cold and warm first-call times (wall time)
 are measured in fresh processes: cold with an empty Numba cache (compiles), warm with the cache
 the cold one wrote.
 """
@@ -50,6 +51,8 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "orca_kernel.md"
 CROWDS = (5, 10, 20)
+#: CPU time of this process: other jobs on a shared machine do not count (wall time would).
+clock = time.process_time
 BATCH_WORLDS = 64
 
 
@@ -89,10 +92,10 @@ def policy_us(episodes: list, backend: str) -> float:
         policy = OrcaPolicy(OrcaConfig(backend=backend))
         policy.reset(first, idx, np.random.default_rng(0))
         policy.velocities(first)  # not timed: builds the simulator
-        t0 = time.perf_counter()
+        t0 = clock()
         for state in states:
             policy.velocities(state)
-        total += time.perf_counter() - t0
+        total += clock() - t0
         calls += len(states)
     return total / calls * 1e6
 
@@ -114,13 +117,13 @@ def kernel_us(episodes: list) -> float:
             pos = np.concatenate([s.positions, agent_pos]).astype(f32)
             vel = np.concatenate([s.velocities, agent_vel]).astype(f32)
             prepared.append((pos, vel, pref.astype(f32)))
-        t0 = time.perf_counter()
+        t0 = clock()
         for pos, vel, pref in prepared:
             orca_kernel.orca_velocities(
                 pos, vel, pref, sim.radii, sim.max_speeds, sim.order, idx, sim.params,
                 sim.max_neighbors, *sim.obstacles,
             )  # fmt: skip
-        total += time.perf_counter() - t0
+        total += clock() - t0
         calls += len(prepared)
     return total / calls * 1e6
 
@@ -170,10 +173,10 @@ def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> flo
         )  # fmt: skip
 
     call()
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(calls):
         call()
-    return (time.perf_counter() - t0) / calls / len(picked) * 1e6
+    return (clock() - t0) / calls / len(picked) * 1e6
 
 
 def bare_pyrvo_us(num_humans: int, steps: int) -> float:
@@ -185,7 +188,7 @@ def bare_pyrvo_us(num_humans: int, steps: int) -> float:
     for i in range(n):
         a = 2 * math.pi * i / n
         sim.add_agent((4 * math.cos(a), 4 * math.sin(a)))
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(steps):
         for i in range(n):
             p = sim.get_agent_position(i)
@@ -193,7 +196,7 @@ def bare_pyrvo_us(num_humans: int, steps: int) -> float:
         sim.do_step()
         for i in range(n):
             sim.get_agent_velocity(i)
-    return (time.perf_counter() - t0) / steps * 1e6
+    return (clock() - t0) / steps * 1e6
 
 
 def env_step_us(num_humans: int, backend: str, steps: int) -> float:
@@ -202,12 +205,12 @@ def env_step_us(num_humans: int, backend: str, steps: int) -> float:
     )
     env.reset(seed=0)
     env.action_space.seed(0)
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(steps):
         *_, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             env.reset()
-    elapsed = time.perf_counter() - t0
+    elapsed = clock() - t0
     env.close()
     return elapsed / steps * 1e6
 
@@ -313,9 +316,10 @@ def main() -> None:
         "# ORCA backends: pyrvo against the Numba kernel\n\n"
         f"`python benchmarks/orca_kernel.py` — {machine_line()}, "
         f"numpy {np.__version__}, pyrvo {_version('pyrvo')}, numba {_version('numba')}; "
-        f"best of {rounds} rounds, µs per world-step (one call for the whole crowd), "
+        f"best of {rounds} rounds, µs of CPU time per world-step (one call for the whole crowd), "
         f"{states} recorded CircleCrossing states per crowd size (visible robot: "
-        "humans + 1 agents).\n\n"
+        "humans + 1 agents); load average at the end of the run "
+        f"{os.getloadavg()[0]:.1f} (other jobs on the machine).\n\n"
         f"{table}\n\n"
         "*pyrvo policy* / *numba policy*: `OrcaPolicy.velocities` with each backend on the same "
         "recorded states (bit-identical results); *numba kernel*: the compiled call alone on "

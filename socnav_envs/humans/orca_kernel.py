@@ -813,15 +813,20 @@ def orca_velocities(
     """New velocities of the ``targets`` agents, as RVO2's ``doStep`` computes them.
 
     Args:
-        pos, vel, pref: (n, 2) float32 positions, velocities and preferred velocities of all
-            agents.
-        radii, max_speeds: (n,) float32.
+        pos: (n, 2) float32 positions of all agents.
+        vel: (n, 2) float32 velocities.
+        pref: (n, 2) float32 preferred velocities.
+        radii: (n,) float32 radii.
+        max_speeds: (n,) float32 speed limits.
         order: (n,) int64 RVO2's k-d tree agent order (``KdTree::agents_``): ``arange(n)`` for a
             new simulator, then the array this kernel left (it is permuted in place).
         targets: (k,) int64 the agents whose new velocity to compute.
         params: (4,) float32 neighbour distance, time horizon, obstacle time horizon, time step.
         max_neighbors: RVO2's ``maxNeighbors`` (>= 1).
-        verts, links, tree, root: the obstacles (:class:`ObstacleArrays`).
+        verts: :attr:`ObstacleArrays.vertices`.
+        links: :attr:`ObstacleArrays.links`.
+        tree: :attr:`ObstacleArrays.tree`.
+        root: :attr:`ObstacleArrays.root`.
 
     Returns:
         (k, 2) float32 new velocities.
