@@ -155,18 +155,16 @@ def blocked_by_bodies(
     if m < 2:
         return np.zeros(m, dtype=bool)
     d = targets - origin  # (m, 2)
-    dist2 = np.einsum("ij,ij->i", d, d)
-    # Closest point of segment i to centre j: s = clip(<p_j, d_i> / |d_i|^2, 0, 1).
-    dots = d @ d.T  # dots[i, j] = <d_i, d_j>
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.clip(dots / dist2[:, None], 0.0, 1.0)
-    s = np.nan_to_num(s, nan=0.0)
-    closest = s[..., None] * d[:, None, :]  # (m, m, 2): point of segment i nearest j
-    gap = d[None, :, :] - closest
-    inside = np.einsum("ijk,ijk->ij", gap, gap) < radii[None, :] ** 2
-    nearer = dist2[None, :] < dist2[:, None]
-    hide = inside & nearer & occluders[None, :]
-    np.fill_diagonal(hide, False)
+    x, y = d[:, 0], d[:, 1]
+    dist2 = x * x + y * y
+    dots = x[:, None] * x[None, :] + y[:, None] * y[None, :]  # <d_i, d_j> (no BLAS call)
+    # The point of segment i nearest centre j is s d_i, s = clip(<d_i, d_j> / |d_i|², 0, 1);
+    # its squared distance to p_j is |d_j|² − 2 s <d_i, d_j> + s² |d_i|².
+    s = dots / np.maximum(dist2, 1e-300)[:, None]
+    np.clip(s, 0.0, 1.0, out=s)
+    gap2 = dist2[None, :] - 2.0 * s * dots + s * s * dist2[:, None]
+    # j hides i: j nearer (so j != i), an occluder, and the segment inside its disc.
+    hide = (gap2 < radii[None, :] ** 2) & (dist2[None, :] < dist2[:, None]) & occluders[None, :]
     return hide.any(axis=1)
 
 
@@ -217,7 +215,7 @@ class Sensor:
         ``occlusion``) not hidden (the module docstring's rules; no drop-out)."""
         cfg = self.config
         d = positions - origin
-        dist2 = np.einsum("ij,ij->i", d, d)
+        dist2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
         seen = present.copy()
         if cfg.range_m < math.inf:
             seen &= dist2 <= cfg.range_m * cfg.range_m
