@@ -194,8 +194,11 @@ class ReplayCrowd:
         """(n, 2) desired velocities for the coming step: recorded ones, the reactive model's
         for reactive pedestrians."""
         w = self.window
-        k = min(self.step, w.num_steps - 1)
-        vel = w.velocities[k].copy() if self.step < w.num_steps else np.zeros_like(w.goals[0])
+        vel = (
+            w.velocities[self.step].copy()
+            if self.step < w.num_steps
+            else np.zeros((len(self.reactive), 2))
+        )
         for policy in self.policies:
             vel[policy.indices] = policy.velocities(state)
         if not np.isfinite(vel).all():

@@ -241,10 +241,10 @@ class ReplayScene:
         1. The busy point c: the mean of the pedestrian positions over the window that lie
            within ``BUSY_RADIUS_M`` of the centre of the ``BUSY_CELL_M`` grid cell holding the
            most of them.
-        2. The flow axis f: the principal eigenvector of Σ v vᵀ over the recorded step
-           velocities faster than ``FLOW_MIN_SPEED_MPS`` within ``FLOW_RADIUS_M`` of c (sign
-           free: a two-way flow is one axis); all moving samples when none is near; x if
-           nobody moves.
+        2. The flow axis f = (cos θ, sin θ): the principal axis of Σ v vᵀ, θ = ½ atan2(2 Sxy,
+           Sxx − Syy), over the recorded step velocities faster than ``FLOW_MIN_SPEED_MPS``
+           within ``FLOW_RADIUS_M`` of c (sign-free: a two-way flow is one axis); all moving
+           samples when none is near; x if nobody moves (θ = 0).
         3. The route: start c − s·(L/2)·u and goal c + s·(L/2)·u, u = f rotated by +90°, L =
            ``path_length_m``, s = ±1 from the draw; if a pedestrian present in the first
            ``START_CLEAR_S`` is within the clearance of the start, the segment is shifted
@@ -265,11 +265,11 @@ class ReplayScene:
         v = velocities[moving & close]
         if len(v) == 0:
             v = velocities[moving]
-        if len(v) == 0:
-            f = np.array([1.0, 0.0])
-        else:
-            _, vecs = np.linalg.eigh(v.T @ v)
-            f = vecs[:, -1]
+        # The principal axis of Σ v vᵀ in closed form (no sign or BLAS ambiguity): the angle
+        # θ = atan2(2 Sxy, Sxx − Syy) / 2, in (−π/2, π/2]; x when nobody moves.
+        sxx, syy, sxy = (v[:, 0] ** 2).sum(), (v[:, 1] ** 2).sum(), (v[:, 0] * v[:, 1]).sum()
+        theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+        f = np.array([math.cos(theta), math.sin(theta)])
         u = np.array([-f[1], f[0]])
         half = self.config.path_length_m / 2
         first_rows = math.ceil(START_CLEAR_S / self.time_step_s - _TOL) + 1
