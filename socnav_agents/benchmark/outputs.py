@@ -183,10 +183,11 @@ def load_results(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"no benchmark results at {path}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ValueError(f"{path} is not a readable results.json: {e}") from None
-    if not isinstance(payload, dict) or payload.get("version") != report.RESULTS_VERSION:
+    if not isinstance(payload, dict) or payload.get("version") not in report.READABLE_VERSIONS:
         found = payload.get("version") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(
-            f"{path}: results version {found!r}, this socnav reads version {report.RESULTS_VERSION}"
+            f"{path}: results version {found!r}, this socnav reads versions "
+            f"{', '.join(map(str, report.READABLE_VERSIONS))}"
         )
     keys = ("policies", "scenarios", "episodes", "videos", "run")
     missing = [k for k in keys if k not in payload]
@@ -271,6 +272,7 @@ def reanalyse(
     for video in payload["videos"]:
         video["path"] = os.path.relpath(source_dir / video["path"], out)
     payload.update(
+        version=report.RESULTS_VERSION,  # rewritten in this socnav's format
         summary=rows,
         paired=paired,
         reference=reference if note is None else None,

@@ -25,7 +25,12 @@ from socnav_agents.benchmark.schema import PAIRED_CONTINUOUS, RECORD_KEYS, SOCIA
 from socnav_agents.benchmark.stats import MEAN_METRICS, MEDIAN_METRICS, RATE_METRICS
 from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
-RESULTS_VERSION = 1
+#: The format of ``results.json``: 2 adds the social metrics, ``information`` per policy and
+#: infinities as ``"inf"`` (version 1 wrote them ``null``).
+RESULTS_VERSION = 2
+#: The versions :func:`socnav_agents.benchmark.outputs.load_results` reads (a version-1 run's
+#: metrics that it does not record show no values).
+READABLE_VERSIONS = (1, 2)
 PLOT_SUCCESS = "bench_success_collision.png"
 PLOT_TIME = "bench_time_vs_extra_distance.png"
 

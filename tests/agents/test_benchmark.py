@@ -168,7 +168,7 @@ def test_reanalyse_recomputes_an_earlier_run_without_running(tiny, tmp_path, cap
     bad.mkdir()
     for content, message in (
         ("{not json", "not a readable results.json"),
-        (json.dumps({**res, "version": 99}), "results version 99, this socnav reads version 1"),
+        (json.dumps({**res, "version": 99}), "results version 99, this socnav reads versions 1, 2"),
         (json.dumps({**res, "episodes": [{"seed": 1}]}), "episode 0 lacks"),
         (json.dumps({**res, "policies": res["policies"][:1]}), "which the run does not list"),
         (json.dumps({**res, "episodes": {}}), "['episodes'] must be ['list']"),

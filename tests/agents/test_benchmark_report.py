@@ -145,6 +145,7 @@ def test_an_older_run_without_the_new_metrics_is_reanalysed_with_no_values(run_d
     copy = tmp_path / "old"
     shutil.copytree(out, copy)
     data = json.loads((copy / "results.json").read_text())
+    data["version"] = 1  # as an older socnav wrote it
     for ep in data["episodes"]:
         for key in SOCIAL_METRICS:
             del ep[key]
@@ -156,6 +157,7 @@ def test_an_older_run_without_the_new_metrics_is_reanalysed_with_no_values(run_d
     assert "does not record" in notes[0] and "personal_space_cost" in notes[0]
     assert payload["summary"][0]["personal_space_cost"]["n"] == 0
     assert payload["summary"][0]["success"] == data["summary"][0]["success"]
+    assert json.loads((copy / "results.json").read_text())["version"] == 2
     data["episodes"][0]["personal_space_cost"] = 0.5  # one episode with, the others without
     (copy / "results.json").write_text(json.dumps(data))
     with pytest.raises(ValueError, match="the episodes of one run record the same metrics"):

@@ -266,6 +266,8 @@ def test_interrupt_then_resume_equals_an_uninterrupted_run(tmp_path, monkeypatch
     assert 2 <= partial["partial"]["episodes_done"] == len(partial["episodes"]) < 8
     assert partial["partial"]["episodes_total"] == 8
     assert (out / "results.md").read_text().startswith("# Benchmark results (partial)")
+    page = (out / "report.html").read_text()  # the report of the partial tables
+    assert "<h1>Benchmark results (partial)</h1>" in page and "<blockquote>" in page
     # resume (no sleeping: the policy's episodes are the same) and an uninterrupted run
     monkeypatch.setenv("SOCNAV_TEST_SLEEP_S", "0")
     assert cli.main(["--resume", str(out), "-j", "1", "--no-progress"]) == 0
