@@ -159,10 +159,12 @@ def blocked_by_bodies(
     dist2 = x * x + y * y
     dots = x[:, None] * x[None, :] + y[:, None] * y[None, :]  # <d_i, d_j> (no BLAS call)
     # The point of segment i nearest centre j is s d_i, s = clip(<d_i, d_j> / |d_i|², 0, 1);
-    # its squared distance to p_j is |d_j|² − 2 s <d_i, d_j> + s² |d_i|².
+    # the gap d_j − s d_i is taken per component (no cancellation of large squares).
     s = dots / np.maximum(dist2, 1e-300)[:, None]
     np.clip(s, 0.0, 1.0, out=s)
-    gap2 = dist2[None, :] - 2.0 * s * dots + s * s * dist2[:, None]
+    gx = x[None, :] - s * x[:, None]
+    gy = y[None, :] - s * y[:, None]
+    gap2 = gx * gx + gy * gy
     # j hides i: j nearer (so j != i), an occluder, and the segment inside its disc.
     hide = (gap2 < radii[None, :] ** 2) & (dist2[None, :] < dist2[:, None]) & occluders[None, :]
     return hide.any(axis=1)
