@@ -100,11 +100,11 @@ class ReplayScenario(Scenario):
             )
         return self._window.positions[0].copy(), self._window.goals[0].copy()
 
-    def _sample_start(self, rng):  # pragma: no cover - the crowd is replayed, not sampled
-        raise NotImplementedError
+    def _sample_start(self, rng):
+        raise TypeError("the replay scenario replays its crowd: it samples no human starts")
 
-    def _sample_goal(self, start, rng):  # pragma: no cover
-        raise NotImplementedError
+    def _sample_goal(self, start, rng):
+        raise TypeError("the replay scenario replays its crowd: it samples no human goals")
 
 
 def replay_values(values: dict[str, Any]) -> dict[str, Any]:

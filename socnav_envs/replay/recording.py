@@ -137,8 +137,8 @@ def parse_recording(
     Raises:
         RecordingError: naming ``name``, the line and what is wrong: a row without exactly 4
             columns, a value that is not a finite number, a frame or id that is not a whole
-            number, rows out of frame order, a pedestrian listed twice in one frame, frames
-            off the common step, or fewer than two distinct frames.
+            number, a negative pedestrian id, rows out of frame order, a pedestrian listed
+            twice in one frame, frames off the common step, or fewer than two distinct frames.
     """
     if not (isinstance(sample_period_s, (int, float)) and math.isfinite(sample_period_s)) or (
         sample_period_s <= 0
@@ -161,6 +161,8 @@ def parse_recording(
         frame_v, id_v, x, y = (_number(f, c, where) for f, c in zip(fields, COLUMNS))
         frame = _integer(frame_v, "frame", where)
         pid = _integer(id_v, "pedestrian_id", where)
+        if pid < 0:
+            raise RecordingError(f"{where}: pedestrian_id must be >= 0, got {pid}")
         if frame < last_frame:
             raise RecordingError(
                 f"{where}: frame {frame} comes after frame {last_frame}; rows must be sorted "

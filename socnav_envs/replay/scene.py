@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from socnav_envs.replay.config import ReplayConfig
-from socnav_envs.replay.recording import Recording, Track, parse_recording
+from socnav_envs.replay.recording import Recording, RecordingError, Track, parse_recording
 
 #: Shipped scenes (``socnav_envs/data/replay/<name>.txt``), cut from ETH/UCY.
 SCENES = ("biwi_eth", "biwi_hotel", "crowds_zara01", "students003")
@@ -49,7 +49,10 @@ def scene_source(recording: str) -> tuple[str, str]:
             f"recording={recording!r} is neither a shipped scene ({', '.join(SCENES)}) nor an "
             "existing file"
         )
-    return path.name, path.read_text(encoding="utf-8")
+    try:
+        return path.name, path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise RecordingError(f"{path.name}: not a text file ({err})") from None
 
 
 @dataclass(frozen=True)

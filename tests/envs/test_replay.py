@@ -367,13 +367,18 @@ def test_rendering_shows_present_humans_only(tmp_path):
         ("0\t1\t0.0\t0.0\n0\t1\t0.1\t0.0\n", r"line 2: pedestrian 1 appears twice in frame 0"),
         ("0\t1.5\t0.0\t0.0\n10\t1\t0.1\t0.0\n", r"line 1: column 'pedestrian_id' must be a whole"),
         ("0\t1\t0\t0\n10\t1\t1\t0\n25\t1\t2\t0\n", r"line 3: frame 25 is not on the common"),
+        ("0\t-2\t0\t0\n10\t1\t1\t0\n", r"line 1: pedestrian_id must be >= 0, got -2"),
+        (b"\xff\xfe0\t1\t0\t0\n", r"bad\.txt: not a text file"),
         ("0\t1\t0.0\t0.0\n", r"needs at least two distinct frames"),
         ("\n# nothing\n", r"no observations"),
     ],
 )
 def test_malformed_recordings_give_clear_errors(tmp_path, text, message):
     path = tmp_path / "bad.txt"
-    path.write_text(text)
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(text)
     with pytest.raises(RecordingError, match=message):
         read_recording(path)
     with pytest.raises(RecordingError, match=message):  # and through the env
