@@ -517,3 +517,36 @@ def test_replay_episodes_are_identical_across_processes():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert out.stdout.strip() == _digest(5)
+
+
+def test_pickled_mid_episode_continues_identically():
+    import pickle
+
+    env = make(replay={"recording": "biwi_hotel", "reactive": "social_force"})
+    env.action_space.seed(1)
+    env.reset(seed=1)
+    for _ in range(10):
+        env.step(env.action_space.sample())
+    twin = pickle.loads(pickle.dumps(env))
+    for k in range(30):
+        action = env.action_space.sample()
+        a, b = env.step(action), twin.step(action)
+        for key in a[0]:
+            assert a[0][key].tobytes() == b[0][key].tobytes(), (k, key)
+        assert a[1:4] == b[1:4]
+        if a[2] or a[3]:
+            break
+
+
+def test_a_sensor_never_reports_absent_pedestrians():
+    env = make(replay={"recording": "crowds_zara01"}, sensor={"range_m": 6.0, "fov_rad": 3.0})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    ep = env.unwrapped.episode
+    for _ in range(40):
+        assert not (obs["mask"].astype(bool) & ~ep.human_present).any()
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            obs, _ = env.reset()
