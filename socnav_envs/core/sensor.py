@@ -198,6 +198,7 @@ class Sensor:
         self.config = config
         self.segments = wall_segments(obstacles) if config.occlusion else _NO_SEGMENTS
         self._noisy = config.position_noise_m > 0 or config.velocity_noise_mps > 0
+        self._cache: tuple | None = None  # the last observation's draws, see _draws
 
     @staticmethod
     def episode_seed(rng: np.random.Generator) -> int:
@@ -256,15 +257,35 @@ class Sensor:
             present: (m,) bool, candidates in the scene (absent ones are never detected and
                 hide nothing).
         """
-        cfg = self.config
         positions = np.asarray(positions, dtype=np.float64)
         velocities = np.asarray(velocities, dtype=np.float64)
         m = len(positions)
         visible = self.geometric(origin, float(heading), positions, radii, present)
-        rng = np.random.default_rng([seed, step, agent])
-        keep = rng.random(m) >= cfg.dropout_prob
+        keep, position_noise, velocity_noise = self._draws(seed, step, agent, m)
         visible &= keep
         if self._noisy:
-            positions = positions + cfg.position_noise_m * rng.standard_normal((m, 2))
-            velocities = velocities + cfg.velocity_noise_mps * rng.standard_normal((m, 2))
+            positions = positions + position_noise
+            velocities = velocities + velocity_noise
         return Detection(visible, positions, velocities)
+
+    def _draws(self, seed: int, step: int, agent: int, m: int):
+        """The drop-out keep flags (m,) and the scaled noise (m, 2) × 2 of one observation,
+        from ``default_rng([seed, step, agent])``; the last key's are kept (read-only), so
+        the candidates of one ``peek``, which share the key, draw once."""
+        key = (seed, step, agent, m)
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        cfg = self.config
+        rng = np.random.default_rng([seed, step, agent])
+        keep = rng.random(m) >= cfg.dropout_prob
+        if self._noisy:
+            position_noise = cfg.position_noise_m * rng.standard_normal((m, 2))
+            velocity_noise = cfg.velocity_noise_mps * rng.standard_normal((m, 2))
+        else:
+            position_noise = velocity_noise = None
+        draws = (keep, position_noise, velocity_noise)
+        for a in draws:
+            if a is not None:
+                a.flags.writeable = False
+        self._cache = (key, draws)
+        return draws
