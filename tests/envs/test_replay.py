@@ -550,3 +550,16 @@ def test_a_sensor_never_reports_absent_pedestrians():
         obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             obs, _ = env.reset()
+
+
+@pytest.mark.parametrize("reactive", ["orca", "social_force"])
+def test_vector_env_worlds_equal_single_envs_with_reactive_pedestrians(reactive):
+    from gymnasium.vector import AutoresetMode
+
+    from tests.envs.test_vector_env import run_both
+
+    seen = run_both(
+        "ReplayCrowd-v0", 3, 100, seed=2, autoreset_mode=AutoresetMode.NEXT_STEP,
+        replay={"recording": "biwi_hotel", "reactive": reactive},
+    )  # fmt: skip
+    assert seen["ends"] > 0
