@@ -25,7 +25,7 @@ INTRUSION_DISTANCE_M = 0.45
 #: Kirby (2010): σ_front = max(FRONT_SPEED_GAIN_S · v, MIN_FRONT_SIGMA_M) along the heading.
 FRONT_SPEED_GAIN_S = 2.0
 MIN_FRONT_SIGMA_M = 0.5
-#: σ_rear = REAR_RATIO · σ_front, σ_side = SIDE_RATIO · σ_front (Kirby 2010, ch. 6).
+#: σ_rear = REAR_RATIO · σ_front, σ_side = SIDE_RATIO · σ_front (Kirby 2010).
 REAR_RATIO = 0.5
 SIDE_RATIO = 2.0 / 3.0
 #: Below this speed a human is standing: its heading stays the last one it walked with.
@@ -108,7 +108,7 @@ def personal_space_cost(
 
     ``exp(-(x'²/(2σ_x²) + y'²/(2σ_s²)))`` with x' along the human's heading and y' to its
     left, σ_x = σ_front = max(2 v, 0.5 m) in front (x' ≥ 0), σ_x = σ_front / 2 behind,
-    σ_s = 2/3 σ_front to the sides (Kirby 2010, "Social Robot Navigation", CMU thesis, ch. 6;
+    σ_s = 2/3 σ_front to the sides (Kirby 2010, "Social Robot Navigation", CMU PhD thesis;
     SocNavBench's ``asym_gauss``).
 
     Args:
