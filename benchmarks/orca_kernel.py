@@ -101,8 +101,8 @@ def policy_us(episodes: list, backend: str) -> float:
 
 
 def kernel_us(episodes: list) -> float:
-    """Mean µs of the bare compiled call on the recorded states' float32 arrays."""
-    from socnav_envs.humans import orca_kernel
+    """Mean µs of the bare compiled call (unchecked) on the recorded states' float32 arrays."""
+    from socnav_envs.humans import orca_jit
 
     total, calls = 0.0, 0
     for first, idx, states in episodes:
@@ -119,7 +119,7 @@ def kernel_us(episodes: list) -> float:
             prepared.append((pos, vel, pref.astype(f32)))
         t0 = clock()
         for pos, vel, pref in prepared:
-            orca_kernel.orca_velocities(
+            orca_jit.orca_velocities(
                 pos, vel, pref, sim.radii, sim.max_speeds, sim.order, idx, sim.params,
                 sim.max_neighbors, *sim.obstacles,
             )  # fmt: skip
@@ -129,9 +129,9 @@ def kernel_us(episodes: list) -> float:
 
 
 def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> float:
-    """µs per world of one :func:`orca_velocities_batch` call over ``worlds`` recorded states
-    (each its own world), with the goal velocities of all humans in one NumPy call and the
-    float32 conversion of the batch included."""
+    """µs per world of one (checked) ``orca_velocities_batch`` call over ``worlds`` recorded
+    states (each its own world), with the goal velocities of all humans in one NumPy call and
+    the float32 conversion of the batch included."""
     from socnav_envs.humans import orca_kernel
     from socnav_envs.humans.simple import goal_velocity
 
@@ -169,7 +169,7 @@ def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> flo
         pref64[rows] = goal_velocity(pos64[rows], goals64, v_pref64, dt)
         orca_kernel.orca_velocities_batch(
             pos64.astype(f32), vel64.astype(f32), pref64.astype(f32), radii, max_speeds, order,
-            agent_start, targets, target_start, sims[0].params, sims[0].max_neighbors, *packed,
+            agent_start, targets, target_start, sims[0].params, sims[0].max_neighbors, packed,
         )  # fmt: skip
 
     call()

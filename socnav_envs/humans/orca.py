@@ -145,9 +145,9 @@ class _KernelSim:
     fixed when it is built, and RVO2's k-d tree agent order, carried between steps."""
 
     def __init__(self, cfg: OrcaConfig, state: CrowdState) -> None:
-        from socnav_envs.humans import orca_kernel  # imports numba
+        from socnav_envs.humans import orca_jit, orca_kernel  # import numba
 
-        self._kernel = orca_kernel.crowd_velocities
+        self._kernel = orca_jit.crowd_velocities
         _, _, agent_radii = state.visible_agents()
         # The same float64 sums as the pyrvo path (radius + pad + safety), then RVO2's float.
         radii = [float(r) + RADIUS_PAD_M + cfg.safety_space_m for r in state.radii]

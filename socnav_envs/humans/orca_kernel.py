@@ -47,8 +47,10 @@ single precision with no fused multiply-add (its ``libRVO`` holds no ``vfmadd``)
 ``Vector2`` operators are out-of-line calls, so every product and sum is rounded on its own: the
 port reproduces it bit for bit (``tests/humans/test_orca_kernel.py``).
 
-The obstacle tree is built once per obstacle set in Python on ``numpy.float32`` scalars
-(:func:`build_obstacles`); :func:`orca_velocities` is the compiled per-step kernel.
+This module holds the obstacle processing, built once per obstacle set in Python on
+``numpy.float32`` scalars (:func:`build_obstacles`), and the checked entry points
+:func:`orca_velocities` (one world) and :func:`orca_velocities_batch` (B worlds in one call);
+the compiled code is in :mod:`socnav_envs.humans.orca_jit`. Importing it imports ``numba``.
 """
 
 from __future__ import annotations
@@ -56,29 +58,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from socnav_envs.humans import orca_jit
+from socnav_envs.humans.orca_jit import EPS, F0, F1, NEG_EPS
 
 __all__ = [
     "ObstacleArrays",
+    "PackedObstacles",
     "build_obstacles",
-    "crowd_velocities",
     "orca_velocities",
     "orca_velocities_batch",
     "pack_obstacles",
 ]
 
 _F32 = np.float32
-F0 = _F32(0.0)
-F1 = _F32(1.0)
-HALF = _F32(0.5)
-EPS = _F32(0.00001)  # RVO_EPSILON
-NEG_EPS = _F32(-0.00001)
-INF = _F32(np.inf)
-#: RVO_MAX_LEAF_SIZE: the agent k-d tree's largest leaf.
-MAX_LEAF_SIZE = 10
-
-
-# --------------------------------------------------------------------------- obstacles (Python)
 
 
 @dataclass(frozen=True)
@@ -233,584 +226,100 @@ def build_obstacles(polygons) -> ObstacleArrays:
     return ObstacleArrays(vertices, links, np.array(tree, dtype=np.int64).reshape(-1, 3), root)
 
 
-# ------------------------------------------------------------------------ the compiled kernel
+@dataclass(frozen=True)
+class PackedObstacles:
+    """The obstacles of B worlds, concatenated (indices stay local to their world).
+
+    Attributes:
+        vertices: the worlds' :attr:`ObstacleArrays.vertices`, one after the other.
+        links: their :attr:`ObstacleArrays.links`.
+        tree: their :attr:`ObstacleArrays.tree`.
+        roots: (B,) each world's root.
+        vertex_start: (B + 1,) world ``w``'s vertex rows are ``vertex_start[w]:vertex_start[w+1]``.
+        node_start: (B + 1,) its tree rows likewise.
+    """
+
+    vertices: np.ndarray
+    links: np.ndarray
+    tree: np.ndarray
+    roots: np.ndarray
+    vertex_start: np.ndarray
+    node_start: np.ndarray
 
 
-@njit(cache=True, error_model="numpy")
-def _build_agent_tree(pos, order, nodes, boxes):
-    """RVO2's ``buildAgentTree``: nodes (begin, end, left, right), boxes (maxX, maxY, minX,
-    minY); ``order`` (RVO2's ``agents_``) is permuted in place as RVO2 permutes it."""
-    n = order.shape[0]
-    stack = np.empty((2 * n + 2, 3), dtype=np.int64)
-    stack[0, 0], stack[0, 1], stack[0, 2] = 0, n, 0
-    sp = 1
-    while sp > 0:
-        sp -= 1
-        begin, end, node = stack[sp, 0], stack[sp, 1], stack[sp, 2]
-        nodes[node, 0] = begin
-        nodes[node, 1] = end
-        max_x = min_x = pos[order[begin], 0]
-        max_y = min_y = pos[order[begin], 1]
-        for i in range(begin + 1, end):
-            x = pos[order[i], 0]
-            y = pos[order[i], 1]
-            max_x = x if max_x < x else max_x
-            min_x = x if x < min_x else min_x
-            max_y = y if max_y < y else max_y
-            min_y = y if y < min_y else min_y
-        boxes[node, 0], boxes[node, 1], boxes[node, 2], boxes[node, 3] = max_x, max_y, min_x, min_y
-        if end - begin > MAX_LEAF_SIZE:
-            vertical = max_x - min_x > max_y - min_y
-            axis = 0 if vertical else 1
-            split = HALF * ((max_x + min_x) if vertical else (max_y + min_y))
-            left = begin
-            right = end
-            while left < right:
-                while left < right and pos[order[left], axis] < split:
-                    left += 1
-                while right > left and pos[order[right - 1], axis] >= split:
-                    right -= 1
-                if left < right:
-                    tmp = order[left]
-                    order[left] = order[right - 1]
-                    order[right - 1] = tmp
-                    left += 1
-                    right -= 1
-            if left == begin:
-                left += 1
-                right += 1
-            nodes[node, 2] = node + 1
-            nodes[node, 3] = node + 2 * (left - begin)
-            stack[sp, 0], stack[sp, 1], stack[sp, 2] = begin, left, node + 1
-            stack[sp + 1, 0], stack[sp + 1, 1] = left, end
-            stack[sp + 1, 2] = node + 2 * (left - begin)
-            sp += 2
+def pack_obstacles(worlds) -> PackedObstacles:
+    """The obstacles of B worlds (a sequence of :class:`ObstacleArrays`) for
+    :func:`orca_velocities_batch`."""
+    worlds = list(worlds)
+    vertex_start = np.cumsum([0] + [len(w.vertices) for w in worlds], dtype=np.int64)
+    node_start = np.cumsum([0] + [len(w.tree) for w in worlds], dtype=np.int64)
+    verts = np.concatenate([w.vertices for w in worlds] or [np.zeros((0, 4), np.float32)])
+    links = np.concatenate([w.links for w in worlds] or [np.zeros((0, 3), np.int64)])
+    tree = np.concatenate([w.tree for w in worlds] or [np.zeros((0, 3), np.int64)])
+    roots = np.array([w.root for w in worlds], dtype=np.int64)
+    return PackedObstacles(verts, links, tree, roots, vertex_start, node_start)
 
 
-@njit(cache=True, error_model="numpy")
-def _box_dist_sq(boxes, node, px, py):
-    d_min_x = boxes[node, 2] - px
-    d_min_x = d_min_x if F0 < d_min_x else F0
-    d_max_x = px - boxes[node, 0]
-    d_max_x = d_max_x if F0 < d_max_x else F0
-    d_min_y = boxes[node, 3] - py
-    d_min_y = d_min_y if F0 < d_min_y else F0
-    d_max_y = py - boxes[node, 1]
-    d_max_y = d_max_y if F0 < d_max_y else F0
-    return d_min_x * d_min_x + d_max_x * d_max_x + d_min_y * d_min_y + d_max_y * d_max_y
+# ----------------------------------------------------------------------------- checked entries
 
 
-@njit(cache=True, error_model="numpy")
-def _agent_neighbors(
-    a, pos, order, nodes, boxes, range_sq, max_neighbors, nb_dist, nb_id, st_node, st_test, st_dist
-):  # fmt: skip
-    """RVO2's ``computeAgentNeighbors`` + ``insertAgentNeighbor`` for agent ``a``; returns the
-    count of neighbours written to ``nb_dist`` / ``nb_id`` (nearest first, RVO2's tie order).
-    ``st_*``: scratch of 2 n + 2 stack frames (node, whether to test its distance against the
-    range when popped, that distance)."""
-    px = pos[a, 0]
-    py = pos[a, 1]
-    count = 0
-    st_node[0] = 0
-    st_test[0] = False
-    st_dist[0] = F0
-    sp = 1
-    while sp > 0:
-        sp -= 1
-        node = st_node[sp]
-        if st_test[sp] and not (st_dist[sp] < range_sq):
-            continue
-        begin = nodes[node, 0]
-        end = nodes[node, 1]
-        if end - begin <= MAX_LEAF_SIZE:
-            for i in range(begin, end):
-                j = order[i]
-                if j == a:
-                    continue
-                dx = px - pos[j, 0]
-                dy = py - pos[j, 1]
-                dist_sq = dx * dx + dy * dy
-                if dist_sq < range_sq:
-                    if count < max_neighbors:
-                        count += 1
-                    k = count - 1
-                    while k != 0 and dist_sq < nb_dist[k - 1]:
-                        nb_dist[k] = nb_dist[k - 1]
-                        nb_id[k] = nb_id[k - 1]
-                        k -= 1
-                    nb_dist[k] = dist_sq
-                    nb_id[k] = j
-                    if count == max_neighbors:
-                        range_sq = nb_dist[count - 1]
-        else:
-            left = nodes[node, 2]
-            right = nodes[node, 3]
-            d_left = _box_dist_sq(boxes, left, px, py)
-            d_right = _box_dist_sq(boxes, right, px, py)
-            if d_left < d_right:
-                if d_left < range_sq:
-                    st_node[sp], st_test[sp], st_dist[sp] = right, True, d_right
-                    st_node[sp + 1], st_test[sp + 1], st_dist[sp + 1] = left, False, F0
-                    sp += 2
-            elif d_right < range_sq:
-                st_node[sp], st_test[sp], st_dist[sp] = left, True, d_left
-                st_node[sp + 1], st_test[sp + 1], st_dist[sp + 1] = right, False, F0
-                sp += 2
-    return count
+def _array(name: str, value, dtype, shape: tuple) -> None:
+    """``value`` must be a ``dtype`` ndarray of ``shape`` (None: any length)."""
+    ok = (
+        isinstance(value, np.ndarray)
+        and value.dtype == dtype
+        and value.ndim == len(shape)
+        and all(s is None or s == d for s, d in zip(shape, value.shape))
+    )
+    if not ok:
+        got = type(value).__name__
+        if isinstance(value, np.ndarray):
+            got = f"{value.dtype} array of shape {value.shape}"
+        want = ", ".join("n" if s is None else str(s) for s in shape)
+        want = f"({want},)" if len(shape) == 1 else f"({want})"
+        raise ValueError(f"{name} must be a {np.dtype(dtype)} array of shape {want}, got {got}")
 
 
-@njit(cache=True, error_model="numpy")
-def _obstacle_neighbors(
-    px, py, range_sq, verts, links, tree, root, ob_dist, ob_id, st_node, st_phase, st_left_of
-):  # fmt: skip
-    """RVO2's ``computeObstacleNeighbors`` + ``insertObstacleNeighbor``; returns the count.
-    ``st_*``: scratch of t + 1 stack frames (node, phase, the agent's side of its line)."""
-    count = 0
-    if root < 0:
-        return count
-    st_node[0] = root
-    st_phase[0] = 0
-    sp = 1
-    while sp > 0:
-        top = sp - 1
-        node = st_node[top]
-        o1 = tree[node, 0]
-        o2 = links[o1, 0]
-        if st_phase[top] == 0:
-            # leftOf(obstacle1, obstacle2, agent) = det(p1 - agent, p2 - p1)
-            ax = verts[o1, 0] - px
-            ay = verts[o1, 1] - py
-            ex = verts[o2, 0] - verts[o1, 0]
-            ey = verts[o2, 1] - verts[o1, 1]
-            left_of = ax * ey - ay * ex
-            st_left_of[top] = left_of
-            st_phase[top] = 1
-            child = tree[node, 1] if left_of >= F0 else tree[node, 2]
-            if child >= 0:
-                st_node[sp] = child
-                st_phase[sp] = 0
-                sp += 1
-            continue
-        left_of = st_left_of[top]
-        sp -= 1  # this node is done after its far side is queued
-        ex = verts[o2, 0] - verts[o1, 0]
-        ey = verts[o2, 1] - verts[o1, 1]
-        dist_sq_line = left_of * left_of / (ex * ex + ey * ey)
-        if dist_sq_line < range_sq:
-            if left_of < F0:
-                # insertObstacleNeighbor(o1)
-                qx = px - verts[o1, 0]
-                qy = py - verts[o1, 1]
-                r = (qx * ex + qy * ey) / (ex * ex + ey * ey)
-                if r < F0:
-                    dist_sq = qx * qx + qy * qy
-                elif r > F1:
-                    dx = px - verts[o2, 0]
-                    dy = py - verts[o2, 1]
-                    dist_sq = dx * dx + dy * dy
-                else:
-                    dx = px - (verts[o1, 0] + r * ex)
-                    dy = py - (verts[o1, 1] + r * ey)
-                    dist_sq = dx * dx + dy * dy
-                if dist_sq < range_sq:
-                    count += 1
-                    k = count - 1
-                    while k != 0 and dist_sq < ob_dist[k - 1]:
-                        ob_dist[k] = ob_dist[k - 1]
-                        ob_id[k] = ob_id[k - 1]
-                        k -= 1
-                    ob_dist[k] = dist_sq
-                    ob_id[k] = o1
-            child = tree[node, 2] if left_of >= F0 else tree[node, 1]
-            if child >= 0:
-                st_node[sp] = child
-                st_phase[sp] = 0
-                sp += 1
-    return count
+def _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors):
+    n = pos.shape[0] if isinstance(pos, np.ndarray) and pos.ndim == 2 else None
+    _array("pos", pos, np.float32, (None, 2))
+    for name, value in (("vel", vel), ("pref", pref)):
+        _array(name, value, np.float32, (n, 2))
+    for name, value in (("radii", radii), ("max_speeds", max_speeds)):
+        _array(name, value, np.float32, (n,))
+    _array("order", order, np.int64, (n,))
+    _array("targets", targets, np.int64, (None,))
+    _array("params", params, np.float32, (4,))
+    if not (np.all(np.isfinite(params)) and np.all(params > 0)):
+        raise ValueError(
+            f"params={params.tolist()} (neighbour distance, time horizon, obstacle time horizon, "
+            "time step) must be finite and > 0"
+        )
+    if isinstance(max_neighbors, bool) or not isinstance(max_neighbors, (int, np.integer)):
+        raise ValueError(f"max_neighbors={max_neighbors!r} must be an int >= 1")
+    if max_neighbors < 1:
+        raise ValueError(f"max_neighbors={max_neighbors!r} must be >= 1")
 
 
-@njit(cache=True, error_model="numpy")
-def _lp1(ld, lp, line_no, radius, opt_x, opt_y, direction_opt):
-    """linearProgram1; returns (success, result x, result y)."""
-    dx = ld[line_no, 0]
-    dy = ld[line_no, 1]
-    ptx = lp[line_no, 0]
-    pty = lp[line_no, 1]
-    dot = ptx * dx + pty * dy
-    disc = dot * dot + radius * radius - (ptx * ptx + pty * pty)
-    if disc < F0:
-        return False, F0, F0
-    sqrt_disc = np.sqrt(disc)
-    t_left = -dot - sqrt_disc
-    t_right = -dot + sqrt_disc
-    for i in range(line_no):
-        denominator = dx * ld[i, 1] - dy * ld[i, 0]
-        wx = ptx - lp[i, 0]
-        wy = pty - lp[i, 1]
-        numerator = ld[i, 0] * wy - ld[i, 1] * wx
-        if abs(denominator) <= EPS:
-            if numerator < F0:
-                return False, F0, F0
-            continue
-        t = numerator / denominator
-        if denominator >= F0:
-            t_right = t if t < t_right else t_right
-        else:
-            t_left = t if t_left < t else t_left
-        if t_left > t_right:
-            return False, F0, F0
-    if direction_opt:
-        if opt_x * dx + opt_y * dy > F0:
-            return True, ptx + t_right * dx, pty + t_right * dy
-        return True, ptx + t_left * dx, pty + t_left * dy
-    t = dx * (opt_x - ptx) + dy * (opt_y - pty)
-    if t < t_left:
-        return True, ptx + t_left * dx, pty + t_left * dy
-    if t > t_right:
-        return True, ptx + t_right * dx, pty + t_right * dy
-    return True, ptx + t * dx, pty + t * dy
+def _check_world(name: str, order, targets, n: int, vertices, links, tree, root) -> None:
+    if not np.array_equal(np.sort(order), np.arange(n)):
+        raise ValueError(f"{name}order must be a permutation of 0..{n - 1}, got {order.tolist()}")
+    bad = targets[(targets < 0) | (targets >= n)]
+    if bad.size:
+        raise ValueError(f"{name}targets {bad.tolist()} out of range for {n} agents")
+    m, t = len(vertices), len(tree)
+    if links.size and (links[:, :2].min() < 0 or links[:, :2].max() >= m):
+        raise ValueError(f"{name}obstacle links point outside the {m} vertices")
+    if tree.size and (tree[:, 0].min() < 0 or tree[:, 0].max() >= m or tree[:, 1:].max() >= t):
+        raise ValueError(f"{name}obstacle tree points outside its {m} vertices / {t} nodes")
+    if not (-1 <= root < t) or (root == -1) != (t == 0):
+        raise ValueError(f"{name}obstacle root {root} is not valid for a tree of {t} nodes")
 
 
-@njit(cache=True, error_model="numpy")
-def _lp2(ld, lp, num_lines, radius, opt_x, opt_y, direction_opt):
-    """linearProgram2; returns (line it failed on or num_lines, result x, result y)."""
-    if direction_opt:
-        rx = opt_x * radius
-        ry = opt_y * radius
-    elif opt_x * opt_x + opt_y * opt_y > radius * radius:
-        inv = F1 / np.sqrt(opt_x * opt_x + opt_y * opt_y)
-        rx = opt_x * inv * radius
-        ry = opt_y * inv * radius
-    else:
-        rx = opt_x
-        ry = opt_y
-    for i in range(num_lines):
-        if ld[i, 0] * (lp[i, 1] - ry) - ld[i, 1] * (lp[i, 0] - rx) > F0:
-            ok, nx, ny = _lp1(ld, lp, i, radius, opt_x, opt_y, direction_opt)
-            if not ok:
-                return i, rx, ry
-            rx = nx
-            ry = ny
-    return num_lines, rx, ry
-
-
-@njit(cache=True, error_model="numpy")
-def _lp3(ld, lp, num_lines, num_obst_lines, begin_line, radius, rx, ry, pd, pp):
-    """linearProgram3 (``pd`` / ``pp``: scratch for the projected lines); returns the result."""
-    distance = F0
-    for i in range(begin_line, num_lines):
-        dix = ld[i, 0]
-        diy = ld[i, 1]
-        if dix * (lp[i, 1] - ry) - diy * (lp[i, 0] - rx) > distance:
-            m = num_obst_lines
-            for k in range(num_obst_lines):
-                pd[k, 0] = ld[k, 0]
-                pd[k, 1] = ld[k, 1]
-                pp[k, 0] = lp[k, 0]
-                pp[k, 1] = lp[k, 1]
-            for j in range(num_obst_lines, i):
-                djx = ld[j, 0]
-                djy = ld[j, 1]
-                determinant = dix * djy - diy * djx
-                if abs(determinant) <= EPS:
-                    if dix * djx + diy * djy > F0:
-                        continue
-                    ptx = HALF * (lp[i, 0] + lp[j, 0])
-                    pty = HALF * (lp[i, 1] + lp[j, 1])
-                else:
-                    wx = lp[i, 0] - lp[j, 0]
-                    wy = lp[i, 1] - lp[j, 1]
-                    s = (djx * wy - djy * wx) / determinant
-                    ptx = lp[i, 0] + s * dix
-                    pty = lp[i, 1] + s * diy
-                ux = djx - dix
-                uy = djy - diy
-                inv = F1 / np.sqrt(ux * ux + uy * uy)
-                pd[m, 0] = ux * inv
-                pd[m, 1] = uy * inv
-                pp[m, 0] = ptx
-                pp[m, 1] = pty
-                m += 1
-            fail, nx, ny = _lp2(pd, pp, m, radius, -diy, dix, True)
-            if fail >= m:
-                rx = nx
-                ry = ny
-            distance = dix * (lp[i, 1] - ry) - diy * (lp[i, 0] - rx)
-    return rx, ry
-
-
-@njit(cache=True, error_model="numpy")
-def _obstacle_lines(a, pos, vel, radius, inv_tho, verts, links, ob_id, n_ob, ld, lp):
-    """The ORCA lines of agent ``a``'s obstacle neighbours; returns their count."""
-    px = pos[a, 0]
-    py = pos[a, 1]
-    vx = vel[a, 0]
-    vy = vel[a, 1]
-    n_lines = 0
-    for q in range(n_ob):
-        o1 = ob_id[q]
-        o2 = links[o1, 0]
-        r1x = verts[o1, 0] - px
-        r1y = verts[o1, 1] - py
-        r2x = verts[o2, 0] - px
-        r2y = verts[o2, 1] - py
-        covered = False
-        for j in range(n_lines):
-            ax = inv_tho * r1x - lp[j, 0]
-            ay = inv_tho * r1y - lp[j, 1]
-            bx = inv_tho * r2x - lp[j, 0]
-            by = inv_tho * r2y - lp[j, 1]
-            if (ax * ld[j, 1] - ay * ld[j, 0]) - inv_tho * radius >= NEG_EPS and (
-                bx * ld[j, 1] - by * ld[j, 0]
-            ) - inv_tho * radius >= NEG_EPS:
-                covered = True
-                break
-        if covered:
-            continue
-        dist_sq1 = r1x * r1x + r1y * r1y
-        dist_sq2 = r2x * r2x + r2y * r2y
-        radius_sq = radius * radius
-        ovx = verts[o2, 0] - verts[o1, 0]
-        ovy = verts[o2, 1] - verts[o1, 1]
-        s = ((-r1x) * ovx + (-r1y) * ovy) / (ovx * ovx + ovy * ovy)
-        qx = -r1x - s * ovx
-        qy = -r1y - s * ovy
-        dist_sq_line = qx * qx + qy * qy
-        if s < F0 and dist_sq1 <= radius_sq:
-            if links[o1, 2] != 0:
-                ux = -r1y
-                uy = r1x
-                inv = F1 / np.sqrt(ux * ux + uy * uy)
-                ld[n_lines, 0] = ux * inv
-                ld[n_lines, 1] = uy * inv
-                lp[n_lines, 0] = F0
-                lp[n_lines, 1] = F0
-                n_lines += 1
-            continue
-        if s > F1 and dist_sq2 <= radius_sq:
-            if links[o2, 2] != 0 and r2x * verts[o2, 3] - r2y * verts[o2, 2] >= F0:
-                ux = -r2y
-                uy = r2x
-                inv = F1 / np.sqrt(ux * ux + uy * uy)
-                ld[n_lines, 0] = ux * inv
-                ld[n_lines, 1] = uy * inv
-                lp[n_lines, 0] = F0
-                lp[n_lines, 1] = F0
-                n_lines += 1
-            continue
-        if s >= F0 and s <= F1 and dist_sq_line <= radius_sq:
-            ld[n_lines, 0] = -verts[o1, 2]
-            ld[n_lines, 1] = -verts[o1, 3]
-            lp[n_lines, 0] = F0
-            lp[n_lines, 1] = F0
-            n_lines += 1
-            continue
-        if s < F0 and dist_sq_line <= radius_sq:
-            if links[o1, 2] == 0:
-                continue
-            o2 = o1
-            leg1 = np.sqrt(dist_sq1 - radius_sq)
-            inv = F1 / dist_sq1
-            llx = (r1x * leg1 - r1y * radius) * inv
-            lly = (r1x * radius + r1y * leg1) * inv
-            rlx = (r1x * leg1 + r1y * radius) * inv
-            rly = ((-r1x) * radius + r1y * leg1) * inv
-        elif s > F1 and dist_sq_line <= radius_sq:
-            if links[o2, 2] == 0:
-                continue
-            o1 = o2
-            leg2 = np.sqrt(dist_sq2 - radius_sq)
-            inv = F1 / dist_sq2
-            llx = (r2x * leg2 - r2y * radius) * inv
-            lly = (r2x * radius + r2y * leg2) * inv
-            rlx = (r2x * leg2 + r2y * radius) * inv
-            rly = ((-r2x) * radius + r2y * leg2) * inv
-        else:
-            if links[o1, 2] != 0:
-                leg1 = np.sqrt(dist_sq1 - radius_sq)
-                inv = F1 / dist_sq1
-                llx = (r1x * leg1 - r1y * radius) * inv
-                lly = (r1x * radius + r1y * leg1) * inv
-            else:
-                llx = -verts[o1, 2]
-                lly = -verts[o1, 3]
-            if links[o2, 2] != 0:
-                leg2 = np.sqrt(dist_sq2 - radius_sq)
-                inv = F1 / dist_sq2
-                rlx = (r2x * leg2 + r2y * radius) * inv
-                rly = ((-r2x) * radius + r2y * leg2) * inv
-            else:
-                rlx = verts[o1, 2]
-                rly = verts[o1, 3]
-        left_neighbor = links[o1, 1]
-        left_foreign = False
-        right_foreign = False
-        nlx = -verts[left_neighbor, 2]
-        nly = -verts[left_neighbor, 3]
-        if links[o1, 2] != 0 and llx * nly - lly * nlx >= F0:
-            llx = nlx
-            lly = nly
-            left_foreign = True
-        if links[o2, 2] != 0 and rlx * verts[o2, 3] - rly * verts[o2, 2] <= F0:
-            rlx = verts[o2, 2]
-            rly = verts[o2, 3]
-            right_foreign = True
-        lcx = inv_tho * (verts[o1, 0] - px)
-        lcy = inv_tho * (verts[o1, 1] - py)
-        rcx = inv_tho * (verts[o2, 0] - px)
-        rcy = inv_tho * (verts[o2, 1] - py)
-        cvx = rcx - lcx
-        cvy = rcy - lcy
-        same = o1 == o2
-        if same:
-            t = HALF
-        else:
-            t = ((vx - lcx) * cvx + (vy - lcy) * cvy) / (cvx * cvx + cvy * cvy)
-        t_left = (vx - lcx) * llx + (vy - lcy) * lly
-        t_right = (vx - rcx) * rlx + (vy - rcy) * rly
-        scale = radius * inv_tho
-        if (t < F0 and t_left < F0) or (same and t_left < F0 and t_right < F0):
-            wx = vx - lcx
-            wy = vy - lcy
-            inv = F1 / np.sqrt(wx * wx + wy * wy)
-            ux = wx * inv
-            uy = wy * inv
-            ld[n_lines, 0] = uy
-            ld[n_lines, 1] = -ux
-            lp[n_lines, 0] = lcx + scale * ux
-            lp[n_lines, 1] = lcy + scale * uy
-            n_lines += 1
-            continue
-        if t > F1 and t_right < F0:
-            wx = vx - rcx
-            wy = vy - rcy
-            inv = F1 / np.sqrt(wx * wx + wy * wy)
-            ux = wx * inv
-            uy = wy * inv
-            ld[n_lines, 0] = uy
-            ld[n_lines, 1] = -ux
-            lp[n_lines, 0] = rcx + scale * ux
-            lp[n_lines, 1] = rcy + scale * uy
-            n_lines += 1
-            continue
-        if t < F0 or t > F1 or same:
-            dist_sq_cutoff = INF
-        else:
-            wx = vx - (lcx + t * cvx)
-            wy = vy - (lcy + t * cvy)
-            dist_sq_cutoff = wx * wx + wy * wy
-        if t_left < F0:
-            dist_sq_left = INF
-        else:
-            wx = vx - (lcx + t_left * llx)
-            wy = vy - (lcy + t_left * lly)
-            dist_sq_left = wx * wx + wy * wy
-        if t_right < F0:
-            dist_sq_right = INF
-        else:
-            wx = vx - (rcx + t_right * rlx)
-            wy = vy - (rcy + t_right * rly)
-            dist_sq_right = wx * wx + wy * wy
-        if dist_sq_cutoff <= dist_sq_left and dist_sq_cutoff <= dist_sq_right:
-            dx = -verts[o1, 2]
-            dy = -verts[o1, 3]
-            ld[n_lines, 0] = dx
-            ld[n_lines, 1] = dy
-            lp[n_lines, 0] = lcx + scale * (-dy)
-            lp[n_lines, 1] = lcy + scale * dx
-            n_lines += 1
-            continue
-        if dist_sq_left <= dist_sq_right:
-            if left_foreign:
-                continue
-            ld[n_lines, 0] = llx
-            ld[n_lines, 1] = lly
-            lp[n_lines, 0] = lcx + scale * (-lly)
-            lp[n_lines, 1] = lcy + scale * llx
-            n_lines += 1
-            continue
-        if right_foreign:
-            continue
-        dx = -rlx
-        dy = -rly
-        ld[n_lines, 0] = dx
-        ld[n_lines, 1] = dy
-        lp[n_lines, 0] = rcx + scale * (-dy)
-        lp[n_lines, 1] = rcy + scale * dx
-        n_lines += 1
-    return n_lines
-
-
-@njit(cache=True, error_model="numpy")
-def _agent_lines(a, pos, vel, radii, inv_th, time_step, nb_id, n_nb, ld, lp, n_lines):
-    """Appends the ORCA lines of agent ``a``'s agent neighbours; returns the new line count."""
-    px = pos[a, 0]
-    py = pos[a, 1]
-    vx = vel[a, 0]
-    vy = vel[a, 1]
-    for q in range(n_nb):
-        b = nb_id[q]
-        rpx = pos[b, 0] - px
-        rpy = pos[b, 1] - py
-        rvx = vx - vel[b, 0]
-        rvy = vy - vel[b, 1]
-        dist_sq = rpx * rpx + rpy * rpy
-        combined = radii[a] + radii[b]
-        combined_sq = combined * combined
-        if dist_sq > combined_sq:
-            wx = rvx - inv_th * rpx
-            wy = rvy - inv_th * rpy
-            w_len_sq = wx * wx + wy * wy
-            dot = wx * rpx + wy * rpy
-            if dot < F0 and dot * dot > combined_sq * w_len_sq:
-                w_len = np.sqrt(w_len_sq)
-                inv = F1 / w_len
-                ux = wx * inv
-                uy = wy * inv
-                dx = uy
-                dy = -ux
-                k = combined * inv_th - w_len
-                ux_ = k * ux
-                uy_ = k * uy
-            else:
-                leg = np.sqrt(dist_sq - combined_sq)
-                inv = F1 / dist_sq
-                if rpx * wy - rpy * wx > F0:
-                    dx = (rpx * leg - rpy * combined) * inv
-                    dy = (rpx * combined + rpy * leg) * inv
-                else:
-                    dx = -(rpx * leg + rpy * combined) * inv
-                    dy = -((-rpx) * combined + rpy * leg) * inv
-                proj = rvx * dx + rvy * dy
-                ux_ = proj * dx - rvx
-                uy_ = proj * dy - rvy
-        else:
-            inv_ts = F1 / time_step
-            wx = rvx - inv_ts * rpx
-            wy = rvy - inv_ts * rpy
-            w_len = np.sqrt(wx * wx + wy * wy)
-            inv = F1 / w_len
-            ux = wx * inv
-            uy = wy * inv
-            dx = uy
-            dy = -ux
-            k = combined * inv_ts - w_len
-            ux_ = k * ux
-            uy_ = k * uy
-        ld[n_lines, 0] = dx
-        ld[n_lines, 1] = dy
-        lp[n_lines, 0] = vx + HALF * ux_
-        lp[n_lines, 1] = vy + HALF * uy_
-        n_lines += 1
-    return n_lines
-
-
-@njit(cache=True, error_model="numpy")
 def orca_velocities(
-    pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links, tree,
-    root,
-):  # fmt: skip
-    """New velocities of the ``targets`` agents, as RVO2's ``doStep`` computes them.
+    pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, obstacles
+) -> np.ndarray:
+    """New velocities of the ``targets`` agents of one world, as RVO2's ``doStep`` computes them.
 
     Args:
         pos: (n, 2) float32 positions of all agents.
@@ -819,164 +328,77 @@ def orca_velocities(
         radii: (n,) float32 radii.
         max_speeds: (n,) float32 speed limits.
         order: (n,) int64 RVO2's k-d tree agent order (``KdTree::agents_``): ``arange(n)`` for a
-            new simulator, then the array this kernel left (it is permuted in place).
+            new simulator, then the array the previous call left (it is permuted in place).
         targets: (k,) int64 the agents whose new velocity to compute.
         params: (4,) float32 neighbour distance, time horizon, obstacle time horizon, time step.
         max_neighbors: RVO2's ``maxNeighbors`` (>= 1).
-        verts: :attr:`ObstacleArrays.vertices`.
-        links: :attr:`ObstacleArrays.links`.
-        tree: :attr:`ObstacleArrays.tree`.
-        root: :attr:`ObstacleArrays.root`.
+        obstacles: :func:`build_obstacles` of the world's obstacles.
 
     Returns:
-        (k, 2) float32 new velocities.
+        (k, 2) float32 new velocities (NaN where RVO2 gives NaN: agents on the same spot).
+
+    Raises:
+        ValueError: an argument of the wrong dtype or shape, an ``order`` that is not a
+            permutation, a target out of range, bad ``params`` or ``max_neighbors``.
     """
-    out = np.empty((targets.shape[0], 2), dtype=np.float32)
-    _world_velocities(
-        pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links,
-        tree, root, out,
+    _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors)
+    o = obstacles
+    _check_world("", order, targets, len(pos), o.vertices, o.links, o.tree, o.root)
+    return orca_jit.orca_velocities(
+        pos, vel, pref, radii, max_speeds, order, targets, params, int(max_neighbors),
+        o.vertices, o.links, o.tree, o.root,
     )  # fmt: skip
-    return out
 
 
-@njit(cache=True, error_model="numpy")
-def crowd_velocities(
-    positions, velocities, pref, agent_pos, agent_vel, buffers, radii, max_speeds, order,
-    targets, params, max_neighbors, verts, links, tree, root,
-):  # fmt: skip
-    """:func:`orca_velocities` on a crowd state's float64 arrays, as the ORCA policy calls it.
-
-    The humans' ``positions``, ``velocities`` and preferred velocities ``pref`` (n, 2), then the
-    other visible agents' ``agent_pos`` and ``agent_vel`` (m, 2) (their preferred velocity is
-    their velocity) are rounded to float32 into ``buffers`` (3, n + m, 2), as ``pyrvo`` rounds
-    them; the result comes back as float64 (exact).
-    """
-    n = positions.shape[0]
-    pos = buffers[0]
-    vel = buffers[1]
-    pv = buffers[2]
-    for i in range(n):
-        for c in range(2):
-            pos[i, c] = np.float32(positions[i, c])
-            vel[i, c] = np.float32(velocities[i, c])
-            pv[i, c] = np.float32(pref[i, c])
-    for j in range(agent_pos.shape[0]):
-        for c in range(2):
-            pos[n + j, c] = np.float32(agent_pos[j, c])
-            vel[n + j, c] = np.float32(agent_vel[j, c])
-            pv[n + j, c] = np.float32(agent_vel[j, c])
-    k = targets.shape[0]
-    out = np.empty((k, 2), dtype=np.float32)
-    _world_velocities(
-        pos, vel, pv, radii, max_speeds, order, targets, params, max_neighbors, verts, links,
-        tree, root, out,
-    )  # fmt: skip
-    result = np.empty((k, 2), dtype=np.float64)
-    for q in range(k):
-        result[q, 0] = out[q, 0]
-        result[q, 1] = out[q, 1]
-    return result
-
-
-@njit(cache=True, error_model="numpy")
 def orca_velocities_batch(
     pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
-    max_neighbors, verts, links, tree, roots, vertex_start, node_start,
-):  # fmt: skip
-    """:func:`orca_velocities` for B worlds in one call (each world as its own RVO2 simulator).
+    max_neighbors, obstacles: PackedObstacles,
+) -> np.ndarray:  # fmt: skip
+    """:func:`orca_velocities` for B worlds in one call, each world as its own RVO2 simulator.
 
     World ``w`` holds the agent rows ``agent_start[w]:agent_start[w + 1]`` of ``pos``, ``vel``,
-    ``pref``, ``radii``, ``max_speeds`` and ``order``, the targets
-    ``targets[target_start[w]:target_start[w + 1]]``, the obstacle vertex rows
-    ``vertex_start[w]:vertex_start[w + 1]`` of ``verts`` / ``links`` and the tree rows
-    ``node_start[w]:node_start[w + 1]`` of ``tree``, with root ``roots[w]``. Indices in
-    ``order``, ``targets``, ``links`` and ``tree`` are local to their world (as
-    :func:`pack_obstacles` packs them). ``params`` and ``max_neighbors`` are shared.
+    ``pref``, ``radii``, ``max_speeds`` and ``order`` (``order`` holds each world's own
+    permutation of its agents), the targets ``targets[target_start[w]:target_start[w + 1]]``
+    (indices local to the world) and the obstacles of world ``w`` in ``obstacles``
+    (:func:`pack_obstacles`). ``params`` and ``max_neighbors`` are shared.
 
     Returns:
-        (sum of k, 2) float32 new velocities, world after world.
+        (len(targets), 2) float32 new velocities, world after world.
+
+    Raises:
+        ValueError: as :func:`orca_velocities`, or offsets that do not start at 0, decrease,
+            do not end at the array's length, or count another number of worlds.
     """
-    out = np.empty((targets.shape[0], 2), dtype=np.float32)
-    for w in range(agent_start.shape[0] - 1):
+    _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors)
+    o = obstacles
+    starts = {
+        "agent_start": (agent_start, len(pos)),
+        "target_start": (target_start, len(targets)),
+        "obstacles.vertex_start": (o.vertex_start, len(o.vertices)),
+        "obstacles.node_start": (o.node_start, len(o.tree)),
+    }
+    worlds = len(agent_start) - 1 if isinstance(agent_start, np.ndarray) else -1
+    for name, (start, total) in starts.items():
+        _array(name, start, np.int64, (None,))
+        if (
+            len(start) != worlds + 1
+            or start[0] != 0
+            or start[-1] != total
+            or np.any(np.diff(start) < 0)
+        ):
+            raise ValueError(
+                f"{name}={start.tolist()} must rise from 0 to {total} in {worlds + 1} entries"
+            )
+    _array("obstacles.roots", o.roots, np.int64, (worlds,))
+    for w in range(worlds):
         a0, a1 = agent_start[w], agent_start[w + 1]
-        t0, t1 = target_start[w], target_start[w + 1]
-        v0, v1 = vertex_start[w], vertex_start[w + 1]
-        n0, n1 = node_start[w], node_start[w + 1]
-        _world_velocities(
-            pos[a0:a1], vel[a0:a1], pref[a0:a1], radii[a0:a1], max_speeds[a0:a1],
-            order[a0:a1], targets[t0:t1], params, max_neighbors, verts[v0:v1], links[v0:v1],
-            tree[n0:n1], roots[w], out[t0:t1],
+        v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
+        n0, n1 = o.node_start[w], o.node_start[w + 1]
+        _check_world(
+            f"world {w}: ", order[a0:a1], targets[target_start[w] : target_start[w + 1]],
+            a1 - a0, o.vertices[v0:v1], o.links[v0:v1], o.tree[n0:n1], o.roots[w],
         )  # fmt: skip
-    return out
-
-
-def pack_obstacles(worlds) -> tuple[np.ndarray, ...]:
-    """The obstacles of B worlds (a sequence of :class:`ObstacleArrays`) as
-    :func:`orca_velocities_batch` takes them: ``verts, links, tree, roots, vertex_start,
-    node_start``."""
-    worlds = list(worlds)
-    vertex_start = np.cumsum([0] + [len(w.vertices) for w in worlds], dtype=np.int64)
-    node_start = np.cumsum([0] + [len(w.tree) for w in worlds], dtype=np.int64)
-    verts = np.concatenate([w.vertices for w in worlds] or [np.zeros((0, 4), np.float32)])
-    links = np.concatenate([w.links for w in worlds] or [np.zeros((0, 3), np.int64)])
-    tree = np.concatenate([w.tree for w in worlds] or [np.zeros((0, 3), np.int64)])
-    roots = np.array([w.root for w in worlds], dtype=np.int64)
-    return verts, links, tree, roots, vertex_start, node_start
-
-
-@njit(cache=True, error_model="numpy")
-def _world_velocities(
-    pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, verts, links, tree,
-    root, out,
-):  # fmt: skip
-    """The body of :func:`orca_velocities`, writing into ``out``."""
-    n = pos.shape[0]
-    k = targets.shape[0]
-    if n == 0:
-        return
-    nodes = np.zeros((2 * n - 1, 4), dtype=np.int64)
-    boxes = np.zeros((2 * n - 1, 4), dtype=np.float32)
-    _build_agent_tree(pos, order, nodes, boxes)
-    neighbor_dist = params[0]
-    inv_th = F1 / params[1]
-    inv_tho = F1 / params[2]
-    time_step = params[3]
-    m = verts.shape[0]
-    nb_dist = np.empty(max_neighbors, dtype=np.float32)
-    nb_id = np.empty(max_neighbors, dtype=np.int64)
-    ob_dist = np.empty(max(m, 1), dtype=np.float32)
-    ob_id = np.empty(max(m, 1), dtype=np.int64)
-    cap = m + max_neighbors
-    ld = np.empty((cap, 2), dtype=np.float32)
-    lp = np.empty((cap, 2), dtype=np.float32)
-    pd = np.empty((cap, 2), dtype=np.float32)
-    pp = np.empty((cap, 2), dtype=np.float32)
-    st_node = np.empty(2 * n + 2, dtype=np.int64)
-    st_test = np.empty(2 * n + 2, dtype=np.bool_)
-    st_dist = np.empty(2 * n + 2, dtype=np.float32)
-    t = tree.shape[0]
-    ost_node = np.empty(t + 1, dtype=np.int64)
-    ost_phase = np.empty(t + 1, dtype=np.int64)
-    ost_left_of = np.empty(t + 1, dtype=np.float32)
-    for q in range(k):
-        a = targets[q]
-        radius = radii[a]
-        max_speed = max_speeds[a]
-        reach = params[2] * max_speed + radius
-        n_ob = _obstacle_neighbors(
-            pos[a, 0], pos[a, 1], reach * reach, verts, links, tree, root, ob_dist, ob_id,
-            ost_node, ost_phase, ost_left_of,
-        )  # fmt: skip
-        n_nb = _agent_neighbors(
-            a, pos, order, nodes, boxes, neighbor_dist * neighbor_dist, max_neighbors,
-            nb_dist, nb_id, st_node, st_test, st_dist,
-        )  # fmt: skip
-        n_obst_lines = _obstacle_lines(a, pos, vel, radius, inv_tho, verts, links, ob_id, n_ob,
-                                       ld, lp)  # fmt: skip
-        n_lines = _agent_lines(a, pos, vel, radii, inv_th, time_step, nb_id, n_nb, ld, lp,
-                               n_obst_lines)  # fmt: skip
-        fail, rx, ry = _lp2(ld, lp, n_lines, max_speed, pref[a, 0], pref[a, 1], False)
-        if fail < n_lines:
-            rx, ry = _lp3(ld, lp, n_lines, n_obst_lines, fail, max_speed, rx, ry, pd, pp)
-        out[q, 0] = rx
-        out[q, 1] = ry
+    return orca_jit.orca_velocities_batch(
+        pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
+        int(max_neighbors), o.vertices, o.links, o.tree, o.roots, o.vertex_start, o.node_start,
+    )  # fmt: skip

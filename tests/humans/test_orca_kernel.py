@@ -20,7 +20,7 @@ import pytest
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_envs import multi_robot_v0
 from socnav_envs.core.config import ConfigError, EnvConfig, OrcaConfig
-from socnav_envs.humans import orca_kernel
+from socnav_envs.humans import orca_jit, orca_kernel
 from socnav_envs.humans.base import CrowdState
 from socnav_envs.humans.orca import OrcaPolicy
 from socnav_envs.humans.orca_kernel import build_obstacles, orca_velocities
@@ -66,8 +66,7 @@ def _kernel_step(pos, vel, pref, radii, max_speeds, order, obstacles, max_neighb
     f32 = np.float32
     return orca_velocities(
         pos.astype(f32), vel.astype(f32), pref.astype(f32), radii.astype(f32),
-        max_speeds.astype(f32), order, np.arange(len(pos)), PARAMS, max_neighbors,
-        obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root,
+        max_speeds.astype(f32), order, np.arange(len(pos)), PARAMS, max_neighbors, obstacles,
     )  # fmt: skip
 
 
@@ -120,12 +119,62 @@ def test_obstacle_build_matches_rvo2_vertices_links_and_splits():
 def test_kernel_compiles_without_fastmath_and_with_ieee_division():
     """Exactness needs every operation rounded on its own: no fastmath (which would allow
     fused multiply-adds and reordering) and IEEE division by zero (inf/nan as RVO2's C++)."""
-    kernels = [f for f in vars(orca_kernel).values() if hasattr(f, "targetoptions")]
+    kernels = [f for f in vars(orca_jit).values() if hasattr(f, "targetoptions")]
     assert len(kernels) == 13
     for f in kernels:
         assert not f.targetoptions.get("fastmath"), f.__name__
         assert f.targetoptions.get("error_model") == "numpy", f.__name__
         assert type(f._cache).__name__ == "FunctionCache", f.__name__  # cache=True: on disk
+
+
+def _valid_world(n: int = 4):
+    f32 = np.float32
+    rng = np.random.default_rng(0)
+    return dict(
+        pos=rng.uniform(-2, 2, (n, 2)).astype(f32), vel=np.zeros((n, 2), f32),
+        pref=np.ones((n, 2), f32), radii=np.full(n, 0.3, f32), max_speeds=np.ones(n, f32),
+        order=np.arange(n), targets=np.arange(n), params=PARAMS.copy(), max_neighbors=10,
+        obstacles=build_obstacles(WALLS[4:5]),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("pos", np.zeros((4, 2)), r"pos must be a float32 array of shape \(n, 2\), got float64"),
+        ("vel", np.zeros((3, 2), np.float32), r"vel must be .* shape \(4, 2\)"),
+        ("radii", np.zeros((4, 1), np.float32), r"radii must be .* shape \(4,\)"),
+        ("order", np.array([0, 1, 1, 3]), r"order must be a permutation of 0..3, got \[0, 1, 1"),
+        ("order", np.arange(4, dtype=np.int32), "order must be a int64 array"),
+        ("targets", np.array([0, 4]), r"targets \[4\] out of range for 4 agents"),
+        ("params", np.array([10, 5, 0, 0.25], np.float32), r"params=\[10.0, 5.0, 0.0, 0.25\]"),
+        ("max_neighbors", 0, "max_neighbors=0 must be >= 1"),
+        ("max_neighbors", 2.0, "max_neighbors=2.0 must be an int"),
+    ],
+)
+def test_checked_entry_rejects_bad_arguments(key, value, message):
+    args = _valid_world()
+    orca_kernel.orca_velocities(**args)  # the valid world passes
+    with pytest.raises(ValueError, match=message):
+        orca_kernel.orca_velocities(**{**args, key: value})
+
+
+def test_checked_batch_rejects_bad_offsets():
+    w = _valid_world()
+    packed = orca_kernel.pack_obstacles([w["obstacles"], build_obstacles(())])
+    both = {k: np.concatenate([v, v]) for k, v in w.items() if k in ("pos", "vel", "pref",
+            "radii", "max_speeds", "order", "targets")}  # fmt: skip
+    args = dict(both, agent_start=np.array([0, 4, 8]), target_start=np.array([0, 4, 8]),
+                params=PARAMS, max_neighbors=10, obstacles=packed)  # fmt: skip
+    out = orca_kernel.orca_velocities_batch(**args)
+    assert out.shape == (8, 2) and np.isfinite(out).all()
+    with pytest.raises(ValueError, match=r"agent_start=\[0, 9, 8\] must rise from 0 to 8"):
+        orca_kernel.orca_velocities_batch(**{**args, "agent_start": np.array([0, 9, 8])})
+    with pytest.raises(ValueError, match=r"target_start=\[0, 8\] must rise .* in 3 entries"):
+        orca_kernel.orca_velocities_batch(**{**args, "target_start": np.array([0, 8])})
+    with pytest.raises(ValueError, match=r"world 1: targets \[4\] out of range for 4 agents"):
+        targets = np.array([0, 1, 2, 3, 0, 1, 2, 4])
+        orca_kernel.orca_velocities_batch(**{**args, "targets": targets})
 
 
 def test_backend_is_validated():
@@ -219,7 +268,6 @@ def test_batch_of_worlds_equals_one_simulator_per_world():
     # Every other agent is a target (ORCA driving part of each crowd).
     targets = [np.arange(0, n, 2) for n in sizes]
     target_start = np.cumsum([0] + [len(t) for t in targets], dtype=np.int64)
-    verts, links, tree, roots, vertex_start, node_start = packed
     for _ in range(10):
         pos = rng.uniform(-3.5, 3.5, (agent_start[-1], 2))
         vel = rng.uniform(-1.0, 1.0, pos.shape)
@@ -227,8 +275,7 @@ def test_batch_of_worlds_equals_one_simulator_per_world():
         f32 = np.float32
         out = orca_kernel.orca_velocities_batch(
             pos.astype(f32), vel.astype(f32), pref.astype(f32), radii, max_speeds, order,
-            agent_start, np.concatenate(targets), target_start, PARAMS, 10, verts, links, tree,
-            roots, vertex_start, node_start,
+            agent_start, np.concatenate(targets), target_start, PARAMS, 10, packed,
         )  # fmt: skip
         assert out.shape == (target_start[-1], 2)
         for w, (_, _, sim, _) in enumerate(worlds):
