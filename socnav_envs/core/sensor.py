@@ -53,6 +53,8 @@ from socnav_envs.core.config import ConfigError
 
 #: The largest field of view (rad): all round.
 FULL_FOV_RAD = 2.0 * math.pi
+#: The largest noise σ (m, m/s) a sensor takes.
+MAX_NOISE = 10.0
 _NO_SEGMENTS = np.zeros((0, 2, 2))
 
 
@@ -77,8 +79,10 @@ class SensorConfig:
             entry), in (0, 2π]; 2π (default): all round.
         occlusion: whether walls (the env's ``obstacles``) and nearer bodies hide what lies
             behind them (default ``False``; the rule is in the module docstring).
-        position_noise_m: σ of the Gaussian noise on each reported position coordinate (≥ 0).
-        velocity_noise_mps: σ of the Gaussian noise on each reported velocity component (≥ 0).
+        position_noise_m: σ of the Gaussian noise on each reported position coordinate, in
+            [0, 10].
+        velocity_noise_mps: σ of the Gaussian noise on each reported velocity component, in
+            [0, 10].
         dropout_prob: probability that a visible body is missed in a step, in [0, 1).
     """
 
@@ -94,8 +98,9 @@ class SensorConfig:
         _check_number("fov_rad", self.fov_rad, 0.0, FULL_FOV_RAD, low_open=True)
         if not isinstance(self.occlusion, bool):
             raise ConfigError(f"sensor occlusion={self.occlusion!r} must be True or False")
-        _check_number("position_noise_m", self.position_noise_m, 0.0, 1e3)
-        _check_number("velocity_noise_mps", self.velocity_noise_mps, 0.0, 1e3)
+        # σ <= 10 keeps every noisy row far inside the observation's ±1e4 bound.
+        _check_number("position_noise_m", self.position_noise_m, 0.0, MAX_NOISE)
+        _check_number("velocity_noise_mps", self.velocity_noise_mps, 0.0, MAX_NOISE)
         _check_number("dropout_prob", self.dropout_prob, 0.0, 1.0)
         if self.dropout_prob == 1.0:
             raise ConfigError("sensor dropout_prob=1.0 must be < 1 (the sensor would see nothing)")

@@ -174,6 +174,7 @@ def test_episode_seed_does_not_advance_the_generator():
         ({"occlusion": 1}, "occlusion=1 must be True or False"),
         ({"position_noise_m": -0.1}, "position_noise_m=-0.1"),
         ({"velocity_noise_mps": float("nan")}, "velocity_noise_mps=nan"),
+        ({"position_noise_m": 11}, "position_noise_m=11.0 must be in [0, 10]"),
         ({"dropout_prob": 1.0}, "dropout_prob=1.0 must be < 1"),
         ({"dropout_prob": 1.5}, "dropout_prob=1.5 must be in [0, 1]"),
         ({"range": 3.0}, "unknown SensorConfig key(s) ['range']"),
