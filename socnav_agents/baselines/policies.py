@@ -24,6 +24,7 @@ from socnav_envs.humans.base import CrowdState
 from socnav_envs.humans.orca import RADIUS_PAD_M
 from socnav_envs.humans.simple import goal_velocity
 from socnav_envs.humans.social_force import SocialForceConfig, SocialForcePolicy
+from socnav_envs.scenarios import static_obstacles
 
 
 class RobotPolicy:
@@ -80,8 +81,11 @@ class RobotPolicy:
         omega = float(np.clip(turn / self.time_step_s, -w_max, w_max))
         return np.array([speed, omega], dtype=np.float32)
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """SB3's ``predict``: one action per observation (batched in, batched out)."""
+    def predict(
+        self, observation, state=None, episode_start=None, deterministic: bool = True, env=None
+    ):
+        """SB3's ``predict``: one action per observation (batched in, batched out); ``env`` is
+        accepted for the built-ins' common signature and ignored (observation-only)."""
         obs, single = parse_observation(observation)
         actions = []
         for robot, humans, mask in zip(obs["robot"], obs["humans"], obs["mask"]):
@@ -106,7 +110,9 @@ class ORCAPolicy(RobotPolicy):
     Each call builds one RVO2 simulator holding the robot (preferred velocity straight to its
     goal at v_pref) and the observed humans (preferred velocity = observed velocity), with the
     human ORCA model's parameters and radius padding
-    (:data:`socnav_envs.humans.orca.RADIUS_PAD_M`), and returns the robot's new velocity.
+    (:data:`socnav_envs.humans.orca.RADIUS_PAD_M`) and the env's static obstacles (its config's
+    and its scenario's walls, :func:`~socnav_envs.scenarios.static_obstacles`), and returns the
+    robot's new velocity.
 
     Args:
         env: as :class:`RobotPolicy`.
@@ -125,6 +131,7 @@ class ORCAPolicy(RobotPolicy):
         super().__init__(env, config)
         self.orca = orca or self.config.orca
         self.safety_space_m = float(safety_space_m)
+        self._obstacles = static_obstacles(self.config)
 
     def desired_velocity(self, robot, humans, mask):
         o = self.orca
@@ -150,9 +157,9 @@ class ORCAPolicy(RobotPolicy):
             )
             sim.set_agent_velocity(i, (float(v[0]), float(v[1])))
             sim.set_agent_pref_velocity(i, (float(pv[0]), float(pv[1])))
-        for poly in self.config.obstacles:
+        for poly in self._obstacles:
             sim.add_obstacle([(float(x), float(y)) for x, y in poly])
-        if self.config.obstacles:
+        if self._obstacles:
             sim.process_obstacles()
         sim.do_step()
         v = sim.get_agent_velocity(0)
@@ -174,9 +181,10 @@ class SocialForceRobotPolicy(RobotPolicy):
     observed humans and asks :class:`~socnav_envs.humans.social_force.SocialForcePolicy` for the
     robot's desired velocity: relaxation towards v_pref · unit(goal − p), repulsion from every
     observed human (positions and velocities from the observation) and from the static
-    obstacles of the env's config, one step ``v + Δt·F``. The model's parameters are the env's
-    ``social_force`` config with :data:`ROBOT_SOCIAL_FORCE` on top. Observation-only (plus the
-    static map, as ORCA's).
+    obstacles of the env (its config's and its scenario's walls,
+    :func:`~socnav_envs.scenarios.static_obstacles`), one step ``v + Δt·F``. The model's
+    parameters are the env's ``social_force`` config with :data:`ROBOT_SOCIAL_FORCE` on top.
+    Observation-only (plus the static map, as ORCA's).
 
     Args:
         env: as :class:`RobotPolicy`.
@@ -188,7 +196,7 @@ class SocialForceRobotPolicy(RobotPolicy):
         sf = SocialForceConfig.from_dict({**self.config.social_force, **ROBOT_SOCIAL_FORCE})
         self._model = SocialForcePolicy(sf)
         self._model.indices = np.zeros(1, dtype=np.int64)
-        self._obstacles = tuple(np.asarray(p, dtype=np.float64) for p in self.config.obstacles)
+        self._obstacles = static_obstacles(self.config)
 
     def desired_velocity(self, robot, humans, mask):
         crowd = np.asarray(humans, dtype=np.float64)[np.asarray(mask, dtype=bool)]

@@ -43,7 +43,7 @@ from socnav_envs.humans import (
     assign_policies,
     check_policy_name,
 )
-from socnav_envs.scenarios import make_scenario
+from socnav_envs.scenarios import make_scenario, static_obstacles
 from socnav_envs.scenarios.groups import sample_grouped_humans
 
 #: Body positions kept for the renderer's motion trails (the last this many steps).
@@ -193,11 +193,7 @@ class Episode:
         self.human_kinematics = RobotKinematics(
             "holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s
         )
-        # The config's obstacles, then the scenario's own walls.
-        obstacles = tuple(
-            np.asarray(p, dtype=np.float64) for p in (*cfg.obstacles, *self.scenario.obstacles())
-        )
-        self.world = World(cfg.world, obstacles)
+        self.world = World(cfg.world, static_obstacles(cfg, self.scenario))
         self.progress: list[RouteProgress] = []
         #: The replayed crowd of a replay scenario's episode (``socnav_envs.replay``), else None.
         self.replay = None

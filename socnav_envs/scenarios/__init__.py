@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import numpy as np
+
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.scenarios.base import Scenario
 from socnav_envs.scenarios.crossing import (
@@ -101,6 +103,15 @@ def make_scenario(cfg: EnvConfig) -> Scenario:
     return SCENARIOS[scenario_name(cfg.scenario)](cfg)
 
 
+def static_obstacles(cfg: EnvConfig, scenario: Scenario | None = None) -> tuple[np.ndarray, ...]:
+    """Every static obstacle of an env, as the world holds them: the config's ``obstacles``,
+    then the scenario's own walls (``scenario``: the env's, if already built), each a (k, 2)
+    float64 vertex array. Robot policies that plan around walls (the ORCA and social-force
+    baselines) read the map from here."""
+    scenario = make_scenario(cfg) if scenario is None else scenario
+    return tuple(np.asarray(p, dtype=np.float64) for p in (*cfg.obstacles, *scenario.obstacles()))
+
+
 __all__ = [
     "ALIASES",
     "SCENARIOS",
@@ -109,4 +120,5 @@ __all__ = [
     "make_scenario",
     "scenario_defaults",
     "scenario_name",
+    "static_obstacles",
 ]

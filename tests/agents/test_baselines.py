@@ -70,3 +70,18 @@ def test_social_force_robot_reaches_goal():
 def test_predict_rejects_bad_observation():
     with pytest.raises(ValueError, match="expected"):
         ORCAPolicy().predict(np.zeros(7))
+
+
+@pytest.mark.parametrize("cls", [ORCAPolicy, SocialForceRobotPolicy])
+def test_baselines_plan_around_the_scenario_walls(cls):
+    # The doorway's wall (y = 0, a door at |x| < 0.55) comes from the scenario, not from the
+    # config's obstacles: the baselines read it from the env's static map.
+    env = gym.make("socnav_envs:Doorway-v0", num_humans=0, action_type="continuous")
+    obs, _ = env.reset(seed=0)
+    assert env.unwrapped.config.obstacles == ()
+    policy = cls(env)
+    robot = obs["robot"].copy()
+    robot[0:4] = [0.85, -0.5, 0.0, 1.0]  # below the wall, beside the door, walking up
+    vel = policy.desired_velocity(robot, obs["humans"], np.zeros(1, dtype=bool))
+    # Heading for the goal (0, 4) straight up would hit the wall; both keep clear of it.
+    assert vel[1] < 0.9
