@@ -301,6 +301,13 @@ def _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max
         raise ValueError(f"max_neighbors={max_neighbors!r} must be >= 1")
 
 
+def _check_obstacle_arrays(o) -> None:
+    m = len(o.vertices) if isinstance(o.vertices, np.ndarray) else None
+    _array("obstacles.vertices", o.vertices, np.float32, (None, 4))
+    _array("obstacles.links", o.links, np.int64, (m, 3))
+    _array("obstacles.tree", o.tree, np.int64, (None, 3))
+
+
 def _check_world(name: str, order, targets, n: int, vertices, links, tree, root) -> None:
     if not np.array_equal(np.sort(order), np.arange(n)):
         raise ValueError(f"{name}order must be a permutation of 0..{n - 1}, got {order.tolist()}")
@@ -310,10 +317,38 @@ def _check_world(name: str, order, targets, n: int, vertices, links, tree, root)
     m, t = len(vertices), len(tree)
     if links.size and (links[:, :2].min() < 0 or links[:, :2].max() >= m):
         raise ValueError(f"{name}obstacle links point outside the {m} vertices")
-    if tree.size and (tree[:, 0].min() < 0 or tree[:, 0].max() >= m or tree[:, 1:].max() >= t):
+    children = tree[:, 1:]
+    if tree.size and (tree[:, 0].min() < 0 or tree[:, 0].max() >= m or children.min() < -1
+                      or children.max() >= t):  # fmt: skip
         raise ValueError(f"{name}obstacle tree points outside its {m} vertices / {t} nodes")
     if not (-1 <= root < t) or (root == -1) != (t == 0):
         raise ValueError(f"{name}obstacle root {root} is not valid for a tree of {t} nodes")
+
+
+def _worlds_valid(order, agent_start, targets, target_start, o: PackedObstacles) -> bool:
+    """:func:`_check_world` for every world at once (NumPy over the packed arrays)."""
+    sizes = np.diff(agent_start)
+    limit = np.repeat(sizes, sizes)
+    if np.any(order < 0) or np.any(order >= limit):
+        return False
+    if not np.array_equal(
+        np.sort(order + np.repeat(agent_start[:-1], sizes)), np.arange(len(order))
+    ):
+        return False
+    if np.any(targets < 0) or np.any(targets >= np.repeat(sizes, np.diff(target_start))):
+        return False
+    m = np.diff(o.vertex_start)
+    t = np.diff(o.node_start)
+    vertex_limit = np.repeat(m, m)[:, None]
+    if np.any(o.links[:, :2] < 0) or np.any(o.links[:, :2] >= vertex_limit):
+        return False
+    node_vertex_limit = np.repeat(m, t)
+    node_limit = np.repeat(t, t)[:, None]
+    if np.any(o.tree[:, 0] < 0) or np.any(o.tree[:, 0] >= node_vertex_limit):
+        return False
+    if np.any(o.tree[:, 1:] < -1) or np.any(o.tree[:, 1:] >= node_limit):
+        return False
+    return bool(np.all((o.roots >= -1) & (o.roots < t) & ((o.roots == -1) == (t == 0))))
 
 
 def orca_velocities(
@@ -343,6 +378,7 @@ def orca_velocities(
     """
     _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors)
     o = obstacles
+    _check_obstacle_arrays(o)
     _check_world("", order, targets, len(pos), o.vertices, o.links, o.tree, o.root)
     return orca_jit.orca_velocities(
         pos, vel, pref, radii, max_speeds, order, targets, params, int(max_neighbors),
@@ -371,6 +407,7 @@ def orca_velocities_batch(
     """
     _check_common(pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors)
     o = obstacles
+    _check_obstacle_arrays(o)
     starts = {
         "agent_start": (agent_start, len(pos)),
         "target_start": (target_start, len(targets)),
@@ -390,14 +427,16 @@ def orca_velocities_batch(
                 f"{name}={start.tolist()} must rise from 0 to {total} in {worlds + 1} entries"
             )
     _array("obstacles.roots", o.roots, np.int64, (worlds,))
-    for w in range(worlds):
-        a0, a1 = agent_start[w], agent_start[w + 1]
-        v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
-        n0, n1 = o.node_start[w], o.node_start[w + 1]
-        _check_world(
-            f"world {w}: ", order[a0:a1], targets[target_start[w] : target_start[w + 1]],
-            a1 - a0, o.vertices[v0:v1], o.links[v0:v1], o.tree[n0:n1], o.roots[w],
-        )  # fmt: skip
+    if not _worlds_valid(order, agent_start, targets, target_start, o):
+        for w in range(worlds):  # name the first bad world
+            a0, a1 = agent_start[w], agent_start[w + 1]
+            v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
+            n0, n1 = o.node_start[w], o.node_start[w + 1]
+            _check_world(
+                f"world {w}: ", order[a0:a1], targets[target_start[w] : target_start[w + 1]],
+                a1 - a0, o.vertices[v0:v1], o.links[v0:v1], o.tree[n0:n1], o.roots[w],
+            )  # fmt: skip
+        raise ValueError("the batch's order, targets or obstacles are inconsistent")
     return orca_jit.orca_velocities_batch(
         pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
         int(max_neighbors), o.vertices, o.links, o.tree, o.roots, o.vertex_start, o.node_start,

@@ -150,6 +150,13 @@ def _valid_world(n: int = 4):
         ("params", np.array([10, 5, 0, 0.25], np.float32), r"params=\[10.0, 5.0, 0.0, 0.25\]"),
         ("max_neighbors", 0, "max_neighbors=0 must be >= 1"),
         ("max_neighbors", 2.0, "max_neighbors=2.0 must be an int"),
+        (
+            "obstacles",
+            orca_kernel.ObstacleArrays(
+                np.zeros((2, 4)), np.zeros((2, 3), np.int64), np.zeros((0, 3), np.int64), -1
+            ),
+            "obstacles.vertices must be a float32",
+        ),
     ],
 )
 def test_checked_entry_rejects_bad_arguments(key, value, message):
