@@ -9,9 +9,12 @@ import numpy as np
 
 def env_for_lookahead(model: Any, env: Any) -> dict[str, Any]:
     """``{"env": env}`` for a model that looks ahead in the env it acts in (``query_env=True``,
-    e.g. SARL), so that it queries ``env`` and not the one it was trained or loaded with;
-    ``{}`` for any other model. Pass it to ``predict``."""
-    return {"env": env} if getattr(model, "query_env", False) else {}
+    e.g. SARL, or any model that declares ``information = "privileged"``, e.g. SOCSARL-OL over
+    it), so that it queries ``env`` and not the one it was trained or loaded with (such a model
+    refuses an observation of another env's state); ``{}`` for any other model. Pass it to
+    ``predict``."""
+    privileged = getattr(model, "information", None) == "privileged"
+    return {"env": env} if privileged or getattr(model, "query_env", False) else {}
 
 
 def evaluate_policy_metrics(

@@ -143,12 +143,21 @@ class PPOPolicy:
         stacked = {k: np.stack([f[k] for f in fitted]) for k in fitted[0]}
         return robot_centric(stacked), goal_bearing(stacked)
 
-    def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic=True):
-        """``(action, None)`` for ``obs``.
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+        env: Any = None,
+    ):
+        """``(action, None)`` for ``observation``; ``env`` is accepted for the built-ins' common
+        signature and ignored (PPO acts on the observation alone).
 
         Raises:
             ValueError: a non-finite value (NaN or inf) in the observation, naming where.
         """
+        obs = observation
         for key, value in as_dict_obs(obs).items():
             values = np.asarray(value, dtype=np.float64)
             bad = ~np.isfinite(values)

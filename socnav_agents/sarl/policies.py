@@ -184,6 +184,115 @@ def drop_padded_slots(humans: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray,
     return humans[:, keep], mask[:, keep]
 
 
+class ObservationMismatchError(ValueError):
+    """A privileged (``query_env``) lookahead was given an observation that does not come from
+    the current state of the env it queries (it would move another crowd)."""
+
+
+#: How far (m, m/s) an observation's robot or human row may be from the env's world row, in
+#: float32: both are the same float64 state rounded to float32, so any real difference is a
+#: different state (another episode or step), not rounding.
+STATE_TOLERANCE = 1e-4
+#: With sensor noise of σ, a shown human's row may be this many σ off the world's as well
+#: (P(|N(0, σ²)| > 8σ) ≈ 1e-15: no real observation is refused).
+NOISE_SIGMAS = 8.0
+
+
+def query_states(env: Any, count: int) -> list[dict[str, Any]]:
+    """``count`` states (:meth:`SocNavEnv.query_state`), one per observation, from ``env``: a
+    single env (``count`` 1, wrappers allowed), the native vector env
+    (:class:`~socnav_envs.envs.vector.SocNavVectorEnv`, ``gymnasium.make_vec(...,
+    vectorization_mode="vector_entry_point")``), a gymnasium ``SyncVectorEnv`` /
+    ``AsyncVectorEnv`` or an SB3 ``VecEnv`` of socnav envs (``count`` = its ``num_envs``).
+
+    An env with ``human_step_velocities`` but no ``query_state`` (a recorded state, a stub)
+    gives the velocities alone, and its observations go unchecked.
+
+    Raises:
+        ValueError: another number of observations than the env has worlds.
+    """
+    base = getattr(env, "unwrapped", env)
+    if hasattr(base, "query_states"):  # the native vector env
+        rows, n = base.query_states(), base.num_envs
+    elif hasattr(env, "env_method") and hasattr(env, "num_envs"):  # an SB3 VecEnv
+        rows, n = env.env_method("query_state"), env.num_envs
+    elif hasattr(env, "call") and hasattr(env, "num_envs"):  # a gymnasium vector env
+        rows, n = list(env.call("query_state")), env.num_envs
+    else:
+        if count != 1:
+            raise ValueError(f"a single env can only look ahead one observation, got {count}")
+        if hasattr(base, "query_state"):
+            return [base.query_state()]
+        return [{"velocities": base.human_step_velocities()}]
+    if count != n:
+        raise ValueError(
+            f"query_env=True looks ahead one observation per env: got {count} observations "
+            f"for a vector env of {n}"
+        )
+    return list(rows)
+
+
+def check_observations(batch: dict[str, np.ndarray], states: list[dict[str, Any]]) -> None:
+    """Check that observation i of ``batch`` (parsed) shows ``states[i]``, the current state of
+    the env a privileged lookahead queries: the robot's position and velocity, which slots hold
+    a human, and those humans' positions and velocities, in float32 within
+    :data:`STATE_TOLERANCE` (plus :data:`NOISE_SIGMAS` σ of the env's sensor noise). A few
+    comparisons per observation.
+
+    Raises:
+        ObservationMismatchError: an observation of another state (another env, episode or
+            step), naming the first difference and how to pass the right env.
+    """
+    for i, state in enumerate(states):
+        if "robot" not in state:
+            continue
+        where = f"observation {i}" if len(states) > 1 else "the observation"
+        robot = np.asarray(batch["robot"][i, 0:4], dtype=np.float32)
+        problem = None
+        if not np.allclose(robot, state["robot"], rtol=0.0, atol=STATE_TOLERANCE):
+            problem = (
+                f"{where} has the robot at ({robot[0]:.3f}, {robot[1]:.3f}) m moving "
+                f"({robot[2]:.3f}, {robot[3]:.3f}) m/s, the env at ({state['robot'][0]:.3f}, "
+                f"{state['robot'][1]:.3f}) m moving ({state['robot'][2]:.3f}, "
+                f"{state['robot'][3]:.3f}) m/s"
+            )
+        else:
+            mask = np.asarray(batch["mask"][i]).astype(bool)
+            shown = np.asarray(state["shown"], dtype=bool)
+            if mask.shape != shown.shape or not np.array_equal(mask, shown):
+                problem = (
+                    f"{where} holds humans in the slots {np.flatnonzero(mask).tolist()} of "
+                    f"{mask.size}, the env's observation in {np.flatnonzero(shown).tolist()} "
+                    f"of {shown.size}"
+                )
+            else:
+                sigma_p, sigma_v = state.get("noise", (0.0, 0.0))
+                rows = np.asarray(batch["humans"][i][mask, 0:4], dtype=np.float32)
+                off = np.abs(rows - state["humans"][mask])
+                tol_p = STATE_TOLERANCE + NOISE_SIGMAS * sigma_p
+                tol_v = STATE_TOLERANCE + NOISE_SIGMAS * sigma_v
+                bad = (off[:, 0:2] > tol_p).any(axis=1) | (off[:, 2:4] > tol_v).any(axis=1)
+                if bad.any():
+                    k = int(np.flatnonzero(mask)[np.argmax(bad)])
+                    row, env_row = batch["humans"][i][k], state["humans"][k]
+                    problem = (
+                        f"{where} has human slot {k} at ({row[0]:.3f}, {row[1]:.3f}) m moving "
+                        f"({row[2]:.3f}, {row[3]:.3f}) m/s, the env at ({env_row[0]:.3f}, "
+                        f"{env_row[1]:.3f}) m moving ({env_row[2]:.3f}, {env_row[3]:.3f}) m/s"
+                    )
+        if problem is not None:
+            raise ObservationMismatchError(
+                "this SARL is privileged (query_env=True: its lookahead moves the humans of the "
+                "env it queries) and the observation does not come from that env's current "
+                f"state: {problem}. Pass the env that produced the observation: "
+                "predict(obs, env=that_env), model.set_env(that_env) or "
+                "load_pretrained('sarl', env=that_env); evaluate_policy_metrics(model, env) "
+                "passes it. SB3's evaluate_policy and EvalCallback call predict without env: "
+                "give them a model bound to the evaluation env, or an observation-only one "
+                "(load_pretrained('sarl-obs'))"
+            )
+
+
 @dataclass
 class Lookahead:
     """Everything the one-step lookahead computed for B observations x A candidate actions.
@@ -354,7 +463,7 @@ class SarlPolicy(BasePolicy):
         robot = batch["robot"]
         humans = batch["humans"]
         if self.query_env:  # the humans' coming velocities ride along as two more columns
-            humans = np.concatenate([humans, self._human_step_velocities(env, humans)], axis=-1)
+            humans = np.concatenate([humans, self._human_step_velocities(env, batch)], axis=-1)
         humans, mask = drop_padded_slots(humans, batch["mask"])
         b, n = mask.shape
         a = self.num_actions
@@ -396,25 +505,22 @@ class SarlPolicy(BasePolicy):
         terminal = collision | reached
         return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
 
-    @staticmethod
-    def _human_step_velocities(env: Any, humans: np.ndarray) -> np.ndarray:
+    def _human_step_velocities(self, env: Any, batch: dict[str, np.ndarray]) -> np.ndarray:
         """(B, N, 2) velocities of the observations' human slots for the coming step, from
-        the env (a single env for one observation, or a ``VecEnv`` with one env each)."""
+        the env, after checking that each observation comes from its env's current state
+        (:func:`check_observations`)."""
+        humans = batch["humans"]
         if env is None:
-            raise ValueError("query_env=True needs the env that produced the observation (env=...)")
-        b = humans.shape[0]
-        if hasattr(env, "env_method") and hasattr(env, "num_envs"):
-            if b != env.num_envs:
-                raise ValueError(
-                    f"query_env=True looks ahead one observation per env: got {b} observations "
-                    f"for a VecEnv of {env.num_envs}"
-                )
-            rows = env.env_method("human_step_velocities")
-        elif b == 1:
-            rows = [env.unwrapped.human_step_velocities()]
-        else:
-            raise ValueError(f"a single env can only look ahead one observation, got {b}")
-        out = np.stack(rows).astype(humans.dtype)
+            raise ValueError(
+                "this SARL is privileged (query_env=True: its lookahead moves the humans with the "
+                "env's own human policies) and needs the env that produced the observation: "
+                "predict(obs, env=env), or bind it with load_pretrained('sarl', env=env) / "
+                "model.set_env(env); for a policy that needs no env, use the observation-only "
+                "load_pretrained('sarl-obs') (or load_pretrained('sarl', query_env=False))"
+            )
+        states = query_states(env, humans.shape[0])
+        check_observations(batch, states)
+        out = np.stack([s["velocities"] for s in states]).astype(humans.dtype)
         if out.shape != (*humans.shape[:2], 2):
             raise ValueError(
                 f"the env's human velocities {out.shape} do not match the observations' human "

@@ -364,6 +364,36 @@ class SocNavEnv(RenderMixin, gym.Env):
         out[: len(velocities)] = velocities
         return out
 
+    def query_state(self) -> dict[str, Any]:
+        """What a privileged (``query_env``) lookahead reads of the current state, in one call
+        (one round trip from a subprocess): ``velocities`` (:meth:`human_step_velocities`),
+        ``robot`` (4,) float32 px, py, vx, vy of the robot, ``humans`` (num_slots, 4) float32
+        px, py, vx, vy of each slot's human (zero rows for padded slots), ``shown`` (num_slots,)
+        bool the slots the current observation holds (:attr:`visible_humans`), and ``noise``:
+        the sensor's σ of the shown rows, ``(position_noise_m, velocity_noise_mps)`` (0, 0
+        without a sensor: the rows are these world rows rounded to float32). SARL checks with
+        it that an observation comes from this state. Changes nothing."""
+        velocities = self.human_step_velocities()
+        w, n = self.world, self.num_slots
+        humans = np.zeros((n, 4), dtype=np.float32)
+        k = len(w.positions) - 1
+        humans[:k, 0:2] = w.positions[1:]
+        humans[:k, 2:4] = w.velocities[1:]
+        shown = np.zeros(n, dtype=bool)
+        shown[:k] = self.visible_humans
+        sensor = self.config.sensor
+        noise = (0.0, 0.0)
+        if sensor is not None:
+            noise = (sensor.position_noise_m, sensor.velocity_noise_mps)
+        robot = np.array([*w.positions[0], *w.velocities[0]], dtype=np.float32)
+        return {
+            "velocities": velocities,
+            "robot": robot,
+            "humans": humans,
+            "shown": shown,
+            "noise": noise,
+        }
+
     # ------------------------------------------------------------------------------ render
     def _sensor_fields(self) -> dict[str, Any]:
         """The :class:`RenderState` fields of the sensor (none when it is off)."""

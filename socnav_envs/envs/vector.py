@@ -324,6 +324,16 @@ class SocNavVectorEnv(VectorEnv):
                 out.append({})
         return out
 
+    def human_step_velocities(self) -> np.ndarray:
+        """(N, num_slots, 2): each world's :meth:`SocNavEnv.human_step_velocities`, the humans'
+        velocities for the coming step (a batched ``query_env`` lookahead reads them)."""
+        return np.stack([env.human_step_velocities() for env in self.envs])
+
+    def query_states(self) -> list[dict[str, Any]]:
+        """Each world's :meth:`SocNavEnv.query_state` (SARL's ``query_env`` lookahead over a
+        batch of N observations, one per world, checks and reads them)."""
+        return [env.query_state() for env in self.envs]
+
     def step_infos(self, infos: dict[str, Any]) -> list[dict[str, Any]]:
         """Unbatch a vector ``info`` into one dict per world (the keys each world holds)."""
         return [_unbatch(infos, i) for i in range(self.num_envs)]

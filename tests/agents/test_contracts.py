@@ -164,8 +164,12 @@ def _moved(obs, robot_dx_m=0.0, humans_dx_m=0.0):
 
 def test_socsarl_ol_detects_a_new_episode_from_the_humans_on_a_loop_route():
     """LongMultiGoal's routes end where they start: the robot does not jump, the humans do."""
+    from socnav_agents import load_pretrained
+
     env = gym.make("socnav_envs:LongMultiGoal-v0", num_humans=5, human_policy="social_force")
-    policy = _socsarl_ol()
+    # Hand-moved observations are not the env's state: an observation-only base (the
+    # privileged query_env SARL refuses them, test_privileged_contract.py).
+    policy = load_pretrained("socsarl-ol", sarl_kwargs={"query_env": False})
     obs, _ = env.reset(seed=0)
     walk = [obs, _moved(obs, 0.2, 0.3), _moved(obs, 0.4, 0.6)]  # 0.8 m/s and 1.2 m/s
     for o in walk:
