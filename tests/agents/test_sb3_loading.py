@@ -248,7 +248,7 @@ def test_allow_pickle_travels_with_the_spec_to_the_workers(ppo_zip, tmp_path):
         env_id="socnav_envs:CircleCrossing-v0",
         env_kwargs=(("num_humans", 2),),
         base_seed=0,
-        episodes=1,
+        episodes=2,  # two tasks: two worker processes (one task would run in-process)
         description="test scenario",
         route_m=8.0,
     )
@@ -261,7 +261,7 @@ def test_allow_pickle_travels_with_the_spec_to_the_workers(ppo_zip, tmp_path):
     assert not marker.exists()
     pickled = dataclasses.replace(spec, allow_pickle=True)
     records = run_episodes([pickled], [scenario], workers=2, progress=False)
-    assert [r["policy"] for r in records] == ["evil"]
+    assert [(r["policy"], r["seed"]) for r in records] == [("evil", 0), ("evil", 1)]
     assert marker.exists()  # unpickled in a worker process, the main one never built it
 
 
