@@ -756,3 +756,44 @@ def _world_velocities(
             rx, ry = _lp3(ld, lp, n_lines, n_obst_lines, fail, max_speed, rx, ry, pd, pp)
         out[q, 0] = rx
         out[q, 1] = ry
+
+
+@njit(cache=True, error_model="numpy")
+def first_invalid_world(order, agent_start, targets, target_start, links, tree, roots,
+                        vertex_start, node_start):  # fmt: skip
+    """The first world whose ``order`` is not a permutation of its agents, whose targets, links
+    or tree point outside it, or whose root is invalid; -1 if every world is consistent, -2 if
+    an offset array decreases (their first and last entries already checked)."""
+    for start in (agent_start, target_start, vertex_start, node_start):
+        for w in range(start.shape[0] - 1):
+            if start[w + 1] < start[w]:
+                return -2
+    seen = np.zeros(order.shape[0], dtype=np.bool_)
+    for w in range(agent_start.shape[0] - 1):
+        a0, a1 = agent_start[w], agent_start[w + 1]
+        n = a1 - a0
+        for i in range(a0, a1):
+            o = order[i]
+            if o < 0 or o >= n or seen[a0 + o]:
+                return w
+            seen[a0 + o] = True
+        for i in range(target_start[w], target_start[w + 1]):
+            if targets[i] < 0 or targets[i] >= n:
+                return w
+        v0, v1 = vertex_start[w], vertex_start[w + 1]
+        m = v1 - v0
+        for i in range(v0, v1):
+            if links[i, 0] < 0 or links[i, 0] >= m or links[i, 1] < 0 or links[i, 1] >= m:
+                return w
+        n0, n1 = node_start[w], node_start[w + 1]
+        t = n1 - n0
+        for i in range(n0, n1):
+            if tree[i, 0] < 0 or tree[i, 0] >= m:
+                return w
+            for c in (1, 2):
+                if tree[i, c] < -1 or tree[i, c] >= t:
+                    return w
+        root = roots[w]
+        if root < -1 or root >= t or (root == -1) != (t == 0):
+            return w
+    return -1

@@ -325,32 +325,6 @@ def _check_world(name: str, order, targets, n: int, vertices, links, tree, root)
         raise ValueError(f"{name}obstacle root {root} is not valid for a tree of {t} nodes")
 
 
-def _worlds_valid(order, agent_start, targets, target_start, o: PackedObstacles) -> bool:
-    """:func:`_check_world` for every world at once (NumPy over the packed arrays)."""
-    sizes = np.diff(agent_start)
-    limit = np.repeat(sizes, sizes)
-    if np.any(order < 0) or np.any(order >= limit):
-        return False
-    if not np.array_equal(
-        np.sort(order + np.repeat(agent_start[:-1], sizes)), np.arange(len(order))
-    ):
-        return False
-    if np.any(targets < 0) or np.any(targets >= np.repeat(sizes, np.diff(target_start))):
-        return False
-    m = np.diff(o.vertex_start)
-    t = np.diff(o.node_start)
-    vertex_limit = np.repeat(m, m)[:, None]
-    if np.any(o.links[:, :2] < 0) or np.any(o.links[:, :2] >= vertex_limit):
-        return False
-    node_vertex_limit = np.repeat(m, t)
-    node_limit = np.repeat(t, t)[:, None]
-    if np.any(o.tree[:, 0] < 0) or np.any(o.tree[:, 0] >= node_vertex_limit):
-        return False
-    if np.any(o.tree[:, 1:] < -1) or np.any(o.tree[:, 1:] >= node_limit):
-        return False
-    return bool(np.all((o.roots >= -1) & (o.roots < t) & ((o.roots == -1) == (t == 0))))
-
-
 def orca_velocities(
     pos, vel, pref, radii, max_speeds, order, targets, params, max_neighbors, obstacles
 ) -> np.ndarray:
@@ -386,6 +360,10 @@ def orca_velocities(
     )  # fmt: skip
 
 
+def _offsets_message(name: str, start: np.ndarray, total: int, worlds: int) -> str:
+    return f"{name}={start.tolist()} must rise from 0 to {total} in {worlds + 1} entries"
+
+
 def orca_velocities_batch(
     pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
     max_neighbors, obstacles: PackedObstacles,
@@ -417,26 +395,26 @@ def orca_velocities_batch(
     worlds = len(agent_start) - 1 if isinstance(agent_start, np.ndarray) else -1
     for name, (start, total) in starts.items():
         _array(name, start, np.int64, (None,))
-        if (
-            len(start) != worlds + 1
-            or start[0] != 0
-            or start[-1] != total
-            or np.any(np.diff(start) < 0)
-        ):
-            raise ValueError(
-                f"{name}={start.tolist()} must rise from 0 to {total} in {worlds + 1} entries"
-            )
+        if len(start) != worlds + 1 or start[0] != 0 or start[-1] != total:
+            raise ValueError(_offsets_message(name, start, total, worlds))
     _array("obstacles.roots", o.roots, np.int64, (worlds,))
-    if not _worlds_valid(order, agent_start, targets, target_start, o):
-        for w in range(worlds):  # name the first bad world
-            a0, a1 = agent_start[w], agent_start[w + 1]
-            v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
-            n0, n1 = o.node_start[w], o.node_start[w + 1]
-            _check_world(
-                f"world {w}: ", order[a0:a1], targets[target_start[w] : target_start[w + 1]],
-                a1 - a0, o.vertices[v0:v1], o.links[v0:v1], o.tree[n0:n1], o.roots[w],
-            )  # fmt: skip
-        raise ValueError("the batch's order, targets or obstacles are inconsistent")
+    w = orca_jit.first_invalid_world(
+        order, agent_start, targets, target_start, o.links, o.tree, o.roots, o.vertex_start,
+        o.node_start,
+    )  # fmt: skip
+    if w == -2:  # an offset array decreases
+        for name, (start, total) in starts.items():
+            if np.any(np.diff(start) < 0):
+                raise ValueError(_offsets_message(name, start, total, worlds))
+    if w >= 0:  # name what is wrong in it
+        a0, a1 = agent_start[w], agent_start[w + 1]
+        v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
+        n0, n1 = o.node_start[w], o.node_start[w + 1]
+        _check_world(
+            f"world {w}: ", order[a0:a1], targets[target_start[w] : target_start[w + 1]],
+            a1 - a0, o.vertices[v0:v1], o.links[v0:v1], o.tree[n0:n1], o.roots[w],
+        )  # fmt: skip
+        raise ValueError(f"world {w}: its order, targets or obstacles are inconsistent")
     return orca_jit.orca_velocities_batch(
         pos, vel, pref, radii, max_speeds, order, agent_start, targets, target_start, params,
         int(max_neighbors), o.vertices, o.links, o.tree, o.roots, o.vertex_start, o.node_start,

@@ -120,7 +120,7 @@ def test_kernel_compiles_without_fastmath_and_with_ieee_division():
     """Exactness needs every operation rounded on its own: no fastmath (which would allow
     fused multiply-adds and reordering) and IEEE division by zero (inf/nan as RVO2's C++)."""
     kernels = [f for f in vars(orca_jit).values() if hasattr(f, "targetoptions")]
-    assert len(kernels) == 13
+    assert len(kernels) == 14
     for f in kernels:
         assert not f.targetoptions.get("fastmath"), f.__name__
         assert f.targetoptions.get("error_model") == "numpy", f.__name__
