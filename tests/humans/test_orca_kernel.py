@@ -430,6 +430,23 @@ def test_multi_robot_episodes_identical():
     assert run("pyrvo") == run("numba")
 
 
+def test_native_vector_env_identical():
+    """The native vector env (one ORCA policy per world) steps the same with either backend."""
+
+    def run(backend: str) -> list:
+        env = gym.make_vec(
+            "socnav_envs:CircleCrossing-v0", num_envs=3, vectorization_mode="vector_entry_point",
+            num_humans=8, orca={"backend": backend},
+        )  # fmt: skip
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        steps = [pickle.dumps(env.step(env.action_space.sample())[:4]) for _ in range(60)]
+        env.close()
+        return steps
+
+    assert run("pyrvo") == run("numba")
+
+
 # ----------------------------------------------------------------------------- the policy shell
 
 
