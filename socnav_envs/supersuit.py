@@ -105,7 +105,7 @@ class GymnasiumVecEnv(gymnasium.vector.VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, infos = self.venv.reset(seed=seed, options=options)
         out: dict[str, Any] = {}
-        for i, info in enumerate(infos):
+        for i, info in enumerate(_slot_infos(self.venv, infos)):
             out = self._add_info(out, info, i)
         return obs, out
 
@@ -126,6 +126,17 @@ class GymnasiumVecEnv(gymnasium.vector.VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self.venv.close()
+
+
+def _slot_infos(venv: Any, infos: list) -> list[dict]:
+    """One reset info dict per slot: SuperSuit's multi-process vector env (``num_cpus > 0``)
+    returns each process's compressed ``[(slot, info), ...]`` list from ``reset`` instead."""
+    starts = getattr(venv, "idx_starts", None)
+    if starts is None:
+        return list(infos)
+    from supersuit.vector.multiproc_vec import decompress_info
+
+    return decompress_info(venv.num_envs, starts, infos)
 
 
 @functools.cache
@@ -152,7 +163,8 @@ def _seeded_sb3_class() -> type:
 
         def reset(self):
             seed, self._next_seed = self._next_seed, None
-            observations, self.reset_infos = self.venv.reset(seed=seed)
+            observations, infos = self.venv.reset(seed=seed)
+            self.reset_infos = _slot_infos(self.venv, infos)
             return observations
 
     return SeededSB3VecEnv

@@ -173,3 +173,21 @@ def test_supersuit_gymnasium_vec_env_is_a_gymnasium_vector_env():
     assert np.array_equal(a.step(act)[0], b.step(act)[0])
     a.close()
     b.close()
+
+
+def test_supersuit_vec_envs_across_processes():
+    pytest.importorskip("supersuit")
+    from socnav_envs.supersuit import vec_env
+
+    kwargs = {**KWARGS, "num_robots": 2}
+    env = vec_env(2, num_cpus=2, base_class="gymnasium", **kwargs)
+    obs, info = env.reset(seed=0)  # SuperSuit's processes send compressed reset infos
+    assert obs.shape == (4, 37) and isinstance(info, dict)
+    obs, _, _, _, info = env.step(np.zeros(4, dtype=np.int64))
+    assert obs.shape == (4, 37) and isinstance(info, dict)
+    env.close()
+    sb3_env = vec_env(2, num_cpus=2, **kwargs)
+    sb3_env.seed(0)
+    assert sb3_env.reset().shape == (4, 37)
+    assert len(sb3_env.reset_infos) == 4 and all(isinstance(i, dict) for i in sb3_env.reset_infos)
+    sb3_env.close()
