@@ -83,6 +83,41 @@ def test_lone_agent_takes_its_preferred_velocity_clipped_to_its_speed():
         np.testing.assert_array_equal(out, np.array([expected], dtype=np.float32))
 
 
+def _fma_sensitive_prefs(count: int) -> list[tuple[np.float32, np.float32]]:
+    """Preferred velocities (|v| > 1) whose clipping to speed 1 in RVO2's float arithmetic,
+    ``v * (1 / sqrt(x*x + y*y))``, gives another result when either product is fused into the
+    sum (``fma(x, x, y*y)`` or ``fma(y, y, x*x)``, emulated exactly in float64)."""
+    f32, f64 = np.float32, np.float64
+    rng = np.random.default_rng(0)
+    found = []
+    while len(found) < count:
+        x, y = f32(rng.uniform(1, 3)), f32(rng.uniform(1, 3))
+
+        def clipped(norm_sq, x=x, y=y):
+            inv = f32(1) / np.sqrt(norm_sq)
+            return x * inv, y * inv
+
+        plain = clipped(x * x + y * y)
+        fused = [clipped(f32(f64(a) * f64(a) + f64(b * b))) for a, b in ((x, y), (y, x))]
+        if all(f != plain for f in fused):
+            found.append((x, y))
+    return found
+
+
+def test_pyrvo_rounds_every_operation_on_its_own():
+    """The premise of exactness, checked on crafted inputs: the shipped pyrvo gives the unfused
+    result where a fused multiply-add would change it, and so does the kernel."""
+    empty = build_obstacles(())
+    for x, y in _fma_sensitive_prefs(5):
+        sim = _pyrvo_sim([0.3], [1.0], ())
+        ref = _pyrvo_step(sim, np.zeros((1, 2)), np.zeros((1, 2)), np.array([[x, y]], float))
+        inv = np.float32(1) / np.sqrt(x * x + y * y)
+        np.testing.assert_array_equal(ref, [[x * inv, y * inv]])
+        out = _kernel_step(np.zeros((1, 2)), np.zeros((1, 2)), np.array([[x, y]], float),
+                           np.array([0.3]), np.array([1.0]), np.arange(1), empty)  # fmt: skip
+        np.testing.assert_array_equal(out, ref)
+
+
 def test_head_on_pair_swerves_symmetrically_and_slows():
     """Two agents walking at each other: each gives way half (ORCA's reciprocity), mirrored."""
     pos = np.array([[-1.0, 0.0], [1.0, 0.0]])
