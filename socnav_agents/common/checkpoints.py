@@ -8,29 +8,39 @@ header parses; the tensor names match the architecture exactly (none missing, no
 every shape and dtype matches the architecture (and the sidecar); every floating-point tensor is
 finite. safetensors holds raw tensors only: nothing is unpickled.
 
-Used by the social module S (:mod:`socnav_agents.social.network`) and SARL
-(:mod:`socnav_agents.sarl.pretrained`).
+One save / load pair serves every format: :func:`save_checkpoint` writes the weights and then
+the sidecar that vouches for them (each atomically: a temp file beside it, then a rename, so a
+crash leaves the old pair, or new weights that the old sidecar refuses by their SHA-256);
+:func:`load_checkpoint` runs the checks above around a format's own ``build(sidecar, path) ->
+module`` (which validates the format's keys and builds the architecture) and returns the
+module with the checked weights loaded. A format is then its sidecar keys and its ``build``:
+the PPO baseline (:mod:`socnav_agents.ppo.policy`) and the social module S
+(:mod:`socnav_agents.social.network`) use the pair; SARL (:mod:`socnav_agents.sarl.pretrained`)
+uses the same checks step by step.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load as safetensors_load
 from safetensors.torch import save as safetensors_save
 
-from socnav_envs.core.atomic import atomic_write_bytes
+from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
 
 #: Where the bundled weights live (``socnav_agents/pretrained/``): SARL, PPO and the social module.
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 SHA256_KEY = "weights_sha256"
 TENSORS_KEY = "tensors"
+FORMAT_KEY = "format"
+
+ModuleT = TypeVar("ModuleT", bound=torch.nn.Module)
 
 
 class CheckpointError(ValueError):
@@ -148,14 +158,128 @@ def check_tensors(
             raise CheckpointError(f"{path}: tensor {name!r} contains NaN or inf")
 
 
+def sidecar_path(weights_path: str | Path) -> Path:
+    """The sidecar of a weights file: the same path with ``.json``."""
+    return Path(weights_path).with_suffix(".json")
+
+
+def save_checkpoint(
+    weights_path: str | Path, state: Mapping[str, torch.Tensor], sidecar: Mapping[str, Any]
+) -> Path:
+    """Write ``weights_path`` (safetensors) and its sidecar ``weights_path.with_suffix('.json')``.
+
+    The sidecar is ``sidecar`` plus the ``tensors`` (name -> shape) and ``weights_sha256``
+    entries, as indented JSON with sorted keys. It is serialised before anything is written (a
+    value that is not JSON fails first); then the weights and the sidecar are each written
+    atomically, weights first.
+
+    Args:
+        weights_path: the ``.safetensors`` file to write.
+        state: the tensors (a ``state_dict``); detached and copied to the CPU.
+        sidecar: the format's own entries (must not hold ``tensors`` or ``weights_sha256``).
+
+    Returns:
+        The sidecar's path.
+
+    Raises:
+        ValueError: ``weights_path`` does not end in ``.safetensors``, or ``sidecar`` holds a
+            key the pair writes itself.
+        TypeError: a sidecar value JSON cannot hold.
+    """
+    weights_path = Path(weights_path)
+    if weights_path.suffix != ".safetensors":
+        raise ValueError(f"weights path must end in .safetensors, got {weights_path}")
+    taken = sorted({TENSORS_KEY, SHA256_KEY} & set(sidecar))
+    if taken:
+        raise ValueError(f"the sidecar keys {taken} are written by save_checkpoint itself")
+    payload, entries = serialize_tensors(state)
+    text = json.dumps({**sidecar, **entries}, indent=2, sort_keys=True) + "\n"
+    write_weights(weights_path, payload)
+    out = sidecar_path(weights_path)
+    atomic_write_text(out, text)
+    return out
+
+
+def load_checkpoint(
+    weights_path: str | Path,
+    build: Callable[[dict[str, Any], Path], ModuleT],
+    *,
+    what: str,
+    format_name: str | None = None,
+    architecture: str | Callable[[ModuleT], str] = "the architecture",
+    reference: Callable[[ModuleT], Mapping[str, torch.Tensor]] | None = None,
+    optional: Collection[str] = (),
+    require_digest: bool = True,
+) -> tuple[ModuleT, dict[str, Any]]:
+    """Read, check and load a checkpoint written by :func:`save_checkpoint`.
+
+    Args:
+        weights_path: the ``.safetensors`` file (its sidecar is the same path with ``.json``).
+        build: the format's constructor, ``build(sidecar, sidecar_path) -> module``: checks the
+            format's own sidecar keys (raising :class:`CheckpointError` naming the sidecar's
+            path) and returns the freshly built module the weights must fit.
+        what: the format's name in messages (``"PPO"``, ``"social-module"``).
+        format_name: the sidecar's required ``"format"`` value, checked before ``build``
+            (``None``: ``build`` checks it).
+        architecture: how messages name the reference (``"PPO's net"``), or a function of the
+            built module giving it.
+        reference: the module's tensors the file must hold exactly (default: its
+            ``state_dict()``); a reference narrower than the ``state_dict`` (SB3's aliases of
+            one extractor) loads with ``strict=False``, the rest being aliases of it.
+        optional: names of reference tensors an older file may lack (absent from the weights
+            and the sidecar): they keep the built module's values.
+        require_digest: ``False`` accepts a sidecar without ``weights_sha256`` (the weights are
+            then checked for names, shapes, dtypes and finiteness only).
+
+    Returns:
+        ``(module, sidecar)``: the module with the weights loaded, and the sidecar as read.
+
+    Raises:
+        CheckpointNotFoundError: a file is missing.
+        CheckpointError: anything else wrong, naming the file and the problem.
+    """
+    weights_path = Path(weights_path)
+    json_path = sidecar_path(weights_path)
+    require_files(what, json_path, weights_path)
+    sidecar = read_sidecar(json_path)
+    if format_name is not None and sidecar.get(FORMAT_KEY) != format_name:
+        raise CheckpointError(
+            f"{json_path} is not a socnav {what} checkpoint (format "
+            f"{sidecar.get(FORMAT_KEY)!r}, expected {format_name!r})"
+        )
+    digest = sidecar.get(SHA256_KEY)
+    if not isinstance(digest, str) and (require_digest or digest is not None):
+        raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be the weights' hex digest")
+    declared = sidecar.get(TENSORS_KEY)
+    if declared is not None and not isinstance(declared, dict):
+        raise CheckpointError(f"{json_path}: {TENSORS_KEY!r} must map tensor names to shapes")
+    module = build(sidecar, json_path)
+    tensors = read_weights(weights_path, digest)
+    full = module.state_dict()
+    ref = dict(full if reference is None else reference(module))
+    declared = None if declared is None else dict(declared)
+    for name in optional:
+        if name in ref and name not in tensors and (declared is None or name not in declared):
+            tensors[name] = ref[name].clone()
+            if declared is not None:
+                declared[name] = list(ref[name].shape)
+    named = architecture if isinstance(architecture, str) else architecture(module)
+    check_tensors(weights_path, tensors, ref, declared, named)
+    module.load_state_dict(tensors, strict=set(ref) == set(full))
+    return module, sidecar
+
+
 __all__ = [
     "CheckpointError",
     "CheckpointNotFoundError",
     "check_tensors",
+    "load_checkpoint",
     "read_sidecar",
     "read_weights",
     "require_files",
+    "save_checkpoint",
     "serialize_tensors",
+    "sidecar_path",
     "sha256_hex",
     "write_weights",
 ]

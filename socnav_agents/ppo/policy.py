@@ -15,7 +15,6 @@ slots: they are re-laid on the policy's own with
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +25,9 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 
 from socnav_agents.common.checkpoints import (
     PRETRAINED_DIR,
-    SHA256_KEY,
-    TENSORS_KEY,
     CheckpointError,
-    check_tensors,
-    read_sidecar,
-    read_weights,
-    require_files,
-    serialize_tensors,
-    write_weights,
+    load_checkpoint,
+    save_checkpoint,
 )
 from socnav_agents.ppo.features import DeepSetExtractor
 from socnav_agents.ppo.frame import (
@@ -44,7 +37,6 @@ from socnav_agents.ppo.frame import (
     robot_centric,
     to_world_action,
 )
-from socnav_envs.core.atomic import atomic_write_text
 from socnav_envs.observations import OBS_BOUND, as_dict_obs, fit_crowd_slots
 
 FORMAT = "socnav-ppo-v1"
@@ -91,7 +83,6 @@ def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None)
         raise ValueError(f"save_ppo needs the same pi and vf net_arch, got {arch}")
     if not policy.share_features_extractor:
         raise ValueError("save_ppo needs one features extractor shared by actor and critic")
-    payload, entries = serialize_tensors(_own_state(policy))
     config = {
         "format": FORMAT,
         "algorithm": "PPO",
@@ -100,14 +91,8 @@ def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None)
         "hidden": extractor.hidden,
         "nearest": extractor.nearest,
         "record": record or {},
-        **entries,
     }
-    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
-    path = Path(path)
-    write_weights(path.with_suffix(".safetensors"), payload)
-    out = path.with_suffix(".json")
-    atomic_write_text(out, text)
-    return out
+    return save_checkpoint(Path(path).with_suffix(".safetensors"), _own_state(policy), config)
 
 
 class PPOPolicy:
@@ -196,14 +181,20 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
                 f"the env has {space}"
             )
     path = Path(path) if path is not None else PRETRAINED_DIR / "ppo"
-    json_path, weights_path = path.with_suffix(".json"), path.with_suffix(".safetensors")
-    require_files("PPO", json_path, weights_path)
-    config = read_sidecar(json_path)
-    if config.get("format") != FORMAT:
-        raise CheckpointError(
-            f"{json_path} is not a socnav PPO checkpoint (format {config.get('format')!r}, "
-            f"expected {FORMAT!r})"
-        )
+    policy, config = load_checkpoint(
+        path.with_suffix(".safetensors"),
+        _build,
+        what="PPO",
+        format_name=FORMAT,
+        architecture="PPO's net",
+        reference=_own_state,  # the aliases share the extractor's tensors
+    )
+    record = config.get("record", {})
+    return PPOPolicy(policy, config["num_slots"], record if isinstance(record, dict) else {})
+
+
+def _build(config: dict[str, Any], json_path: Path) -> ActorCriticPolicy:
+    """The policy a PPO sidecar describes, its keys checked (:func:`load_checkpoint`'s build)."""
     missing = [k for k in REQUIRED_KEYS if k not in config]
     if missing:
         raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(REQUIRED_KEYS)}")
@@ -218,11 +209,4 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
         isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in arch
     ):
         raise CheckpointError(f"{json_path}: net_arch={arch!r} must be a list of positive ints")
-    if not isinstance(config.get(SHA256_KEY), str):
-        raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be the weights' hex digest")
-    tensors = read_weights(weights_path, config[SHA256_KEY])
-    policy = _policy(n, arch, hidden, nearest)
-    check_tensors(weights_path, tensors, _own_state(policy), config.get(TENSORS_KEY), "PPO's net")
-    policy.load_state_dict(tensors, strict=False)  # the aliases share the extractor's tensors
-    record = config.get("record", {})
-    return PPOPolicy(policy, n, record if isinstance(record, dict) else {})
+    return _policy(n, arch, hidden, nearest)

@@ -42,12 +42,8 @@ from torch import nn
 from socnav_agents.common.checkpoints import (
     PRETRAINED_DIR,
     CheckpointError,
-    check_tensors,
-    read_sidecar,
-    read_weights,
-    require_files,
-    serialize_tensors,
-    write_weights,
+    load_checkpoint,
+    save_checkpoint,
 )
 from socnav_agents.social.tracklets import (
     OBSERVED_POINTS,
@@ -55,7 +51,6 @@ from socnav_agents.social.tracklets import (
     TRACKLET_LENGTH,
     normalize,
 )
-from socnav_envs.core.atomic import atomic_write_text
 from socnav_envs.core.config import config_from_dict
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -314,10 +309,6 @@ def _heading_frame(x: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _sidecar_path(path: Path) -> Path:
-    return path.with_suffix(".json")
-
-
 def save_social_module(
     module: SocialModule, path: str | Path, metadata: dict[str, Any] | None = None
 ) -> Path:
@@ -332,21 +323,15 @@ def save_social_module(
     Returns:
         The weights path.
     """
-    path = Path(path)
-    if path.suffix != ".safetensors":
-        raise ValueError(f"weights path must end in .safetensors, got {path}")
-    payload, entries = serialize_tensors(module.state_dict())
-    sidecar = {
+    sidecar: dict[str, Any] = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "config": module.config.to_dict(),
-        **entries,
     }
     if metadata is not None:
         sidecar["metadata"] = json.loads(json.dumps(metadata))  # fails early if not JSON
-    write_weights(path, payload)
-    atomic_write_text(_sidecar_path(path), json.dumps(sidecar, indent=2, sort_keys=True) + "\n")
-    return path
+    save_checkpoint(path, module.state_dict(), sidecar)
+    return Path(path)
 
 
 def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
@@ -368,17 +353,27 @@ def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
         CheckpointError: with a message naming what is wrong.
     """
     path = Path(path)
-    sidecar_path = _sidecar_path(path)
-    require_files("social-module", path, sidecar_path)
-    sidecar = read_sidecar(sidecar_path)
+    module, _ = load_checkpoint(
+        path,
+        _build,
+        what="social-module",
+        architecture=lambda m: f"the {m.config.preset!r} architecture",
+        optional=(INPUT_SCALE_BUFFER,),  # written before the input scale existed: ones
+    )
+    if not (module.input_scale > 0).all():
+        raise CheckpointError(f"{path}: input scale must be positive")
+    module.eval()
+    return module
+
+
+def _build(sidecar: dict[str, Any], sidecar_path: Path) -> SocialModule:
+    """The module a sidecar describes, its keys checked (:func:`load_checkpoint`'s build)."""
     expected = {"format", "version", "config", "tensors", "weights_sha256"}
     if not expected <= set(sidecar) <= expected | {"metadata"}:
         raise CheckpointError(
             f"{sidecar_path}: expected keys {sorted(expected)} (and optionally 'metadata'), "
             f"got {sorted(sidecar)}"
         )
-    if not isinstance(sidecar["tensors"], dict):
-        raise CheckpointError(f"{sidecar_path}: 'tensors' must map tensor names to shapes")
     if sidecar["format"] != CHECKPOINT_FORMAT or sidecar["version"] != CHECKPOINT_VERSION:
         raise CheckpointError(
             f"{sidecar_path}: unsupported format {sidecar['format']!r} version "
@@ -388,26 +383,7 @@ def load_social_module(path: str | Path = PRETRAINED_WEIGHTS) -> SocialModule:
         config = SocialModuleConfig.from_dict(sidecar["config"])
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"{sidecar_path}: invalid config: {exc}") from exc
-
-    tensors = read_weights(path, sidecar["weights_sha256"])
-
-    module = SocialModule(config)
-    reference = module.state_dict()
-    if INPUT_SCALE_BUFFER not in tensors and INPUT_SCALE_BUFFER not in sidecar["tensors"]:
-        # Checkpoints written before the input scale existed: no scaling (ones).
-        tensors = {**tensors, INPUT_SCALE_BUFFER: reference[INPUT_SCALE_BUFFER].clone()}
-        sidecar["tensors"] = {
-            **sidecar["tensors"],
-            INPUT_SCALE_BUFFER: list(reference[INPUT_SCALE_BUFFER].shape),
-        }
-    check_tensors(
-        path, tensors, reference, sidecar["tensors"], f"the {config.preset!r} architecture"
-    )
-    if not (tensors[INPUT_SCALE_BUFFER] > 0).all():
-        raise CheckpointError(f"{path}: input scale must be positive")
-    module.load_state_dict(tensors, strict=True)
-    module.eval()
-    return module
+    return SocialModule(config)
 
 
 def load_bundled_social_module(output: str | None = None) -> SocialModule:
