@@ -10,16 +10,24 @@ A checkpoint is three files next to each other, for a path stem ``P``:
 
 S is saved as the next episode will start from it: its initial weights, or with
 ``carry_over=True`` its adapted ones. The SARL weights are referenced, not copied (they are
-frozen at deployment, spec §1).
+frozen at deployment).
+
+This module is the format only: :func:`save_policy` writes a policy's checkpoint and
+:func:`read_policy` reads and checks one into a :class:`PolicyCheckpoint` (options, base, S);
+:meth:`SocialNavigationPolicy.load <socnav_agents.socsarl.policies.SocialNavigationPolicy.load>`
+composes it with the SARL loader. It imports neither the policy nor the loaders.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from socnav_agents.social.network import CheckpointError, load_social_module, save_social_module
+from socnav_agents.common.checkpoints import CheckpointError
+from socnav_agents.social.network import SocialModule, load_social_module, save_social_module
 from socnav_envs.core.atomic import atomic_write_text
 
 FORMAT = "socnav-socsarl-v1"
@@ -47,6 +55,43 @@ OPTIONS = (
     "num_threads",
     "seed",
 )
+
+
+@dataclass(frozen=True)
+class SarlBase:
+    """Where a SOCSARL policy's base SARL came from (what :func:`save_policy` records).
+
+    Args:
+        path: the SARL checkpoint stem (``None``: the bundled SARL).
+        kwargs: the SARL hyper-parameters given over the stored ones (e.g. ``query_env``).
+    """
+
+    path: Path | None = None
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.path is not None and not isinstance(self.path, Path):
+            object.__setattr__(self, "path", Path(self.path))
+        if not isinstance(self.kwargs, Mapping):
+            raise ValueError(f"SarlBase.kwargs must be a mapping, got {self.kwargs!r}")
+        object.__setattr__(self, "kwargs", dict(self.kwargs))
+
+
+@dataclass(frozen=True)
+class PolicyCheckpoint:
+    """A read and checked SOCSARL checkpoint (:func:`read_policy`).
+
+    Attributes:
+        path: the checkpoint's ``.json``.
+        options: every :data:`OPTIONS` value (overrides applied).
+        base: the base SARL to load.
+        social_module: S, loaded and checked.
+    """
+
+    path: Path
+    options: dict[str, Any]
+    base: SarlBase
+    social_module: SocialModule
 
 
 def social_path(path: str | Path) -> Path:
@@ -88,20 +133,22 @@ def save_policy(policy: Any, path: str | Path, sarl_path: str | Path | None = No
     Args:
         policy: a :class:`SocialNavigationPolicy`.
         path: path stem (``results/socsarl_ol`` -> ``results/socsarl_ol.json``, ...).
-        sarl_path: the SARL checkpoint stem of the base (default: the one the policy was loaded
-            with, ``policy.sarl_path``; ``None`` there means the bundled SARL).
+        sarl_path: the SARL checkpoint stem of the base (default: the policy's
+            ``sarl_base.path``; ``None`` there means the bundled SARL).
 
     Raises:
-        ValueError: the base is not a SARL the checkpoint can name (a custom base without
-            ``sarl_path``).
+        ValueError: the base is not a SARL the checkpoint can name (a policy built without
+            ``sarl_base`` and no ``sarl_path``).
     """
     path = Path(path)
-    base = sarl_path if sarl_path is not None else getattr(policy, "sarl_path", None)
-    if base is None and not getattr(policy, "bundled_base", False):
+    provenance = policy.sarl_base
+    if sarl_path is None and provenance is None:
         raise ValueError(
             f"cannot save {policy!r}: its base is not a SARL loaded by load_socsarl; pass "
             "sarl_path= (the stem of the base's SARL checkpoint, saved with SARL.save)"
         )
+    base = sarl_path if sarl_path is not None else provenance.path
+    base_kwargs = dict(provenance.kwargs) if provenance is not None else {}
     module = policy.social_module
     state = module.state_dict() if policy.carry_over else policy.initial_state
     current = {k: v.detach().clone() for k, v in module.state_dict().items()}
@@ -116,7 +163,7 @@ def save_policy(policy: Any, path: str | Path, sarl_path: str | Path | None = No
         "base": {
             "algorithm": "SARL",
             "path": None if base is None else str(base),
-            "kwargs": dict(getattr(policy, "sarl_kwargs", {})),
+            "kwargs": base_kwargs,
         },
         "social_module": social_path(path).name,
         "options": policy_options(policy),
@@ -126,20 +173,18 @@ def save_policy(policy: Any, path: str | Path, sarl_path: str | Path | None = No
     return out
 
 
-def load_policy(path: str | Path, env: Any = None, **overrides: Any) -> Any:
-    """The policy saved at stem ``path`` (no pickle; S's SHA-256 is checked).
+def read_policy(path: str | Path, overrides: Mapping[str, Any] | None = None) -> PolicyCheckpoint:
+    """Read and check the checkpoint at stem ``path`` (no pickle; S's SHA-256 is checked).
 
     Args:
         path: the stem given to :func:`save_policy` (or its ``.json``).
-        env: optional env for the base and the ORCA fallback.
-        **overrides: options that replace the saved ones (e.g. ``num_threads``).
+        overrides: options that replace the saved ones (e.g. ``num_threads``).
 
     Raises:
         CheckpointError: a missing, unreadable or foreign file, unknown or missing options,
             or a damaged S; the message names the file.
     """
-    from socnav_agents.socsarl.pretrained import load_socsarl
-
+    overrides = dict(overrides or {})
     path = Path(path)
     meta = path if path.suffix == ".json" else path.with_suffix(".json")
     try:
@@ -170,19 +215,9 @@ def load_policy(path: str | Path, env: Any = None, **overrides: Any) -> Any:
     if s_file.name != social_path(meta).name:
         raise CheckpointError(f"{meta}: social_module must be {social_path(meta).name!r}")
     module = load_social_module(s_file)  # raises CheckpointError naming the file
-    base_path = None if base["path"] is None else Path(base["path"])
-    kwargs = {**options, **overrides}
-    online = kwargs.pop("online")
-    try:
-        return load_socsarl(
-            online=online,
-            sarl_path=base_path,
-            env=env,
-            sarl_kwargs=sarl_kwargs,
-            social_module=module,
-            **kwargs,
-        )
-    except FileNotFoundError as e:
-        raise CheckpointError(f"{meta}: the base SARL is missing: {e}") from e
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{meta}: invalid options: {e}") from e
+    return PolicyCheckpoint(
+        path=meta,
+        options={**options, **overrides},
+        base=SarlBase(None if base["path"] is None else Path(base["path"]), sarl_kwargs),
+        social_module=module,
+    )

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from socnav_agents.common.blas import one_blas_thread
+from socnav_agents.common.checkpoints import CheckpointError
 from socnav_agents.common.preprocessing import env_config, parse_observation
 from socnav_agents.social.network import OUTPUT_MODES, SocialModule, load_bundled_social_module
 from socnav_agents.social.online import (
@@ -50,6 +51,7 @@ from socnav_agents.social.tracklets import (
     TRACKLET_LENGTH,
     candidate_tracklets,
 )
+from socnav_agents.socsarl.checkpoint import SarlBase, read_policy, save_policy
 from socnav_envs.core.kinematics import RobotKinematics
 
 INFERENCE = ("numpy", "torch")
@@ -111,6 +113,10 @@ class SocialNavigationPolicy:
             slower multi-threaded on a busy machine); ``None`` leaves torch's setting.
         seed: seed of the torch.Generator used by the retrain (mini-batch order).
         logger: optional SB3 ``Logger``; each retrain records ``social/*`` keys.
+        sarl_base: where the base SARL came from (:class:`~socnav_agents.socsarl.checkpoint.
+            SarlBase`; :func:`~socnav_agents.socsarl.pretrained.load_socsarl` and :meth:`load`
+            pass it): what :meth:`save` records. ``None``: a base :meth:`save` cannot name
+            (``save(path, sarl_path=...)`` then names it).
 
     Attributes:
         adaptation_events: every :class:`AdaptationEvent` (retrain) since construction, over all
@@ -170,6 +176,7 @@ class SocialNavigationPolicy:
         num_threads: int | None = 1,
         seed: int = 0,
         logger: Any = None,
+        sarl_base: SarlBase | None = None,
     ) -> None:
         if inference not in INFERENCE:
             raise ValueError(f"inference={inference!r} is not valid; allowed: {list(INFERENCE)}")
@@ -259,10 +266,10 @@ class SocialNavigationPolicy:
         self.last_used_orca: np.ndarray | None = None
         self.num_timesteps = 0
         self.episodes_detected = 0
-        # The base's SARL checkpoint, for save(); load_socsarl sets them.
-        self.sarl_path: Any = None
-        self.sarl_kwargs: dict[str, Any] = {}
-        self.bundled_base = False
+        if sarl_base is not None and not isinstance(sarl_base, SarlBase):
+            raise TypeError(f"sarl_base must be a SarlBase or None, got {sarl_base!r}")
+        #: The base's SARL checkpoint, for save().
+        self.sarl_base = sarl_base
 
     # ------------------------------------------------------------------ base plumbing
     @staticmethod
@@ -496,16 +503,30 @@ class SocialNavigationPolicy:
     def save(self, path: Any, sarl_path: Any = None) -> Any:
         """Write a pickle-free checkpoint at stem ``path`` (options, S, the base's SARL
         checkpoint); see :mod:`socnav_agents.socsarl.checkpoint`. Returns ``path.json``."""
-        from socnav_agents.socsarl.checkpoint import save_policy
-
         return save_policy(self, path, sarl_path)
 
     @classmethod
     def load(cls, path: Any, env: Any = None, **overrides: Any) -> SocialNavigationPolicy:
-        """The policy saved by :meth:`save` at stem ``path`` (``overrides`` replace options)."""
-        from socnav_agents.socsarl.checkpoint import load_policy
+        """The policy saved by :meth:`save` at stem ``path`` (``overrides`` replace options).
 
-        return load_policy(path, env=env, **overrides)
+        Composes :func:`~socnav_agents.socsarl.checkpoint.read_policy` (the format: options,
+        base, S, all checked) with :func:`load_sarl_base` and the constructor.
+
+        Raises:
+            CheckpointError: the checkpoint is missing, damaged or foreign, its base SARL is
+                missing, or its options are invalid; the message names the file.
+        """
+        saved = read_policy(path, overrides)
+        try:
+            base = load_sarl_base(saved.base, env)
+        except FileNotFoundError as e:
+            raise CheckpointError(f"{saved.path}: the base SARL is missing: {e}") from e
+        try:
+            return cls(
+                base, saved.social_module, env=env, sarl_base=saved.base, **saved.options
+            )
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{saved.path}: invalid options: {e}") from e
 
     def __repr__(self) -> str:
         kind = "SOCSARL-OL" if self.online else "SOCSARL"
@@ -527,6 +548,26 @@ def _candidate_tracklets(
     out[:, len(history) :, :2] = history[-1, :2] + steps[None, :, None] * velocities[:, None]
     out[:, len(history) :, 2:] = velocities[:, None]
     return out
+
+
+def load_sarl_base(base: SarlBase, env: Any = None) -> Any:
+    """The SARL that ``base`` names (the bundled one for ``base.path is None``), attached to
+    ``env`` when given.
+
+    Raises:
+        FileNotFoundError: the SARL weights are missing, saying what to ship or pass.
+        CheckpointError: the weights are damaged or do not fit (from the SARL loader).
+    """
+    from socnav_agents.sarl.pretrained import load_sarl
+
+    try:
+        return load_sarl(base.path, env=env, **base.kwargs)
+    except FileNotFoundError as exc:
+        raise FileNotFoundError(
+            f"SOCSARL needs SARL weights and they are missing ({exc}). Ship the bundled "
+            "socnav_agents/pretrained/sarl.{json,safetensors} (see examples/train_sarl.py) or "
+            "pass sarl_path= to a trained checkpoint"
+        ) from exc
 
 
 def env_time_step(env: Any) -> float | None:

@@ -18,6 +18,7 @@ from socnav_agents.sarl import SARL
 from socnav_agents.social import SocialModule, load_bundled_social_module
 from socnav_agents.social.online import AdaptationEvent
 from socnav_agents.socsarl import NumpySocialScorer, SocialNavigationPolicy, load_socsarl
+from socnav_agents.socsarl.checkpoint import SarlBase
 
 DT = 0.25
 
@@ -489,9 +490,13 @@ def test_save_keeps_the_initial_s_unless_carry_over(tiny_sarl, tmp_path):
     sarl = load_pretrained("sarl", query_env=False)  # synthetic observations: no env to query
     for carry in (False, True):
         policy = SocialNavigationPolicy(
-            sarl, constant_module(1.0), online=True, carry_over=carry, retrain_epochs=50
+            sarl,
+            constant_module(1.0),
+            online=True,
+            carry_over=carry,
+            retrain_epochs=50,
+            sarl_base=SarlBase(),  # the bundled SARL (save() records it)
         )
-        policy.bundled_base = True
         run(policy, 96, zigzag=True)  # adapts S (see test_online_retrain...)
         assert policy.adaptation_events
         policy.save(tmp_path / f"p{carry}")
