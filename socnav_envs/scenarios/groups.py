@@ -47,6 +47,7 @@ import numpy as np
 
 from socnav_envs.core.config import ConfigError, config_from_dict
 from socnav_envs.scenarios.base import MAX_SAMPLE_TRIES, Scenario
+from socnav_envs.scenarios.interactions import IntersectionScenario
 
 #: Human models that may walk in groups (ORCA has no group terms; see the module docstring).
 GROUP_POLICIES = ("social_force", "linear", "static")
@@ -239,8 +240,9 @@ def sample_grouped_humans(
     )
 
 
-class GroupCrossingScenario(Scenario):
-    """Groups of social-force humans cross the robot's path.
+class GroupCrossingScenario(IntersectionScenario):
+    """Groups of social-force humans cross the robot's path (the intersection's flow, wider and
+    in groups).
 
     Robot (0, −4) → (0, 4). Each group (and each human alone) enters from the left or the right
     (p = ½ each) with its anchor at |x| ~ U(2.5, 6), y ~ U(−1.5, 1.5), and walks 12 m straight
@@ -264,15 +266,6 @@ class GroupCrossingScenario(Scenario):
     LATERAL_M = 1.5
     TRAVEL_M = 12.0
     arena_half_size_m = 7.0
-
-    def _sample_start(self, rng: np.random.Generator) -> np.ndarray:
-        side = -1.0 if rng.random() < 0.5 else 1.0
-        return np.array(
-            [side * rng.uniform(*self.START_X_M), rng.uniform(-self.LATERAL_M, self.LATERAL_M)]
-        )
-
-    def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return start + np.array([-math.copysign(self.TRAVEL_M, start[0]), 0.0])
 
 
 __all__ = [
