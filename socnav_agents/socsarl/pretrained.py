@@ -6,7 +6,8 @@ from pathlib import Path
 from typing import Any
 
 from socnav_agents.social.network import load_bundled_social_module, load_social_module
-from socnav_agents.socsarl.policies import SocialNavigationPolicy
+from socnav_agents.socsarl.checkpoint import SarlBase
+from socnav_agents.socsarl.policies import SocialNavigationPolicy, load_sarl_base
 
 
 def load_socsarl(
@@ -34,27 +35,17 @@ def load_socsarl(
     Raises:
         FileNotFoundError: the SARL weights are missing (not trained / not shipped yet).
     """
-    from socnav_agents.sarl.pretrained import load_sarl
-
-    try:
-        base = load_sarl(sarl_path, env=env, **(sarl_kwargs or {}))
-    except FileNotFoundError as exc:
-        raise FileNotFoundError(
-            f"SOCSARL needs SARL weights and they are missing ({exc}). Ship the bundled "
-            "socnav_agents/pretrained/sarl.{json,safetensors} (see examples/train_sarl.py) or "
-            "pass sarl_path= to a trained checkpoint"
-        ) from exc
+    provenance = SarlBase(None if sarl_path is None else Path(sarl_path), sarl_kwargs or {})
+    base = load_sarl_base(provenance, env)
     if social_module is not None and social_path is not None:
         raise ValueError("pass social_path or social_module, not both")
     module = social_module
     if module is None:
         module = load_social_module(social_path) if social_path else load_bundled_social_module()
-    policy = SocialNavigationPolicy(base, module, online=online, env=env, **policy_kwargs)
     # What save() records as the base (the SARL weights are referenced, not copied).
-    policy.sarl_path = None if sarl_path is None else Path(sarl_path)
-    policy.sarl_kwargs = dict(sarl_kwargs or {})
-    policy.bundled_base = sarl_path is None
-    return policy
+    return SocialNavigationPolicy(
+        base, module, online=online, env=env, sarl_base=provenance, **policy_kwargs
+    )
 
 
 def load_socsarl_fixed(**kwargs: Any) -> SocialNavigationPolicy:
