@@ -11,14 +11,14 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:  # core/sensor.py imports this module; the field is normalised lazily
+from socnav_envs.core.config_base import ConfigError, config_from_dict
+
+if TYPE_CHECKING:  # their modules import socnav_envs.core.config_base; normalised lazily
     from socnav_envs.core.sensor import SensorConfig
     from socnav_envs.replay.config import ReplayConfig
     from socnav_envs.scenarios.groups import GroupConfig
-
-T = TypeVar("T")
 
 KINEMATICS = ("holonomic", "unicycle")
 ACTION_TYPES = ("discrete", "continuous")
@@ -34,10 +34,6 @@ ORCA_BACKENDS = ("pyrvo", "numba")
 MAX_HUMANS = 1000
 
 
-class ConfigError(ValueError):
-    """An invalid configuration key or value."""
-
-
 def _check_choice(name: str, value: Any, allowed: Sequence[str]) -> None:
     if value not in allowed:
         raise ConfigError(
@@ -51,17 +47,6 @@ def _check_positive(name: str, value: Any, allow_zero: bool = False) -> None:
     if value < 0 or (value == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ConfigError(f"{name}={value!r} must be {bound}")
-
-
-def config_from_dict(cls: type[T], values: Mapping[str, Any]) -> T:
-    """Build the dataclass ``cls`` from a mapping, rejecting unknown keys with a clear error."""
-    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-    unknown = sorted(set(values) - set(names))
-    if unknown:
-        raise ConfigError(
-            f"unknown {cls.__name__} key(s) {unknown}; valid keys: {', '.join(sorted(names))}"
-        )
-    return cls(**values)
 
 
 def config_values(config: Any, kwargs: Mapping[str, Any]) -> dict[str, Any]:

@@ -49,7 +49,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from socnav_envs.core.config import ConfigError
+from socnav_envs.core.config_base import ConfigError
 
 #: The largest field of view (rad): all round.
 FULL_FOV_RAD = 2.0 * math.pi
@@ -115,7 +115,7 @@ def sensor_config(value) -> SensorConfig | None:
     if value is None or isinstance(value, SensorConfig):
         return value
     if isinstance(value, Mapping):
-        from socnav_envs.core.config import config_from_dict
+        from socnav_envs.core.config_base import config_from_dict
 
         return config_from_dict(SensorConfig, dict(value))
     raise ConfigError(f"sensor={value!r} must be a SensorConfig, a dict of its fields or None")

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from socnav_envs.core.metrics import point_segment_distance
+# mean_jerk and path_irregularity live with the robot's metrics; still importable from here
+from socnav_envs.core.metrics import mean_jerk, path_irregularity, point_segment_distance  # noqa: F401
 
 #: Edge-to-edge distance below which a human counts as intruded upon (SocNavBench, HuNavSim).
 INTRUSION_DISTANCE_M = 0.45
@@ -145,38 +146,6 @@ def time_to_collision(
     root = np.sqrt(np.maximum(disc, 0.0))
     t = np.where(course, (-b - root) / np.where(a > 0, a, 1.0), np.inf)
     return np.where(c <= 0, 0.0, t)
-
-
-# ---------------------------------------------------------------------------------- motion
-def mean_jerk(positions: np.ndarray, dt: float) -> float | None:
-    """Mean magnitude (m/s³) of the third finite difference of a track sampled every ``dt``:
-    ``mean_k |p_k − 3p_{k−1} + 3p_{k−2} − p_{k−3}| / dt³``; ``None`` below 4 samples."""
-    p = np.asarray(positions, dtype=np.float64)
-    if len(p) < 4:
-        return None
-    j = np.diff(p, n=3, axis=0) / dt**3
-    return float(np.mean(np.hypot(j[:, 0], j[:, 1])))
-
-
-def path_irregularity(positions: np.ndarray, goals: np.ndarray) -> float | None:
-    """Mean angle (rad, in [0, π]) between the direction of each step's motion and the
-    direction from the step's start to the goal the agent then heads for (SocNavBench's
-    ``path_irregularity``, after Guzzi et al. 2013). Steps without motion, or that start on
-    their goal, are left out; ``None`` when no step is left.
-
-    Args:
-        positions: (K + 1, 2) the track.
-        goals: (K, 2) the goal the agent heads for during each step.
-    """
-    p = np.asarray(positions, dtype=np.float64)
-    step = np.diff(p, axis=0)
-    to_goal = np.asarray(goals, dtype=np.float64) - p[:-1]
-    ok = (np.hypot(step[:, 0], step[:, 1]) > 0) & (np.hypot(to_goal[:, 0], to_goal[:, 1]) > 0)
-    if not ok.any():
-        return None
-    s, g = step[ok], to_goal[ok]
-    angle = np.arctan2(s[:, 0] * g[:, 1] - s[:, 1] * g[:, 0], np.einsum("ij,ij->i", s, g))
-    return float(np.mean(np.abs(angle)))
 
 
 # ---------------------------------------------------------------------------------- groups

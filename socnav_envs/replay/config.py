@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from socnav_envs.core.config import ConfigError, config_from_dict
+from socnav_envs.core.config_base import ConfigError, config_from_dict
 
 #: Models a replayed pedestrian can switch to when the robot comes near (``reactive=``).
 REACTIVE_MODELS = ("orca", "social_force")

@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from socnav_envs.core.config import ConfigError, config_from_dict
+from socnav_envs.core.config_base import ConfigError, config_from_dict
 from socnav_envs.scenarios.base import MAX_SAMPLE_TRIES, Scenario
 from socnav_envs.scenarios.interactions import IntersectionScenario
 
