@@ -1,5 +1,13 @@
 """``run_benchmark``: policies x scenarios -> episodes -> statistics -> output folder.
 
+The top of the pipeline, and the only module that calls each stage: **plan** (the specs and
+scenarios resolved and pre-checked into a :class:`RunPlan`, ``run.json``), **execute**
+(:func:`~socnav_agents.benchmark.runner.run_tasks`, on the :class:`Execution` settings),
+**journal** (each outcome appended to ``journal.jsonl``), **analyse** (the statistics, in
+:func:`~socnav_agents.benchmark.outputs.build_payload`), **write** (the tables first, then the
+videos executed by :mod:`socnav_agents.benchmark.videos`, the plots and the report). No stage
+calls back into one above it (docs/benchmark.md, "Layout").
+
 A run with an output folder is crash-safe: ``run.json`` (its definition) is written first and
 every finished episode is appended to ``journal.jsonl`` as it completes (see
 :mod:`socnav_agents.benchmark.journal`). SIGINT/SIGTERM stop the workers, write the tables of
@@ -15,11 +23,12 @@ import dataclasses
 import shlex
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from socnav_agents.benchmark import outputs, report
+from socnav_agents.benchmark import outputs, report, videos
 from socnav_agents.benchmark.interrupts import Interrupted, catch_signals
 from socnav_agents.benchmark.journal import (
     FAILURES_LOG,
@@ -50,11 +59,11 @@ from socnav_agents.benchmark.runner import (
     DEFAULT_STEP_TIMEOUT_S,
     Outcome,
     RunState,
-    StepTimer,
     Task,
     check_backend,
     check_step_timeout,
     check_workers,
+    first_action,
     limit_torch_threads,
     make_tasks,
     run_tasks,
@@ -74,6 +83,61 @@ class PolicyCrashed(PolicyError):
     information = "observations"
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """What a run is: the definition written to ``run.json`` and what it resolved to.
+
+    Attributes:
+        record: the ``run.json`` content (run id, command, policy entries, scenario
+            definitions, episodes, seed offset, reference, videos, plots, step timeout,
+            metric keys; ``resumed_by`` after a resume).
+        policies: the checked specs, in the run's order.
+        scenarios: the scenarios, seeds shifted by the run's offset.
+        out_dir: the output folder (``None``: write nothing).
+        fresh: a new run (``False``: a resume, which reads the journal first).
+    """
+
+    record: dict[str, Any]
+    policies: tuple[PolicySpec, ...]
+    scenarios: tuple[BenchmarkScenario, ...]
+    out_dir: Path | None
+    fresh: bool
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "policies", tuple(self.policies))
+        object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        if self.out_dir is not None:
+            object.__setattr__(self, "out_dir", Path(self.out_dir))
+
+
+@dataclass(frozen=True)
+class Execution:
+    """How a run executes (not part of its results): ``workers`` (checked, >= 1), ``backend``
+    (``"local"`` or ``"ray"``), a Ray ``address``, tqdm ``progress`` bars, ``log`` for the
+    status lines, and ``started`` (``time.perf_counter()`` at the call, for the wall times)."""
+
+    workers: int
+    backend: str
+    address: str | None
+    progress: bool
+    log: Callable[[str], None]
+    started: float
+
+    @classmethod
+    def checked(
+        cls,
+        workers: int | None,
+        backend: str,
+        address: str | None,
+        progress: bool,
+        log: Callable[[str], None],
+        started: float,
+    ) -> Execution:
+        """The settings with ``workers`` and ``backend`` checked (``ValueError`` naming them)."""
+        backend = check_backend(backend)
+        return cls(check_workers(workers), backend, address, progress, log, started)
+
+
 def check_policy(
     spec: PolicySpec,
     scenario: BenchmarkScenario,
@@ -89,16 +153,8 @@ def check_policy(
     env = scenario.make_env()
     try:
         policy = build_policy(spec, env, scenario.name)
-        try:
-            with StepTimer(check_step_timeout(step_timeout_s)) as timer:
-                timer.arm("in reset()")
-                try:
-                    policy.reset()
-                    obs, _ = env.reset(seed=scenario.base_seed)
-                    timer.arm("at step 1")
-                    policy.act(obs)
-                finally:
-                    timer.disarm()
+        try:  # the start of run_episode's episode from the scenario's first seed
+            first_action(policy, env, scenario.base_seed, check_step_timeout(step_timeout_s))
         except PolicyError:
             raise
         except Exception as e:
@@ -223,9 +279,7 @@ def run_benchmark(
         Interrupted: SIGINT/SIGTERM; the partial tables are written first (``.payload``), and
             ``.resume`` is the command that continues the run (``None`` without ``out_dir``).
     """
-    t0 = time.perf_counter()
-    check_backend(backend)
-    check_workers(workers)
+    how = Execution.checked(workers, backend, address, progress, log, time.perf_counter())
     check_allow_pickle(allow_pickle)
     with catch_signals():
         scens = shift_seeds(get_scenarios(scenarios), seed_offset)
@@ -246,7 +300,7 @@ def run_benchmark(
             "step_timeout_s": step_timeout_s,
             "metric_keys": list(METRIC_KEYS),
         }
-        return _run(run, specs, scens, out_dir, True, workers, backend, address, progress, log, t0)
+        return _run(RunPlan(run, specs, scens, out_dir, fresh=True), how)
 
 
 def resume_benchmark(
@@ -279,9 +333,7 @@ def resume_benchmark(
         PolicyError: a policy that cannot be built any more.
         Interrupted: as :func:`run_benchmark`.
     """
-    t0 = time.perf_counter()
-    check_backend(backend)
-    check_workers(workers)
+    how = Execution.checked(workers, backend, address, progress, log, time.perf_counter())
     check_allow_pickle(allow_pickle)
     with catch_signals():
         out = Path(folder)
@@ -290,7 +342,7 @@ def resume_benchmark(
         if step_timeout_s != KEEP:
             run = {**run, "step_timeout_s": check_step_timeout(step_timeout_s)}
         run["resumed_by"] = [*run.get("resumed_by", []), command]
-        return _run(run, specs, scens, out, False, workers, backend, address, progress, log, t0)
+        return _run(RunPlan(run, specs, scens, out, fresh=False), how)
 
 
 def resume_command(out: Path, allow_pickle: bool = False) -> str:
@@ -396,15 +448,16 @@ def _restore(state: RunState, tasks: Sequence[Task], path: Path, run_id: str) ->
     return used
 
 
-def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress, log, t0):
-    """Run (or continue) ``run`` and write its outputs; the shared body of run and resume."""
-    workers = check_workers(workers)
+def _run(plan: RunPlan, how: Execution) -> dict[str, Any]:
+    """Run (or continue) ``plan`` and write its outputs; the shared body of run and resume."""
+    run, specs, scens = plan.record, plan.policies, plan.scenarios
+    out, fresh = plan.out_dir, plan.fresh
+    workers, backend, log, t0 = how.workers, how.backend, how.log, how.started
     pickled = any(s.allow_pickle for s in specs)  # a resume must allow it again
     episodes = run["episodes"]
     labels, names = [s.label for s in specs], [s.name for s in scens]
     tasks = make_tasks(specs, scens, episodes, workers, run["step_timeout_s"])
     state = RunState()
-    out = Path(out_dir) if out_dir is not None else None
     journal = None
     restored = 0
     if out is not None:
@@ -452,8 +505,8 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
             state,
             workers,
             backend,
-            address,
-            progress,
+            how.address,
+            how.progress,
             on_outcome if journal else None,
             log,
         )
@@ -484,8 +537,8 @@ def _run(run, specs, scens, out_dir, fresh, workers, backend, address, progress,
         write_failures_log(out, state.sorted_failures(names, labels))
         try:
             if run["videos"]:
-                payload["videos"] = outputs.render_videos(
-                    out, specs, scens, payload["episodes"], workers, progress, failed
+                payload["videos"] = videos.render_videos(
+                    out, specs, scens, payload["episodes"], workers, how.progress, failed
                 )
             if run["plots"]:
                 outputs.write_plots(out, payload)

@@ -1,5 +1,10 @@
-"""The run's outputs: the ``results.json`` payload, the tables, plots and videos, and reading an
-earlier run back (:func:`load_results`, :func:`reanalyse`)."""
+"""The run's outputs: the ``results.json`` payload, the tables, plots and report, and reading an
+earlier run back (:func:`load_results`, :func:`reanalyse`).
+
+This is the write end of the pipeline (plan -> execute -> journal -> analyse -> write): it
+writes what it is given (the episodes, the ``videos`` entries of
+:mod:`socnav_agents.benchmark.videos`) and never runs an episode or a video itself.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,11 @@ import math
 import os
 import platform
 import sys
-import warnings
 from pathlib import Path
 from typing import Any
 
 from socnav_agents.benchmark import report, report_html
 from socnav_agents.benchmark.policies import INFORMATION, REFERENCE_POLICY
-from socnav_agents.benchmark.runner import VideoTask, record_videos
 from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
 from socnav_agents.benchmark.stats import summarize
 
@@ -284,48 +287,3 @@ def reanalyse(
         write_plots(out, payload)
     write_report(out, payload, plots=plots, pictures=(source_dir / report_html.PICTURE_DIR,))
     return payload
-
-
-def render_videos(
-    out: Path, specs, scens, records, workers: int, progress: bool, skip=frozenset()
-) -> list[dict]:
-    """One mp4 per policy x scenario (none for the cells in ``skip``, failed ones, or without
-    an episode), checked against the benchmarked episode."""
-    try:
-        import imageio  # noqa: F401
-    except ImportError:
-        warnings.warn('no videos: imageio is missing (pip install "socnav[video]")', stacklevel=2)
-        return []
-    tasks, meta, expected = [], [], []
-    for scen in scens:
-        for spec in specs:
-            eps = [r for r in records if r["scenario"] == scen.name and r["policy"] == spec.label]
-            if not eps or (scen.name, spec.label) in skip:
-                continue
-            seed, why = report.representative_seed(eps)
-            expected.append(next(r for r in eps if r["seed"] == seed))
-            safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in spec.label)
-            path = out / "videos" / f"{safe}__{scen.name}.mp4"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tasks.append(VideoTask(spec, scen, seed, str(path)))
-            meta.append(
-                {
-                    "policy": spec.label,
-                    "scenario": scen.name,
-                    "seed": seed,
-                    "why": why,
-                    "path": str(path.relative_to(out)),
-                }
-            )
-    shown = record_videos(tasks, workers, progress)
-    for m, got, want in zip(meta, shown, expected):
-        m["cut_at_step"] = got["frames"] - 1 if got["cut"] else None
-        # the rendered env must replay the benchmarked episode exactly
-        m["matches_episode"] = got["cut"] or all(got[k] == want[k] for k in METRIC_KEYS)
-        if not m["matches_episode"]:
-            warnings.warn(
-                f"the video of {m['policy']} @ {m['scenario']} (seed {m['seed']}) differs from "
-                "the benchmarked episode: is the policy deterministic?",
-                stacklevel=2,
-            )
-    return meta

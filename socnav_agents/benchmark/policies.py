@@ -6,7 +6,10 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
   ``sarl``, ``socsarl``, ``socsarl-ol`` (the trust-region combination, the default) and
   ``socsarl-paper``, ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO
   baseline) — the baselines of :mod:`socnav_agents.baselines` and the bundled weights of
-  :func:`socnav_agents.load_pretrained`, imported only when used;
+  :func:`socnav_agents.load_pretrained`, imported only when used (a loader registered with
+  :func:`socnav_agents.register_pretrained` gets the scenario's env when its signature has an
+  ``env`` parameter without a default, ``def loader(env, **kwargs)``; the bundled ones take it
+  optionally and are called without);
 * a Python entry point ``package.module:factory`` or ``path/to/file.py:factory``: the factory is
   called with ``env=`` (the scenario's env) if it takes an ``env`` argument, else with no
   arguments, and returns an object with ``predict(obs, deterministic=True) -> (action, state)``
@@ -190,6 +193,17 @@ def _accepts(fn: Callable, name: str) -> bool:
     return name in params or any(p.kind is p.VAR_KEYWORD for p in params.values())
 
 
+def _requires(fn: Callable, name: str) -> bool:
+    """``fn``'s signature has a parameter ``name`` without a default (a pretrained loader that
+    needs the env says so: ``def loader(env, **kwargs)``)."""
+    try:
+        param = inspect.signature(fn).parameters.get(name)
+    except (TypeError, ValueError):
+        return False
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return param is not None and param.kind in named and param.default is param.empty
+
+
 def _import_target(target: str):
     if target.endswith(".py"):
         digest = hashlib.sha1(target.encode()).hexdigest()[:8]
@@ -225,18 +239,16 @@ def _build_builtin(name: str, env: Any) -> Any:
             ) from e
         return cls(env=env)
     try:
-        load_pretrained = importlib.import_module("socnav_agents").load_pretrained
+        agents = importlib.import_module("socnav_agents")
+        load_pretrained = agents.load_pretrained
     except (ImportError, AttributeError) as e:
         raise PolicyError(
             f"policy {name!r} needs socnav_agents.load_pretrained, not available: {e}"
         ) from e
+    loader = getattr(agents, "PRETRAINED", {}).get(key)
+    kwargs = {"env": env} if loader is not None and _requires(loader, "env") else {}
     try:
-        try:
-            return load_pretrained(key)
-        except TypeError as e:  # a loader that needs the env
-            if "env" not in str(e):
-                raise
-            return load_pretrained(key, env=env)
+        return load_pretrained(key, **kwargs)
     except Exception as e:  # reported with the policy's name
         raise PolicyError(
             f"policy {name!r}: socnav_agents.load_pretrained({key!r}) failed: "

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from socnav_agents.benchmark.backends import run_local, run_ray
-from socnav_agents.benchmark.backends import run_local as _run_local  # noqa: F401 (tests)
 from socnav_agents.benchmark.interrupts import Interrupted, critical
 from socnav_agents.benchmark.policies import BenchPolicy, PolicyError, PolicySpec, build_policy
 from socnav_agents.benchmark.scenarios import BenchmarkScenario
@@ -41,8 +40,6 @@ DEFAULT_STEP_TIMEOUT_S = 60.0
 #: Failure kinds: the policy could not be built in the worker, returned an action outside the
 #: action space, took longer than the step timeout, or raised.
 FAILURE_KINDS = ("build", "invalid_action", "timeout", "exception")
-#: Videos stop after this many steps (100 s at 4 fps): a 68 m success fits, a timeout is cut.
-VIDEO_MAX_STEPS = 400
 
 
 @dataclass(frozen=True)
@@ -73,16 +70,6 @@ class Outcome:
     failure: dict[str, Any] | None
     cpu_s: float
     pid: int
-
-
-@dataclass(frozen=True)
-class VideoTask:
-    """Record one episode of ``policy`` in ``scenario`` with ``seed`` to ``path``."""
-
-    policy: PolicySpec
-    scenario: BenchmarkScenario
-    seed: int
-    path: str
 
 
 class StepTimeout(Exception):
@@ -141,7 +128,17 @@ def _policy_for(spec: PolicySpec, scenario: BenchmarkScenario) -> tuple[Any, Ben
     return _CACHE[key]
 
 
+def metric_values(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The :data:`METRIC_KEYS` of an env's ``info["metrics"]`` as plain values, the rate
+    metrics (success, collision, timeout) as bools: an episode record's metrics."""
+    rec = {k: _plain(metrics.get(k)) for k in METRIC_KEYS}
+    for k in RATE_METRICS:
+        rec[k] = bool(rec[k])
+    return rec
+
+
 def _plain(value: Any) -> Any:
+    """A metric as a plain JSON value (NumPy scalars unwrapped, numbers as float)."""
     if value is None or isinstance(value, bool | str):
         return value
     if hasattr(value, "item"):
@@ -192,6 +189,41 @@ class StepTimer:
             signal.setitimer(signal.ITIMER_REAL, 0)
 
 
+def start_episode(policy: BenchPolicy, env: Any, seed: int, timer: StepTimer) -> Any:
+    """The start of every benchmark episode: ``policy.reset()`` (timed), then
+    ``env.reset(seed=seed)``; returns the first observation."""
+    timer.arm("in reset()")
+    try:
+        policy.reset()
+    finally:
+        timer.disarm()
+    obs, _ = env.reset(seed=seed)
+    return obs
+
+
+def timed_act(policy: BenchPolicy, obs: Any, timer: StepTimer, step: int) -> Any:
+    """``policy.act(obs)`` under the step timer (``step``: 1-based, for the message)."""
+    timer.arm(f"at step {step}")
+    try:
+        return policy.act(obs)
+    finally:
+        timer.disarm()
+
+
+def first_action(
+    policy: BenchPolicy, env: Any, seed: int, step_timeout_s: float | None = None
+) -> Any:
+    """The first action of the episode :func:`run_episode` would run from ``seed`` (the same
+    start, the same timer): the benchmark's pre-check of a policy.
+
+    Raises:
+        StepTimeout: ``policy.reset()`` or the action took longer than ``step_timeout_s``.
+        PolicyError: an action outside the env's action space.
+    """
+    with StepTimer(step_timeout_s) as timer:
+        return timed_act(policy, start_episode(policy, env, seed, timer), timer, 1)
+
+
 def run_episode(
     policy: BenchPolicy, env: Any, seed: int, step_timeout_s: float | None = None
 ) -> dict[str, Any]:
@@ -206,27 +238,15 @@ def run_episode(
     events = getattr(policy.obj, "adaptation_events", None)
     before = len(events) if events is not None else 0
     with StepTimer(step_timeout_s) as timer:
-        timer.arm("in reset()")
-        try:
-            policy.reset()
-        finally:
-            timer.disarm()
-        obs, info = env.reset(seed=seed)
+        obs = start_episode(policy, env, seed, timer)
         steps = 0
         while True:
-            timer.arm(f"at step {steps + 1}")
-            try:
-                action = policy.act(obs)
-            finally:
-                timer.disarm()
+            action = timed_act(policy, obs, timer, steps + 1)
             obs, _, terminated, truncated, info = env.step(action)
             steps += 1
             if terminated or truncated:
                 break
-    metrics = info["metrics"]
-    rec = {k: _plain(metrics.get(k)) for k in METRIC_KEYS}
-    for k in RATE_METRICS:
-        rec[k] = bool(rec[k])
+    rec = metric_values(info["metrics"])
     rec["steps"] = steps
     events = getattr(policy.obj, "adaptation_events", None)
     rec["retrains"] = len(events) - before if events is not None else None
@@ -264,26 +284,6 @@ def run_task(task: Task) -> Outcome:
         return Outcome(None, failure, time.process_time() - start, os.getpid())
     record = {"scenario": task.scenario.name, "policy": task.policy.label, "seed": task.seed}
     return Outcome({**record, **rec}, None, time.process_time() - start, os.getpid())
-
-
-def record_video(task: VideoTask) -> dict[str, Any]:
-    """Render one episode to ``task.path`` (a fresh env with ``render_mode="rgb_array"``);
-    returns the episode's metrics (to check that the video shows the benchmarked episode)."""
-    from socnav_envs.rendering import record_episode
-
-    limit_torch_threads()
-    env = task.scenario.make_env(render_mode="rgb_array")
-    try:
-        policy = build_policy(task.policy, env, task.scenario.name)
-        policy.reset()
-        info = record_episode(
-            env, task.path, policy=policy.act, seed=task.seed, max_steps=VIDEO_MAX_STEPS
-        )
-    finally:
-        env.close()
-    if "metrics" not in info:  # cut at VIDEO_MAX_STEPS
-        return {"cut": True, "frames": info["frames"]}
-    return {"cut": False, **{k: _plain(info["metrics"].get(k)) for k in METRIC_KEYS}}
 
 
 def make_tasks(
@@ -367,7 +367,8 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _progress(total: int, enabled: bool, desc: str, unit: str = "ep"):
+def progress_bar(total: int, enabled: bool, desc: str, unit: str = "ep"):
+    """A tqdm bar (``enabled=False``: a silent one)."""
     from tqdm.auto import tqdm
 
     return tqdm(total=total, disable=not enabled, desc=desc, unit=unit, smoothing=0.1)
@@ -396,7 +397,7 @@ def run_tasks(
     todo = [t for t in tasks if state.needs(t)]
     if not todo:
         return
-    with _progress(len(todo), progress, "episodes") as bar:
+    with progress_bar(len(todo), progress, "episodes") as bar:
 
         def on_done(task: Task, outcome: Outcome) -> None:
             first = outcome.failure is not None and task.cell not in state.failures
@@ -504,15 +505,3 @@ def check_step_timeout(seconds: float | None) -> float | None:
             f"step_timeout_s must be a number of seconds > 0 (or 0: none), got {seconds!r}"
         )
     return float(seconds)
-
-
-def record_videos(
-    tasks: Sequence[VideoTask], workers: int, progress: bool = True
-) -> list[dict[str, Any]]:
-    """Render ``tasks`` on local processes (also with the Ray backend: the files are local)."""
-    if not tasks:
-        return []
-    with _progress(len(tasks), progress, "videos", "video") as bar:
-        return run_local(
-            record_video, list(tasks), min(workers, len(tasks)), lambda t, r: bar.update(1)
-        )

@@ -309,3 +309,12 @@ def summarize(
             for p, q in zip(family, adjusted):
                 p[key]["p_holm"] = q
     return rows, paired
+
+
+def representative_seed(episodes: Sequence[dict]) -> tuple[int, str]:
+    """The seed of the median-time success (lower median, then lowest seed), else the first
+    episode; and why it was chosen."""
+    succ = sorted((e["time_s"], e["seed"]) for e in episodes if e["success"])
+    if succ:
+        return succ[(len(succ) - 1) // 2][1], "median-time success"
+    return min(e["seed"] for e in episodes), "first episode (no success)"

@@ -94,6 +94,35 @@ def test_missing_builtin_gives_a_clear_error(tiny, monkeypatch):
         build_policy(parse_policy_spec("sarl"), tiny.make_env())
 
 
+def test_a_registered_loader_gets_the_env_when_its_signature_needs_it(tiny, monkeypatch):
+    import socnav_agents
+    from bench_fixtures import goal_action
+
+    class Goal:
+        def __init__(self, env):
+            self.env = env
+
+        def predict(self, obs, deterministic=True):
+            return goal_action(obs), None
+
+    def needs_env(env, **kwargs):  # the signature says: the env, always
+        return Goal(env)
+
+    calls = []
+
+    def broken(**kwargs):  # a TypeError about "env" is the loader's bug: no retry with env=
+        calls.append(sorted(kwargs))
+        raise TypeError("env is not what I expected")
+
+    monkeypatch.setitem(socnav_agents.PRETRAINED, "needs-env", needs_env)
+    monkeypatch.setitem(socnav_agents.PRETRAINED, "broken-env", broken)
+    env = tiny.make_env()
+    assert build_policy(parse_policy_spec("needs-env"), env).obj.env is env
+    with pytest.raises(PolicyError, match="TypeError: env is not what I expected"):
+        build_policy(parse_policy_spec("broken-env"), env)
+    assert calls == [[]]  # called once, as its signature says: without the env
+
+
 def test_results_identical_for_1_and_2_workers(tiny):
     specs = [parse_policy_spec(GOAL), parse_policy_spec("orca")]
     one = run_episodes(specs, [tiny], workers=1, progress=False)
@@ -356,10 +385,10 @@ class _Goal:
 def test_progress_is_reported_per_chunk():
     import time
 
-    from socnav_agents.benchmark.runner import _run_local
+    from socnav_agents.benchmark.backends import run_local
 
     seen = []
-    _run_local(time.sleep, [0.01, 1.5], 2, lambda item, res: seen.append(time.monotonic()))
+    run_local(time.sleep, [0.01, 1.5], 2, lambda item, res: seen.append(time.monotonic()))
     assert seen[1] - seen[0] > 0.5  # the quick item was reported before the slow one ended
 
 
