@@ -299,18 +299,23 @@ def _flags_given(args: argparse.Namespace, flags: str) -> list[str]:
     return [flag for flag in flags.split() if _FLAG_GIVEN[flag](args)]
 
 
+def _refuse_flags(parser: argparse.ArgumentParser, args, flags: str, why: str) -> None:
+    """``parser.error`` when any of ``flags`` was given: ``why.format(flags=<those given>)``."""
+    given = _flags_given(args, flags)
+    if given:
+        parser.error(why.format(flags=", ".join(given)))
+
+
 def _reanalyse(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) -> int:
     """``--reanalyse DIR``: the statistics of an earlier run, recomputed; nothing is run."""
-    given = _flags_given(
+    _refuse_flags(
+        parser,
         args,
         "--policies --scenarios --episodes --quick --workers --backend --no-video --seed-offset "
         "--step-timeout",
+        "--reanalyse runs no episode, so {flags} cannot apply; it takes --reference, --out and "
+        "--no-plots",
     )
-    if given:
-        parser.error(
-            f"--reanalyse runs no episode, so {', '.join(given)} cannot apply; it takes "
-            "--reference, --out and --no-plots"
-        )
     from socnav_agents.benchmark.bench import reanalyse
 
     out = args.out or args.reanalyse
@@ -336,17 +341,15 @@ def _reanalyse(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) 
 
 def _resume(parser: argparse.ArgumentParser, args: argparse.Namespace, argv) -> int:
     """``--resume DIR``: the missing episodes of the run in DIR, then its outputs."""
-    given = _flags_given(
+    _refuse_flags(
+        parser,
         args,
         "--policies --scenarios --episodes --quick --seed-offset --reference --no-video "
         "--no-plots --out",
+        f"--resume continues the run defined in {args.resume}/run.json, so {{flags}} cannot be "
+        "given with it; it takes --workers, --backend, --address, --step-timeout, --no-progress "
+        "and --allow-pickle (start a new run to change the others)",
     )
-    if given:
-        parser.error(
-            f"--resume continues the run defined in {args.resume}/run.json, so {', '.join(given)} "
-            "cannot be given with it; it takes --workers, --backend, --address, --step-timeout, "
-            "--no-progress and --allow-pickle (start a new run to change the others)"
-        )
     from socnav_agents.benchmark.bench import KEEP, resume_benchmark
 
     try:

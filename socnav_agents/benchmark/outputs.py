@@ -8,7 +8,6 @@ writes what it is given (the episodes, the ``videos`` entries of
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
@@ -20,6 +19,7 @@ from socnav_agents.benchmark import report, report_html
 from socnav_agents.benchmark.policies import INFORMATION, REFERENCE_POLICY
 from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
 from socnav_agents.benchmark.stats import summarize
+from socnav_agents.common.jsonfiles import read_json
 
 #: The keys of a failure in ``results.json`` (the traceback goes to ``failures.log``).
 FAILURE_KEYS = ("scenario", "policy", "seed", "kind", "error")
@@ -180,12 +180,8 @@ def load_results(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if path.is_dir():
         path = path / "results.json"
-    try:
-        payload = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"no benchmark results at {path}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path} is not a readable results.json: {e}") from None
+    missing = f"no benchmark results at {path}"
+    payload = read_json(path, ValueError, missing, f"{path} is not a readable results.json")
     if not isinstance(payload, dict) or payload.get("version") not in report.READABLE_VERSIONS:
         found = payload.get("version") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(

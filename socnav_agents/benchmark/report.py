@@ -222,6 +222,18 @@ def privileged_note(privileged: Sequence[str]) -> list[str]:
     ]
 
 
+def _metric_table_head(intro: str, keys: Sequence[str]) -> list[str]:
+    """A blank line, ``intro``, a blank line and the header of a scenario x method table with
+    one column per metric of ``keys``."""
+    return [
+        "",
+        intro,
+        "",
+        "| scenario | method | " + " | ".join(title(k) for k in keys) + " |",
+        "|---|---|" + "---|" * len(keys),
+    ]
+
+
 def social_table(rows: Sequence[dict], name) -> list[str]:
     """The "Social metrics" section: mean [95 % interval] per policy x scenario (the minimum
     time to collision: median, with its fraction of finite values)."""
@@ -231,15 +243,14 @@ def social_table(rows: Sequence[dict], name) -> list[str]:
     lines = [
         "",
         "## Social metrics",
-        "",
-        "Means over all episodes with their 95 % bootstrap interval; the minimum time to "
-        "collision is the median over all episodes (∞: no human ever on a collision course) "
-        "with the fraction of episodes where it is finite. An episode without a value (e.g. the "
-        "humans' counterfactual delay when the scenario does not compute it) is left out; "
-        "(n = k) then gives the episodes counted.",
-        "",
-        "| scenario | method | " + " | ".join(title(k) for k in keys) + " |",
-        "|---|---|" + "---|" * len(keys),
+        *_metric_table_head(
+            "Means over all episodes with their 95 % bootstrap interval; the minimum time to "
+            "collision is the median over all episodes (∞: no human ever on a collision course) "
+            "with the fraction of episodes where it is finite. An episode without a value (e.g. "
+            "the humans' counterfactual delay when the scenario does not compute it) is left "
+            "out; (n = k) then gives the episodes counted.",
+            keys,
+        ),
     ]
     for r in rows:
         cells = " | ".join(_stat(r[k]) for k in keys)
@@ -252,16 +263,13 @@ def social_paired_table(paired: Sequence[dict], name) -> list[str]:
     keys = [k for k in PAIRED_CONTINUOUS if paired and k in paired[0]]
     if not keys:
         return []
-    lines = [
-        "",
+    lines = _metric_table_head(
         "Social metrics: two-sided Wilcoxon signed-rank tests on the seeds where both policies "
         "have a value; each cell is the difference method − reference (mean of the paired "
         "differences; for the time to collision their median) and, in brackets, the p-value "
         "adjusted (Holm) over this run's scenarios, per method and metric.",
-        "",
-        "| scenario | method | " + " | ".join(title(k) for k in keys) + " |",
-        "|---|---|" + "---|" * len(keys),
-    ]
+        keys,
+    )
     for p in paired:
         cells = []
         for k in keys:

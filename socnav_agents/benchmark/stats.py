@@ -125,31 +125,19 @@ def summarize_group(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         out[key] = {"rate": k / n if n else math.nan, "count": k, "ci95": [lo, hi]}
     succ = [e for e in episodes if e["success"]]
     for key, over in MEAN_METRICS.items():
-        pool = succ if over == "success" else episodes
-        vals, missing = _values(pool, key)
+        vals, missing = _values(succ if over == "success" else episodes, key)
         finite = [v for v in vals if math.isfinite(v)]
-        lo, hi = bootstrap_mean_interval(finite)
         out[key] = {
-            "mean": _mean(finite),
-            "n": len(finite),
-            "ci95": [lo, hi],
-            "over": over,
-            "missing": missing,
+            **_located("mean", _mean(finite), finite, over, missing),
             "infinite": len(vals) - len(finite),
         }
     for key, over in MEDIAN_METRICS.items():
-        pool = succ if over == "success" else episodes
-        vals, missing = _values(pool, key)
+        vals, missing = _values(succ if over == "success" else episodes, key)
         if any(math.isnan(v) for v in vals):
             raise ValueError(f"{key} has a NaN value: a metric is a number, inf or None")
         finite = sum(math.isfinite(v) for v in vals)
-        lo, hi = bootstrap_mean_interval(vals, statistic="median")
         out[key] = {
-            "median": lower_median(vals),
-            "n": len(vals),
-            "ci95": [lo, hi],
-            "over": over,
-            "missing": missing,
+            **_located("median", lower_median(vals), vals, over, missing),
             "finite": finite,
             "finite_fraction": finite / len(vals) if vals else math.nan,
         }
@@ -309,6 +297,15 @@ def summarize(
             for p, q in zip(family, adjusted):
                 p[key]["p_holm"] = q
     return rows, paired
+
+
+def _located(
+    statistic: str, value: float, sample: Sequence[float], over: str, missing: int
+) -> dict[str, Any]:
+    """A location statistic's entry: ``{statistic: value, "n", "ci95" (the bootstrap interval
+    of that statistic over ``sample``), "over", "missing"}``, in that order."""
+    lo, hi = bootstrap_mean_interval(sample, statistic=statistic)
+    return {statistic: value, "n": len(sample), "ci95": [lo, hi], "over": over, "missing": missing}
 
 
 def representative_seed(episodes: Sequence[dict]) -> tuple[int, str]:

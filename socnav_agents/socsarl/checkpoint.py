@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from socnav_agents.common.checkpoints import CheckpointError
+from socnav_agents.common.jsonfiles import read_json
 from socnav_agents.social.network import SocialModule, load_social_module, save_social_module
 from socnav_envs.core.atomic import atomic_write_text
 
@@ -187,12 +188,12 @@ def read_policy(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
     overrides = dict(overrides or {})
     path = Path(path)
     meta = path if path.suffix == ".json" else path.with_suffix(".json")
-    try:
-        record = json.loads(meta.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CheckpointError(f"{meta}: no SOCSARL checkpoint there") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"{meta}: not a readable SOCSARL checkpoint: {e}") from None
+    record = read_json(
+        meta,
+        CheckpointError,
+        f"{meta}: no SOCSARL checkpoint there",
+        f"{meta}: not a readable SOCSARL checkpoint",
+    )
     if not isinstance(record, dict) or record.get("format") != FORMAT:
         found = record.get("format") if isinstance(record, dict) else type(record).__name__
         raise CheckpointError(f"{meta}: format {found!r}, expected {FORMAT!r}")
