@@ -150,8 +150,10 @@ def _rate(m: dict) -> str:
     return f"{m['rate']:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
-def _mean(m: dict, digits: int = 2, show_n: bool = False) -> str:
-    """``mean [lo, hi]``; with ``show_n``, `` (n = k)`` when values were left out (None, inf)."""
+def format_mean(m: dict, digits: int = 2, show_n: bool = False) -> str:
+    """A mean entry of :func:`~socnav_agents.benchmark.stats.summarize_group` as its table
+    cell: ``mean [lo, hi]``, ``mean (1 episode)`` without an interval, ``–`` without a value;
+    with ``show_n``, `` (n = k)`` when values were left out (None, inf)."""
     left_out = show_n and (m.get("missing") or m.get("infinite"))
     if not m["n"] or m["mean"] is None or not math.isfinite(m["mean"]):
         return "– (n = 0)" if left_out else "–"
@@ -179,9 +181,10 @@ def _median(m: dict, digits: int = 2) -> str:
     return f"{text}; finite {100 * m['finite_fraction']:.0f} %"
 
 
-def _stat(m: dict, digits: int = 3) -> str:
-    """A social metric's cell: its median or its mean, with the counts left out."""
-    return _median(m, 2) if "median" in m else _mean(m, digits, show_n=True)
+def format_stat(m: dict, digits: int = 3) -> str:
+    """A social metric's table cell: its median (with the finite fraction) or its mean, with the
+    counts left out (:func:`format_mean` with ``show_n``)."""
+    return _median(m, 2) if "median" in m else format_mean(m, digits, show_n=True)
 
 
 def _p(p: float) -> str:
@@ -253,7 +256,7 @@ def social_table(rows: Sequence[dict], name) -> list[str]:
         ),
     ]
     for r in rows:
-        cells = " | ".join(_stat(r[k]) for k in keys)
+        cells = " | ".join(format_stat(r[k]) for k in keys)
         lines.append(f"| {r['scenario']} | {name(r['policy'])} | {cells} |")
     return lines
 
@@ -344,8 +347,8 @@ def markdown_table(
         mark = " (failed)" if (r["scenario"], r["policy"]) in failed else ""
         lines.append(
             f"| {r['scenario']} | {name(r['policy'])}{mark} | {_rate(r['success'])} | "
-            f"{_rate(r['collision'])} | {_mean(r['time_s'])} | "
-            f"{_mean(r['extra_distance_ratio'], 3)} |"
+            f"{_rate(r['collision'])} | {format_mean(r['time_s'])} | "
+            f"{format_mean(r['extra_distance_ratio'], 3)} |"
         )
     lines.append("")
     if failures:
@@ -361,8 +364,8 @@ def markdown_table(
         retrains = r.get("retrains")  # summaries of older runs have none
         lines.append(
             f"| {r['scenario']} | {name(r['policy'])} | {r['episodes']} | {_rate(r['timeout'])} | "
-            f"{_mean(r['path_length_m'])} | {_mean(r['discomfort_frequency'], 3)} | "
-            f"{_mean(r['min_distance_m'])} | {_mean(retrains) if retrains else '–'} |"
+            f"{format_mean(r['path_length_m'])} | {format_mean(r['discomfort_frequency'], 3)} | "
+            f"{format_mean(r['min_distance_m'])} | {format_mean(retrains) if retrains else '–'} |"
         )
     lines += social_table(rows, name)
     lines += ["", f"## Paired tests against {name(reference) if reference else 'a reference'}", ""]
@@ -415,7 +418,7 @@ def _style(policies: Sequence[str]):
     return {p: cmap(i % 10) for i, p in enumerate(policies)}
 
 
-def _err(value, lo, hi):
+def error_bars(value, lo, hi):
     """Error-bar lengths from an interval, never negative (a bootstrap interval of constant
     values can sit 1 ulp above the mean), zero where there is no interval (one value)."""
     import numpy as np
@@ -447,7 +450,7 @@ def plot_rates(path: Path, rows: Sequence[dict], policies, scenarios, privileged
                 x + (j - (len(policies) - 1) / 2) * width,
                 rate,
                 width,
-                yerr=_err(rate, lo, hi),
+                yerr=error_bars(rate, lo, hi),
                 capsize=2,
                 color=colors[pol],
                 label=display(pol, privileged),
@@ -494,8 +497,8 @@ def plot_time_distance(
             ax.errorbar(
                 d["mean"],
                 t["mean"],
-                xerr=_err([d["mean"]], [d["ci95"][0]], [d["ci95"][1]]),
-                yerr=_err([t["mean"]], [t["ci95"][0]], [t["ci95"][1]]),
+                xerr=error_bars([d["mean"]], [d["ci95"][0]], [d["ci95"][1]]),
+                yerr=error_bars([t["mean"]], [t["ci95"][0]], [t["ci95"][1]]),
                 fmt="o",
                 capsize=2,
                 color=colors[pol],

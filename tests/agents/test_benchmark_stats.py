@@ -102,22 +102,22 @@ def test_summarize_group_and_reference():
 
 
 def test_a_mean_over_one_episode_has_no_interval_in_the_report():
-    from socnav_agents.benchmark.report import _mean
+    from socnav_agents.benchmark.report import format_mean
 
     one = summarize_group([_ep(0, True, time_s=81.25), _ep(1, False, collision=True)])["time_s"]
     assert one["n"] == 1 and all(math.isnan(v) for v in one["ci95"])
-    assert _mean(one) == "81.25 (1 episode)"
+    assert format_mean(one) == "81.25 (1 episode)"
     two = summarize_group([_ep(0, True, time_s=8.0), _ep(1, True, time_s=12.0)])["time_s"]
-    assert _mean(two).startswith("10.00 [")
-    assert _mean(summarize_group([_ep(0, False, collision=True)])["time_s"]) == "–"
+    assert format_mean(two).startswith("10.00 [")
+    assert format_mean(summarize_group([_ep(0, False, collision=True)])["time_s"]) == "–"
 
 
 def test_error_bars_are_never_negative():
-    from socnav_agents.benchmark.report import _err
+    from socnav_agents.benchmark.report import error_bars
 
-    lo, hi = _err([7.75, 0.5], [7.750000000000001, 0.4], [7.75, 0.7])
+    lo, hi = error_bars([7.75, 0.5], [7.750000000000001, 0.4], [7.75, 0.7])
     assert lo.tolist() == [0.0, pytest.approx(0.1)] and hi.tolist() == [0.0, pytest.approx(0.2)]
-    assert [b.tolist() for b in _err([81.25], [math.nan], [math.nan])] == [[0.0], [0.0]]
+    assert [b.tolist() for b in error_bars([81.25], [math.nan], [math.nan])] == [[0.0], [0.0]]
     assert bootstrap_mean_interval([0.1 + 0.2] * 7) == (0.1 + 0.2, 0.1 + 0.2)
 
 
@@ -208,7 +208,7 @@ def _social(seed, policy, ttc, cost, delay=None, success=True):
 
 
 def test_ttc_is_a_median_with_its_finite_fraction_and_none_is_left_out():
-    from socnav_agents.benchmark.report import _stat
+    from socnav_agents.benchmark.report import format_stat
 
     inf = math.inf
     eps = [_social(s, "a", t, 0.1 * s) for s, t in enumerate([2.0, inf, 1.0, inf, inf])]
@@ -218,13 +218,13 @@ def test_ttc_is_a_median_with_its_finite_fraction_and_none_is_left_out():
     # sorted: 1, 2, inf, inf, inf -> the (lower) median is inf; 2 of 5 finite
     assert ttc["median"] == inf and ttc["finite"] == 2 and ttc["finite_fraction"] == 0.4
     assert ttc["n"] == 5 and ttc["missing"] == 0
-    assert _stat(ttc).startswith("∞ [") and _stat(ttc).endswith("finite 40 %")
+    assert format_stat(ttc).startswith("∞ [") and format_stat(ttc).endswith("finite 40 %")
     cost = g["personal_space_cost"]
     assert cost["n"] == 4 and cost["missing"] == 1  # None excluded, counted
     assert cost["mean"] == pytest.approx((0.1 + 0.2 + 0.3 + 0.4) / 4)
-    assert _stat(cost).endswith("(n = 4)")
+    assert format_stat(cost).endswith("(n = 4)")
     delay = g["human_delay_s"]  # never computed: no value, the count says so
-    assert delay["n"] == 0 and delay["missing"] == 5 and _stat(delay) == "– (n = 0)"
+    assert delay["n"] == 0 and delay["missing"] == 5 and format_stat(delay) == "– (n = 0)"
     g = summarize_group([_social(s, "a", t, 0.1) for s, t in enumerate([3.0, 1.0, 2.0, inf])])
     assert g["min_time_to_collision_s"]["median"] == 2.0  # lower median of 1, 2, 3, inf
     # an infinite value is left out of a mean and counted
