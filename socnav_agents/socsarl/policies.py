@@ -301,6 +301,12 @@ class SocialNavigationPolicy:
         return self.learner.checks
 
     @property
+    def history_lengths(self) -> list[int]:
+        """The states held per env of the batch (S scores candidates once a history holds
+        ``observed_points`` of them; a reset or a detected episode start empties it)."""
+        return [len(buffer) for buffer in self._buffers]
+
+    @property
     def initial_state(self) -> dict[str, torch.Tensor]:
         """S's weights at construction (restored at every episode start unless carry_over)."""
         return self.learner.initial_state

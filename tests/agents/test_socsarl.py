@@ -115,7 +115,7 @@ def test_reset_restores_initial_weights_unless_carry_over(tiny_sarl, carry_over)
     # episode_start in predict resets as well, and events keep their episode index
     run(policy, 48, zigzag=True)
     policy.predict(observation(0, True), episode_start=np.array([True]))
-    assert len(policy._buffers[0]) == 1
+    assert policy.history_lengths == [1]  # the new episode's first state only
     assert [e.episode for e in policy.adaptation_events] == [0, 1]
 
 
