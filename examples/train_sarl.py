@@ -40,14 +40,14 @@ class CurveCallback(BaseCallback):
     copy of the best weights (highest success − collision, then lowest time)."""
 
     def __init__(
-        self, env_kwargs: dict, eval_freq: int, n_episodes: int, t0: float, max_wall_s: float
+        self, eval_env: gym.Env, eval_freq: int, n_episodes: int, t0: float, max_wall_s: float
     ) -> None:
         super().__init__()
         self.max_wall_s = max_wall_s
         self.stop = False
         signal.signal(signal.SIGTERM, self._request_stop)
         signal.signal(signal.SIGINT, self._request_stop)
-        self.eval_env = gym.make("CircleCrossing-v0", **env_kwargs)
+        self.eval_env = eval_env
         self.eval_freq, self.n_episodes, self.t0 = eval_freq, n_episodes, t0
         self.curve: list[dict] = []
         self.best_key = None
@@ -122,6 +122,29 @@ def plot_curve(curve: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def parse_num_humans(text: str) -> int | tuple[int, int]:
+    """``"5"`` -> 5, ``"5-10"`` -> (5, 10)."""
+    low, _, high = text.partition("-")
+    try:
+        return (int(low), int(high)) if high else int(low)
+    except ValueError:
+        raise SystemExit(f"--num-humans {text!r}: expected N or LOW-HIGH (e.g. 5-10)") from None
+
+
+def parse_human_policy(text: str) -> str | dict[str, float]:
+    """``"orca"`` -> ``"orca"``, ``"orca:0.5,social_force:0.5"`` -> a mixture dict."""
+    if ":" not in text:
+        return text
+    out = {}
+    for part in text.split(","):
+        name, _, frac = part.partition(":")
+        try:
+            out[name.strip()] = float(frac)
+        except ValueError:
+            raise SystemExit(f"--human-policy {text!r}: expected NAME:FRACTION,...") from None
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--out", default="socnav_agents/pretrained/sarl", help="output path stem")
@@ -137,6 +160,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
     p.add_argument("--il-episodes", type=int, default=2000, help="ORCA demonstrations")
+    p.add_argument(
+        "--init-from",
+        default=None,
+        help="warm start: the value network of this SARL checkpoint stem (e.g. "
+        "socnav_agents/pretrained/sarl) instead of the imitation phase, which is skipped; "
+        "the lookahead takes this run's options",
+    )
     p.add_argument("--il-epochs", type=int, default=50)
     p.add_argument(
         "--il-safety-space", type=float, default=0.0, help="ORCA demonstrator's extra radius (m)"
@@ -168,6 +198,30 @@ def main(argv: list[str] | None = None) -> None:
         "(SocNavEnv.human_step_velocities; CrowdNav's query_env) instead of their current ones, "
         "in training and in the exported weights",
     )
+    p.add_argument(
+        "--human-policy",
+        default="orca",
+        help="the training crowd's model: a name (orca, social_force) or a mixture "
+        "'orca:0.5,social_force:0.5' (each human drawn with these probabilities)",
+    )
+    p.add_argument(
+        "--num-humans",
+        default="5",
+        help="humans per training episode: N, or LOW-HIGH (uniform per episode)",
+    )
+    p.add_argument(
+        "--discomfort-dist",
+        type=float,
+        default=None,
+        help="the training env's comfortable distance d_c (m); the lookahead's reward keeps it "
+        "(default: the env's, 0.2)",
+    )
+    p.add_argument(
+        "--eval-scenario",
+        default=None,
+        help="validate on this benchmark scenario's env (e.g. circle-sf-v0), its seeds from "
+        f"{EVAL_SEED} (default: the training env)",
+    )
     p.add_argument("--target-update-episodes", type=int, default=50)
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--learning-rate", type=float, default=1e-3)
@@ -192,9 +246,15 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     t0 = time.time()
-    env_kwargs = {"num_humans": 5, "human_policy": "orca", "robot_visible": True}
+    env_kwargs = {
+        "num_humans": parse_num_humans(args.num_humans),
+        "human_policy": parse_human_policy(args.human_policy),
+        "robot_visible": True,
+    }
     if args.reward != "paper":
         env_kwargs["reward"] = args.reward
+    if args.discomfort_dist is not None:
+        env_kwargs["discomfort_dist_m"] = args.discomfort_dist
     vec_cls = SubprocVecEnv if args.vec_env == "subproc" else DummyVecEnv
     venv = make_vec_env(
         "CircleCrossing-v0",
@@ -208,7 +268,7 @@ def main(argv: list[str] | None = None) -> None:
         venv,
         seed=args.seed,
         verbose=1,
-        il_episodes=args.il_episodes,
+        il_episodes=0 if args.init_from else args.il_episodes,
         il_epochs=args.il_epochs,
         il_optimizer=args.il_optimizer,
         il_safety_space_m=args.il_safety_space,
@@ -227,7 +287,25 @@ def main(argv: list[str] | None = None) -> None:
         gradient_steps=args.gradient_steps,
         policy_kwargs={"inference": args.inference},
     )
-    curve_cb = CurveCallback(env_kwargs, args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
+    if args.eval_scenario:
+        from socnav_agents.benchmark.scenarios import SCENARIOS
+
+        if args.eval_scenario not in SCENARIOS:
+            raise SystemExit(
+                f"--eval-scenario {args.eval_scenario!r} is not a benchmark scenario; "
+                f"allowed: {', '.join(SCENARIOS)}"
+            )
+        eval_env = SCENARIOS[args.eval_scenario].make_env()
+    else:
+        eval_env = gym.make("CircleCrossing-v0", **env_kwargs)
+    curve_cb = CurveCallback(eval_env, args.eval_freq, args.eval_episodes, t0, args.max_wall_s)
+    if args.init_from:
+        from socnav_agents.sarl.pretrained import load_sarl
+
+        init = load_sarl(args.init_from).policy.value_net.state_dict()
+        model.policy.value_net.load_state_dict(init)
+        model.policy.target_net.load_state_dict(init)
+        model.imitation_done = True
     model.learn(args.timesteps, callback=curve_cb, log_interval=200)
     train_s = time.time() - t0
     if curve_cb.best_state is None:  # stopped during the demonstrations: nothing validated
@@ -251,6 +329,8 @@ def main(argv: list[str] | None = None) -> None:
         "train_wall_s": round(train_s, 1),
         "test_500": test,
         "torch": torch.__version__,
+        "init_from": args.init_from,
+        "eval_scenario": args.eval_scenario,
     }
     out = save_pretrained(model, args.out, record)
     print(f"wrote {out}", flush=True)
