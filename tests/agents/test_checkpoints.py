@@ -17,6 +17,7 @@ from socnav_agents.common.checkpoints import (
     save_checkpoint,
 )
 from socnav_agents.ppo.policy import load_ppo, save_ppo
+from socnav_agents.sarl.pretrained import load_sarl, save_pretrained
 from socnav_agents.social.network import load_social_module, save_social_module
 
 
@@ -48,6 +49,14 @@ def test_bundled_social_module_saves_back_byte_for_byte(tmp_path):
     out = save_social_module(module, tmp_path / "s.safetensors", metadata=metadata)
     assert out.read_bytes() == shipped.read_bytes()
     assert (tmp_path / "s.json").read_bytes() == shipped.with_suffix(".json").read_bytes()
+
+
+def test_bundled_sarl_saves_back_byte_for_byte(tmp_path):
+    model = load_sarl(PRETRAINED_DIR / "sarl")
+    save_pretrained(model, tmp_path / "sarl", record=model.pretrained_record)
+    for suffix in (".json", ".safetensors"):
+        shipped = (PRETRAINED_DIR / "sarl").with_suffix(suffix).read_bytes()
+        assert (tmp_path / "sarl").with_suffix(suffix).read_bytes() == shipped, suffix
 
 
 def test_pair_round_trip_and_checks(tmp_path):
