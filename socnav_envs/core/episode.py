@@ -449,8 +449,9 @@ class Episode:
         progress = self.progress
         result = []
         for outcome in outcomes:
+            present = None
             if self.replay is not None:  # the crowd where the recording puts it
-                outcome = self.replay.settle(outcome, R, radii)
+                outcome, present = self.replay.settle(outcome, R, radii)
             pos = outcome.positions
             agents = [
                 progress[b].advance(
@@ -474,7 +475,6 @@ class Episode:
             if L:
                 new_starts = np.concatenate([self.human_starts[:L], new_starts])
                 new_goals = np.concatenate([self.human_goals[:L], new_goals])
-            present = None if self.replay is None else self.replay.next_present()
             result.append(
                 Transition(outcome, new_starts, new_goals, tuple(agents), time_s, present)
             )
@@ -495,7 +495,7 @@ class Episode:
                 self.human_goals[b - R] = progress.goal()
         if self.replay is not None:  # pedestrians enter, leave, may switch to reacting
             robots = out.positions[:0] if self.robots_absent else out.positions[:R]
-            if self.replay.commit(robots, out.positions[R:]):
+            if self.replay.commit(robots, out.positions[R:], transition.human_present):
                 self._replay_policies()
             entered = np.flatnonzero(self.replay.present & ~self.human_present)
             for row in self.trail:  # a slot's new pedestrian starts a trail of its own

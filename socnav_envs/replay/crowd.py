@@ -150,6 +150,9 @@ class ReplayCrowd:
         self.step = 0
         self.reactive = np.zeros(n, dtype=bool)
         self._reactive_pedestrian = np.full(n, -1, dtype=np.int64)
+        #: (n,) bool, slots whose pedestrian is held back off-stage: its recorded entry would
+        #: have overlapped a robot, so it enters once its recorded place is clear.
+        self.held = np.zeros(n, dtype=bool)
         self.policies: list[HumanPolicy] = []
 
     @property
@@ -159,8 +162,8 @@ class ReplayCrowd:
 
     @property
     def present(self) -> np.ndarray:
-        """(n,) bool, which slots hold a pedestrian now."""
-        return self.window.present[self.step].copy()
+        """(n,) bool, which slots hold a pedestrian in the scene now (not held back)."""
+        return self.window.present[self.step] & ~self.held
 
     @property
     def goals(self) -> np.ndarray:
@@ -205,22 +208,24 @@ class ReplayCrowd:
             raise FloatingPointError("the reactive model returned a non-finite velocity")
         return vel
 
-    def next_present(self) -> np.ndarray:
-        """(n,) bool, which slots hold a pedestrian after the coming step."""
-        return self.window.present[min(self.step + 1, self.window.num_steps)].copy()
-
     def next_goals(self) -> np.ndarray:
         """(n, 2) the occupants' goals after the coming step."""
         return self.window.goals[min(self.step + 1, self.window.num_steps)].copy()
 
-    def settle(self, outcome: StepOutcome, num_robots: int, radii: np.ndarray) -> StepOutcome:
-        """The world's outcome of the coming step with the crowd where the recording puts it.
+    def settle(
+        self, outcome: StepOutcome, num_robots: int, radii: np.ndarray
+    ) -> tuple[StepOutcome, np.ndarray]:
+        """The world's outcome of the coming step with the crowd where the recording puts it,
+        and which slots are in the scene after it.
 
         Recorded slots get the interpolated recording's position at the next step and the
         recorded velocity of the step (entering and leaving pedestrians are moved in and out
         of the parking place); reactive pedestrians keep the world's result while their
-        recorded track lasts. A pedestrian who enters where a robot is counts as that robot's
-        collision, and its distance enters the robot's minimum distance of the step.
+        recorded track lasts. A pedestrian whose entry (or a held-back pedestrian whose
+        recorded place now) would overlap a robot stays parked, held back, and enters at the
+        first step its recorded place is clear (a recording knows nothing of the robot: without
+        this, someone appearing on top of it would count as its collision). The distance of
+        those who enter counts in the robots' minimum distance of the step.
         """
         w = self.window
         k = self.step
@@ -236,23 +241,32 @@ class ReplayCrowd:
         velocities = outcome.velocities.copy()
         positions[R:][recorded] = w.positions[k + 1][recorded]
         velocities[R:][recorded] = w.velocities[k][recorded]
-        entering = w.present[k + 1] & (w.pedestrian[k] != w.pedestrian[k + 1])
-        min_h = np.array(outcome.min_human_distance, dtype=np.float64)
-        collided = np.array(outcome.collided, dtype=bool)
+        same = w.pedestrian[k] == w.pedestrian[k + 1]
+        entering = w.present[k + 1] & (~same | (self.held & same))
+        present = w.present[k + 1].copy()
+        min_h = np.asarray(outcome.min_human_distance, dtype=np.float64)
         if entering.any():
-            idx = R + np.flatnonzero(entering)
-            d = positions[:R, None] - positions[None, idx]
-            gaps = np.hypot(d[..., 0], d[..., 1]) - (radii[:R, None] + radii[None, idx])
-            min_h = np.minimum(min_h, gaps.min(axis=1))
-            collided |= (gaps < 0).any(axis=1)
+            slots = np.flatnonzero(entering)
+            d = positions[:R, None] - positions[None, R + slots]
+            gaps = np.hypot(d[..., 0], d[..., 1]) - (radii[:R, None] + radii[None, R + slots])
+            blocked = (gaps < 0).any(axis=0)
+            held = slots[blocked]
+            present[held] = False
+            positions[R + held] = w.park[held]
+            velocities[R + held] = 0.0
+            if (~blocked).any():
+                min_h = np.minimum(min_h, gaps[:, ~blocked].min(axis=1))
         return outcome._replace(
-            positions=positions, velocities=velocities, min_human_distance=min_h,
-            collided=collided,
-        )  # fmt: skip
+            positions=positions, velocities=velocities, min_human_distance=min_h
+        ), present
 
-    def commit(self, robot_positions: np.ndarray, human_positions: np.ndarray) -> bool:
-        """Advance to the next step, then :meth:`update`."""
+    def commit(
+        self, robot_positions: np.ndarray, human_positions: np.ndarray, present: np.ndarray
+    ) -> bool:
+        """Advance to the next step (``present``: the slots in the scene after it, as
+        :meth:`settle` gave them), then :meth:`update`."""
         self.step += 1
+        self.held = self.window.present[self.step] & ~present
         return self.update(robot_positions, human_positions)
 
     def update(self, robot_positions: np.ndarray, human_positions: np.ndarray) -> bool:
@@ -267,7 +281,7 @@ class ReplayCrowd:
         if self.config.reactive is not None:
             d = human_positions[:, None] - robot_positions[None]
             near = (np.hypot(d[..., 0], d[..., 1]) <= self.config.reactive_radius_m).any(axis=1)
-            newly = w.present[k] & ~self.reactive & near
+            newly = self.present & ~self.reactive & near
         if not (lost.any() or newly.any()):
             return False
         self.reactive = (self.reactive & ~lost) | newly

@@ -69,6 +69,7 @@ class ReplayWindow:
             pedestrian holds the slot at both ends).
         mean_speed_mps: (K + 1, n) the occupant's mean recorded speed over its whole track.
         robot_start, robot_goal: (2,) the robot's straight route.
+        park: (n, 2) each slot's parking place, off-stage.
     """
 
     start_step: int
@@ -80,6 +81,7 @@ class ReplayWindow:
     mean_speed_mps: np.ndarray
     robot_start: np.ndarray
     robot_goal: np.ndarray
+    park: np.ndarray
 
     @property
     def num_steps(self) -> int:
@@ -206,8 +208,9 @@ class ReplayScene:
         if route is None:
             return None
         return ReplayWindow(
-            start_step, positions, present, pedestrian, goals, velocities, speed, *route
-        )
+            start_step, positions, present, pedestrian, goals, velocities, speed, *route,
+            park=self.park_positions(),
+        )  # fmt: skip
 
     @functools.cached_property
     def tracks_ids(self) -> np.ndarray:

@@ -563,3 +563,58 @@ def test_vector_env_worlds_equal_single_envs_with_reactive_pedestrians(reactive)
         replay={"recording": "biwi_hotel", "reactive": reactive},
     )  # fmt: skip
     assert seen["ends"] > 0
+
+
+# ------------------------------------------------------------------ entering onto the robot
+def test_a_pedestrian_entering_onto_the_robot_is_held_back_until_clear():
+    from socnav_envs.core.config import EnvConfig
+    from socnav_envs.core.world import StepOutcome
+    from socnav_envs.replay.crowd import ReplayCrowd
+    from socnav_envs.replay.scene import ReplayWindow
+
+    # One slot, 3 steps: absent at step 0, then recorded at (0, 0), (0, 0.2), (3, 0).
+    park = np.array([[60.0, 0.0]])
+    positions = np.array([park, [[0.0, 0.0]], [[0.0, 0.2]], [[3.0, 0.0]]])
+    window = ReplayWindow(
+        start_step=0,
+        positions=positions,
+        present=np.array([[False], [True], [True], [True]]),
+        pedestrian=np.array([[-1], [7], [7], [7]]),
+        goals=np.array([park, [[3.0, 0.0]], [[3.0, 0.0]], [[3.0, 0.0]]]),
+        velocities=np.array([[[0.0, 0.0]], [[0.0, 0.8]], [[11.2, -0.8]]]),
+        mean_speed_mps=np.ones((4, 1)),
+        robot_start=np.zeros(2),
+        robot_goal=np.array([0.0, 8.0]),
+        park=park,
+    )
+    crowd = ReplayCrowd(window, EnvConfig(), ReplayConfig(recording="biwi_eth"))
+    radii = np.array([0.3, 0.3])
+
+    def step(robot_xy):
+        out = StepOutcome(
+            positions=np.array([robot_xy, park[0]]),
+            velocities=np.zeros((2, 2)),
+            robot_headings=np.zeros(1),
+            min_human_distance=np.array([np.inf]),
+            min_robot_distance=np.array([np.inf]),
+            collided=np.array([False]),
+            collided_with_robot=np.array([False]),
+            physics=False,
+        )
+        settled, present = crowd.settle(out, 1, radii)
+        crowd.commit(settled.positions[:1], settled.positions[1:], present)
+        return settled, present
+
+    # The robot stands where the pedestrian would appear: held back, parked, no collision.
+    settled, present = step([0.0, 0.1])
+    assert not present[0] and not crowd.present[0] and not settled.collided[0]
+    np.testing.assert_array_equal(settled.positions[1], park[0])
+    assert settled.min_human_distance[0] == np.inf
+    # Still in the way at (0, 0.2): held again.
+    settled, present = step([0.0, 0.3])
+    assert not present[0] and not settled.collided[0]
+    # Clear: it enters at its recorded place, 3 m − 0.6 m from the robot.
+    settled, present = step([0.0, 0.0])
+    assert present[0] and crowd.present[0]
+    np.testing.assert_array_equal(settled.positions[1], [3.0, 0.0])
+    assert settled.min_human_distance[0] == pytest.approx(2.4)
