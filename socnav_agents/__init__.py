@@ -17,6 +17,18 @@ def _load_sarl(**kwargs: Any) -> Any:
     return load_sarl(**kwargs)
 
 
+def _load_sarl_obs(**kwargs: Any) -> Any:
+    from socnav_agents.sarl.pretrained import load_sarl_obs
+
+    return load_sarl_obs(**kwargs)
+
+
+def _load_socsarl_ol_obs(**kwargs: Any) -> Any:
+    from socnav_agents.socsarl.pretrained import load_socsarl_obs
+
+    return load_socsarl_obs(online=True, **kwargs)
+
+
 def _load_socsarl(**kwargs: Any) -> Any:
     from socnav_agents.socsarl.pretrained import load_socsarl_fixed
 
@@ -55,13 +67,17 @@ def _load_social_module(**kwargs: Any) -> Any:
 
 #: name -> loader(**kwargs) -> ready model.
 PRETRAINED: dict[str, Callable[..., Any]] = {
+    # The privileged SARL (query_env: CrowdNav's and the paper's setting), the reproduction
+    # reference; "sarl-obs" looks ahead with what the observation holds (issue 22).
     "sarl": _load_sarl,
+    "sarl-obs": _load_sarl_obs,
     "socsarl": _load_socsarl,
     "socsarl-ol": _load_socsarl_ol,
     # The spec's literal combination rule Q + λ·S over every candidate (the two above use the
     # measured default, the trust region; docs/social.md).
     "socsarl-paper": _load_socsarl_paper,
     "socsarl-ol-paper": _load_socsarl_ol_paper,
+    "socsarl-ol-obs": _load_socsarl_ol_obs,
     "social_module": _load_social_module,
     # SB3 PPO in the robot-centric frame with a deep set over humans (examples/train_ppo.py).
     "ppo": _load_ppo,

@@ -4,7 +4,8 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 
 * a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``social-force``, ``goal-seeking``,
   ``sarl``, ``socsarl``, ``socsarl-ol`` (the trust-region combination, the default) and
-  ``socsarl-paper``, ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``ppo`` (the PPO
+  ``socsarl-paper``, ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``sarl-obs`` and
+  ``socsarl-ol-obs`` (the observation-only SARL and SOCSARL-OL over it), ``ppo`` (the PPO
   baseline) — the baselines of :mod:`socnav_agents.baselines` and the bundled weights of
   :func:`socnav_agents.load_pretrained`, imported only when used (a loader registered with
   :func:`socnav_agents.register_pretrained` gets the scenario's env when its signature has an
@@ -62,10 +63,12 @@ BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
     "social-force": ("baseline", "SocialForceRobotPolicy"),
     "goal-seeking": ("baseline", "GoalSeekingPolicy"),
     "sarl": ("pretrained", "sarl"),
+    "sarl-obs": ("pretrained", "sarl-obs"),
     "socsarl": ("pretrained", "socsarl"),
     "socsarl-ol": ("pretrained", "socsarl-ol"),
     "socsarl-paper": ("pretrained", "socsarl-paper"),
     "socsarl-ol-paper": ("pretrained", "socsarl-ol-paper"),
+    "socsarl-ol-obs": ("pretrained", "socsarl-ol-obs"),
     "ppo": ("pretrained", "ppo"),
 }
 #: Names in tables and plots.
@@ -74,10 +77,12 @@ DISPLAY_NAMES = {
     "social-force": "social force",
     "goal-seeking": "goal-seeking",
     "sarl": "SARL",
+    "sarl-obs": "SARL (observations)",
     "socsarl": "SOCSARL",
     "socsarl-ol": "SOCSARL-OL",
     "socsarl-paper": "SOCSARL (literal rule)",
     "socsarl-ol-paper": "SOCSARL-OL (literal rule)",
+    "socsarl-ol-obs": "SOCSARL-OL (observations)",
     "ppo": "PPO",
 }
 #: The policies of a bare ``socnav-bench``; the ones that cannot be built are skipped with a

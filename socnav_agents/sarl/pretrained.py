@@ -192,3 +192,36 @@ def _read_config(json_path: Path) -> dict[str, Any]:
     if SHA256_KEY in config and not isinstance(config[SHA256_KEY], str):
         raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be a hex string")
     return config
+
+
+#: The bundled observation-only SARL's stem in ``socnav_agents/pretrained/`` (issue 22).
+OBSERVATION_ONLY = "sarl-obs"
+
+
+def load_sarl_obs(path: str | Path | None = None, env: Any = None, **kwargs: Any):
+    """The observation-only SARL (``load_pretrained("sarl-obs")``): its lookahead moves the
+    humans at their observed velocities (constant velocity, ``query_env=False``), so
+    ``predict(obs)`` needs no env and its ``information`` is ``"observations"``.
+
+    Args:
+        path: path stem (default: the bundled ``socnav_agents/pretrained/sarl-obs``).
+        env: optional env to attach (as :func:`load_sarl`).
+        **kwargs: SARL hyper-parameters overriding the stored ones, except ``query_env``.
+
+    Raises:
+        ValueError: ``query_env=True`` asked for (that is the privileged ``"sarl"``).
+        CheckpointError: as :func:`load_sarl`; also a checkpoint that stores
+            ``query_env=True``.
+    """
+    if kwargs.get("query_env"):
+        raise ValueError(
+            "sarl-obs is the observation-only SARL (query_env=False); the privileged lookahead "
+            "is load_pretrained('sarl') (CrowdNav's query_env setting)"
+        )
+    path = Path(path) if path is not None else PRETRAINED_DIR / OBSERVATION_ONLY
+    model = load_sarl(path, env=env, **kwargs)
+    if model.query_env:
+        raise CheckpointError(
+            f"{path.with_suffix('.json')} stores query_env=True: not an observation-only SARL"
+        )
+    return model

@@ -48,6 +48,31 @@ def load_socsarl(
     )
 
 
+def load_socsarl_obs(online: bool = True, **kwargs: Any) -> SocialNavigationPolicy:
+    """SOCSARL(-OL) over the observation-only SARL (``socsarl-ol-obs``): the bundled S on the
+    bundled ``sarl-obs`` weights, ``query_env=False``; ``predict(obs)`` needs no env.
+
+    Raises:
+        ValueError: ``sarl_path`` or ``query_env=True`` given (use :func:`load_socsarl`).
+    """
+    from socnav_agents.common.checkpoints import PRETRAINED_DIR
+    from socnav_agents.sarl.pretrained import OBSERVATION_ONLY
+
+    sarl_kwargs = dict(kwargs.pop("sarl_kwargs", None) or {})
+    if "sarl_path" in kwargs or sarl_kwargs.get("query_env"):
+        raise ValueError(
+            "socsarl-ol-obs is SOCSARL-OL over the bundled observation-only SARL; for another "
+            "base use load_socsarl(sarl_path=..., sarl_kwargs=...)"
+        )
+    sarl_kwargs["query_env"] = False
+    return load_socsarl(
+        online=online,
+        sarl_path=PRETRAINED_DIR / OBSERVATION_ONLY,
+        sarl_kwargs=sarl_kwargs,
+        **kwargs,
+    )
+
+
 def load_socsarl_fixed(**kwargs: Any) -> SocialNavigationPolicy:
     """SOCSARL: the bundled SARL + the bundled S, no online learning."""
     return load_socsarl(online=False, **kwargs)

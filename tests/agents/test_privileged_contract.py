@@ -183,3 +183,40 @@ def test_every_builtin_takes_the_common_predict_signature(name):
     assert env.action_space.contains(int(action))
     if getattr(policy, "information", "observations") == "observations":
         assert policy.predict(obs, env=env)[0] == policy.predict(obs)[0]
+
+
+# ---------------------------------------------------------------------- the observation-only SARL
+def test_sarl_obs_predicts_without_env():
+    env = gym.make("CircleCrossing-v0", **SF5)
+    other = gym.make("CircleCrossing-v0", **SF5)
+    other.reset(seed=9)
+    model = load_pretrained("sarl-obs")
+    assert model.query_env is False and model.information == "observations"
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        action, _ = model.predict(obs)
+        assert action == model.predict(obs, env=other)[0]  # no env is read
+        obs, *_ = env.step(action)
+
+
+def test_sarl_obs_is_never_privileged():
+    from socnav_agents.common.checkpoints import PRETRAINED_DIR, CheckpointError
+    from socnav_agents.sarl.pretrained import load_sarl_obs
+
+    with pytest.raises(ValueError, match="observation-only"):
+        load_pretrained("sarl-obs", query_env=True)
+    with pytest.raises(CheckpointError, match="stores query_env=True"):
+        load_sarl_obs(PRETRAINED_DIR / "sarl")  # the privileged checkpoint
+    for suffix in (".safetensors", ".json"):
+        assert (PRETRAINED_DIR / "sarl-obs").with_suffix(suffix).stat().st_size < 5_000_000
+
+
+def test_socsarl_ol_obs_predicts_without_env():
+    env = gym.make("CircleCrossing-v0", **SF5)
+    policy = load_pretrained("socsarl-ol-obs")
+    assert policy.information == "observations" and policy.base.query_env is False
+    obs, _ = env.reset(seed=0)
+    for _ in range(14):  # past the 11 observed states: S scores the trust region
+        action, _ = policy.predict(obs)
+        obs, *_ = env.step(action)
+    assert policy.last_social_term is not None and policy.learner.total_steps == 14
