@@ -4,7 +4,9 @@
 
 The defaults are the bundled weights' recipe (docs/agents.md): CrowdNav's reward, the
 ``query_env`` lookahead and the imitation warm start alone (``--timesteps 0``); the spec's full
-recipe is ``--reward paper --no-query-env --timesteps 300000``.
+recipe is ``--reward paper --no-query-env --timesteps 300000``. The observation-only ``sarl-obs``
+weights: ``--init-from socnav_agents/pretrained/sarl --no-query-env --human-policy social_force
+--num-humans 5-10 --timesteps 40000`` and the options in docs/agents.md (Observation-only SARL).
 
 Reads top to bottom: training envs (a SubprocVecEnv, the main process does the batched
 lookahead and the gradient steps), the model, an evaluation callback that records success vs

@@ -312,7 +312,15 @@ class SARL(BaseAlgorithm):
     # ------------------------------------------------------------------ acting
     def predict(self, observation, state=None, episode_start=None, deterministic=True, env=None):
         """Greedy lookahead action(s), ``(action, state)`` as SB3. ``env``: with
-        ``query_env=True``, the env that produced ``observation`` (default: the model's)."""
+        ``query_env=True``, the env that produced ``observation`` (default: the model's);
+        ignored otherwise.
+
+        Raises:
+            ObservationMismatchError: with ``query_env=True``, an observation that does not
+                come from that env's current state (another env, episode or step).
+            ValueError: with ``query_env=True`` and no env at all (the message says how to
+                pass one).
+        """
         if self.query_env and env is None:
             env = self.env
         return self.policy.predict(observation, state, episode_start, deterministic, env=env)
