@@ -504,8 +504,12 @@ class Episode:
         self.time_s = transition.time_s
         self.steps += 1
         self._human_velocities = None
-        self.trail.append(self._trail_row(out.positions))
-        self.record.append(out.positions, out.velocities, self.human_present)
+        row = self._trail_row(out.positions)
+        self.trail.append(row)
+        if self.replay is None:  # the trail's row is a plain copy, the presence mask fixed
+            self.record.append(row, out.velocities, self.human_present, kept=(True, True))
+        else:  # (a replay marks absent humans NaN in the trail and changes who is present)
+            self.record.append(out.positions, out.velocities, self.human_present)
         robot = transition.agents[0]
         if robot is not None and robot.reached_goal:
             if any(p.from_goal == robot.goal_index for p in self.config.context_shift):

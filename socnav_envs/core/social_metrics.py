@@ -59,11 +59,20 @@ class CrowdRecord:
         self.first_starts = positions[len(positions) - len(present) :].copy()
         self.first_goals = first_goals.copy()
 
-    def append(self, positions: np.ndarray, velocities: np.ndarray, present: np.ndarray) -> None:
-        """Record the state after one committed step (copies: the world may reuse arrays)."""
-        self.positions.append(positions.copy())
+    def append(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        present: np.ndarray,
+        kept: tuple[bool, bool] = (False, False),
+    ) -> None:
+        """Record the state after one committed step. Arrays are copied (the world may reuse
+        them) unless ``kept`` says the caller hands over ``positions`` / ``present`` arrays
+        that nothing changes any more (the episode's own trail row, its fixed presence mask):
+        the hot path then saves two copies per step."""
+        self.positions.append(positions if kept[0] else positions.copy())
         self.velocities.append(velocities.copy())
-        self.present.append(present.copy())
+        self.present.append(present if kept[1] else present.copy())
 
     def __len__(self) -> int:
         return len(self.positions)
