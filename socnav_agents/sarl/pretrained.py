@@ -10,7 +10,6 @@ naming the file and the problem. Nothing is unpickled.
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 from typing import Any
@@ -22,14 +21,9 @@ from socnav_agents.common.checkpoints import (
     SHA256_KEY,
     TENSORS_KEY,
     CheckpointError,
-    check_tensors,
-    read_sidecar,
-    read_weights,
-    require_files,
-    serialize_tensors,
-    write_weights,
+    load_checkpoint,
+    save_checkpoint,
 )
-from socnav_envs.core.atomic import atomic_write_text
 from socnav_envs.observations import dict_space, flat_space
 
 FORMAT = "socnav-sarl-v1"
@@ -69,8 +63,6 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
         path: output path stem.
         record: free-form training record stored under ``"record"`` (command, seed, timing).
     """
-    path = Path(path)
-    payload, entries = serialize_tensors(model.policy.value_net.state_dict())
     obs_space = model.observation_space
     kwargs = {
         k: v for k, v in model.policy_kwargs.items() if k not in ("gamma", "query_env", "optimizer")
@@ -85,15 +77,10 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
         "hyperparameters": {k: getattr(model, k) for k in HYPERPARAMETERS},
         "seed": model.seed,
         "record": record or {},
-        **entries,
     }
-    text = json.dumps(config, indent=2, sort_keys=True) + "\n"  # fails before writing if not JSON
-    # Weights first, then the sidecar that vouches for them: each written atomically (temp file,
-    # then rename), so a crash leaves the old pair, or new weights the old sidecar refuses.
-    write_weights(path.with_suffix(".safetensors"), payload)
-    out = path.with_suffix(".json")
-    atomic_write_text(out, text)
-    return out
+    # Weights first, then the sidecar that vouches for them, each atomically (save_checkpoint).
+    weights = Path(path).with_suffix(".safetensors")
+    return save_checkpoint(weights, model.policy.value_net.state_dict(), config)
 
 
 #: Lookahead settings a checkpoint keeps whatever env it is attached to.
@@ -122,43 +109,51 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
     from socnav_agents.sarl.sarl import SARL, env_policy_kwargs
 
     path = Path(path) if path is not None else PRETRAINED_DIR / "sarl"
-    json_path, weights_path = path.with_suffix(".json"), path.with_suffix(".safetensors")
-    require_files("SARL", json_path, weights_path)
-    config = _read_config(json_path)
     env_kwargs = env_policy_kwargs(env) if env is not None else {}
     for key in TRAINED_REWARD_KEYS:  # the value was trained with the stored reward
         env_kwargs.pop(key, None)
-    digest = config.get(SHA256_KEY)
-    if digest is None:
-        warnings.warn(
-            f"{json_path} records no SHA-256 of the weights (written before save_pretrained "
-            "recorded one): the weights are checked for shape and finiteness only; save the "
-            "model again to add it",
-            UserWarning,
-            stacklevel=2,
-        )
-    tensors = read_weights(weights_path, digest)
-    hyper = {**config.get("hyperparameters", {}), **kwargs}
-    n = config["num_slots"]
-    obs_space = dict_space(n) if config["observation"] == "dict" else flat_space(n)
-    try:
-        model = SARL(
-            "SarlPolicy",
-            None,
-            policy_kwargs={**config["policy_kwargs"], **env_kwargs},
-            seed=config.get("seed"),
-            _init_setup_model=False,
-            **hyper,
-        )
-        model.observation_space = obs_space
-        model.action_space = spaces.Discrete(config["num_actions"])
-        model._setup_model()
-    except (TypeError, ValueError) as e:
-        given = f" with the keywords {sorted(kwargs)}" if kwargs else ""
-        raise CheckpointError(f"{json_path}: invalid SARL settings{given}: {e}") from e
-    net = model.policy.value_net
-    check_tensors(weights_path, tensors, net.state_dict(), config.get(TENSORS_KEY), "SARL's net")
-    net.load_state_dict(tensors, strict=True)
+    built: list[Any] = []
+
+    def build(sidecar: dict[str, Any], json_path: Path):
+        config = _check_config(sidecar, json_path)
+        if config.get(SHA256_KEY) is None:
+            warnings.warn(
+                f"{json_path} records no SHA-256 of the weights (written before save_pretrained "
+                "recorded one): the weights are checked for shape and finiteness only; save the "
+                "model again to add it",
+                UserWarning,
+                stacklevel=4,
+            )
+        hyper = {**config.get("hyperparameters", {}), **kwargs}
+        n = config["num_slots"]
+        try:
+            model = SARL(
+                "SarlPolicy",
+                None,
+                policy_kwargs={**config["policy_kwargs"], **env_kwargs},
+                seed=config.get("seed"),
+                _init_setup_model=False,
+                **hyper,
+            )
+            model.observation_space = dict_space(n) if config["observation"] == "dict" else (
+                flat_space(n)
+            )
+            model.action_space = spaces.Discrete(config["num_actions"])
+            model._setup_model()
+        except (TypeError, ValueError) as e:
+            given = f" with the keywords {sorted(kwargs)}" if kwargs else ""
+            raise CheckpointError(f"{json_path}: invalid SARL settings{given}: {e}") from e
+        built.append(model)
+        return model.policy.value_net
+
+    net, config = load_checkpoint(
+        path.with_suffix(".safetensors"),
+        build,
+        what="SARL",
+        architecture="SARL's net",
+        require_digest=False,
+    )
+    model = built[0]
     model.policy.target_net.load_state_dict(net.state_dict())
     model.imitation_done = True
     model.pretrained_record = config.get("record", {})
@@ -167,9 +162,8 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
     return model
 
 
-def _read_config(json_path: Path) -> dict[str, Any]:
-    """The sidecar, with its required keys and their types checked."""
-    config = read_sidecar(json_path)
+def _check_config(config: dict[str, Any], json_path: Path) -> dict[str, Any]:
+    """``config`` (the sidecar), with its required keys and their types checked."""
     if config.get("format") != FORMAT:
         raise CheckpointError(
             f"{json_path} is not a socnav SARL checkpoint (format {config.get('format')!r}, "
