@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pickle
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -260,8 +261,10 @@ def test_variants_example_factories_switch_one_option(load_example, tmp_path, mo
 @pytest.mark.slow
 def test_variants_example_trains_a_unit_bug_module(load_example, tmp_path, monkeypatch):
     variants = load_example("socsarl_variants")
-    eth = variants.ETH_UCY / "biwi_eth.txt"
-    out = variants.train_unit_bug(eth, tmp_path / "s.safetensors", epochs=1)
+    # The tests' own copy of an ETH/UCY recording (the shared data folder beside the checkout
+    # need not exist where the tests run).
+    recording = Path(__file__).parent / "social" / "data" / "crowds_zara01.txt"
+    out = variants.train_unit_bug(recording, tmp_path / "s.safetensors", epochs=1)
     monkeypatch.setenv("SOCNAV_UNIT_BUG_S", str(out))
     policy = variants.unit_bug(env=gym.make("CircleCrossing-v0", num_humans=5))
     assert policy.combination == "paper"
