@@ -1,12 +1,16 @@
-"""Small helpers shared by the benchmark scripts: a Markdown table, printed and written."""
+"""Small helpers shared by the benchmark scripts: a Markdown table, printed and written, and
+the bare RVO2 loop that several speed tables are measured against."""
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
+
+import pyrvo
 
 from socnav_envs.core.atomic import atomic_write_text
 
@@ -27,3 +31,25 @@ def machine_line() -> str:
 def write_report(path: Path, text: str) -> None:
     """Write atomically (temp file in the same folder, then rename)."""
     atomic_write_text(path, text)
+
+
+def bare_pyrvo_s_per_step(num_humans: int, steps: int, clock) -> float:
+    """Seconds per world-step (by ``clock``) of a bare RVO2 loop on ``num_humans`` + 1 agents
+    (the visible robot) on a radius-4 m circle: set each preferred velocity, step, read each
+    velocity — the floor the env's ORCA step is compared with."""
+    sim = pyrvo.RVOSimulator()
+    sim.set_time_step(0.25)
+    sim.set_agent_defaults(10.0, 10, 5.0, 5.0, 0.31, 1.0)
+    n = num_humans + 1  # + the visible robot
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        sim.add_agent((4 * math.cos(a), 4 * math.sin(a)))
+    t0 = clock()
+    for _ in range(steps):
+        for i in range(n):
+            p = sim.get_agent_position(i)
+            sim.set_agent_pref_velocity(i, (-p.x / 4, -p.y / 4))
+        sim.do_step()
+        for i in range(n):
+            sim.get_agent_velocity(i)
+    return (clock() - t0) / steps

@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import pickle
 import time
@@ -28,8 +27,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pyrvo
-from _table import machine_line, markdown_table, write_report
+from _table import bare_pyrvo_s_per_step, machine_line, markdown_table, write_report
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "env_throughput.md"
 
@@ -240,23 +238,8 @@ def ppo_table(rounds: int, n_envs: int = 16) -> str:
 
 
 def pyrvo_floor(num_humans: int, steps: int) -> float:
-    """A bare RVO2 loop on the same agents: set prefs, step, read velocities."""
-    sim = pyrvo.RVOSimulator()
-    sim.set_time_step(0.25)
-    sim.set_agent_defaults(10.0, 10, 5.0, 5.0, 0.31, 1.0)
-    n = num_humans + 1  # + the visible robot
-    for i in range(n):
-        a = 2 * math.pi * i / n
-        sim.add_agent((4 * math.cos(a), 4 * math.sin(a)))
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        for i in range(n):
-            p = sim.get_agent_position(i)
-            sim.set_agent_pref_velocity(i, (-p.x / 4, -p.y / 4))
-        sim.do_step()
-        for i in range(n):
-            sim.get_agent_velocity(i)
-    return steps / (time.perf_counter() - t0)
+    """World-steps/s of a bare RVO2 loop on the same agents: set prefs, step, read velocities."""
+    return 1.0 / bare_pyrvo_s_per_step(num_humans, steps, time.perf_counter)
 
 
 def _median_us(fn, calls: int) -> float:

@@ -37,10 +37,14 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pyrvo
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _table import machine_line, markdown_table, write_report  # noqa: E402
+from _table import (  # noqa: E402
+    bare_pyrvo_s_per_step,
+    machine_line,
+    markdown_table,
+    write_report,
+)
 
 import socnav_envs  # noqa: E402, F401  (registers the envs)
 from socnav_envs.core.config import OrcaConfig  # noqa: E402
@@ -181,22 +185,7 @@ def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> flo
 
 def bare_pyrvo_us(num_humans: int, steps: int) -> float:
     """``benchmarks/env_throughput.py``'s floor: one RVO2 simulator of the same agents."""
-    sim = pyrvo.RVOSimulator()
-    sim.set_time_step(0.25)
-    sim.set_agent_defaults(10.0, 10, 5.0, 5.0, 0.31, 1.0)
-    n = num_humans + 1  # + the visible robot
-    for i in range(n):
-        a = 2 * math.pi * i / n
-        sim.add_agent((4 * math.cos(a), 4 * math.sin(a)))
-    t0 = clock()
-    for _ in range(steps):
-        for i in range(n):
-            p = sim.get_agent_position(i)
-            sim.set_agent_pref_velocity(i, (-p.x / 4, -p.y / 4))
-        sim.do_step()
-        for i in range(n):
-            sim.get_agent_velocity(i)
-    return (clock() - t0) / steps * 1e6
+    return bare_pyrvo_s_per_step(num_humans, steps, clock) * 1e6
 
 
 def env_step_us(num_humans: int, backend: str, steps: int) -> float:
