@@ -241,8 +241,8 @@ class ReplayCrowd:
         velocities = outcome.velocities.copy()
         positions[R:][recorded] = w.positions[k + 1][recorded]
         velocities[R:][recorded] = w.velocities[k][recorded]
-        same = w.pedestrian[k] == w.pedestrian[k + 1]
-        entering = w.present[k + 1] & (~same | (self.held & same))
+        # A new occupant enters, or a held-back one tries again.
+        entering = w.present[k + 1] & ((w.pedestrian[k] != w.pedestrian[k + 1]) | self.held)
         present = w.present[k + 1].copy()
         min_h = np.asarray(outcome.min_human_distance, dtype=np.float64)
         if entering.any():
