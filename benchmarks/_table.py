@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyrvo
 
-from socnav_envs.core.atomic import atomic_write_text
+from socnav_envs.files import atomic_write_text
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:

@@ -20,7 +20,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-from socnav_envs.core.atomic import atomic_path  # noqa: E402
+from socnav_envs.files import atomic_path  # noqa: E402
 
 #: Env id -> (scenario name, steps to walk before the picture).
 SCENES = {

@@ -26,7 +26,7 @@ import train_sarl  # examples/: the recipe
 
 from socnav_agents.common.evaluation import evaluate_policy_metrics
 from socnav_agents.sarl.pretrained import load_sarl
-from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
+from socnav_envs.files import atomic_write_bytes, atomic_write_text
 
 
 def measure(count: int, episodes: int, seed: int, workdir: Path) -> dict:

@@ -37,7 +37,7 @@ import torch  # noqa: E402
 from socnav_agents import load_pretrained  # noqa: E402
 from socnav_agents.benchmark.scenarios import SCENARIOS  # noqa: E402
 from socnav_agents.socsarl.policies import COMBINATIONS  # noqa: E402
-from socnav_envs.core.atomic import atomic_path  # noqa: E402
+from socnav_envs.files import atomic_path  # noqa: E402
 
 
 @dataclass

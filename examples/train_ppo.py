@@ -40,7 +40,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_agents.ppo import DeepSetExtractor, RobotCentric
 from socnav_agents.ppo.policy import save_ppo
-from socnav_envs.core.atomic import atomic_write_text
+from socnav_envs.files import atomic_write_text
 
 ENV_ID = "socnav_envs:CircleCrossing-v0"
 CROWD = {"num_humans": (5, 10), "human_policy": {"orca": 0.5, "social_force": 0.5}}
@@ -219,7 +219,7 @@ def plot_curve(curve: list[dict], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from socnav_envs.core.atomic import atomic_write_bytes
+    from socnav_envs.files import atomic_write_bytes
 
     steps = [c["timesteps"] / 1e6 for c in curve]
     fig, ax = plt.subplots(figsize=(6, 3.5))

@@ -25,18 +25,18 @@ ENV_IDS = (
 )
 
 _ENTRY_POINTS = {
-    "CircleCrossing-v0": "socnav_envs.envs.scenarios:CircleCrossingEnv",
-    "SquareCrossing-v0": "socnav_envs.envs.scenarios:SquareCrossingEnv",
-    "LongMultiGoal-v0": "socnav_envs.envs.scenarios:LongMultiGoalEnv",
-    "FrontalApproach-v0": "socnav_envs.envs.scenarios:FrontalApproachEnv",
-    "Overtaking-v0": "socnav_envs.envs.scenarios:OvertakingEnv",
-    "Intersection-v0": "socnav_envs.envs.scenarios:IntersectionEnv",
-    "NarrowCorridor-v0": "socnav_envs.envs.scenarios:NarrowCorridorEnv",
-    "Doorway-v0": "socnav_envs.envs.scenarios:DoorwayEnv",
-    "BlindCorner-v0": "socnav_envs.envs.scenarios:BlindCornerEnv",
-    "ParallelTraffic-v0": "socnav_envs.envs.scenarios:ParallelTrafficEnv",
-    "GroupCrossing-v0": "socnav_envs.envs.scenarios:GroupCrossingEnv",
-    "ReplayCrowd-v0": "socnav_envs.envs.scenarios:ReplayCrowdEnv",
+    "CircleCrossing-v0": "socnav_envs.envs.registered:CircleCrossingEnv",
+    "SquareCrossing-v0": "socnav_envs.envs.registered:SquareCrossingEnv",
+    "LongMultiGoal-v0": "socnav_envs.envs.registered:LongMultiGoalEnv",
+    "FrontalApproach-v0": "socnav_envs.envs.registered:FrontalApproachEnv",
+    "Overtaking-v0": "socnav_envs.envs.registered:OvertakingEnv",
+    "Intersection-v0": "socnav_envs.envs.registered:IntersectionEnv",
+    "NarrowCorridor-v0": "socnav_envs.envs.registered:NarrowCorridorEnv",
+    "Doorway-v0": "socnav_envs.envs.registered:DoorwayEnv",
+    "BlindCorner-v0": "socnav_envs.envs.registered:BlindCornerEnv",
+    "ParallelTraffic-v0": "socnav_envs.envs.registered:ParallelTrafficEnv",
+    "GroupCrossing-v0": "socnav_envs.envs.registered:GroupCrossingEnv",
+    "ReplayCrowd-v0": "socnav_envs.envs.registered:ReplayCrowdEnv",
 }
 
 #: ``gymnasium.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``: the native

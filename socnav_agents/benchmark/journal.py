@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from socnav_envs.core.atomic import atomic_write_text
+from socnav_envs.files import atomic_write_text
 
 RUN_FILE = "run.json"
 JOURNAL_FILE = "journal.jsonl"

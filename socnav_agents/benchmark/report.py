@@ -23,7 +23,7 @@ from typing import Any
 from socnav_agents.benchmark.policies import DISPLAY_NAMES, PRIVILEGED_MARK
 from socnav_agents.benchmark.schema import PAIRED_CONTINUOUS, RECORD_KEYS, SOCIAL_METRICS, title
 from socnav_agents.benchmark.stats import MEAN_METRICS, MEDIAN_METRICS, RATE_METRICS
-from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
+from socnav_envs.files import atomic_write_bytes, atomic_write_text
 
 #: The format of ``results.json``: 2 adds the social metrics, ``information`` per policy and
 #: infinities as ``"inf"`` (version 1 wrote them ``null``).

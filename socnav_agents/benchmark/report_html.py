@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
+from socnav_envs.files import atomic_write_bytes, atomic_write_text
 
 REPORT_FILE = "report.html"
 #: Scenario pictures (the first frame of the scenario's first seed), in the output folder.

@@ -32,7 +32,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as safetensors_load
 from safetensors.torch import save as safetensors_save
 
-from socnav_envs.core.atomic import atomic_write_bytes, atomic_write_text
+from socnav_envs.files import atomic_write_bytes, atomic_write_text
 
 #: Where the bundled weights live (``socnav_agents/pretrained/``): SARL, PPO and the social module.
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"

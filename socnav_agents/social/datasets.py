@@ -57,7 +57,7 @@ from socnav_agents.social.recordings import (
     recording_files,
 )
 from socnav_agents.social.tracklets import TRACKLET_LENGTH, cut_tracklets, normalize
-from socnav_envs.core.atomic import atomic_path
+from socnav_envs.files import atomic_path
 
 __all__ = [
     "COPY_SAMPLINGS",

@@ -29,7 +29,7 @@ from typing import Any
 from socnav_agents.common.checkpoints import CheckpointError
 from socnav_agents.common.jsonfiles import read_json
 from socnav_agents.social.network import SocialModule, load_social_module, save_social_module
-from socnav_envs.core.atomic import atomic_write_text
+from socnav_envs.files import atomic_write_text
 
 FORMAT = "socnav-socsarl-v1"
 #: The options a checkpoint stores: every plain-valued keyword of SocialNavigationPolicy.

@@ -535,12 +535,12 @@ class Episode:
         return progress.metrics(self.config, crowd)
 
 
-def step_episodes(
+def simulate_episodes(
     episodes: Sequence[Episode], velocities: np.ndarray, headings: np.ndarray
 ) -> list[Transition]:
     """The transition of one command per episode, for many episodes at once (nothing changes).
 
-    ``step_episodes(eps, v, h)[i]`` is ``eps[i].simulate(v[i][None], h[i][None])[0]`` bit for
+    ``simulate_episodes(eps, v, h)[i]`` is ``eps[i].simulate(v[i][None], h[i][None])[0]`` bit for
     bit; the vector env steps its worlds with it. The crowds of one human model that offers
     ``can_batch`` / ``batch_velocities`` (social force) get their desired velocities in one
     NumPy computation, the worlds their pair checks and free flight

@@ -1,6 +1,6 @@
 """Gymnasium envs of the family."""
 
-from socnav_envs.envs.scenarios import (
+from socnav_envs.envs.registered import (
     BlindCornerEnv,
     CircleCrossingEnv,
     DoorwayEnv,

@@ -11,9 +11,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from socnav_envs.core.config import EnvConfig, config_values
-from socnav_envs.core.episode import step_episodes
+from socnav_envs.core.episode import simulate_episodes
 from socnav_envs.core.progress import AgentStep
-from socnav_envs.envs.scenarios import (
+from socnav_envs.envs.registered import (
     BlindCornerEnv,
     CircleCrossingEnv,
     DoorwayEnv,
@@ -54,7 +54,7 @@ class SocNavVectorEnv(VectorEnv):
     World i is one :class:`~socnav_envs.envs.socnav_env.SocNavEnv` (``envs[i]``, with its own
     :class:`~socnav_envs.core.episode.Episode` and ``np_random``). ``reset`` resets each world
     through that env; ``step`` steps all of them together through the episode core
-    (:func:`~socnav_envs.core.episode.step_episodes`: the crowd models, the worlds' pair
+    (:func:`~socnav_envs.core.episode.simulate_episodes`: the crowd models, the worlds' pair
     checks and free flight batched over the worlds with NumPy, one RVO2 simulator per world
     for ORCA, pymunk for the worlds with a possible contact) and builds the observations,
     rewards and infos of all worlds at once. Every world's trajectory is bit-identical to a
@@ -238,7 +238,7 @@ class SocNavVectorEnv(VectorEnv):
             envs = [self.envs[i] for i in idx]
             headings = np.array([env.world.robot_headings[0] for env in envs])
             vel, new_headings = self._kinematics.action_velocities(arr[stepped], headings)
-            transitions = step_episodes(
+            transitions = simulate_episodes(
                 [env.episode for env in envs], vel[:, None, :], new_headings[:, None]
             )
             robots: list[AgentStep] = []

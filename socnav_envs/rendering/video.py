@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from socnav_envs.core.atomic import atomic_path
+from socnav_envs.files import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 _INSTALL_HINT = 'writing videos needs imageio and imageio-ffmpeg: pip install "socnav[video]"'

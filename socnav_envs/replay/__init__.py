@@ -6,7 +6,7 @@
 * :mod:`~socnav_envs.replay.crowd` is the ``"replay"`` scenario and the crowd of an episode;
 * :class:`~socnav_envs.replay.config.ReplayConfig` is ``EnvConfig.replay``.
 
-``ReplayCrowd-v0`` (:class:`~socnav_envs.envs.scenarios.ReplayCrowdEnv`) is the env; the
+``ReplayCrowd-v0`` (:class:`~socnav_envs.envs.registered.ReplayCrowdEnv`) is the env; the
 shipped scenes (``SCENES``) live in ``socnav_envs/data/replay``. Guide: docs/replay.md.
 """
 

@@ -95,8 +95,9 @@ def test_missing_builtin_gives_a_clear_error(tiny, monkeypatch):
 
 
 def test_a_registered_loader_gets_the_env_when_its_signature_needs_it(tiny, monkeypatch):
-    import socnav_agents
     from bench_fixtures import goal_action
+
+    import socnav_agents
 
     class Goal:
         def __init__(self, env):

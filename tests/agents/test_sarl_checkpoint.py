@@ -76,7 +76,7 @@ def test_bundled_sidecar_holds_the_bundled_weights_hash():
 def test_save_writes_the_sidecar_atomically(saved, monkeypatch):
     model, stem = saved
     before = stem.with_suffix(".json").read_text()
-    import socnav_envs.core.atomic as atomic
+    import socnav_envs.files as atomic
 
     real_replace = atomic.os.replace
 

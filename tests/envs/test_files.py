@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from socnav_envs.core.atomic import atomic_path, atomic_write_text
+from socnav_envs.files import atomic_path, atomic_write_text
 
 
 def test_replaces_on_success_and_creates_folders(tmp_path):
