@@ -84,7 +84,7 @@ def soak_agent(steps: int, every: int, seed: int = 0) -> None:
     import torch
 
     from socnav_agents import load_pretrained
-    from socnav_agents.benchmark.scenarios import SCENARIOS
+    from socnav_agents.benchmark.suite import SCENARIOS
 
     torch.set_num_threads(1)
     env = SCENARIOS[AGENT_SCENARIO].make_env()

@@ -33,7 +33,7 @@ import gymnasium as gym
 import torch
 
 import socnav_envs  # noqa: F401  (registers the envs)
-from socnav_agents.benchmark.scenarios import SCENARIOS
+from socnav_agents.benchmark.suite import SCENARIOS
 from socnav_agents.common.evaluation import evaluate_policy_metrics
 from socnav_agents.sarl.pretrained import load_sarl
 

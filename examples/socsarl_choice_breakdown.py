@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from socnav_agents import load_pretrained  # noqa: E402
-from socnav_agents.benchmark.scenarios import SCENARIOS  # noqa: E402
-from socnav_agents.socsarl.policies import COMBINATIONS  # noqa: E402
+from socnav_agents.benchmark.suite import SCENARIOS  # noqa: E402
+from socnav_agents.socsarl.social_policy import COMBINATIONS  # noqa: E402
 from socnav_envs.files import atomic_path  # noqa: E402
 
 

@@ -17,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from socnav_agents.benchmark.scenarios import SCENARIO_GROUPS, get_scenarios
+from socnav_agents.benchmark.suite import SCENARIO_GROUPS, get_scenarios
 
 
 def standing_collisions(scenario, episodes: int) -> float:

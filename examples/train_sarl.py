@@ -290,7 +290,7 @@ def main(argv: list[str] | None = None) -> None:
         policy_kwargs={"inference": args.inference},
     )
     if args.eval_scenario:
-        from socnav_agents.benchmark.scenarios import SCENARIOS
+        from socnav_agents.benchmark.suite import SCENARIOS
 
         if args.eval_scenario not in SCENARIOS:
             raise SystemExit(

@@ -19,7 +19,7 @@ PACKAGES = ("socnav_envs", "socnav_agents")
 #: down and never returns to a module it left.
 BENCHMARK_LAYERS = (
     ("schema", "interrupts"),  # the record schema (from EpisodeMetrics); signal handling
-    ("scenarios", "policies", "stats", "journal", "backends"),  # plan, analyse, journal, pools
+    ("suite", "policy_specs", "stats", "journal", "backends"),  # plan, analyse, journal, pools
     ("runner",),  # execute: episodes
     ("videos", "report", "report_html"),  # execute: videos; write: tables, plots, the page
     ("outputs",),  # write: results.json and the output folder; read an earlier run back
@@ -153,7 +153,7 @@ def test_the_graph_reads_lazy_imports_and_skips_type_checking():
     graph = import_graph()
     # socsarl's policy composes the checkpoint format (a lazy SARL import, a top-level one)
     assert {"socnav_agents.socsarl.checkpoint", "socnav_agents.sarl.pretrained"} <= graph[
-        "socnav_agents.socsarl.policies"
+        "socnav_agents.socsarl.social_policy"
     ]
 
 

@@ -1,6 +1,6 @@
 """Non-learning robot policies in the SB3 ``predict`` API, for benchmarks and demonstrations."""
 
-from socnav_agents.baselines.policies import (
+from socnav_agents.baselines.reactive import (
     GoalSeekingPolicy,
     ORCAPolicy,
     RobotPolicy,

@@ -7,7 +7,7 @@ Command line: ``socnav-bench --help`` (docs/benchmark.md).
 """
 
 from socnav_agents.benchmark.bench import check_policy, load_results, reanalyse, run_benchmark
-from socnav_agents.benchmark.policies import (
+from socnav_agents.benchmark.policy_specs import (
     BUILTIN_POLICIES,
     DEFAULT_POLICIES,
     REFERENCE_POLICY,
@@ -18,12 +18,6 @@ from socnav_agents.benchmark.policies import (
     parse_policy_spec,
 )
 from socnav_agents.benchmark.runner import run_episodes
-from socnav_agents.benchmark.scenarios import (
-    SCENARIO_GROUPS,
-    SCENARIOS,
-    BenchmarkScenario,
-    get_scenarios,
-)
 from socnav_agents.benchmark.schema import METRIC_KEYS, SOCIAL_METRICS
 from socnav_agents.benchmark.stats import (
     bootstrap_mean_interval,
@@ -33,6 +27,12 @@ from socnav_agents.benchmark.stats import (
     summarize,
     wilcoxon_signed_rank,
     wilson_interval,
+)
+from socnav_agents.benchmark.suite import (
+    SCENARIO_GROUPS,
+    SCENARIOS,
+    BenchmarkScenario,
+    get_scenarios,
 )
 
 __all__ = [

@@ -46,7 +46,7 @@ from socnav_agents.benchmark.journal import (
     write_run,
 )
 from socnav_agents.benchmark.outputs import load_results, reanalyse  # noqa: F401 (public)
-from socnav_agents.benchmark.policies import (
+from socnav_agents.benchmark.policy_specs import (
     DEFAULT_POLICIES,
     FALLBACK_POLICY,
     REFERENCE_POLICY,
@@ -68,8 +68,8 @@ from socnav_agents.benchmark.runner import (
     make_tasks,
     run_tasks,
 )
-from socnav_agents.benchmark.scenarios import BenchmarkScenario, get_scenarios
 from socnav_agents.benchmark.schema import METRIC_KEYS
+from socnav_agents.benchmark.suite import BenchmarkScenario, get_scenarios
 
 #: ``resume_benchmark(step_timeout_s=KEEP)``: the run's own step timeout.
 KEEP = "keep"
@@ -246,7 +246,7 @@ def run_benchmark(
     """Run the benchmark and write its output folder.
 
     Args:
-        policies: policy specs (see :mod:`socnav_agents.benchmark.policies`); ``None``: the
+        policies: policy specs (see :mod:`socnav_agents.benchmark.policy_specs`); ``None``: the
             defaults that are available.
         scenarios: scenario or group names (``None``: every scenario).
         episodes: episodes per scenario (the first seeds); ``None``: each scenario's own (250).

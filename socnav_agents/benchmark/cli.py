@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from socnav_agents.benchmark.interrupts import Interrupted, catch_signals
-from socnav_agents.benchmark.policies import (
+from socnav_agents.benchmark.policy_specs import (
     BUILTIN_POLICIES,
     DEFAULT_POLICIES,
     FALLBACK_POLICY,
@@ -16,7 +16,7 @@ from socnav_agents.benchmark.policies import (
     PolicyError,
 )
 from socnav_agents.benchmark.runner import DEFAULT_STEP_TIMEOUT_S
-from socnav_agents.benchmark.scenarios import (
+from socnav_agents.benchmark.suite import (
     EPISODES,
     QUICK_EPISODES,
     SCENARIO_GROUPS,

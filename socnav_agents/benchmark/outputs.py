@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from socnav_agents.benchmark import report, report_html
-from socnav_agents.benchmark.policies import INFORMATION, REFERENCE_POLICY
+from socnav_agents.benchmark.policy_specs import INFORMATION, REFERENCE_POLICY
 from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
 from socnav_agents.benchmark.stats import summarize
 from socnav_agents.common.jsonfiles import read_json

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from socnav_agents.benchmark.policies import DISPLAY_NAMES, PRIVILEGED_MARK
+from socnav_agents.benchmark.policy_specs import DISPLAY_NAMES, PRIVILEGED_MARK
 from socnav_agents.benchmark.schema import PAIRED_CONTINUOUS, RECORD_KEYS, SOCIAL_METRICS, title
 from socnav_agents.benchmark.stats import MEAN_METRICS, MEDIAN_METRICS, RATE_METRICS
 from socnav_envs.files import atomic_write_bytes, atomic_write_text

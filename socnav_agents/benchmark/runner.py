@@ -30,9 +30,9 @@ from typing import Any
 
 from socnav_agents.benchmark.backends import run_local, run_ray
 from socnav_agents.benchmark.interrupts import Interrupted, critical
-from socnav_agents.benchmark.policies import BenchPolicy, PolicyError, PolicySpec, build_policy
-from socnav_agents.benchmark.scenarios import BenchmarkScenario
+from socnav_agents.benchmark.policy_specs import BenchPolicy, PolicyError, PolicySpec, build_policy
 from socnav_agents.benchmark.schema import METRIC_KEYS, RATE_METRICS
+from socnav_agents.benchmark.suite import BenchmarkScenario
 
 BACKENDS = ("local", "ray")
 #: A policy call (one ``act``, or ``reset``) taking longer than this fails its cell.

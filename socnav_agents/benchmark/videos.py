@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from socnav_agents.benchmark.backends import run_local
-from socnav_agents.benchmark.policies import PolicySpec, build_policy
+from socnav_agents.benchmark.policy_specs import PolicySpec, build_policy
 from socnav_agents.benchmark.runner import limit_torch_threads, metric_values, progress_bar
-from socnav_agents.benchmark.scenarios import BenchmarkScenario
 from socnav_agents.benchmark.schema import METRIC_KEYS
 from socnav_agents.benchmark.stats import representative_seed
+from socnav_agents.benchmark.suite import BenchmarkScenario
 
 #: Videos stop after this many steps (100 s at 4 fps): a 68 m success fits, a timeout is cut.
 VIDEO_MAX_STEPS = 400

@@ -3,7 +3,7 @@
 Every site names its optimizer with a key of :data:`OPTIMIZERS` and builds it with
 :func:`make_optimizer`. What differs between the sites is an explicit argument, not a second
 table: SARL's ``"sgd"`` has momentum 0.9 (the reference CrowdNav's,
-:data:`socnav_agents.sarl.policies.SGD_MOMENTUM`), S's offline and online ``"sgd"`` has none;
+:data:`socnav_agents.sarl.value_policy.SGD_MOMENTUM`), S's offline and online ``"sgd"`` has none;
 only the offline training of S uses weight decay.
 """
 

@@ -1,11 +1,11 @@
 """SARL: attention value network + one-step lookahead, trained by imitation then TD learning."""
 
-from socnav_agents.sarl.policies import (
+from socnav_agents.sarl.sarl import SARL
+from socnav_agents.sarl.value_policy import (
     Lookahead,
     ObservationMismatchError,
     SarlPolicy,
     ValueNetwork,
 )
-from socnav_agents.sarl.sarl import SARL
 
 __all__ = ["SARL", "Lookahead", "ObservationMismatchError", "SarlPolicy", "ValueNetwork"]

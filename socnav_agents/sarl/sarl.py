@@ -14,11 +14,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import safe_mean
 
-from socnav_agents.baselines.policies import ORCAPolicy
+from socnav_agents.baselines.reactive import ORCAPolicy
 from socnav_agents.common.buffers import TransitionBuffer
 from socnav_agents.common.preprocessing import env_config, parse_observation
 from socnav_agents.common.sb3_loading import pickle_free_objects, warn_pickle
-from socnav_agents.sarl.policies import OPTIMIZERS, SarlPolicy
+from socnav_agents.sarl.value_policy import OPTIMIZERS, SarlPolicy
 from socnav_envs.observations import HUMAN_DIM, ROBOT_DIM, joint_state
 
 #: Which RL transitions become TD targets (``td_transitions``): ``"all"`` (the reference's and the

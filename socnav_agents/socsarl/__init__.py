@@ -16,9 +16,9 @@ from socnav_agents.social.online import (
     OnlineContextLearner,
     StateBuffer,
 )
-from socnav_agents.socsarl.policies import SocialNavigationPolicy
 from socnav_agents.socsarl.pretrained import load_socsarl
 from socnav_agents.socsarl.scoring import NumpySocialScorer
+from socnav_agents.socsarl.social_policy import SocialNavigationPolicy
 
 __all__ = [
     "AdaptationCheck",

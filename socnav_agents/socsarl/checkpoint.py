@@ -3,8 +3,8 @@
 A checkpoint is three files next to each other, for a path stem ``P``:
 
 * ``P.json`` — format, the policy's options (every keyword of
-  :class:`~socnav_agents.socsarl.policies.SocialNavigationPolicy` that is a plain value) and the
-  base: the SARL checkpoint stem it was built on (``null`` = the bundled SARL);
+  :class:`~socnav_agents.socsarl.social_policy.SocialNavigationPolicy` that is a plain value)
+  and the base: the SARL checkpoint stem it was built on (``null`` = the bundled SARL);
 * ``P.social.safetensors`` + ``P.social.json`` — network S as
   :func:`~socnav_agents.social.network.save_social_module` writes it (SHA-256 checked on load).
 
@@ -14,7 +14,8 @@ frozen at deployment).
 
 This module is the format only: :func:`save_policy` writes a policy's checkpoint and
 :func:`read_policy` reads and checks one into a :class:`PolicyCheckpoint` (options, base, S);
-:meth:`SocialNavigationPolicy.load <socnav_agents.socsarl.policies.SocialNavigationPolicy.load>`
+:meth:`SocialNavigationPolicy.load
+<socnav_agents.socsarl.social_policy.SocialNavigationPolicy.load>`
 composes it with the SARL loader. It imports neither the policy nor the loaders.
 """
 

@@ -7,7 +7,7 @@ from typing import Any
 
 from socnav_agents.social.network import load_bundled_social_module, load_social_module
 from socnav_agents.socsarl.checkpoint import SarlBase
-from socnav_agents.socsarl.policies import SocialNavigationPolicy, load_sarl_base
+from socnav_agents.socsarl.social_policy import SocialNavigationPolicy, load_sarl_base
 
 
 def load_socsarl(

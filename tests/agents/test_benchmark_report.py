@@ -18,10 +18,10 @@ import pytest
 from socnav_agents.benchmark import cli
 from socnav_agents.benchmark.bench import load_results, resume_benchmark, run_benchmark
 from socnav_agents.benchmark.journal import ResumeError
-from socnav_agents.benchmark.policies import PolicyError, build_policy, parse_policy_spec
+from socnav_agents.benchmark.policy_specs import PolicyError, build_policy, parse_policy_spec
 from socnav_agents.benchmark.runner import run_episode
-from socnav_agents.benchmark.scenarios import SCENARIO_GROUPS, SCENARIOS, get_scenarios
 from socnav_agents.benchmark.schema import METRIC_KEYS, RECORD_KEYS, SOCIAL_METRICS
+from socnav_agents.benchmark.suite import SCENARIO_GROUPS, SCENARIOS, get_scenarios
 from socnav_envs.core.metrics import EpisodeMetrics
 
 FIXTURES = Path(__file__).with_name("bench_fixtures.py")

@@ -14,9 +14,9 @@ from test_benchmark import FIXTURES, GOAL, TINY
 
 from socnav_agents.benchmark import cli
 from socnav_agents.benchmark.journal import Journal, checksum, read_journal
-from socnav_agents.benchmark.policies import parse_policy_spec
+from socnav_agents.benchmark.policy_specs import parse_policy_spec
 from socnav_agents.benchmark.runner import run_episodes
-from socnav_agents.benchmark.scenarios import SCENARIOS
+from socnav_agents.benchmark.suite import SCENARIOS
 
 CRASH = f"crash={FIXTURES}:make_crashing"
 SLOW = f"slow={FIXTURES}:make_slow"

@@ -9,9 +9,9 @@ import pytest
 
 from socnav_agents.benchmark import cli
 from socnav_agents.benchmark.bench import run_benchmark
-from socnav_agents.benchmark.policies import PolicyError, parse_policy_spec
+from socnav_agents.benchmark.policy_specs import PolicyError, parse_policy_spec
 from socnav_agents.benchmark.runner import run_episodes
-from socnav_agents.benchmark.scenarios import SCENARIOS, BenchmarkScenario
+from socnav_agents.benchmark.suite import SCENARIOS, BenchmarkScenario
 
 FIXTURES = Path(__file__).with_name("bench_fixtures.py")
 TINY = BenchmarkScenario(

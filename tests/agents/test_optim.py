@@ -9,7 +9,7 @@ from conftest import TINY_NET
 
 from socnav_agents.common.optim import OPTIMIZERS, make_optimizer
 from socnav_agents.sarl import SARL
-from socnav_agents.sarl.policies import SGD_MOMENTUM
+from socnav_agents.sarl.value_policy import SGD_MOMENTUM
 from socnav_agents.social.datasets import TrackletDataset
 from socnav_agents.social.network import SocialModule
 from socnav_agents.social.online import OnlineContextLearner

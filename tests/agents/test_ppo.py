@@ -176,8 +176,8 @@ def test_training_example_runs_end_to_end(tmp_path):
 
 
 def test_bundled_ppo_loads_and_acts_in_a_benchmark_scenario():
-    from socnav_agents.benchmark.policies import build_policy, parse_policy_spec
-    from socnav_agents.benchmark.scenarios import SCENARIOS
+    from socnav_agents.benchmark.policy_specs import build_policy, parse_policy_spec
+    from socnav_agents.benchmark.suite import SCENARIOS
 
     policy = load_pretrained("ppo")
     assert policy.record["command"].startswith("python examples/train_ppo.py")

@@ -12,8 +12,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from socnav_agents import load_pretrained
-from socnav_agents.benchmark.policies import BUILTIN_POLICIES, PolicySpec, build_policy_object
-from socnav_agents.sarl.policies import ObservationMismatchError
+from socnav_agents.benchmark.policy_specs import BUILTIN_POLICIES, PolicySpec, build_policy_object
+from socnav_agents.sarl.value_policy import ObservationMismatchError
 
 SF5 = {"num_humans": 5, "human_policy": "social_force"}
 

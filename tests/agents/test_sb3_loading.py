@@ -16,9 +16,9 @@ import torch
 from conftest import TINY_NET
 
 from socnav_agents.benchmark import cli
-from socnav_agents.benchmark.policies import PolicyError, build_policy_object, parse_policy_spec
+from socnav_agents.benchmark.policy_specs import PolicyError, build_policy_object, parse_policy_spec
 from socnav_agents.benchmark.runner import run_episodes
-from socnav_agents.benchmark.scenarios import BenchmarkScenario
+from socnav_agents.benchmark.suite import BenchmarkScenario
 from socnav_agents.common.sb3_loading import (
     PickledObjectError,
     load_sb3,

@@ -356,7 +356,7 @@ def test_action_values_only_base_uses_env_kinematics(tiny_sarl):
 
 
 def test_orca_fallback_is_an_option(tiny_sarl):
-    from socnav_agents.baselines.policies import ORCAPolicy
+    from socnav_agents.baselines.reactive import ORCAPolicy
 
     obs = observation(0, False)  # humans 2 m away sideways, 7 m ahead: none within 1 m
     policy = SocialNavigationPolicy(tiny_sarl, online=False, orca_fallback_radius_m=1.0)

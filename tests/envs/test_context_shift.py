@@ -140,7 +140,7 @@ def test_phases_are_checked_against_the_route_and_the_models():
 
 
 def test_benchmark_shift_scenarios_are_frozen_and_json_able():
-    from socnav_agents.benchmark.scenarios import SCENARIO_GROUPS, SCENARIOS
+    from socnav_agents.benchmark.suite import SCENARIO_GROUPS, SCENARIOS
 
     names = SCENARIO_GROUPS["shift"]
     assert names == ("route68-shift-model-v0", "route68-shift-speed-v0", "route68-shift-blind-v0")

@@ -1,8 +1,8 @@
 """SOCSARL and SOCSARL-OL: a value-based base policy plus the social module S (spec §3).
 
 :class:`SocialNavigationPolicy` wraps any base policy that exposes ``action_values(obs)``
-(SARL's :class:`~socnav_agents.sarl.policies.SarlPolicy`, or the :class:`~socnav_agents.sarl.SARL`
-model) and keeps SB3's ``predict`` API. At every step it
+(SARL's :class:`~socnav_agents.sarl.value_policy.SarlPolicy`, or the
+:class:`~socnav_agents.sarl.SARL` model) and keeps SB3's ``predict`` API. At every step it
 
 1. appends the observed robot and human positions to the episode's state buffer;
 2. (SOCSARL-OL only) runs online context learning — snapshot every 16 steps, accuracy check
@@ -411,7 +411,7 @@ class SocialNavigationPolicy:
 
     def _orca_action(self, obs_i: dict[str, np.ndarray]):
         if self._orca is None:
-            from socnav_agents.baselines.policies import ORCAPolicy
+            from socnav_agents.baselines.reactive import ORCAPolicy
 
             self._orca = ORCAPolicy(self._base_env(None))
         return self._orca.predict(obs_i)[0]
