@@ -74,7 +74,7 @@ nav:
       - Benchmark runner: benchmark.md
       - Results: results.md
   - Speed:
-      - Benchmarks: benchmarks.md
+      - Speed benchmarks: speed.md
       - Env throughput: benchmarks/env_throughput.md
       - Env step against a base revision: benchmarks/step_ab.md
       - ORCA backends (pyrvo, numba): benchmarks/orca_kernel.md
