@@ -73,6 +73,9 @@ nav:
       - The social module S: social.md
       - Benchmark runner: benchmark.md
       - Results: results.md
+  - Records:
+      - Training the bundled SARL: records/sarl_training.md
+      - Training the observation-only SARL: records/sarl_obs.md
   - Speed:
       - Speed benchmarks: speed.md
       - Env throughput: benchmarks/env_throughput.md
