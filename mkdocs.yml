@@ -76,6 +76,9 @@ nav:
   - Records:
       - Training the bundled SARL: records/sarl_training.md
       - Training the observation-only SARL: records/sarl_obs.md
+      - Training the social module: records/social_module.md
+      - SOCSARL-OL's online loop and combination rule: records/socsarl_online.md
+      - Training the PPO baseline: records/ppo_training.md
   - Speed:
       - Speed benchmarks: speed.md
       - Env throughput: benchmarks/env_throughput.md
