@@ -6,10 +6,14 @@ gaps in its observations and linearly interpolated onto the scene's common 0.25 
 extrapolated). Tracks shorter than one tracklet (16 points = 3.75 s of span) are skipped and
 counted; a file that yields no track at all is an error.
 
-ETH/UCY (``*.txt``): one row per observation, tab-separated ``frame  pedestrian_id  x_m  y_m``,
-rows sorted by frame. Annotated frames are ``frame_period_s = 0.4 s`` apart; the frame-number
-step between annotations is found from the data (the most common difference between a
-pedestrian's consecutive frames: 10 in all the shipped files, but not assumed).
+ETH/UCY (``*.txt``): one row per observation, ``frame  pedestrian_id  x_m  y_m``, rows sorted by
+frame, read and checked by the project's one ETH/UCY reader,
+:func:`socnav_envs.replay.recording.read_recording` (errors name the file and line: a row
+without 4 columns, a value that is not a finite number, a frame or id that is not a whole
+number, rows out of frame order, a pedestrian twice in one frame, frames off the common step).
+Annotated frames are ``frame_period_s = 0.4 s`` apart; the frame-number step between
+annotations is found from the data (the common step of the distinct frames: 10 in all the
+shipped files, but not assumed).
 
 THOR-Magni (``*.csv``, the public Zenodo release): optional metadata rows (``KEY,value,...``)
 followed by a header row that starts with ``Frame`` and contains ``Time`` (seconds), then one row
@@ -25,12 +29,12 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
 from socnav_agents.social.tracklets import TIME_STEP_S, TRACKLET_LENGTH
+from socnav_envs.replay.recording import RecordingError, read_recording, resample_segment
 
 ETH_UCY_FRAME_PERIOD_S = 0.4
 """Time between annotated ETH/UCY frames (2.5 Hz)."""
@@ -44,10 +48,6 @@ are bridged by the linear interpolation."""
 MM_PER_M = 1000.0
 SCENE_SUFFIXES = {".txt": "eth_ucy", ".csv": "thor_magni"}
 """File suffix → loader used by :func:`load_scene`."""
-
-
-class RecordingError(ValueError):
-    """A recording is missing, malformed or yields no usable trajectory."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,27 +95,6 @@ class Scene:
     n_skipped_short: int
 
 
-def resample_segment(
-    times_s: np.ndarray, positions: np.ndarray, time_step_s: float = TIME_STEP_S
-) -> tuple[int, np.ndarray]:
-    """Linear interpolation of one observed segment onto the grid ``k · time_step_s``.
-
-    Only grid times inside ``[times_s[0], times_s[-1]]`` are produced (no extrapolation).
-
-    Returns:
-        ``(start_step, positions)`` with positions of shape ``(n, 2)`` (``n`` may be 0).
-    """
-    eps = 1e-9
-    first = math.ceil(times_s[0] / time_step_s - eps)
-    last = math.floor(times_s[-1] / time_step_s + eps)
-    if last < first:
-        return first, np.zeros((0, 2))
-    grid = np.arange(first, last + 1) * time_step_s
-    grid = np.clip(grid, times_s[0], times_s[-1])  # rounding at the ends only
-    out = np.stack([np.interp(grid, times_s, positions[:, d]) for d in range(2)], axis=1)
-    return first, out
-
-
 def _split_at_gaps(times_s: np.ndarray, max_gap_s: float) -> list[slice]:
     breaks = np.flatnonzero(np.diff(times_s) > max_gap_s + 1e-9) + 1
     bounds = [0, *breaks.tolist(), len(times_s)]
@@ -156,21 +135,25 @@ def _require_file(path: Path) -> None:
         raise RecordingError(f"not a file: {path}")
 
 
-def _finish_scene(
+def _scene(
     path: Path,
-    tracks: list[Track],
-    skipped: int,
-    time_step_s: float,
+    person_ids: list[str],
+    observations: list[tuple[np.ndarray, np.ndarray]],
     period_s: float,
-    min_points: int,
+    **resampling: float,
 ) -> Scene:
+    """The :class:`Scene` of ``path``'s observations (:func:`tracks_from_observations` with
+    ``resampling``: ``max_gap_s``, ``time_step_s``, ``min_points``); no usable track is an error.
+    """
+    tracks, skipped = tracks_from_observations(person_ids, observations, **resampling)
     if not tracks:
+        min_points, time_step_s = resampling["min_points"], resampling["time_step_s"]
         raise RecordingError(
             f"{path}: no trajectory has at least {min_points} points at {time_step_s} s "
             f"({(min_points - 1) * time_step_s:.2f} s observed without a gap); "
             f"{skipped} trajectory piece(s) were too short"
         )
-    return Scene(path.stem, str(path), time_step_s, period_s, tuple(tracks), skipped)
+    return Scene(path.stem, str(path), resampling["time_step_s"], period_s, tuple(tracks), skipped)
 
 
 def load_eth_ucy(
@@ -191,62 +174,22 @@ def load_eth_ucy(
         min_points: shorter tracks are skipped (16, one tracklet).
 
     Raises:
-        RecordingError: missing file, a row without exactly 4 columns, a non-numeric or
-            non-finite value, a pedestrian annotated twice in one frame, or no usable track.
+        RecordingError: missing file, anything :func:`~socnav_envs.replay.recording.read_recording`
+            refuses (named by file and line), or no usable track.
     """
     path = Path(path)
     _require_file(path)
-    rows: list[tuple[float, float, float, float]] = []
-    with path.open() as handle:
-        for line_no, line in enumerate(handle, start=1):
-            fields = line.split()
-            if not fields or fields[0].startswith("#"):
-                continue
-            if len(fields) != 4:
-                raise RecordingError(
-                    f"{path}:{line_no}: expected 4 tab-separated columns "
-                    f"(frame, pedestrian_id, x_m, y_m), got {len(fields)}: {line.strip()!r}"
-                )
-            try:
-                values = tuple(float(f) for f in fields)
-            except ValueError:
-                raise RecordingError(
-                    f"{path}:{line_no}: non-numeric value in {line.strip()!r}"
-                ) from None
-            if not all(math.isfinite(v) for v in values):
-                raise RecordingError(f"{path}:{line_no}: non-finite value in {line.strip()!r}")
-            rows.append(values)  # type: ignore[arg-type]
-    if not rows:
-        raise RecordingError(f"{path}: no data rows")
-    data = np.asarray(rows)
-    order = np.lexsort((data[:, 0], data[:, 1]))  # by pedestrian, then frame
-    data = data[order]
-    peds, starts = np.unique(data[:, 1], return_index=True)
-    groups = np.split(data, starts[1:])
-    steps: Counter[float] = Counter()
-    for group in groups:
-        diffs = np.diff(group[:, 0])
-        if np.any(diffs == 0):
-            frame = group[1:, 0][diffs == 0][0]
-            raise RecordingError(
-                f"{path}: pedestrian {group[0, 1]:g} is annotated twice in frame {frame:g}"
-            )
-        steps.update(diffs.tolist())
-    if not steps:
-        raise RecordingError(f"{path}: every pedestrian has a single observation")
-    frame_step = steps.most_common(1)[0][0]
-    frame0 = data[:, 0].min()
-    observations = [
-        ((g[:, 0] - frame0) / frame_step * frame_period_s, g[:, 2:4].copy()) for g in groups
-    ]
-    tracks, skipped = tracks_from_observations(
-        [f"{p:g}" for p in peds],
-        observations,
+    recording = read_recording(path, sample_period_s=frame_period_s)
+    pedestrians = recording.pedestrians()
+    return _scene(
+        path,
+        [str(pid) for pid, _, _ in pedestrians],
+        [(times, positions) for _, times, positions in pedestrians],
+        frame_period_s,
         max_gap_s=max_gap_s,
         time_step_s=time_step_s,
         min_points=min_points,
     )
-    return _finish_scene(path, tracks, skipped, time_step_s, frame_period_s, min_points)
 
 
 def _thor_columns(header: list[str], prefixes: tuple[str, ...]) -> dict[str, list[tuple]]:
@@ -369,14 +312,15 @@ def load_thor_magni(
         y = np.where(tracked, ys, 0.0).sum(axis=1)[ok] / count[ok]
         person_ids.append(body)
         observations.append((t_all[ok] - t_all[0], np.stack([x, y], axis=1)))
-    tracks, skipped = tracks_from_observations(
+    return _scene(
+        path,
         person_ids,
         observations,
+        1.0 / rate_hz,
         max_gap_s=max_gap_s,
         time_step_s=time_step_s,
         min_points=min_points,
     )
-    return _finish_scene(path, tracks, skipped, time_step_s, 1.0 / rate_hz, min_points)
 
 
 def load_scene(path: str | Path, **kwargs) -> Scene:

@@ -9,7 +9,11 @@ starting with ``#`` are skipped.
 :func:`read_recording` checks every row and names the file and line of anything wrong; the
 file is only parsed as numbers, never executed. :meth:`Recording.tracks` interpolates each
 pedestrian linearly to the controller times ``k·Δt`` (Δt = 0.25 s by default) counted from the
-recording's first frame.
+recording's first frame (:func:`resample_segment`, one pedestrian's piece);
+:meth:`Recording.pedestrians` gives each pedestrian's raw observations.
+
+This is the one ETH/UCY reader of the project: the social module's loader
+(``socnav_agents.social.recordings.load_eth_ucy``) reads through it too.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ _STEP_TOL = 1e-9
 
 
 class RecordingError(ValueError):
-    """A recording file that does not follow the format (the message names file and line)."""
+    """A recording that is missing, does not follow its format (the message names the file and
+    line) or yields no usable trajectory."""
 
 
 @dataclass(frozen=True)
@@ -80,37 +85,65 @@ class Recording:
     def duration_s(self) -> float:
         return float((self.frames[-1] - self.frames[0]) / self.frame_step * self.sample_period_s)
 
+    def pedestrians(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """Every pedestrian's observations, ordered by id: ``(id, times_s, positions)``.
+
+        ``times_s`` (k,) are the pedestrian's :attr:`sample_times_s` in frame order and
+        ``positions`` (k, 2) its positions at those times (m), fresh arrays.
+        """
+        order = np.lexsort((self.frames, self.ids))
+        ids, times, xy = self.ids[order], self.sample_times_s[order], self.positions[order]
+        bounds = np.flatnonzero(np.diff(ids)) + 1
+        return [
+            (int(ids[rows[0]]), times[rows], xy[rows])
+            for rows in np.split(np.arange(len(ids)), bounds)
+        ]
+
     def tracks(self, time_step_s: float) -> list[Track]:
         """Every pedestrian's track, linearly interpolated to the controller times k·Δt.
 
         A pedestrian is resampled on the controller steps between its first and its last
-        observation (inclusive); across a gap in its observations the interpolation is linear
-        too. A pedestrian seen at a single instant that falls between controller steps has no
-        track. Tracks are ordered by pedestrian id.
+        observation (inclusive, :func:`resample_segment`); across a gap in its observations the
+        interpolation is linear too. A pedestrian seen at a single instant that falls between
+        controller steps has no track. Tracks are ordered by pedestrian id.
         """
         if not (isinstance(time_step_s, (int, float)) and math.isfinite(time_step_s)) or (
             time_step_s <= 0
         ):
             raise ValueError(f"time_step_s={time_step_s!r} must be a finite number > 0")
-        times = self.sample_times_s
-        order = np.lexsort((self.frames, self.ids))
-        ids, times, xy = self.ids[order], times[order], self.positions[order]
-        bounds = np.flatnonzero(np.diff(ids)) + 1
         tracks = []
-        for rows in np.split(np.arange(len(ids)), bounds):
-            t = times[rows]
-            first = math.ceil(t[0] / time_step_s - _STEP_TOL)
-            last = math.floor(t[-1] / time_step_s + _STEP_TOL)
-            if last < first:
-                continue
-            steps_t = np.arange(first, last + 1) * time_step_s
-            # The end points exactly on the samples (no rounding past the ends).
-            steps_t = np.clip(steps_t, t[0], t[-1])
-            pos = np.stack(
-                [np.interp(steps_t, t, xy[rows, 0]), np.interp(steps_t, t, xy[rows, 1])], axis=1
-            )
-            tracks.append(Track(int(ids[rows[0]]), first, pos))
+        for pid, times, xy in self.pedestrians():
+            first, positions = resample_segment(times, xy, time_step_s)
+            if len(positions):
+                tracks.append(Track(pid, first, positions))
         return tracks
+
+
+def resample_segment(
+    times_s: np.ndarray, positions: np.ndarray, time_step_s: float
+) -> tuple[int, np.ndarray]:
+    """Linear interpolation of one pedestrian's observations onto the times ``k · time_step_s``.
+
+    Only the times inside ``[times_s[0], times_s[-1]]`` are produced (no extrapolation; a time
+    within 1e-9 steps of an end counts as on it, and the ends are taken exactly).
+
+    Args:
+        times_s: (m,) increasing observation times, seconds.
+        positions: (m, 2) positions at those times.
+        time_step_s: the grid period Δt.
+
+    Returns:
+        ``(first_step, resampled)``: the first grid step k and the (n, 2) positions at steps
+        ``first_step .. first_step + n - 1`` (``n`` may be 0).
+    """
+    first = math.ceil(times_s[0] / time_step_s - _STEP_TOL)
+    last = math.floor(times_s[-1] / time_step_s + _STEP_TOL)
+    if last < first:
+        return first, np.zeros((0, 2))
+    steps_t = np.arange(first, last + 1) * time_step_s
+    steps_t = np.clip(steps_t, times_s[0], times_s[-1])  # the ends exactly on the samples
+    resampled = np.stack([np.interp(steps_t, times_s, positions[:, d]) for d in (0, 1)], axis=1)
+    return first, resampled
 
 
 def _number(text: str, column: str, where: str) -> float:

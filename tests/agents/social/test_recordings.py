@@ -13,6 +13,7 @@ from socnav_agents.social.recordings import (
     recording_files,
     resample_segment,
 )
+from socnav_envs.replay.recording import read_recording
 
 DATA = Path(__file__).parent / "data"
 
@@ -52,8 +53,8 @@ def test_eth_ucy_frame_step_found_from_data(tmp_path):
 @pytest.mark.parametrize(
     "name, message",
     [
-        ("eth_bad_columns.txt", "expected 4 tab-separated columns"),
-        ("eth_non_numeric.txt", "non-numeric"),
+        ("eth_bad_columns.txt", r"eth_bad_columns.txt, line 2: expected 4 columns"),
+        ("eth_non_numeric.txt", r"eth_non_numeric.txt, line 2: column 'x_m' is not a number"),
         ("eth_too_short.txt", "too short"),
         ("missing.txt", "not found"),
     ],
@@ -102,3 +103,33 @@ def test_load_scene_dispatch_and_directory(tmp_path):
     with pytest.raises(RecordingError, match="no recordings"):
         recording_files(tmp_path)
     assert DATA / "eth_small.txt" in recording_files(DATA)
+
+
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        # the strict reader's checks, each naming the file and the line
+        (["10 1 0 0", "0 1 1 0"], r"bad.txt, line 2: frame 0 comes after frame 10"),
+        (["0 1 0 0", "0 1 1 0"], r"bad.txt, line 2: pedestrian 1 appears twice in frame 0"),
+        (["0 1.5 0 0", "10 1 1 0"], r"bad.txt, line 1: column 'pedestrian_id' must be a whole"),
+        (["0 1 0 0", "10 1 1 0", "25 1 2 0"], r"bad.txt, line 3: frame 25 is not on the common"),
+        (["0 1 0 nan", "10 1 1 0"], r"bad.txt, line 1: column 'y_m' must be finite"),
+    ],
+)
+def test_eth_ucy_is_read_by_the_envs_reader(tmp_path, rows, message):
+    (tmp_path / "bad.txt").write_text("\n".join(rows) + "\n")
+    with pytest.raises(RecordingError, match=message):
+        load_eth_ucy(tmp_path / "bad.txt")
+    with pytest.raises(RecordingError, match=message):  # the same error from the env side
+        read_recording(tmp_path / "bad.txt")
+
+
+def test_eth_ucy_tracks_equal_the_replay_tracks_where_nothing_is_split():
+    # Pedestrians 1 and 2 of the fixture have no gap: the social loader's track and the replay's
+    # track (the same reader and resampling) are the same numbers.
+    scene = load_eth_ucy(DATA / "eth_small.txt")
+    replay = {t.pedestrian_id: t for t in read_recording(DATA / "eth_small.txt").tracks(0.25)}
+    for track in scene.tracks[:2]:
+        other = replay[int(track.person_id)]
+        assert track.start_step == other.first_step
+        np.testing.assert_array_equal(track.positions, other.positions)
