@@ -1,26 +1,41 @@
 """Episode fingerprints: a SHA-256 over everything that six env configurations emit.
 
     python benchmarks/episode_hashes.py                      # print the table
-    python benchmarks/episode_hashes.py --write docs/benchmarks/episode_hashes.json
     python benchmarks/episode_hashes.py --check docs/benchmarks/episode_hashes.json
+    python benchmarks/episode_hashes.py --write docs/benchmarks/episode_hashes.json
+    python benchmarks/episode_hashes.py --write docs/benchmarks/episode_hashes.json \
+        --keep-other-platforms
 
 A refactor of the simulator or the envs that claims "episodes are bit-identical" checks it here:
 each configuration runs ``--episodes`` seeded episodes and hashes every observation, reward,
 flag and info (floats by their exact bytes), and for the ``peek`` configurations also each
 step's lookahead of 8 random candidate actions. The actions head for the agent's goal at full
 speed (so goals are reached, routes advance and context shifts fire), one in ten is a seeded
-random action (so contacts and collisions happen too). ``--check`` exits 1
-naming every configuration whose hash differs from the file.
+random action (so contacts and collisions happen too).
+
+The file holds one record per platform: the library versions (Python, NumPy, pymunk, pyrvo,
+Numba), the machine and the SIMD level NumPy dispatches to (:func:`platform_info`), with that
+platform's fingerprints. The social-force configurations' bytes depend on the SIMD level
+(NumPy's AVX-512 ``exp``/``arctan2``/``tanh`` kernels round differently from the scalar ones);
+the ORCA-only ones do not (:func:`simd_dependent`). ``--check`` (:func:`compare`) compares
+every configuration's counts (steps, outcomes) with every record, and its bytes with the record
+of this platform; on a platform with no record it says so, and still compares the bytes of the
+SIMD-independent configurations with a record of the same library versions. It exits 1 naming
+every configuration that differs. ``--write`` replaces this platform's record; the others are
+dropped (an episode change makes them stale) unless ``--keep-other-platforms``, which keeps
+them only if they agree with this run wherever they can be compared.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.metadata
 import json
 import os
+import platform
 import sys
-import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
@@ -28,6 +43,7 @@ import numpy as np
 
 import socnav_envs  # noqa: F401  (registers the envs)
 from socnav_envs import multi_robot_v0
+from socnav_envs.files import atomic_write_text
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -201,43 +217,258 @@ def fingerprints(episodes: int) -> dict[str, dict]:
     return result
 
 
+#: The file format: ``{"format": 2, "episodes": E, "platforms": [{"platform": {...},
+#: "fingerprints": {config: {...}}}, ...]}``.
+FORMAT = 2
+#: The outcome counts of a configuration, compared on every platform.
+COUNT_KEYS = ("episodes", "steps", "success", "collision", "timeout", "goals")
+#: The libraries whose versions a platform record holds (their code computes every episode).
+LIBRARIES = ("numpy", "pymunk", "pyrvo", "numba")
+#: SIMD levels, highest first, for the platform's readable ``simd.highest`` entry (x86, Arm).
+SIMD_LEVELS = (
+    "AVX512_SPR", "AVX512_ICL", "AVX512_SKX", "AVX512F", "AVX2", "AVX", "SSE42", "SSE41",
+    "SSE3", "SSE2", "SVE", "ASIMD", "NEON",
+)  # fmt: skip
+
+
+def simd_dependent(name: str) -> bool:
+    """Whether configuration ``name``'s bytes depend on the CPU's SIMD level: those with
+    social-force humans (anywhere in their keywords: crowd, mixture or context shift) call
+    NumPy's float64 ``exp``, ``arctan2`` and ``tanh``, which NumPy dispatches to AVX-512
+    (``X86_V4``) kernels that round differently from the baseline ones. The ORCA-only
+    configurations' floats come from RVO2 (compiled C++, no dispatch) and from arithmetic
+    that is correctly rounded at every SIMD width.
+
+    Raises:
+        KeyError: ``name`` is not one of :data:`CONFIGS`.
+    """
+    _, kwargs, _ = CONFIGS[name]
+    return "social_force" in repr(kwargs)
+
+
+def _numpy_simd() -> dict:
+    """NumPy's SIMD state: its compiled baseline, the dispatch targets it found on this CPU
+    (what its kernels run; ``NPY_DISABLE_CPU_FEATURES`` takes targets out) and the highest
+    CPU feature of :data:`SIMD_LEVELS` present."""
+    try:
+        from numpy._core import _multiarray_umath as umath  # NumPy >= 2
+    except ImportError:  # pragma: no cover - NumPy 1.x
+        from numpy.core import _multiarray_umath as umath
+    features = umath.__cpu_features__
+    return {
+        "highest": next((level for level in SIMD_LEVELS if features.get(level)), "none"),
+        "numpy_baseline": list(umath.__cpu_baseline__),
+        "numpy_dispatch": [t for t in umath.__cpu_dispatch__ if features.get(t)],
+    }
+
+
+def platform_info() -> dict:
+    """This process's platform: ``python``, the versions of :data:`LIBRARIES`, ``machine``
+    and ``simd`` (:func:`_numpy_simd`). Every entry must equal a record's for the bytes of a
+    SIMD-dependent configuration to be compared with it; ``simd`` aside, for the others."""
+    info = {"python": platform.python_version()}
+    for name in LIBRARIES:
+        try:
+            info[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            info[name] = "not installed"
+    info["machine"] = platform.machine()
+    info["simd"] = _numpy_simd()
+    return info
+
+
+def _platform_differences(a: dict, b: dict, *, ignore_simd: bool = False) -> list[str]:
+    """``"key: a_value != b_value"`` for each platform entry in which ``a`` and ``b`` differ."""
+    keys = sorted(set(a) | set(b))
+    return [
+        f"{k}: {a.get(k)!r} != {b.get(k)!r}"
+        for k in keys
+        if a.get(k) != b.get(k) and not (ignore_simd and k == "simd")
+    ]
+
+
+@dataclass
+class Comparison:
+    """What :func:`compare` compared and found.
+
+    Attributes:
+        differs: one line per configuration whose counts or bytes differ, or that is missing.
+        bytes_checked: configurations whose bytes were compared (and are equal unless named in
+            ``differs``).
+        counts_only: configurations whose counts alone could be compared on this platform.
+        note: why some bytes were not compared (no record for this platform, with the
+            differences from the closest record), or None when every byte was.
+    """
+
+    differs: list[str] = field(default_factory=list)
+    bytes_checked: list[str] = field(default_factory=list)
+    counts_only: list[str] = field(default_factory=list)
+    note: str | None = None
+
+
+def read_document(path: Path) -> dict:
+    """The fingerprint file at ``path``, validated.
+
+    Raises:
+        ValueError: the file is not this format (the format-1 file, one flat table with no
+            platform, must be rewritten with ``--write``) or has no platform record.
+    """
+    document = json.loads(Path(path).read_text())
+    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        found = document.get("format", 1) if isinstance(document, dict) else type(document)
+        raise ValueError(
+            f"{path}: fingerprint file format {found!r}, expected {FORMAT} (one record per "
+            "platform); rewrite it with --write"
+        )
+    if not document.get("platforms"):
+        raise ValueError(f"{path}: no platform record in 'platforms'")
+    return document
+
+
+def compare(result: dict[str, dict], here: dict, document: dict) -> Comparison:
+    """Compare this run's ``result`` (:func:`fingerprints`) on platform ``here``
+    (:func:`platform_info`) with a fingerprint ``document`` (:func:`read_document`).
+
+    Counts (:data:`COUNT_KEYS`) are compared with every record. Bytes: every configuration's
+    with the record whose platform equals ``here``; without one, only the SIMD-independent
+    configurations' (:func:`simd_dependent`), with a record equal to ``here`` but for
+    ``simd``, and ``note`` says which bytes went unchecked and why.
+    """
+    out = Comparison()
+    records = document["platforms"]
+    names = sorted(set(result) | {n for r in records for n in r["fingerprints"]})
+    exact = next((r for r in records if r["platform"] == here), None)
+    same_libraries = next(
+        (r for r in records if not _platform_differences(r["platform"], here, ignore_simd=True)),
+        None,
+    )
+    for name in names:
+        mine = result.get(name)
+        if mine is None:
+            out.differs.append(f"{name}: in the file, not in this run")
+            continue
+        for k, record in enumerate(records):
+            theirs = record["fingerprints"].get(name)
+            if theirs is None:
+                out.differs.append(f"{name}: not in the file's record {k}")
+                continue
+            counts = {c: mine[c] for c in COUNT_KEYS}
+            expected = {c: theirs.get(c) for c in COUNT_KEYS}
+            if counts != expected:
+                out.differs.append(f"{name}: counts {counts} != record {k}'s {expected}")
+        reference = exact or (same_libraries if not simd_dependent(name) else None)
+        if reference is None:
+            out.counts_only.append(name)
+            continue
+        out.bytes_checked.append(name)
+        theirs = reference["fingerprints"].get(name)
+        if theirs is not None and theirs["sha256"] != mine["sha256"]:
+            out.differs.append(f"{name}: sha256 {mine['sha256']} != {theirs['sha256']}")
+    if exact is None:
+        closest = min(records, key=lambda r: len(_platform_differences(r["platform"], here)))
+        why = "; ".join(_platform_differences(here, closest["platform"]))
+        out.note = (
+            f"no fingerprint record for this platform (here vs the closest record: {why}): "
+            f"bytes not compared for {', '.join(out.counts_only) or 'none'} (counts only); "
+            f"bytes compared for {', '.join(out.bytes_checked) or 'none'}"
+        )
+    return out
+
+
+def write_document(path: Path, result: dict[str, dict], episodes: int, keep_others: bool) -> None:
+    """Write this platform's record of ``result`` to ``path`` (atomically).
+
+    With ``keep_others`` the file's records of other platforms stay, if they agree with
+    ``result`` wherever they can be compared (counts; SIMD-independent bytes where the
+    library versions are equal); without it, this platform's record is the only one.
+
+    Raises:
+        ValueError: a record to keep disagrees with this run (the episodes changed: rewrite
+            without ``keep_others``), or was made with another episode count.
+    """
+    here = platform_info()
+    others = []
+    if keep_others and Path(path).exists():
+        document = read_document(path)
+        if document["episodes"] != episodes:
+            raise ValueError(
+                f"{path} holds {document['episodes']} episodes per configuration, this run "
+                f"{episodes}: its records cannot be kept"
+            )
+        for record in document["platforms"]:
+            if record["platform"] == here:
+                continue
+            check = compare(result, here, {"platforms": [record]})
+            if check.differs:
+                raise ValueError(
+                    f"{path}: the record of platform {record['platform']} disagrees with this "
+                    f"run ({'; '.join(check.differs)}): the episodes changed, so every "
+                    "platform's record is stale; rewrite without --keep-other-platforms"
+                )
+            others.append(record)
+    document = {
+        "format": FORMAT,
+        "episodes": episodes,
+        "platforms": [*others, {"platform": here, "fingerprints": result}],
+    }
+    atomic_write_text(path, json.dumps(document, indent=2) + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=6, help="episodes per configuration")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--write", type=Path, help="write the fingerprints to this JSON file")
-    group.add_argument("--check", type=Path, help="compare with this JSON file (exit 1 if not)")
+    group.add_argument("--write", type=Path, help="write this platform's record to this file")
+    group.add_argument("--check", type=Path, help="compare with this file (exit 1 if not)")
+    parser.add_argument(
+        "--keep-other-platforms",
+        action="store_true",
+        help="with --write: keep the other platforms' records (if they agree with this run)",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes={args.episodes} must be >= 1")
+    if args.keep_other_platforms and not args.write:
+        parser.error("--keep-other-platforms goes with --write")
+    here = platform_info()
     result = fingerprints(args.episodes)
+    print(f"platform: {json.dumps(here)}")
     print(
-        "| configuration | episodes | steps | success | collision | timeout | goals | sha256 |\n"
-        "|---|---:|---:|---:|---:|---:|---:|---|"
+        "| configuration | episodes | steps | success | collision | timeout | goals | sha256 |"
+        " SIMD-dependent |\n|---|---:|---:|---:|---:|---:|---:|---|---|"
     )
     for name, r in result.items():
         print(
             f"| {name} | {r['episodes']} | {r['steps']} | {r['success']} | {r['collision']} | "
-            f"{r['timeout']} | {r['goals']} | `{r['sha256'][:16]}` |"
+            f"{r['timeout']} | {r['goals']} | `{r['sha256'][:16]}` | "
+            f"{'yes' if simd_dependent(name) else 'no'} |"
         )
     if args.write:
-        args.write.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile("w", dir=args.write.parent, delete=False) as f:
-            json.dump(result, f, indent=2)
-            f.write("\n")
-        os.replace(f.name, args.write)
+        try:
+            write_document(args.write, result, args.episodes, args.keep_other_platforms)
+        except ValueError as error:
+            print(f"not written: {error}", file=sys.stderr)
+            return 1
         print(f"wrote {args.write}")
     if args.check:
-        expected = json.loads(args.check.read_text())
-        bad = [n for n in result if expected.get(n) != result[n]]
-        missing = sorted(set(expected) - set(result))
-        for n in bad:
-            print(f"DIFFERS: {n}: {expected.get(n)} != {result[n]}", file=sys.stderr)
-        for n in missing:
-            print(f"MISSING: {n}", file=sys.stderr)
-        if bad or missing:
+        try:
+            document = read_document(args.check)
+        except ValueError as error:
+            print(f"cannot check: {error}", file=sys.stderr)
+            return 2
+        if document["episodes"] != args.episodes:
+            parser.error(f"--episodes={args.episodes}, the file has {document['episodes']}")
+        check = compare(result, here, document)
+        for line in check.differs:
+            print(f"DIFFERS: {line}", file=sys.stderr)
+        if check.note:
+            print(f"NOTE: {check.note}", file=sys.stderr)
+        if check.differs:
             return 1
-        print(f"all {len(result)} configurations identical to {args.check}")
+        print(
+            f"all {len(result)} configurations agree with {args.check}: counts of all, "
+            f"bytes of {len(check.bytes_checked)}"
+        )
     return 0
 
 
