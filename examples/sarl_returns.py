@@ -8,7 +8,7 @@ Runs each policy on CircleCrossing-v0 (5 ORCA humans, robot visible; validation 
 Σ_t γ^(t·Δt·v_pref)·R_t (the quantity SARL's value estimates, γ = 0.9), its discomfort part,
 success and time. The rewards only score the episodes: every policy acts the same under each
 (SARL's lookahead keeps its stored reward). The policy with the higher return is the one a
-perfect SARL learner would converge to under that reward: this is how the cause of issue 13's
+perfect SARL learner would converge to under that reward: this is how the cause of the old SARL's
 detours was found (docs/agents.md).
 """
 

@@ -1,4 +1,4 @@
-"""Measure SARL against the targets of issue 13 ("SARL as direct as CrowdNav's").
+"""Measure SARL against the targets of the bundled weights ("SARL as direct as CrowdNav's").
 
     python examples/sarl_targets.py                          # bundled weights, the targets
     python examples/sarl_targets.py --stem /tmp/run/sarl      # weights written by train_sarl.py

@@ -3,7 +3,7 @@
     socnav-bench -p sarl socsarl-ol ol-binary=examples/socsarl_variants.py:binary_output \\
         -s route40-circle-sf-v0 route68-circle-sf-v0 --reference sarl
 
-The built-in ``socsarl-ol`` is the spec (``../shared/docs/SOCSARL_OL.md``) with the measured
+The built-in ``socsarl-ol`` is the SOCSARL-OL paper's method with the measured
 default combination, the trust region (δ = 0.002); ``socsarl-ol-paper`` is the literal rule.
 Each factory here returns SOCSARL-OL with one option switched, so that a benchmark run measures
 what that choice changes on the same paired episodes.

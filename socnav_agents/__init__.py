@@ -68,7 +68,7 @@ def _load_social_module(**kwargs: Any) -> Any:
 #: name -> loader(**kwargs) -> ready model.
 PRETRAINED: dict[str, Callable[..., Any]] = {
     # The privileged SARL (query_env: CrowdNav's and the paper's setting), the reproduction
-    # reference; "sarl-obs" looks ahead with what the observation holds (issue 22).
+    # reference; "sarl-obs" looks ahead with what the observation holds.
     "sarl": _load_sarl,
     "sarl-obs": _load_sarl_obs,
     "socsarl": _load_socsarl,

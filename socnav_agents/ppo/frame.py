@@ -2,7 +2,7 @@
 
 The env's observation and its ``Discrete(80)`` actions are in the world frame, so the same
 situation seen from another direction looks different to a network. The PPO baseline works in
-the frame whose x axis points from the robot to its goal (SARL's frame, spec §2):
+the frame whose x axis points from the robot to its goal (SARL's frame):
 
 * **observation**: :func:`robot_centric` — the robot's 6 self entries of
   :func:`socnav_envs.observations.joint_state` (d_g, v_pref, θ, r, v_x, v_y), then per human

@@ -188,7 +188,7 @@ def _check_config(config: dict[str, Any], json_path: Path) -> dict[str, Any]:
     return config
 
 
-#: The bundled observation-only SARL's stem in ``socnav_agents/pretrained/`` (issue 22).
+#: The bundled observation-only SARL's stem in ``socnav_agents/pretrained/``.
 OBSERVATION_ONLY = "sarl-obs"
 
 

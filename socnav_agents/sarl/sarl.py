@@ -1,5 +1,5 @@
 """SARL (Chen et al., 2019) as a Stable-Baselines3 algorithm: imitation warm start from ORCA
-demonstrations, then TD learning of the state value with a target network (spec §2)."""
+demonstrations, then TD learning of the state value with a target network."""
 
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ class SARL(BaseAlgorithm):
         il_learning_rate: imitation learning rate (0.01).
         il_optimizer: imitation optimizer (``"sgd"``, the reference's; the paper is silent).
         il_safety_space_m: extra radius (m) the ORCA demonstrator keeps around the robot (0:
-            none, this project's default until issue 13; CrowdNav's ``train.config`` uses
+            none, the default of the older recipe; CrowdNav's ``train.config`` uses
             0.15). Must be >= 0.
         il_keep: demonstration episodes kept, ``"done"`` = reached the goal or collided (the
             reference's), ``"all"`` also keeps timeouts.

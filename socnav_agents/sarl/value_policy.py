@@ -1,4 +1,4 @@
-"""SARL's value network and its one-step-lookahead policy (spec §2).
+"""SARL's value network and its one-step-lookahead policy (the paper's bottom layer).
 
 The lookahead reuses the env's own code, so the two cannot drift apart: candidate velocities
 from :class:`~socnav_envs.core.kinematics.RobotKinematics`, the minimum edge distance over the

@@ -1,4 +1,4 @@
-"""SOCSARL and SOCSARL-OL: a value-based base policy plus the social module S (spec §3).
+"""SOCSARL and SOCSARL-OL: a value-based base policy plus the social module S.
 
 :class:`SocialNavigationPolicy` wraps any base policy that exposes ``action_values(obs)``
 (SARL's :class:`~socnav_agents.sarl.value_policy.SarlPolicy`, or the

@@ -1,4 +1,4 @@
-"""The SB3 contract of privileged models (issue 22): a ``query_env`` SARL bound to one env
+"""The SB3 contract of privileged models: a ``query_env`` SARL bound to one env
 refuses an observation of another state, every built-in takes the same ``predict`` signature,
 and the native vector env serves a batched privileged lookahead."""
 

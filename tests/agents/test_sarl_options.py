@@ -1,4 +1,4 @@
-"""SARL's training options beyond the spec (issue 13): ``td_transitions``; the scripts' flags."""
+"""SARL's training options beyond the paper's: ``td_transitions``; the scripts' flags."""
 
 import gymnasium as gym
 import numpy as np
