@@ -30,6 +30,31 @@ The online loop's spec-allowed options (default combination):
 * ``retrain_epochs_10``: 10 passes of mini-batches of 32 per retrain instead of one step on the
   whole set.
 
+The combination-rule ablation on the social metrics (docs/results.md, "SOCSARL-OL: the
+combination rule on the social metrics"; the bundled ``sarl`` and S, only the rule changes):
+
+* ``gate2_d010``, ``gate2_d030``, ``gate2_d100``: S acts only when a human is within 2 m of
+  the robot or of a candidate's predicted path (``social_gate_radius_m=2``), and there chooses
+  in a wider trust region, δ = 0.01 / 0.03 / 0.1 (δ growing with the proximity of the nearest
+  human, as a step).
+* ``gate2_f010``: gated as above, the trust region a tenth of the spread of Q over the
+  candidates (``trust_region_spread_fraction=0.1``).
+* ``margin_0_02``, ``margin_0_05``: S as a bounded additive correction in Q's units: the
+  literal rule ``argmax Q + λ·S`` with λ = 0.02 / 0.05, so S moves no candidate by more than
+  λ.
+* ``ps_d010``: no S (λ = 0); the personal-space term −w·PS(a) (w = 0.5, δ = 0.01): what a
+  social term that sees the humans does, for comparison with S.
+* ``s_ps_gate2_d010``: S and the personal-space term together (λ = 0.6, w = 0.6), gated at
+  2 m, δ = 0.01.
+* ``ps_soft_0_05``: no S; the personal-space term added over every candidate
+  (literal rule, w = 0.05).
+
+Screen (seeds the benchmark does not publish)::
+
+    socnav-bench -p sarl g010=examples/socsarl_variants.py:gate2_d010 ... \\
+        -s circle-sf-v0 route40-circle-sf-v0 frontal-sf-v0 groups-sf-v0 corridor-sf-v0 replay-zara01-v0 \\
+        -n 30 --seed-offset 50000 --reference sarl --no-video -j 2 -o results/screen-social
+
 (``carry_over=True`` is not offered here: it makes an episode depend on the episodes the same
 worker ran before it, which the benchmark's paired, worker-count-independent design rules out.)
 """
@@ -87,6 +112,75 @@ def check_every_1(env: Any = None) -> Any:
 def retrain_epochs_10(env: Any = None) -> Any:
     """SOCSARL-OL retraining S for 10 epochs of mini-batches of 32."""
     return load_pretrained("socsarl-ol", env=env, retrain_epochs=10, retrain_batch_size=32)
+
+
+def gate2_d010(env: Any = None) -> Any:
+    """SOCSARL-OL whose S acts only within 2 m of a human, there with δ = 0.01."""
+    return load_pretrained("socsarl-ol", env=env, social_gate_radius_m=2.0, trust_region_delta=0.01)
+
+
+def gate2_d030(env: Any = None) -> Any:
+    """SOCSARL-OL whose S acts only within 2 m of a human, there with δ = 0.03."""
+    return load_pretrained("socsarl-ol", env=env, social_gate_radius_m=2.0, trust_region_delta=0.03)
+
+
+def gate2_d100(env: Any = None) -> Any:
+    """SOCSARL-OL whose S acts only within 2 m of a human, there with δ = 0.1."""
+    return load_pretrained("socsarl-ol", env=env, social_gate_radius_m=2.0, trust_region_delta=0.1)
+
+
+def gate2_f010(env: Any = None) -> Any:
+    """SOCSARL-OL whose S acts only within 2 m of a human, there within a tenth of Q's spread."""
+    return load_pretrained(
+        "socsarl-ol", env=env, social_gate_radius_m=2.0, trust_region_spread_fraction=0.1
+    )
+
+
+def _margin(weight: float, env: Any) -> Any:
+    return load_pretrained("socsarl-ol", env=env, combination="paper", social_weight=weight)
+
+
+def margin_0_02(env: Any = None) -> Any:
+    """SOCSARL-OL, literal rule with λ = 0.02: S a correction of at most 0.02 in Q's units."""
+    return _margin(0.02, env)
+
+
+def margin_0_05(env: Any = None) -> Any:
+    """SOCSARL-OL, literal rule with λ = 0.05: S a correction of at most 0.05 in Q's units."""
+    return _margin(0.05, env)
+
+
+def ps_d010(env: Any = None) -> Any:
+    """No S (λ = 0): SARL plus the personal-space term (w = 0.5) within δ = 0.01."""
+    return load_pretrained(
+        "socsarl-ol",
+        env=env,
+        social_weight=0.0,
+        personal_space_weight=0.5,
+        trust_region_delta=0.01,
+    )
+
+
+def s_ps_gate2_d010(env: Any = None) -> Any:
+    """S (λ = 0.6) and the personal-space term (w = 0.6), gated at 2 m, δ = 0.01."""
+    return load_pretrained(
+        "socsarl-ol",
+        env=env,
+        personal_space_weight=0.6,
+        social_gate_radius_m=2.0,
+        trust_region_delta=0.01,
+    )
+
+
+def ps_soft_0_05(env: Any = None) -> Any:
+    """No S: SARL's Q minus 0.05·PS(a) over every candidate (literal rule, λ = 0)."""
+    return load_pretrained(
+        "socsarl-ol",
+        env=env,
+        combination="paper",
+        social_weight=0.0,
+        personal_space_weight=0.05,
+    )
 
 
 def unit_bug(env: Any = None) -> Any:

@@ -52,11 +52,20 @@ OPTIONS = (
     "retrain_epochs",
     "retrain_batch_size",
     "orca_fallback_radius_m",
+    "trust_region_spread_fraction",
+    "social_gate_radius_m",
+    "personal_space_weight",
     "time_step_s",
     "inference",
     "num_threads",
     "seed",
 )
+#: Options added after the format's first files, with the value a file without them meant.
+LATER_OPTIONS = {
+    "trust_region_spread_fraction": 0.0,
+    "social_gate_radius_m": None,
+    "personal_space_weight": 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -122,6 +131,9 @@ def policy_options(policy: Any) -> dict[str, Any]:
         "retrain_epochs": learner.settings.epochs,
         "retrain_batch_size": learner.settings.batch_size,
         "orca_fallback_radius_m": policy.orca_fallback_radius_m,
+        "trust_region_spread_fraction": policy.trust_region_spread_fraction,
+        "social_gate_radius_m": policy.social_gate_radius_m,
+        "personal_space_weight": policy.personal_space_weight,
         "time_step_s": policy.time_step_s,
         "inference": policy.inference,
         "num_threads": policy.num_threads,
@@ -202,6 +214,7 @@ def read_policy(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
     base = record.get("base")
     if not isinstance(options, dict) or not isinstance(base, dict) or "path" not in base:
         raise CheckpointError(f"{meta}: needs an 'options' dict and a 'base' with a 'path'")
+    options = {**{k: v for k, v in LATER_OPTIONS.items() if k not in options}, **options}
     unknown = sorted(set(options) - set(OPTIONS) | set(overrides) - set(OPTIONS))
     missing = sorted(set(OPTIONS) - set(options))
     if unknown or missing:

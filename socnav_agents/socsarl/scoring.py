@@ -7,6 +7,14 @@ module's weights (and its fixed input scale) whenever a parameter or a buffer ch
 retrain), so
 it always computes exactly the module's current eval-mode function; a test checks it against
 :meth:`SocialModule.score`.
+
+The module also holds the geometric terms of the combination-rule ablation (issue 22,
+docs/results.md "SOCSARL-OL: the combination rule on the social metrics"): where the
+candidates' predicted robot points lie against the observed humans walked on at constant
+velocity (:func:`predicted_robot_points`, :func:`predicted_human_points`), whether a human is
+near them (:func:`humans_within`, the gate of ``social_gate_radius_m``), and Kirby's
+personal-space cost of each candidate's predicted points (:func:`path_personal_space`, the
+term of ``personal_space_weight``). They read only the observation.
 """
 
 from __future__ import annotations
@@ -20,6 +28,11 @@ from socnav_agents.social.tracklets import (
     heading_rotation,
     normalize,
     rotate_tracklets,
+)
+from socnav_envs.core.social_metrics import (
+    MIN_FRONT_SIGMA_M,
+    STANDING_SPEED_MPS,
+    personal_space_cost,
 )
 
 
@@ -167,3 +180,99 @@ class NumpySocialScorer:
     def score_candidates(self, prefix: np.ndarray, suffixes: np.ndarray) -> np.ndarray:
         """:meth:`candidate_probabilities` in the module's output mode."""
         return self._output(self.candidate_probabilities(prefix, suffixes))
+
+
+# ---------------------------------------------------------------------- geometric terms
+def predicted_robot_points(
+    robot_xy: np.ndarray, velocities: np.ndarray, points: int, dt: float
+) -> np.ndarray:
+    """(A, points, 2) robot positions after 1..points steps at each candidate velocity.
+
+    The same points as the predicted part of the candidate tracklet T(a) (the point reached
+    by a, then the same velocity extrapolated), from the observed position ``robot_xy`` (2,).
+    """
+    steps = np.arange(1, points + 1, dtype=np.float64) * dt
+    v = np.asarray(velocities, dtype=np.float64)
+    return np.asarray(robot_xy, dtype=np.float64)[None, None, :] + steps[None, :, None] * v[:, None]
+
+
+def predicted_human_points(humans: np.ndarray, points: int, dt: float) -> np.ndarray:
+    """(points, N, 2) positions of the observed humans (N, 5) walked on at their observed
+    velocity for 1..points steps (constant velocity: what the observation holds)."""
+    h = np.asarray(humans, dtype=np.float64)
+    steps = np.arange(1, points + 1, dtype=np.float64) * dt
+    return h[None, :, 0:2] + steps[:, None, None] * h[None, :, 2:4]
+
+
+def humans_within(
+    robot_xy: np.ndarray,
+    velocities: np.ndarray,
+    humans: np.ndarray,
+    mask: np.ndarray,
+    radius_m: float,
+    points: int,
+    dt: float,
+) -> bool:
+    """Whether a real human is within ``radius_m`` (centre distance) of the robot now, or of
+    some candidate's predicted point at the same future step (humans at constant velocity).
+
+    Args:
+        robot_xy: (2,) robot position (m).
+        velocities: (A, 2) candidate robot velocities (m/s).
+        humans: (N, 5) observed humans (px, py, vx, vy, radius).
+        mask: (N,) real humans.
+        radius_m: the gate's radius (m).
+        points: predicted steps (the tracklet's predicted points).
+        dt: step (s).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return False
+    h = np.asarray(humans, dtype=np.float64)[mask]
+    now = np.hypot(*(h[:, 0:2] - np.asarray(robot_xy, dtype=np.float64)).T)
+    if np.any(now <= radius_m):
+        return True
+    if len(velocities) == 0:
+        return False
+    robot = predicted_robot_points(robot_xy, velocities, points, dt)  # (A, P, 2)
+    future = predicted_human_points(h, points, dt)  # (P, N, 2)
+    d = np.linalg.norm(robot[:, :, None, :] - future[None], axis=-1)  # (A, P, N)
+    return bool(np.any(d <= radius_m))
+
+
+def path_personal_space(
+    robot_xy: np.ndarray,
+    velocities: np.ndarray,
+    humans: np.ndarray,
+    mask: np.ndarray,
+    points: int,
+    dt: float,
+) -> np.ndarray:
+    """(A,) the largest personal-space cost of each candidate's predicted robot points.
+
+    ``max_{k, i} c(r_k(a) − h_ik)`` over the predicted steps k = 1..points and the real humans
+    i, with c Kirby's asymmetric Gaussian of the benchmark's ``personal_space_cost``
+    (:func:`socnav_envs.core.social_metrics.personal_space_cost`: σ_front = max(2 v, 0.5 m)
+    along the human's heading, half behind, 2/3 to the sides), the humans walked on at their
+    observed velocity and heading along it. A standing human (speed below
+    :data:`~socnav_envs.core.social_metrics.STANDING_SPEED_MPS`) shows no heading in the
+    observation: its cost is the front Gaussian all round, exp(−d²/(2 · 0.5²)). 0 without
+    real humans; in [0, 1].
+    """
+    mask = np.asarray(mask, dtype=bool)
+    a = len(velocities)
+    if a == 0 or not mask.any():
+        return np.zeros(a)
+    h = np.asarray(humans, dtype=np.float64)[mask]
+    robot = predicted_robot_points(robot_xy, velocities, points, dt)  # (A, P, 2)
+    future = predicted_human_points(h, points, dt)  # (P, N, 2)
+    rel = robot[:, :, None, :] - future[None]  # (A, P, N, 2)
+    speed = np.hypot(h[:, 2], h[:, 3])
+    heading = np.arctan2(h[:, 3], h[:, 2])
+    cost = personal_space_cost(rel, np.broadcast_to(heading, rel.shape[:-1]), speed)
+    standing = speed < STANDING_SPEED_MPS
+    if standing.any():
+        d2 = np.sum(rel * rel, axis=-1)
+        round_cost = np.exp(-d2 / (2.0 * MIN_FRONT_SIGMA_M**2))
+        cost = np.where(standing[None, None, :], round_cost, cost)
+    return cost.max(axis=(1, 2))

@@ -21,6 +21,14 @@
      0.02–0.04, so S picks most actions and the robot walks off (docs/results.md).
 
 Before 11 robot states exist the social term is 0 and the action is the base's.
+
+Two options of the combination-rule ablation (issue 22; off by default, docs/results.md
+"SOCSARL-OL: the combination rule on the social metrics"): ``social_gate_radius_m`` lets the
+social term act only when a human is within r of the robot or of a candidate's predicted path
+(else the choice is the base's), and ``personal_space_weight`` adds −w·PS(a), the largest
+personal-space cost of the candidate's predicted points against the humans walked on at
+constant velocity (:func:`~socnav_agents.socsarl.scoring.path_personal_space`) — a term that
+sees the humans, which S does not.
 """
 
 from __future__ import annotations
@@ -52,6 +60,7 @@ from socnav_agents.social.tracklets import (
     candidate_tracklets,
 )
 from socnav_agents.socsarl.checkpoint import SarlBase, read_policy, save_policy
+from socnav_agents.socsarl.scoring import humans_within, path_personal_space
 from socnav_envs.core.kinematics import RobotKinematics
 
 INFERENCE = ("numpy", "torch")
@@ -103,6 +112,21 @@ class SocialNavigationPolicy:
         orca_fallback_radius_m: the reference code's switch: when set and no real human is
             within this centre distance (reference: 2 m), act with plain ORCA. ``None`` (default)
             = off. The state buffer and online learning keep running while ORCA acts.
+        trust_region_spread_fraction: f ∈ [0, 1]: the trust region's width is
+            ``max(δ, f · (max_a Q − min_a Q))`` per step, δ growing with the spread of Q (which
+            jumps near people). 0 (default) = δ alone.
+        social_gate_radius_m: when set (> 0, m), the social term (λ·S and the personal-space
+            term) acts only at steps where a real human is within this centre distance of the
+            robot, or of a candidate's predicted point at the same step (humans at constant
+            velocity; :func:`~socnav_agents.socsarl.scoring.humans_within`); at other steps the
+            choice is the base's. ``None`` (default) = S acts at every step.
+        personal_space_weight: w ≥ 0 of the term −w·PS(a) added to λ·S(T(a)) among the
+            candidates the rule chooses from, PS(a) ∈ [0, 1] the largest Kirby personal-space
+            cost of the candidate's predicted robot points (the tracklet's predicted part)
+            against the humans walked on at their observed velocity
+            (:func:`~socnav_agents.socsarl.scoring.path_personal_space`; not in the spec: a
+            term that sees the humans, for the ablation). 0 (default) = off. Acts from the
+            first step (it needs no history).
         time_step_s: Δt of the tracklets, must equal the env's control step (0.25 s).
         kinematics: :class:`RobotKinematics` giving candidate velocities for bases without
             ``lookahead``; its discrete actions must be the base's ``actions``.
@@ -130,6 +154,8 @@ class SocialNavigationPolicy:
             the choice was ``last_actions[argmax(where(last_eligible, last_base_q +
             last_social_term, -inf))]`` (before the ORCA fallback).
         last_actions: (A,) the candidate actions of the last ``predict``.
+        last_gate_open: (B,) bool, where the social term was allowed to act at the last
+            ``predict`` (all True without ``social_gate_radius_m``).
         episodes_detected: new episodes that ``predict`` detected by itself (see below).
 
     **Episodes.** Call :meth:`reset` (or pass ``episode_start``) at every episode start; the
@@ -169,6 +195,9 @@ class SocialNavigationPolicy:
         retrain_epochs: int = 1,
         retrain_batch_size: int | None = None,
         orca_fallback_radius_m: float | None = None,
+        trust_region_spread_fraction: float = 0.0,
+        social_gate_radius_m: float | None = None,
+        personal_space_weight: float = 0.0,
         time_step_s: float = TIME_STEP_S,
         kinematics: RobotKinematics | None = None,
         env: Any = None,
@@ -201,6 +230,23 @@ class SocialNavigationPolicy:
             raise ValueError(
                 f"orca_fallback_radius_m must be > 0 or None, got {orca_fallback_radius_m}"
             )
+        fraction = trust_region_spread_fraction
+        if not (np.isfinite(fraction) and 0 <= fraction <= 1):
+            raise ValueError(
+                "trust_region_spread_fraction must be in [0, 1], got "
+                f"{trust_region_spread_fraction}"
+            )
+        if social_gate_radius_m is not None and not (
+            np.isfinite(social_gate_radius_m) and social_gate_radius_m > 0
+        ):
+            raise ValueError(
+                f"social_gate_radius_m must be a finite distance > 0 (m) or None, got "
+                f"{social_gate_radius_m}"
+            )
+        if not (np.isfinite(personal_space_weight) and personal_space_weight >= 0):
+            raise ValueError(
+                f"personal_space_weight must be finite and >= 0, got {personal_space_weight}"
+            )
         env_dt = env_time_step(env)
         if env_dt is not None and abs(env_dt - float(time_step_s)) > 1e-9:
             raise ValueError(
@@ -224,12 +270,17 @@ class SocialNavigationPolicy:
         self.social_weight = float(social_weight)
         self.combination = combination
         self.trust_region_delta = float(trust_region_delta)
+        self.trust_region_spread_fraction = float(trust_region_spread_fraction)
         self.output = module.config.output
         self.carry_over = bool(carry_over)
         self.tracklet_length = int(tracklet_length)
         self.observed_points = int(observed_points)
         self.predicted_points = self.tracklet_length - self.observed_points
         self.orca_fallback_radius_m = orca_fallback_radius_m
+        self.social_gate_radius_m = (
+            None if social_gate_radius_m is None else float(social_gate_radius_m)
+        )
+        self.personal_space_weight = float(personal_space_weight)
         self.time_step_s = float(time_step_s)
         self.kinematics = kinematics
         self.env = env
@@ -264,6 +315,7 @@ class SocialNavigationPolicy:
         self.last_eligible: np.ndarray | None = None
         self.last_actions: np.ndarray | None = None
         self.last_used_orca: np.ndarray | None = None
+        self.last_gate_open: np.ndarray | None = None
         self.num_timesteps = 0
         self.episodes_detected = 0
         if sarl_base is not None and not isinstance(sarl_base, SarlBase):
@@ -400,14 +452,52 @@ class SocialNavigationPolicy:
             scores = self.social_module.score(tracklets)
         return self.social_weight * scores.astype(np.float64)
 
+    def personal_space_term(
+        self, robot: np.ndarray, humans: np.ndarray, mask: np.ndarray, velocities: np.ndarray
+    ) -> np.ndarray:
+        """−w·PS(a) for every candidate velocity (A, 2) of one robot (zeros when w = 0).
+
+        Args:
+            robot: (9,) the robot's observation row; humans: (N, 5); mask: (N,).
+            velocities: candidate robot velocities (m/s, world frame).
+        """
+        if self.personal_space_weight == 0.0:
+            return np.zeros(len(velocities))
+        cost = path_personal_space(
+            robot[0:2], velocities, humans, mask, self.predicted_points, self.time_step_s
+        )
+        return -self.personal_space_weight * cost
+
+    def gate_open(
+        self, robot: np.ndarray, humans: np.ndarray, mask: np.ndarray, velocities: np.ndarray
+    ) -> bool:
+        """Whether the social term may act at this step (always without a gate radius)."""
+        if self.social_gate_radius_m is None:
+            return True
+        return humans_within(
+            robot[0:2],
+            velocities,
+            humans,
+            mask,
+            self.social_gate_radius_m,
+            self.predicted_points,
+            self.time_step_s,
+        )
+
     def eligible(self, q: np.ndarray) -> np.ndarray:
         """(B, A) bool: the candidates the combination rule chooses among, from Q (B, A).
 
-        ``"paper"``: every candidate; ``"trust_region"``: ``Q ≥ max Q − δ`` per row.
+        ``"paper"``: every candidate; ``"trust_region"``: ``Q ≥ max Q − δ`` per row (with
+        ``trust_region_spread_fraction`` f > 0: ``Q ≥ max Q − max(δ, f · (max Q − min Q))``).
         """
         if self.combination == "paper":
             return np.ones(q.shape, dtype=bool)
-        return q >= q.max(axis=-1, keepdims=True) - self.trust_region_delta
+        best = q.max(axis=-1, keepdims=True)
+        if self.trust_region_spread_fraction > 0.0:
+            spread = best - q.min(axis=-1, keepdims=True)
+            width = np.maximum(self.trust_region_delta, self.trust_region_spread_fraction * spread)
+            return q >= best - width
+        return q >= best - self.trust_region_delta
 
     def _orca_action(self, obs_i: dict[str, np.ndarray]):
         if self._orca is None:
@@ -473,12 +563,19 @@ class SocialNavigationPolicy:
                 )
             eligible = self.eligible(q)
             term = np.zeros_like(q)
+            gate = np.ones(b, dtype=bool)
             for i in range(b):
                 e = eligible[i]
-                if e.all():
-                    term[i] = self.social_term(self._buffer(i), velocities[i])
-                elif e.sum() > 1:  # one eligible candidate: S cannot change the choice
-                    term[i, e] = self.social_term(self._buffer(i), velocities[i][e])
+                if not (e.all() or e.sum() > 1):  # one eligible candidate: S cannot change it
+                    continue
+                pick = slice(None) if e.all() else e
+                row = (batch["robot"][i], batch["humans"][i], batch["mask"][i])
+                if not self.gate_open(*row, velocities[i][pick]):
+                    gate[i] = False
+                    continue
+                term[i, pick] = self.social_term(self._buffer(i), velocities[i][pick])
+                if self.personal_space_weight > 0.0:
+                    term[i, pick] += self.personal_space_term(*row, velocities[i][pick])
             choice = actions[np.argmax(np.where(eligible, q + term, -np.inf), axis=-1)]
         finally:
             if self.num_threads is not None and previous_threads != self.num_threads:
@@ -486,6 +583,7 @@ class SocialNavigationPolicy:
         self.last_social_term = term
         self.last_base_q = q
         self.last_eligible = eligible
+        self.last_gate_open = gate
         self.last_actions = actions
         self.num_timesteps += b
         if self.orca_fallback_radius_m is not None:
