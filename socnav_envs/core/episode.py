@@ -481,7 +481,18 @@ class Episode:
         return result
 
     def commit(self, transition: Transition) -> None:
-        """Apply one transition of :meth:`simulate` (then the crowd context may switch)."""
+        """Apply one transition of :meth:`simulate` (then the crowd context may switch).
+
+        Raises:
+            ValueError: the transition does not start from the current state (it ends at
+                another time than one step from now: stale, or already committed).
+        """
+        if transition.time_s != self.time_s + self.config.world.time_step_s:
+            raise ValueError(
+                f"transition ending at t={transition.time_s!r} s is not one of the current "
+                f"state (t={self.time_s!r} s): commit a transition simulated from the current "
+                "state, once"
+            )
         out = transition.outcome
         R = self.num_robots
         self.world.commit(out)

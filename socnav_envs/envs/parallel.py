@@ -21,7 +21,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from socnav_envs.core.config import ConfigError, EnvConfig, config_values
-from socnav_envs.core.episode import Episode
+from socnav_envs.core.episode import Episode, Transition
 from socnav_envs.core.progress import RouteProgress
 from socnav_envs.core.sensor import Sensor
 from socnav_envs.envs.render_mixin import RenderMixin
@@ -102,6 +102,14 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
     leaves, ``metrics`` (the single-agent metrics) and ``is_success``. :meth:`state` is the
     global view for centralised critics: one row per body (robots, then humans, padded to the
     maximum) of :data:`STATE_FIELDS`, flattened.
+
+    ## Stepping
+    ``step(actions)`` simulates the agents' transition (``episode.simulate``) and commits it
+    with ``commit_step(transition)``, the public commit step it shares in shape with
+    :class:`~socnav_envs.envs.socnav_env.SocNavEnv` (same returns as ``step``; a transition
+    that is stale or lacks a live agent's step raises ``ValueError``). Once every agent has
+    left, ``needs_reset`` is true and ``step`` / ``commit_step`` raise ``RuntimeError`` until
+    ``reset``.
 
     ## Arguments
     ``scenario`` (``"circle"`` (default), ``"square"``, ``"long_multi_goal"``, or the
@@ -309,6 +317,12 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
         if missing:
             raise ValueError(f"no action for live agent(s) {missing}; live: {self.agents}")
 
+    @property
+    def needs_reset(self) -> bool:
+        """Whether the env must be reset before it steps again: before the first
+        :meth:`reset`, and once every agent has left, until the next reset."""
+        return self._needs_reset
+
     def step(self, actions: Mapping[str, Any]):
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
@@ -329,12 +343,39 @@ class MultiRobotEnv(RenderMixin, ParallelEnv):
             velocities[b], headings[b] = vel[0], heading[0]
             live[b] = True
         (tr,) = ep.simulate(velocities[None], headings[None], live)
-        ep.commit(tr)
-        outcome = tr.outcome
+        return self.commit_step(tr)
+
+    def commit_step(self, transition: Transition):
+        """Commit one simulated transition of the current state and return what ``step``
+        returns for it: ``(observations, rewards, terminated, truncated, infos)``, dicts over
+        the agents that were live before it (``step(actions)`` is ``commit_step(t)`` for the
+        transition ``t`` of the actions; :class:`SocNavEnv`'s ``commit_step`` is the same
+        step of the one-robot face). Agents that end leave :attr:`agents`; once none is
+        left the env needs a reset.
+
+        Raises:
+            RuntimeError: the env needs a reset.
+            ValueError: the transition has no step for a live agent, or is not one of the
+                current state (stale, or already committed).
+        """
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() or commit_step()")
+        ep = self.episode
+        steps = transition.agents
+        missing = [
+            a for a in self.agents if len(steps) != ep.num_tracked or steps[self._body[a]] is None
+        ]
+        if missing:
+            raise ValueError(
+                f"the transition has no step for live agent(s) {missing}: simulate it with "
+                f"every live agent (live: {self.agents})"
+            )
+        ep.commit(transition)
+        outcome = transition.outcome
         obs, rewards, terminated, truncated, infos = {}, {}, {}, {}, {}
         for agent in self.agents:
             b = self._body[agent]
-            step = tr.agents[b]
+            step = transition.agents[b]
             obs[agent] = self._observation(agent)
             rewards[agent] = step.reward
             terminated[agent] = step.terminated

@@ -135,6 +135,17 @@ class SocNavEnv(RenderMixin, gym.Env):
     and returns their next observations, rewards, terminated and truncated flags, and infos,
     leaving the env unchanged; ``peek([a])`` equals ``step(a)`` bit for bit.
 
+    ## Stepping
+    ``step(a)`` simulates the action's transition (``episode.simulate``) and commits it with
+    ``commit_step(transition) -> (obs, reward, terminated, truncated, info)``, the one public
+    commit step: the native vector env simulates all its worlds at once
+    (:func:`~socnav_envs.core.episode.simulate_episodes`) and commits each world's transition
+    through it, so a world steps exactly as a single env. Once an episode has ended,
+    ``needs_reset`` is true and ``step``, ``peek`` and ``commit_step`` raise ``RuntimeError``
+    until ``reset``; the state stays readable (``human_step_velocities``, ``query_state``). A
+    transition that is not one of the current state (stale, or already committed) raises
+    ``ValueError``.
+
     ## State
     The episode itself is ``env.unwrapped.episode``, an
     :class:`~socnav_envs.core.episode.Episode` (world, crowd, route progress, clock); the env
@@ -276,18 +287,46 @@ class SocNavEnv(RenderMixin, gym.Env):
             tr.human_present,
         )  # fmt: skip
 
-    def _transition_observation(self, tr: Transition):
-        """The observation after the committed transition ``tr`` (``step``, the vector env);
-        it becomes the current view (:attr:`visible_humans`)."""
-        obs, self.visible_humans = self._candidate_observation(tr, self.episode.steps)
-        return obs
-
     def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         (tr,) = self._transitions(action, single=True)
-        robot = tr.agents[0]
-        self.episode.commit(tr)
+        return self.commit_step(tr)
+
+    @property
+    def needs_reset(self) -> bool:
+        """Whether the env must be reset before it steps again: before the first
+        :meth:`reset`, and once an episode has ended (terminated or truncated) until the next
+        reset. :meth:`step`, :meth:`peek` and :meth:`commit_step` raise ``RuntimeError`` then;
+        the state stays readable (:meth:`query_state`) once an episode has begun."""
+        return self._needs_reset
+
+    def commit_step(self, transition: Transition) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """Commit one simulated transition of the current state and return what ``step``
+        returns for it.
+
+        ``step(a)`` is ``commit_step(t)`` for the transition ``t`` of action ``a``; a batched
+        driver (the native vector env) simulates many episodes' transitions at once
+        (:func:`~socnav_envs.core.episode.simulate_episodes` on :attr:`episode`) and commits
+        each world's through this method, so every face of the episode takes the same path.
+
+        Args:
+            transition: a :class:`~socnav_envs.core.episode.Transition` of :attr:`episode`'s
+                current state (``episode.simulate``, ``simulate_episodes``).
+
+        Returns:
+            ``(observation, reward, terminated, truncated, info)``, exactly as :meth:`step`.
+            Once the episode has ended the env :attr:`needs_reset`.
+
+        Raises:
+            RuntimeError: the env needs a reset (:attr:`needs_reset`).
+            ValueError: the transition is not one of the current state (a stale one, or one
+                already committed).
+        """
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() or commit_step()")
+        robot = transition.agents[0]
+        self.episode.commit(transition)
         self.last_reward = robot.reward
-        obs = self._transition_observation(tr)
+        obs, self.visible_humans = self._candidate_observation(transition, self.episode.steps)
         info = self._step_info(robot)
         if robot.terminated or robot.truncated:
             self._needs_reset = True
@@ -356,8 +395,10 @@ class SocNavEnv(RenderMixin, gym.Env):
         unless something touches: their policies' desired velocities for the current state,
         the very ones ``step`` and ``peek`` use (computed once per state), in the
         observation's human slots (zero rows for padded slots). Changes nothing; SARL's
-        ``query_env`` lookahead moves the humans with them (CrowdNav's ``query_env``)."""
-        if self._needs_reset:
+        ``query_env`` lookahead moves the humans with them (CrowdNav's ``query_env``).
+        Readable from the first reset on, also once the episode has ended (a vector env's
+        world that waits for its next-step autoreset is still looked at)."""
+        if not self.episode.progress:
             raise RuntimeError("call reset() before human_step_velocities()")
         velocities = self.episode.human_velocities()
         out = np.zeros((self.num_slots, 2))

@@ -12,7 +12,6 @@ from gymnasium.vector.utils import batch_space
 
 from socnav_envs.core.config import EnvConfig, config_values
 from socnav_envs.core.episode import simulate_episodes
-from socnav_envs.core.progress import AgentStep
 from socnav_envs.envs.registered import (
     BlindCornerEnv,
     CircleCrossingEnv,
@@ -30,15 +29,14 @@ from socnav_envs.envs.registered import (
 from socnav_envs.envs.socnav_env import SocNavEnv
 from socnav_envs.observations import stack_observations
 
-#: The per-step ``info`` keys of :meth:`RouteProgress.info` that are plain values (``rewards``
-#: is a dict of them): key, the ``AgentStep`` field it holds, and the dtype
-#: ``VectorEnv._add_info`` gives it.
+#: The per-step ``info`` keys that are plain values (``rewards`` is a dict of them), with the
+#: dtype ``VectorEnv._add_info`` gives each.
 _STEP_KEYS = (
-    ("min_distance_m", "min_distance", np.float64),
-    ("collision", "collision", np.bool_),
-    ("reached_goal", "reached_goal", np.bool_),
-    ("goal_index", "goal_index", np.int64),
-    ("time_s", "time_s", np.float64),
+    ("min_distance_m", np.float64),
+    ("collision", np.bool_),
+    ("reached_goal", np.bool_),
+    ("goal_index", np.int64),
+    ("time_s", np.float64),
 )
 
 
@@ -56,10 +54,12 @@ class SocNavVectorEnv(VectorEnv):
     through that env; ``step`` steps all of them together through the episode core
     (:func:`~socnav_envs.core.episode.simulate_episodes`: the crowd models, the worlds' pair
     checks and free flight batched over the worlds with NumPy, one RVO2 simulator per world
-    for ORCA, pymunk for the worlds with a possible contact) and builds the observations,
-    rewards and infos of all worlds at once. Every world's trajectory is bit-identical to a
-    single env's with the same seed and actions, across autoresets (tested on every id, both
-    human models, contact steps and route goals).
+    for ORCA, pymunk for the worlds with a possible contact), then commits each world's
+    transition through that world's public :meth:`SocNavEnv.commit_step` (the very commit its
+    own ``step`` makes: observation, reward, flags, info, ``needs_reset`` once it ends) and
+    batches the results. It touches no private state of the worlds. Every world's trajectory
+    is bit-identical to a single env's with the same seed and actions, across autoresets
+    (tested on every id, both human models, contact steps and route goals).
 
     ## Action Space
     ``single_action_space`` is the env's (``Discrete(80)`` by default, see :class:`SocNavEnv`);
@@ -88,7 +88,9 @@ class SocNavVectorEnv(VectorEnv):
     not truncated, the reset's info); ``AutoresetMode.SAME_STEP`` — the ending step resets it
     at once and returns the reset observation, the final one in ``info["final_obs"]`` (an
     object array) and the final info in ``info["final_info"]``; ``AutoresetMode.DISABLED`` —
-    stepping an ended world raises ``RuntimeError`` until it is reset (``reset_mask``).
+    stepping an ended world raises ``RuntimeError`` until it is reset (``reset_mask``). A
+    world whose episode has ended and that waits for its reset has ``envs[i].needs_reset``
+    true, as a single env that ended; its state stays readable (``query_states``).
 
     ## Info
     The single env's keys, batched as ``gymnasium.vector.SyncVectorEnv`` batches them: one
@@ -152,10 +154,16 @@ class SocNavVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._kinematics = first.kinematics
         self._discrete = cfg.action_type == "discrete"
-        self._ended = np.zeros(self.num_envs, dtype=bool)
         self._needs_reset = True
-        self._robots: dict[int, AgentStep] = {}
+        # This step's record, for world_infos: world -> the info its commit_step returned,
+        # world -> (final observation, final info) of a SAME_STEP reset.
+        self._infos: dict[int, dict[str, Any]] = {}
         self._finals: dict[int, tuple[Any, dict[str, Any]]] = {}
+
+    def _ended(self) -> np.ndarray:
+        """(N,) bool, the worlds whose episode has ended and awaits its reset (each world's
+        own :attr:`SocNavEnv.needs_reset`)."""
+        return np.array([env.needs_reset for env in self.envs])
 
     # ------------------------------------------------------------------------------ reset
     def reset(
@@ -194,7 +202,6 @@ class SocNavVectorEnv(VectorEnv):
         for i in np.flatnonzero(mask).tolist():
             self._obs_cache[i], info = self.envs[i].reset(seed=seeds[i], options=options or None)
             infos = self._add_info(infos, info, i)
-        self._ended[mask] = False
         self._needs_reset = False
         return self._batch_obs(self._obs_cache), infos
 
@@ -218,21 +225,20 @@ class SocNavVectorEnv(VectorEnv):
         arr = self._check_actions(actions)
         n = self.num_envs
         mode = self.autoreset_mode
-        ended = self._ended
+        ended = self._ended()
         if mode is AutoresetMode.DISABLED and ended.any():
             raise RuntimeError(
                 f"worlds {np.flatnonzero(ended).tolist()} have ended and autoreset_mode is "
                 "DISABLED: reset them with reset(options={'reset_mask': mask})"
             )
-        stepped = np.flatnonzero(~ended) if mode is AutoresetMode.NEXT_STEP else np.arange(n)
+        # (A SAME_STEP world never waits: the step that ends it resets it.)
+        stepped = np.flatnonzero(~ended)
         rewards = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         infos: dict[str, Any] = {}
         obs = self._obs_cache
-        # This step's record, for world_infos: world -> its AgentStep, world -> (final
-        # observation, final info) of a SAME_STEP reset.
-        self._robots, self._finals = {}, {}
+        self._infos, self._finals = {}, {}
         if len(stepped):
             idx = stepped.tolist()
             envs = [self.envs[i] for i in idx]
@@ -241,59 +247,51 @@ class SocNavVectorEnv(VectorEnv):
             transitions = simulate_episodes(
                 [env.episode for env in envs], vel[:, None, :], new_headings[:, None]
             )
-            robots: list[AgentStep] = []
+            world_infos = []
             for i, env, tr in zip(idx, envs, transitions):
-                robot = tr.agents[0]
-                env.episode.commit(tr)
-                env.last_reward = robot.reward
-                obs[i] = env._transition_observation(tr)
-                robots.append(robot)
-            self._robots = dict(zip(idx, robots))
-            rewards[stepped] = [r.reward for r in robots]
-            terminated[stepped] = [r.terminated for r in robots]
-            truncated[stepped] = [r.truncated for r in robots]
-            self._add_step_infos(infos, stepped, robots)
-            for i, env, robot in zip(idx, envs, robots):
-                if robot.terminated or robot.truncated:
-                    self._end_world(infos, i, env, robot)
-        if mode is AutoresetMode.NEXT_STEP:
-            for i in np.flatnonzero(ended).tolist():
-                obs[i], info = self.envs[i].reset()
-                infos = self._add_info(infos, info, i)
-        self._ended = (terminated | truncated) if mode is not AutoresetMode.SAME_STEP else ended
+                # Each world commits its transition exactly as its single env's step does.
+                obs[i], rewards[i], terminated[i], truncated[i], info = env.commit_step(tr)
+                world_infos.append(info)
+            self._infos = dict(zip(idx, world_infos))
+            self._add_step_infos(infos, stepped, world_infos)
+            for i, env, info in zip(idx, envs, world_infos):
+                if "metrics" in info:  # the world's episode ended
+                    self._end_world(infos, i, env, info)
+        for i in np.flatnonzero(ended).tolist():  # NEXT_STEP: the step after the end resets
+            obs[i], info = self.envs[i].reset()
+            infos = self._add_info(infos, info, i)
         return self._batch_obs(obs), rewards, terminated, truncated, infos
 
-    def _add_step_infos(self, infos: dict, stepped: np.ndarray, robots: list[AgentStep]) -> None:
-        """The per-step keys of the stepped worlds, batched (the ``_add_info`` layout)."""
+    def _add_step_infos(self, infos: dict, stepped: np.ndarray, world_infos: list[dict]) -> None:
+        """The per-step keys of the stepped worlds' infos, batched (the ``_add_info`` layout,
+        built at once for all worlds)."""
         n = self.num_envs
         mask = np.zeros(n, dtype=bool)
         mask[stepped] = True
-        for key, field, dtype in _STEP_KEYS:
+        for key, dtype in _STEP_KEYS:
             values = np.zeros(n, dtype=dtype)
-            values[stepped] = [getattr(r, field) for r in robots]
+            values[stepped] = [info[key] for info in world_infos]
             infos[key], infos[f"_{key}"] = values, mask.copy()
         terms: dict[str, Any] = {}
-        for term in robots[0].reward_terms:
+        for term in world_infos[0]["rewards"]:
             values = np.zeros(n)
-            values[stepped] = [r.reward_terms[term] for r in robots]
+            values[stepped] = [info["rewards"][term] for info in world_infos]
             terms[term], terms[f"_{term}"] = values, mask.copy()
         infos["rewards"], infos["_rewards"] = terms, mask.copy()
-        if self.config.context_shift:
-            values = np.zeros(n, dtype=np.int64)
-            values[stepped] = [self.envs[i].episode.context_phase for i in stepped.tolist()]
-            infos["context_phase"], infos["_context_phase"] = values, mask.copy()
-        if self.config.sensor is not None:
-            values = np.zeros(n, dtype=np.int64)
-            values[stepped] = [self.envs[i].visible_humans.sum() for i in stepped.tolist()]
-            infos["num_visible"], infos["_num_visible"] = values, mask.copy()
+        for key in ("context_phase", "num_visible"):  # (context_shift=, sensor=)
+            if key in world_infos[0]:
+                values = np.zeros(n, dtype=np.int64)
+                values[stepped] = [info[key] for info in world_infos]
+                infos[key], infos[f"_{key}"] = values, mask.copy()
 
-    def _end_world(self, infos: dict, i: int, env: SocNavEnv, robot: AgentStep) -> None:
-        """World ``i`` ended this step: its metrics, and the SAME_STEP reset."""
+    def _end_world(self, infos: dict, i: int, env: SocNavEnv, final: dict[str, Any]) -> None:
+        """World ``i`` ended this step (``final``: its info, metrics included): its metrics,
+        and the SAME_STEP reset."""
         if self.autoreset_mode is not AutoresetMode.SAME_STEP:
-            metrics = env.episode_metrics()
-            self._add_info(infos, {"metrics": metrics, "is_success": metrics["success"]}, i)
+            self._add_info(
+                infos, {"metrics": final["metrics"], "is_success": final["is_success"]}, i
+            )
             return
-        final = env._step_info(robot)  # the single env's info, metrics included
         self._finals[i] = (self._obs_cache[i], final)
         self._add_info(infos, {"final_obs": self._obs_cache[i], "final_info": final}, i)
         # The reset's info replaces the step's keys for this world (SyncVectorEnv's layout).
@@ -318,8 +316,8 @@ class SocNavVectorEnv(VectorEnv):
             if i in self._finals:
                 final_obs, final = self._finals[i]
                 out.append({**final, "final_obs": final_obs})
-            elif i in self._robots:
-                out.append(self.envs[i]._step_info(self._robots[i]))
+            elif i in self._infos:
+                out.append(dict(self._infos[i]))
             else:
                 out.append({})
         return out

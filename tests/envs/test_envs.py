@@ -214,6 +214,43 @@ def test_step_info_and_end_metrics():
     assert info["rewards"]["goal"] == pytest.approx(reward)
 
 
+def _transition(env, action):
+    """The transition of ``action`` from ``env``'s current state, through public names."""
+    heading = env.world.robot_headings[0]
+    vel, heading = env.kinematics.action_velocities(action, heading, single=True)
+    (tr,) = env.episode.simulate(vel[:, None], heading[:, None])
+    return tr
+
+
+def test_commit_step_is_step_and_an_ended_episode_needs_reset():
+    env = make("CircleCrossing-v0", num_humans=0).unwrapped
+    twin = make("CircleCrossing-v0", num_humans=0).unwrapped
+    assert env.needs_reset
+    env.reset(seed=0)
+    twin.reset(seed=0)
+    assert not env.needs_reset
+    up = 4 * 16 + 4  # straight at the goal, 4 m away at 1 m/s: reached on step 31
+    for _ in range(100):
+        tr = _transition(env, up)
+        got, want = env.commit_step(tr), twin.step(up)
+        assert pickle.dumps(got) == pickle.dumps(want)
+        if got[2] or got[3]:
+            break
+        with pytest.raises(ValueError, match="not one of the current state"):
+            env.commit_step(tr)  # already committed
+    assert env.episode.steps == 31 and got[2] and got[4]["is_success"]
+    assert env.last_reward == got[1]
+    assert env.needs_reset and twin.needs_reset
+    for call in (lambda: env.step(up), lambda: env.peek([up]), lambda: env.commit_step(tr)):
+        with pytest.raises(RuntimeError, match="reset"):
+            call()
+    # The final state stays readable (a vector env looks at a world that waits for its reset).
+    assert env.query_state()["robot"][1] == pytest.approx(3.75)
+    env.reset(seed=1)
+    assert not env.needs_reset
+    env.commit_step(_transition(env, up))
+
+
 def test_timeout_is_truncation():
     env = make("CircleCrossing-v0", num_humans=0, time_limit_per_goal_s=2.0)
     env.reset(seed=0)

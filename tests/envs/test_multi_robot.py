@@ -232,6 +232,32 @@ def test_pickle_round_trip_mid_episode():
             break
 
 
+def test_commit_step_is_step_and_the_end_needs_reset():
+    env = make()
+    env.reset(seed=5)
+    clone = pickle.loads(pickle.dumps(env))
+    assert env.needs_reset is False
+    for _ in range(200):
+        actions = {a: 66 for a in env.agents}
+        ep = env.episode
+        live = [a in env.agents for a in env.possible_agents[: ep.num_tracked]]
+        velocities = np.zeros((ep.num_tracked, 2))
+        headings = ep.world.robot_headings.copy()
+        for b in np.flatnonzero(live):
+            vel, heading = ep.kinematics(b).action_velocities(66, headings[b], single=True)
+            velocities[b], headings[b] = vel[0], heading[0]
+        (tr,) = ep.simulate(velocities[None], headings[None], live)
+        got, want = env.commit_step(tr), clone.step(actions)
+        assert pickle.dumps(got) == pickle.dumps(want)
+        if not env.agents:
+            break
+        with pytest.raises(ValueError, match="not one of the current state"):
+            env.commit_step(tr)
+    assert env.needs_reset and not clone.agents
+    with pytest.raises(RuntimeError, match="reset"):
+        env.commit_step(tr)
+
+
 def test_render_each_robot_its_colour_and_video(tmp_path):
     pytest.importorskip("pygame")
     env = make(render_mode="rgb_array", num_robots=3)

@@ -247,6 +247,40 @@ def test_disabled_autoreset_needs_reset_mask():
     vec.step(np.array([68, 68]))
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED])
+def test_an_ended_world_needs_reset_as_a_single_env(mode):
+    """World 0 drives to its goal (step 31), world 1 creeps sideways: world 0's env then needs
+    a reset as a single env that ended; the autoreset (or a reset_mask) clears it."""
+    vec = native("CircleCrossing-v0", 2, num_humans=0, autoreset_mode=mode)
+    obs, _ = vec.reset(seed=0)
+    actions = np.array([4 * 16 + 4, 0])
+    for _ in range(40):
+        obs, _, terminated, _, info = vec.step(actions)
+        if terminated[0]:
+            break
+    assert vec.envs[0].episode.steps == 31 and terminated.tolist() == [True, False]
+    assert info["_metrics"].tolist() == [True, False] and info["metrics"]["success"][0]
+    first, second = vec.envs
+    assert first.needs_reset and not second.needs_reset
+    with pytest.raises(RuntimeError, match="reset"):
+        first.step(0)
+    states = vec.query_states()  # the ended world's state is still readable
+    assert states[0]["robot"][1] == pytest.approx(3.75)
+    worlds = vec.world_infos()
+    assert worlds[0]["metrics"] == vec.world_infos()[0]["metrics"]
+    worlds[0].clear()  # a caller's copy: the next call is whole again
+    assert vec.world_infos()[0]["is_success"]
+    if mode is AutoresetMode.DISABLED:
+        with pytest.raises(RuntimeError, match="reset_mask"):
+            vec.step(actions)
+        obs, _ = vec.reset(options={"reset_mask": np.array([True, False])})
+    else:
+        obs, rewards, _, _, info = vec.step(actions)  # world 0 is reset, its action ignored
+        assert rewards[0] == 0.0 and info["_num_humans"].tolist() == [True, False]
+        assert vec.world_infos()[0] == {}
+    assert not first.needs_reset and obs["robot"][0, 1] == pytest.approx(-4.0)
+
+
 def test_render_and_close():
     vec = native("CircleCrossing-v0", 2, num_humans=3, render_mode="rgb_array")
     vec.reset(seed=0)
