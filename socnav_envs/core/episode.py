@@ -552,11 +552,13 @@ def simulate_episodes(
     """The transition of one command per episode, for many episodes at once (nothing changes).
 
     ``simulate_episodes(eps, v, h)[i]`` is ``eps[i].simulate(v[i][None], h[i][None])[0]`` bit for
-    bit; the vector env steps its worlds with it. The crowds of one human model that offers
-    ``can_batch`` / ``batch_velocities`` (social force) get their desired velocities in one
-    NumPy computation, the worlds their pair checks and free flight
-    (:func:`~socnav_envs.core.worlds.simulate_worlds`); ORCA crowds keep one RVO2 simulator
-    each, and the route progress is each episode's own.
+    bit; the vector env steps its worlds with it. Each human model's share of the crowds gets
+    its desired velocities in as few calls as the model offers (ORCA's ``"numba"`` backend: one
+    compiled call for every world; social force: one NumPy computation per group of alike
+    crowds, or one compiled call with its ``"numba"`` backend; ``"pyrvo"``: one RVO2
+    simulator per world), the worlds their pair checks and free flight
+    (:func:`~socnav_envs.core.worlds.simulate_worlds`), and the route progress is each
+    episode's own.
 
     Args:
         episodes: E episodes (any configs, any crowd sizes).
@@ -573,26 +575,50 @@ def simulate_episodes(
 
 
 def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
-    """Fill the desired-velocity cache of the episodes whose crowd one batchable model drives
-    entirely, one computation per group of alike crowds (the others compute their own)."""
-    groups: dict[tuple, list[Episode]] = {}
-    for ep in episodes:
-        policies = ep._policies
-        if ep._human_velocities is not None or len(policies) != 1 or ep.replay is not None:
-            continue
-        policy = policies[0]
-        if len(policy.indices) != ep.num_humans or not hasattr(policy, "batch_velocities"):
-            continue
-        groups.setdefault((type(policy), ep.num_humans), []).append(ep)
-    for (kind, n), members in groups.items():
+    """Fill the desired-velocity cache of the episodes' crowds, each human model's share of all
+    crowds in as few computations as it offers (bit for bit what each episode computes alone).
+
+    A policy class with a ``batch(policies, states)`` static method (ORCA: one kernel call for
+    all its ``"numba"`` policies; social force: one per group of alike crowds, or one kernel
+    call for all its ``"numba"`` policies) gets every one of its policies of these episodes at
+    once, mixed crowds included; ``None`` entries, and the policies of other models, compute
+    their own. Replayed crowds and episodes whose cache is filled are left alone.
+    """
+    pending = [
+        ep for ep in episodes if ep._human_velocities is None and ep.replay is None
+    ]
+    if len(pending) < 2:
+        return
+    states = [ep.crowd_state() for ep in pending]
+    jobs: dict[type, list[tuple[int, int]]] = {}
+    for e, ep in enumerate(pending):
+        for k, policy in enumerate(ep._policies):
+            if hasattr(type(policy), "batch"):
+                jobs.setdefault(type(policy), []).append((e, k))
+    found: dict[tuple[int, int], np.ndarray] = {}
+    for kind, members in jobs.items():
         if len(members) < 2:
             continue
-        policies = [ep._policies[0] for ep in members]
-        states = [ep.crowd_state() for ep in members]
-        if not kind.can_batch(policies, states):
-            continue
-        velocities = np.asarray(kind.batch_velocities(policies, states), dtype=np.float64)
-        for ep, vel in zip(members, velocities.reshape(len(members), n, 2)):
-            if not all_finite(vel):
-                raise FloatingPointError("a human policy returned a non-finite velocity")
-            ep._human_velocities = vel
+        policies = [pending[e]._policies[k] for e, k in members]
+        rows = kind.batch(policies, [states[e] for e, _ in members])
+        for member, vel in zip(members, rows, strict=True):
+            if vel is not None:
+                found[member] = vel
+    if not found:
+        return
+    for e, (ep, state) in enumerate(zip(pending, states)):
+        policies = ep._policies
+        n = state.num_humans
+        if len(policies) == 1 and len(policies[0].indices) == n:  # as desired_velocities
+            vel = found.get((e, 0))
+            if vel is None:
+                vel = policies[0].velocities(state)
+            vel = np.asarray(vel, dtype=np.float64).reshape(n, 2)
+        else:
+            vel = np.zeros((n, 2))
+            for k, policy in enumerate(policies):
+                rows = found.get((e, k))
+                vel[policy.indices] = policy.velocities(state) if rows is None else rows
+        if not all_finite(vel):
+            raise FloatingPointError("a human policy returned a non-finite velocity")
+        ep._human_velocities = vel

@@ -15,6 +15,8 @@ carries it. ``numba`` is imported only then.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pyrvo
 
@@ -127,6 +129,138 @@ class OrcaPolicy(HumanPolicy):
         return np.array(list(rows), dtype=np.float64).reshape(len(idx), 2)
 
 
+    @staticmethod
+    def batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
+        """The new velocities of many ORCA policies, policy ``i`` on its own crowd ``states[i]``
+        (one per episode), as ``[p.velocities(s) for p, s in zip(policies, states)]`` gives them
+        bit for bit.
+
+        The policies of the ``"numba"`` backend that share their parameters and time step get
+        theirs from ONE call of the batch kernel
+        (:func:`~socnav_envs.humans.orca_jit.orca_velocities_batch`: each world its own RVO2
+        update, its k-d tree order carried as its own simulator carries it), with the goal
+        velocities of all their humans in one NumPy computation (element-wise, so each crowd's
+        own values). The entries of the ``"pyrvo"`` policies are ``None``: RVO2's simulators
+        step one at a time, the caller calls their :meth:`velocities`.
+
+        Raises:
+            RuntimeError: a policy that was never reset.
+            ValueError: a crowd that changed size since its policy's reset.
+        """
+        result: list = [None] * len(policies)
+        groups: dict[tuple, list[int]] = {}
+        for i, (policy, state) in enumerate(zip(policies, states, strict=True)):
+            if policy.config.backend != "numba":
+                continue
+            if not hasattr(policy, "indices"):
+                raise RuntimeError("OrcaPolicy.batch called before reset")
+            if policy.sim is None:
+                policy.sim = policy._build(state)
+            sim = policy.sim
+            key = (sim.params.tobytes(), sim.max_neighbors, float(state.time_step_s))
+            groups.setdefault(key, []).append(i)
+        for members in groups.values():
+            if len(members) == 1:
+                (i,) = members
+                result[i] = policies[i].velocities(states[i])
+                continue
+            ps = [policies[i] for i in members]
+            for i, rows in zip(members, _kernel_batch(ps, [states[i] for i in members])):
+                result[i] = rows
+        return result
+
+
+#: The last batch's packed constant arrays (:class:`_BatchPack`), reused while its simulators
+#: are the same objects in the same order.
+_LAST_PACK: list = [None]
+
+
+class _BatchPack:
+    """The constant arrays of a batch of kernel simulators, concatenated world after world: radii,
+    speed limits, targets, the obstacles, and the rows of the humans and of the other agents.
+    Each simulator's k-d tree order becomes a view into the batch's ``order``, so that the
+    kernel's in-place permutation is the simulator's own."""
+
+    def __init__(self, sims: tuple, policies: Sequence[OrcaPolicy]) -> None:
+        from socnav_envs.humans import orca_kernel
+
+        self.sims = sims
+        cat = np.concatenate
+        self.agent_start = np.cumsum([0, *(sim.num_agents for sim in sims)], dtype=np.int64)
+        self.radii = cat([sim.radii for sim in sims])
+        self.max_speeds = cat([sim.max_speeds for sim in sims])
+        self.order = cat([sim.order for sim in sims])
+        for sim, a0, a1 in zip(sims, self.agent_start[:-1].tolist(), self.agent_start[1:].tolist()):
+            sim.order = self.order[a0:a1]
+        self.targets = cat([p.indices for p in policies]).astype(np.int64)
+        self.target_start = np.cumsum([0, *(len(p.indices) for p in policies)], dtype=np.int64)
+        self.bounds = self.target_start.tolist()
+        self.obstacles = orca_kernel.pack_obstacles(sim.obstacle_arrays for sim in sims)
+        is_human = cat([sim.is_human for sim in sims])
+        self.human_rows = np.flatnonzero(is_human)
+        self.agent_rows = np.flatnonzero(~is_human)
+        driven = np.zeros(len(self.human_rows), dtype=bool)
+        human_start = np.cumsum([0, *(sim.num_humans for sim in sims)]).tolist()
+        for h0, p in zip(human_start, policies):
+            driven[h0 + p.indices] = True
+        self.driven = driven
+        self.everyone = bool(driven.all())
+        self.params = sims[0].params
+        self.max_neighbors = sims[0].max_neighbors
+
+
+def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
+    """:meth:`OrcaPolicy.batch` for numba policies of one parameter set and time step."""
+    from socnav_envs.humans import orca_jit
+
+    sims = tuple(p.sim for p in policies)
+    pack = _LAST_PACK[0]
+    if pack is None or len(pack.sims) != len(sims) or any(
+        a is not b for a, b in zip(pack.sims, sims)
+    ):
+        pack = _LAST_PACK[0] = _BatchPack(sims, policies)
+    agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
+    agent_vel: list[np.ndarray] = []
+    for sim, state in zip(sims, states):
+        size = state.num_humans + len(state.extra_agents_radii)
+        if state.robot_visible:
+            agent_pos.append(state.robot_position[None])
+            agent_vel.append(state.robot_velocity[None])
+            size += 1
+        agent_pos.append(state.extra_agents_positions)
+        agent_vel.append(state.extra_agents_velocities)
+        if size != sim.num_agents:
+            raise ValueError(
+                f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
+            )
+    positions = np.concatenate([s.positions for s in states])
+    velocities = np.concatenate([s.velocities for s in states])
+    pref = goal_velocity(
+        positions,
+        np.concatenate([s.goals for s in states]),
+        np.concatenate([s.v_pref for s in states]),
+        states[0].time_step_s,
+    )
+    if not pack.everyone:  # the humans another model drives keep their velocity
+        pref = np.where(pack.driven[:, None], pref, velocities)
+    total = int(pack.agent_start[-1])
+    pos, vel, pv = (np.empty((total, 2), dtype=np.float32) for _ in range(3))
+    rows = pack.human_rows
+    pos[rows], vel[rows], pv[rows] = positions, velocities, pref  # RVO2's float rounding
+    if len(pack.agent_rows):
+        rows = pack.agent_rows
+        pos[rows] = np.concatenate(agent_pos).reshape(-1, 2)
+        vel[rows] = pv[rows] = np.concatenate(agent_vel).reshape(-1, 2)
+    o = pack.obstacles
+    out = orca_jit.orca_velocities_batch(
+        pos, vel, pv, pack.radii, pack.max_speeds, pack.order, pack.agent_start, pack.targets,
+        pack.target_start, pack.params, pack.max_neighbors, o.vertices, o.links, o.tree, o.roots,
+        o.vertex_start, o.node_start,
+    ).astype(np.float64)  # fmt: skip
+    bounds = pack.bounds
+    return [out[t0:t1] for t0, t1 in zip(bounds[:-1], bounds[1:])]
+
+
 def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:
     """The humans' preferred velocities: towards the goal for the driven humans ``idx``, the
     current velocity for the others."""
@@ -156,6 +290,9 @@ class _KernelSim:
         speeds = [float(v) for v in state.v_pref] + [10.0] * len(agent_radii)
         self.max_speeds = np.array(speeds, dtype=np.float32)
         self.num_agents = len(radii)
+        self.num_humans = state.num_humans
+        #: Per agent row: a human (True) or another visible agent.
+        self.is_human = np.arange(self.num_agents) < state.num_humans
         self.order = np.arange(self.num_agents, dtype=np.int64)
         self._buffers = np.empty((3, self.num_agents, 2), dtype=np.float32)
         self.params = np.array(
@@ -163,7 +300,10 @@ class _KernelSim:
             dtype=np.float32,
         )
         self.max_neighbors = int(cfg.max_neighbors)
+        self.time_step_s = float(state.time_step_s)
         obstacles = orca_kernel.build_obstacles(state.obstacles if state.obstacles else ())
+        #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
+        self.obstacle_arrays = obstacles
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
 
     def velocities(

@@ -40,6 +40,9 @@ import numpy as np
 from socnav_envs.core.config import ConfigError, config_from_dict
 from socnav_envs.humans.base import CrowdState, HumanPolicy
 
+#: Implementations of the model (``SocialForceConfig.backend``).
+SOCIAL_FORCE_BACKENDS = ("numpy", "numba")
+
 #: Floor on the interaction range B = gamma * |D| (metres) so that ``d / B`` stays finite when
 #: two bodies coincide and move alike (|D| = 0); pysocialforce divides by zero there.
 MIN_INTERACTION_RANGE_M = 1e-9
@@ -107,6 +110,12 @@ class SocialForceConfig:
             e: the unit vector to the goal g). ``pysocialforce`` applies 1.0, for the same
             reason as the coherence factor (the ``group_gaze_force`` factor 4.0 and its
             ``fov_phi`` belong to the variant its simulator does not use).
+        backend: the implementation, ``"numpy"`` (the default, the reference: NumPy
+            broadcasting over (human, neighbour) pairs) or ``"numba"`` (the same model as one
+            compiled scalar loop per human, :mod:`socnav_envs.humans.social_force_jit`, B crowds
+            per call in the native vector env; not bit-identical to NumPy, see
+            ``docs/humans_social_force.md`` for the measured bound). ``numba`` is imported only
+            when it is used.
     """
 
     relaxation_time_s: float = 0.5
@@ -128,8 +137,14 @@ class SocialForceConfig:
     group_repulsion_factor_per_s2: float = 1.0
     group_repulsion_threshold_m: float = 0.55
     group_gaze_strength_mps2: float = 1.0
+    backend: str = "numpy"
 
     def __post_init__(self) -> None:
+        if self.backend not in SOCIAL_FORCE_BACKENDS:
+            raise ConfigError(
+                f"backend={self.backend!r} is not valid; allowed: "
+                f"{', '.join(map(repr, SOCIAL_FORCE_BACKENDS))}"
+            )
         strictly_positive = (
             "relaxation_time_s",
             "interaction_gamma_m",
@@ -138,6 +153,8 @@ class SocialForceConfig:
         )
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "backend":
+                continue
             if f.name in ("wrap_interaction_angle", "soften_coherence_by_distance"):
                 if not isinstance(value, bool):
                     raise ConfigError(f"{f.name}={value!r} must be True or False")
@@ -242,6 +259,10 @@ class SocialForcePolicy(HumanPolicy):
     def velocities(self, state: CrowdState) -> np.ndarray:
         if self.indices.size == 0:
             return np.zeros((0, 2))
+        if self.config.backend == "numba":
+            from socnav_envs.humans import social_force_jit
+
+            return social_force_jit.crowd_velocities(self, state)
         agent_pos, agent_vel, _ = state.visible_agents()
         return self._desired(
             state.positions,
@@ -281,6 +302,46 @@ class SocialForcePolicy(HumanPolicy):
             and (s.obstacles is state.obstacles or _same_obstacles(s.obstacles, state.obstacles))
             for p, s in zip(policies, states, strict=True)
         )
+
+    @staticmethod
+    def batch(policies: Sequence[SocialForcePolicy], states: Sequence[CrowdState]) -> list:
+        """The desired velocities of many social-force policies, policy ``i`` on its own crowd
+        ``states[i]``, as ``[p.velocities(s) for p, s in zip(policies, states)]`` gives them.
+
+        ``"numba"`` policies of one config: one call of the compiled kernel for all their crowds
+        (:func:`socnav_envs.humans.social_force_jit.batch_velocities`; any crowd sizes, mixed
+        crowds included; bit for bit what each policy's :meth:`velocities` gives, which uses the
+        same kernel). ``"numpy"`` policies that drive a whole crowd: one NumPy computation per
+        group of crowds of one size that :meth:`can_batch` accepts (bit for bit, the same
+        element-wise operations). Every other entry is ``None``: the caller calls
+        :meth:`velocities`.
+        """
+        result: list = [None] * len(policies)
+        groups: dict[tuple, list[int]] = {}
+        for i, (policy, state) in enumerate(zip(policies, states, strict=True)):
+            n = state.num_humans
+            if policy.indices.size == 0:
+                continue
+            if policy.config.backend == "numba":
+                groups.setdefault(("numba", policy.config), []).append(i)
+            elif len(policy.indices) == n:
+                groups.setdefault(("numpy", n), []).append(i)
+        for (backend, _), members in groups.items():
+            if len(members) < 2:
+                continue
+            ps = [policies[i] for i in members]
+            ss = [states[i] for i in members]
+            if backend == "numba":
+                from socnav_envs.humans import social_force_jit
+
+                rows = social_force_jit.batch_velocities(ps, ss)
+            elif ps[0].can_batch(ps, ss):
+                rows = list(np.asarray(SocialForcePolicy.batch_velocities(ps, ss), np.float64))
+            else:
+                continue
+            for i, vel in zip(members, rows, strict=True):
+                result[i] = vel
+        return result
 
     @staticmethod
     def batch_velocities(
