@@ -52,7 +52,8 @@ combination rule on the social metrics"; the bundled ``sarl`` and S, only the ru
 Screen (seeds the benchmark does not publish)::
 
     socnav-bench -p sarl g010=examples/socsarl_variants.py:gate2_d010 ... \\
-        -s circle-sf-v0 route40-circle-sf-v0 frontal-sf-v0 groups-sf-v0 corridor-sf-v0 replay-zara01-v0 \\
+        -s circle-sf-v0 route40-circle-sf-v0 frontal-sf-v0 groups-sf-v0 corridor-sf-v0 \\
+        replay-zara01-v0 \\
         -n 30 --seed-offset 50000 --reference sarl --no-video -j 2 -o results/screen-social
 
 (``carry_over=True`` is not offered here: it makes an episode depend on the episodes the same
@@ -243,6 +244,130 @@ def train_unit_bug(data: Path, out: Path, seed: int = 0, epochs: int = 50) -> Pa
     return path
 
 
+#: The social metrics the ablation's verdict counts, with the direction that is better
+#: (-1: lower is better, +1: higher is better).
+VERDICT_METRICS = {
+    "personal_space_cost": -1,
+    "intrusion_frequency": -1,
+    "min_time_to_collision_s": 1,
+    "human_delay_s": -1,
+    "human_extra_path_m": -1,
+    "group_intrusions": -1,
+}
+#: An effect counts as one that matters when it is at least this fraction of the reference's
+#: mean (the docs state this threshold beside the tables).
+MATTERS_FRACTION = 0.05
+
+
+def _direction(reference: list[dict], other: list[dict], key: str) -> int:
+    """Sign of the Wilcoxon statistic W+ − m(m+1)/4 (other − reference), over the seeds where
+    both values exist, as the benchmark's paired test pairs them (−1, 0 or +1)."""
+    ref = {e["seed"]: e[key] for e in reference if e.get(key) is not None}
+    oth = {e["seed"]: e[key] for e in other if e.get(key) is not None}
+    diffs = []
+    for seed in sorted(set(ref) & set(oth)):
+        a, b = float(ref[seed]), float(oth[seed])
+        diffs.append(0.0 if a == b else b - a)
+    nonzero = [d for d in diffs if d != 0.0]
+    if not nonzero:
+        return 0
+    ranks = _ranks([abs(d) for d in nonzero])
+    w_plus = sum(r for r, d in zip(ranks, nonzero) if d > 0)
+    m = len(nonzero)
+    return (w_plus > m * (m + 1) / 4) - (w_plus < m * (m + 1) / 4)
+
+
+def _ranks(values: list[float]) -> list[float]:
+    """Average ranks (1-based) of ``values`` (inf ranks above every finite value)."""
+    order = sorted(range(len(values)), key=lambda i: values[i])
+    ranks = [0.0] * len(values)
+    i = 0
+    while i < len(order):
+        j = i
+        while j + 1 < len(order) and values[order[j + 1]] == values[order[i]]:
+            j += 1
+        for k in range(i, j + 1):
+            ranks[order[k]] = (i + j) / 2 + 1
+        i = j + 1
+    return ranks
+
+
+def ablation_table(results_dir: Path, alpha: float = 0.05) -> str:
+    """The ablation's tables (Markdown) from a ``socnav-bench`` run's ``results.json``.
+
+    Per scenario and variant: success and collision rates with the paired McNemar b / c and
+    its Holm-adjusted p, then per :data:`VERDICT_METRICS` metric the benchmark's paired
+    difference (variant − reference: the mean of the finite differences, the lower median for
+    the time to collision), its relative size against the reference's mean and the
+    Holm-adjusted Wilcoxon p (the benchmark's own tests, Holm over the run's scenarios), marked
+    ``+`` (significantly better) or ``−`` (significantly worse). Then per variant the counts
+    the verdict uses: scenarios where it is significantly better on at least one metric with
+    success not significantly lower; the same with an effect of at least
+    :data:`MATTERS_FRACTION` of the reference's mean; scenarios where it is significantly
+    worse on at least one; scenarios where success is significantly lower.
+    """
+    import json
+
+    data = json.loads((Path(results_dir) / "results.json").read_text())
+    reference = data["reference"]
+    episodes: dict[tuple[str, str], list[dict]] = {}
+    for e in data["episodes"]:
+        episodes.setdefault((e["scenario"], e["policy"]), []).append(e)
+    summary = {(r["scenario"], r["policy"]): r for r in data["summary"]}
+    keys = [k for k in VERDICT_METRICS if any(k in p for p in data["paired"])]
+    head = "| scenario | variant | success | b / c (p Holm) | collision | " + " | ".join(keys)
+    lines = [head + " |", "|" + "---|" * (5 + len(keys))]
+    counts: dict[str, dict[str, int]] = {}
+    for p in data["paired"]:
+        sc, pol = p["scenario"], p["policy"]
+        ref_eps, eps = episodes[(sc, reference)], episodes[(sc, pol)]
+        s, rs = summary[(sc, pol)], summary[(sc, reference)]
+        success_lower = p["success"]["p_holm"] < alpha and p["success"]["difference"] < 0
+        row = [
+            sc,
+            pol,
+            f"{s['success']['rate']:.2f} ({rs['success']['rate']:.2f})",
+            f"{p['success']['b']} / {p['success']['c']} ({p['success']['p_holm']:.3f})",
+            f"{s['collision']['rate']:.2f} ({rs['collision']['rate']:.2f})",
+        ]
+        better = matters = worse = False
+        for k in keys:
+            if k not in p:
+                row.append("–")
+                continue
+            sign = _direction(ref_eps, eps, k)
+            diff = float(p[k]["difference"])  # results.json may spell inf/nan as strings
+            p_holm = p[k]["p_holm"]
+            ref_mean = rs[k].get("mean")
+            rel = diff / abs(ref_mean) if ref_mean else float("nan")
+            good = sign == VERDICT_METRICS[k]
+            mark = ""
+            if p_holm < alpha and sign != 0:
+                mark = " +" if good else " −"
+                better |= good
+                worse |= not good
+                matters |= good and abs(rel) >= MATTERS_FRACTION
+            rel_text = f", {100 * rel:+.0f} %" if rel == rel else ""
+            row.append(f"{diff:+.4f}{rel_text} ({p_holm:.3f}){mark}")
+        lines.append("| " + " | ".join(row) + " |")
+        c = counts.setdefault(pol, {"better": 0, "matters": 0, "worse": 0, "success_lower": 0})
+        c["better"] += int(better and not success_lower)
+        c["matters"] += int(matters and not success_lower)
+        c["worse"] += int(worse)
+        c["success_lower"] += int(success_lower)
+    lines += [
+        "",
+        "| variant | better on ≥ 1 metric, success not lower | same, effect ≥ "
+        f"{100 * MATTERS_FRACTION:.0f} % | worse on ≥ 1 metric | success lower |",
+        "|---|---|---|---|---|",
+    ]
+    for pol, c in counts.items():
+        lines.append(
+            f"| {pol} | {c['better']} | {c['matters']} | {c['worse']} | {c['success_lower']} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -250,7 +375,12 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--data", type=Path, default=ETH_UCY, help="ETH/UCY folder")
     t.add_argument("--out", type=Path, default=UNIT_BUG_WEIGHTS)
     t.add_argument("--seed", type=int, default=0)
+    tab = sub.add_parser("table", help="the ablation tables of a socnav-bench results folder")
+    tab.add_argument("results", type=Path, help="a socnav-bench output folder (results.json)")
     args = p.parse_args(argv)
+    if args.command == "table":
+        print(ablation_table(args.results))
+        return
     train_unit_bug(args.data, args.out, args.seed)
 
 

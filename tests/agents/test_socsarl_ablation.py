@@ -227,3 +227,52 @@ def test_variants_example_ablation_factories(load_example):
         0.6,
         2.0,
     )
+
+
+def test_variants_example_ablation_table_counts_the_verdict(load_example, tmp_path):
+    variants = load_example("socsarl_variants")
+
+    def episodes(scenario, policy, cost, success=True):
+        return [
+            {"scenario": scenario, "policy": policy, "seed": s, "personal_space_cost": c}
+            | {"success": success}
+            for s, c in enumerate(cost)
+        ]
+
+    def summary(scenario, policy, success, cost):
+        rate = {"rate": success}
+        return {"scenario": scenario, "policy": policy, "success": rate} | {
+            "collision": {"rate": 1 - success},
+            "personal_space_cost": {"mean": cost},
+        }
+
+    def paired(scenario, b, c, p_success, difference, p_cost):
+        return {
+            "scenario": scenario,
+            "policy": "v",
+            "success": {"b": b, "c": c, "p_holm": p_success, "difference": (c - b) / 4},
+            "personal_space_cost": {"difference": difference, "p_holm": p_cost},
+        }
+
+    data = {
+        "reference": "sarl",
+        "episodes": episodes("a", "sarl", [0.5] * 4)
+        + episodes("a", "v", [0.4] * 4)  # 20 % lower: better, and it matters
+        + episodes("b", "sarl", [0.5] * 4)
+        + episodes("b", "v", [0.51] * 4)  # higher: worse
+        + episodes("c", "sarl", [0.5] * 4)
+        + episodes("c", "v", [0.4] * 4),  # better, but success significantly lower
+        "summary": [summary(s, p, 1.0, 0.5) for s in "abc" for p in ("sarl", "v")],
+        "paired": [
+            paired("a", 0, 0, 1.0, -0.1, 0.01),
+            paired("b", 0, 0, 1.0, 0.01, 0.01),
+            paired("c", 4, 0, 0.01, -0.1, 0.01),
+        ],
+    }
+    (tmp_path / "results.json").write_text(json.dumps(data))
+    table = variants.ablation_table(tmp_path)
+    assert (
+        "| a | v | 1.00 (1.00) | 0 / 0 (1.000) | 0.00 (0.00) | -0.1000, -20 % (0.010) + |" in table
+    )
+    assert "| b | v |" in table and "+0.0100, +2 % (0.010) −" in table
+    assert table.splitlines()[-1] == "| v | 1 | 1 | 1 | 1 |"
