@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 import pyrvo
 
-from socnav_agents.common.preprocessing import env_config, parse_observation
+from socnav_agents.common.predictor import ObservationPredictor
+from socnav_agents.common.preprocessing import env_config
 from socnav_envs.core.config import EnvConfig, OrcaConfig
 from socnav_envs.core.kinematics import RobotKinematics, disc_to_square
 from socnav_envs.humans.base import CrowdState
@@ -27,7 +28,7 @@ from socnav_envs.humans.social_force import SocialForceConfig, SocialForcePolicy
 from socnav_envs.scenarios import static_obstacles
 
 
-class RobotPolicy:
+class RobotPolicy(ObservationPredictor):
     """Base of the baselines: desired velocity -> action of the env's action space.
 
     Args:
@@ -81,18 +82,16 @@ class RobotPolicy:
         omega = float(np.clip(turn / self.time_step_s, -w_max, w_max))
         return np.array([speed, omega], dtype=np.float32)
 
-    def predict(
-        self, observation, state=None, episode_start=None, deterministic: bool = True, env=None
-    ):
-        """SB3's ``predict``: one action per observation (batched in, batched out); ``env`` is
-        accepted for the built-ins' common signature and ignored (observation-only)."""
-        obs, single = parse_observation(observation)
+    def _predict_batch(self, observation, batch, episode_start, deterministic, env) -> np.ndarray:
+        """One action per row of the checked batch (SB3's ``predict``, batched in, batched out,
+        from :class:`~socnav_agents.common.predictor.ObservationPredictor`); ``episode_start``,
+        ``deterministic`` and ``env`` are accepted for the built-ins' common signature and
+        ignored (observation-only, deterministic)."""
         actions = []
-        for robot, humans, mask in zip(obs["robot"], obs["humans"], obs["mask"]):
+        for robot, humans, mask in zip(batch["robot"], batch["humans"], batch["mask"]):
             vel = self.desired_velocity(robot, humans, mask)
             actions.append(self.velocity_to_action(vel, float(robot[8])))
-        out = np.array(actions)
-        return (out[0] if single else out), state
+        return np.array(actions)
 
 
 class GoalSeekingPolicy(RobotPolicy):

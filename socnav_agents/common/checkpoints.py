@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -210,6 +210,7 @@ def load_checkpoint(
     reference: Callable[[ModuleT], Mapping[str, torch.Tensor]] | None = None,
     optional: Collection[str] = (),
     require_digest: bool = True,
+    required: Sequence[str] = (),
 ) -> tuple[ModuleT, dict[str, Any]]:
     """Read, check and load a checkpoint written by :func:`save_checkpoint`.
 
@@ -230,6 +231,8 @@ def load_checkpoint(
             and the sidecar): they keep the built module's values.
         require_digest: ``False`` accepts a sidecar without ``weights_sha256`` (the weights are
             then checked for names, shapes, dtypes and finiteness only).
+        required: the format's sidecar keys, checked before ``build`` (a missing one raises
+            :class:`CheckpointError` naming the sidecar, the missing keys and all required).
 
     Returns:
         ``(module, sidecar)``: the module with the weights loaded, and the sidecar as read.
@@ -247,6 +250,9 @@ def load_checkpoint(
             f"{json_path} is not a socnav {what} checkpoint (format "
             f"{sidecar.get(FORMAT_KEY)!r}, expected {format_name!r})"
         )
+    missing = [k for k in required if k not in sidecar]
+    if missing:
+        raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(required)}")
     digest = sidecar.get(SHA256_KEY)
     if not isinstance(digest, str) and (require_digest or digest is not None):
         raise CheckpointError(f"{json_path}: {SHA256_KEY!r} must be the weights' hex digest")

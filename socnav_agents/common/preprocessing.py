@@ -29,7 +29,8 @@ def parse_observation(obs: Any) -> tuple[dict[str, np.ndarray], bool]:
         (B, N); ``single`` is True when the input had no batch axis.
 
     Raises:
-        ValueError: naming the bad shape and what is expected.
+        ValueError: naming the bad shape and what is expected, or the first NaN/inf (its key,
+            its index in the observation as given, its value).
     """
     if isinstance(obs, Mapping):
         robot = np.asarray(obs.get("robot")) if "robot" in obs else None
@@ -50,17 +51,32 @@ def parse_observation(obs: Any) -> tuple[dict[str, np.ndarray], bool]:
     d = as_dict_obs(obs)  # raises ValueError with the expected layout
     robot = np.asarray(d["robot"], dtype=np.float64)
     humans = np.asarray(d["humans"], dtype=np.float64)
-    mask = np.asarray(d["mask"]).astype(bool)
-    if single:
-        robot, humans, mask = robot[None], humans[None], mask[None]
     if robot.shape[-1] != ROBOT_DIM or humans.shape[-1] != HUMAN_DIM:
         raise ValueError(
             f"observation shapes robot={robot.shape}, humans={humans.shape} are not valid: "
             "expected robot (9,), humans (N, 5)"
         )
-    if not all_finite(robot, humans):
-        raise ValueError("observation contains NaN or inf")
+    raw_mask = np.asarray(d["mask"])
+    if not all_finite(robot, humans) or (
+        np.issubdtype(raw_mask.dtype, np.floating) and not all_finite(raw_mask)
+    ):
+        _raise_non_finite({"robot": robot, "humans": humans, "mask": raw_mask})
+    mask = raw_mask.astype(bool)
+    if single:
+        robot, humans, mask = robot[None], humans[None], mask[None]
     return {"robot": robot, "humans": humans, "mask": mask}, single
+
+
+def _raise_non_finite(parts: dict[str, np.ndarray]) -> None:
+    """Raise the ValueError naming the first non-finite entry (key, index as given, value)."""
+    for key, values in parts.items():
+        bad = ~np.isfinite(np.asarray(values, dtype=np.float64))
+        if bad.any():
+            where = np.argwhere(bad)[0].tolist()
+            raise ValueError(
+                f"the observation has a non-finite value in {key!r} at {where} "
+                f"({values[tuple(where)]}); the policies need finite observations"
+            )
 
 
 def env_config(env: Any) -> EnvConfig | None:

@@ -29,6 +29,7 @@ from socnav_agents.common.checkpoints import (
     load_checkpoint,
     save_checkpoint,
 )
+from socnav_agents.common.predictor import ObservationPredictor
 from socnav_agents.ppo.features import DeepSetExtractor
 from socnav_agents.ppo.frame import (
     NUM_ACTIONS,
@@ -95,12 +96,15 @@ def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None)
     return save_checkpoint(Path(path).with_suffix(".safetensors"), _own_state(policy), config)
 
 
-class PPOPolicy:
+class PPOPolicy(ObservationPredictor):
     """A trained PPO acting in any env of the family (holonomic, ``Discrete(80)``).
 
-    ``predict(obs, deterministic=True) -> (action, None)`` in SB3's shape: ``obs`` is the env's
-    observation (``Dict`` or flat, one or a batch); the action is the env's world-frame index.
-    ``deterministic=False`` samples from the policy's distribution (torch's global RNG).
+    ``predict(obs, deterministic=True) -> (action, state)`` in SB3's shape (the built-ins'
+    common signature, :class:`~socnav_agents.common.predictor.ObservationPredictor`): ``obs`` is
+    the env's observation (``Dict`` or flat, one or a batch, checked: a NaN or inf raises
+    ``ValueError`` naming where); the action is the env's world-frame index; ``env`` is accepted
+    and ignored. ``deterministic=False`` samples from the policy's distribution (torch's global
+    RNG).
 
     Args:
         policy: the SB3 ``ActorCriticPolicy`` (robot-centric view).
@@ -128,36 +132,14 @@ class PPOPolicy:
         stacked = {k: np.stack([f[k] for f in fitted]) for k in fitted[0]}
         return robot_centric(stacked), goal_bearing(stacked)
 
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-        env: Any = None,
-    ):
-        """``(action, None)`` for ``observation``; ``env`` is accepted for the built-ins' common
-        signature and ignored (PPO acts on the observation alone).
-
-        Raises:
-            ValueError: a non-finite value (NaN or inf) in the observation, naming where.
-        """
-        obs = observation
-        for key, value in as_dict_obs(obs).items():
-            values = np.asarray(value, dtype=np.float64)
-            bad = ~np.isfinite(values)
-            if bad.any():
-                where = np.argwhere(bad)[0].tolist()
-                raise ValueError(
-                    f"the observation has a non-finite value in {key!r} at {where} "
-                    f"({values[tuple(where)]}); PPOPolicy.predict needs finite observations"
-                )
-        single = np.asarray(as_dict_obs(obs)["robot"]).ndim == 1
-        view, bearing = self._view(obs)
+    def _predict_batch(self, observation, batch, episode_start, deterministic, env) -> np.ndarray:
+        """The world-frame action indices of the checked batch (:meth:`predict`, from
+        :class:`~socnav_agents.common.predictor.ObservationPredictor`); ``episode_start`` and
+        ``env`` are ignored (PPO acts on the observation alone)."""
+        view, bearing = self._view(observation)
         with th.no_grad():
             actions, _ = self.policy.predict(view, deterministic=deterministic)
-        world = to_world_action(np.asarray(actions).reshape(-1), bearing)
-        return (int(world[0]) if single else world), None
+        return to_world_action(np.asarray(actions).reshape(-1), bearing)
 
 
 def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
@@ -188,16 +170,15 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
         format_name=FORMAT,
         architecture="PPO's net",
         reference=_own_state,  # the aliases share the extractor's tensors
+        required=REQUIRED_KEYS,
     )
     record = config.get("record", {})
     return PPOPolicy(policy, config["num_slots"], record if isinstance(record, dict) else {})
 
 
 def _build(config: dict[str, Any], json_path: Path) -> ActorCriticPolicy:
-    """The policy a PPO sidecar describes, its keys checked (:func:`load_checkpoint`'s build)."""
-    missing = [k for k in REQUIRED_KEYS if k not in config]
-    if missing:
-        raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(REQUIRED_KEYS)}")
+    """The policy a PPO sidecar describes, its values checked (:func:`load_checkpoint`'s build,
+    which has checked that the :data:`REQUIRED_KEYS` are there)."""
     n, hidden, arch = config["num_slots"], config["hidden"], config["net_arch"]
     nearest = config["nearest"]
     for key, value, low in (("num_slots", n, 1), ("hidden", hidden, 1), ("nearest", nearest, 0)):

@@ -150,8 +150,10 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
         path.with_suffix(".safetensors"),
         build,
         what="SARL",
+        format_name=FORMAT,
         architecture="SARL's net",
         require_digest=False,
+        required=REQUIRED_KEYS,
     )
     model = built[0]
     model.policy.target_net.load_state_dict(net.state_dict())
@@ -163,15 +165,8 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
 
 
 def _check_config(config: dict[str, Any], json_path: Path) -> dict[str, Any]:
-    """``config`` (the sidecar), with its required keys and their types checked."""
-    if config.get("format") != FORMAT:
-        raise CheckpointError(
-            f"{json_path} is not a socnav SARL checkpoint (format {config.get('format')!r}, "
-            f"expected {FORMAT!r})"
-        )
-    missing = [k for k in REQUIRED_KEYS if k not in config]
-    if missing:
-        raise CheckpointError(f"{json_path}: missing key(s) {missing}; needs {list(REQUIRED_KEYS)}")
+    """``config`` (the sidecar), its values' types checked (:func:`load_checkpoint` has checked
+    its format and that the :data:`REQUIRED_KEYS` are there)."""
     if config["observation"] not in ("dict", "flat"):
         raise CheckpointError(
             f"{json_path}: observation={config['observation']!r}; allowed: 'dict', 'flat'"

@@ -54,6 +54,24 @@ from socnav_agents.social.training import (
 )
 
 PROG = "python -m socnav_agents.social"
+TRAINING_SWITCHES = (
+    (
+        "--standardize-inputs",
+        STANDARDIZE_INPUTS_DEFAULT,
+        "fixed input scale from the training split, stored with the weights",
+    ),
+    (
+        "--keep-best",
+        KEEP_BEST_DEFAULT,
+        "keep the epoch with the best validation accuracy (else the last)",
+    ),
+    (
+        "--augment-reflection",
+        AUGMENT_REFLECTION_DEFAULT,
+        "mirror training tracklets with probability 1/2 (not in the paper)",
+    ),
+)
+"""The training on/off options, ``(flag, default, help)``: each is ``--flag`` / ``--no-flag``."""
 REPO_ROOT = Path(__file__).resolve().parents[2]
 """The checkout this package runs from (when it is one: it holds ``pyproject.toml``)."""
 
@@ -146,24 +164,8 @@ def _add_training_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--augment-rotation", action="store_true", help="random rotations (not in the paper)"
     )
-    group.add_argument(
-        "--standardize-inputs",
-        action=argparse.BooleanOptionalAction,
-        default=STANDARDIZE_INPUTS_DEFAULT,
-        help="fixed input scale from the training split, stored with the weights",
-    )
-    group.add_argument(
-        "--keep-best",
-        action=argparse.BooleanOptionalAction,
-        default=KEEP_BEST_DEFAULT,
-        help="keep the epoch with the best validation accuracy (else the last)",
-    )
-    group.add_argument(
-        "--augment-reflection",
-        action=argparse.BooleanOptionalAction,
-        default=AUGMENT_REFLECTION_DEFAULT,
-        help="mirror training tracklets with probability 1/2 (not in the paper)",
-    )
+    for flag, default, text in TRAINING_SWITCHES:
+        group.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=text)
     group.add_argument(
         "--lr-schedule",
         choices=LR_SCHEDULES,

@@ -166,6 +166,10 @@ def load_eth_ucy(
 ) -> Scene:
     """Load an ETH/UCY ``frame  ped_id  x  y`` file as a :class:`Scene`.
 
+    The file is read and checked by :func:`~socnav_envs.replay.recording.read_recording` (the
+    replay env's reader); each pedestrian's observations are then split at gaps and resampled
+    (:func:`tracks_from_observations`).
+
     Args:
         path: the ``.txt`` file.
         frame_period_s: seconds between annotated frames (0.4).

@@ -42,7 +42,8 @@ import torch
 
 from socnav_agents.common.blas import one_blas_thread
 from socnav_agents.common.checkpoints import CheckpointError
-from socnav_agents.common.preprocessing import env_config, parse_observation
+from socnav_agents.common.predictor import ObservationPredictor
+from socnav_agents.common.preprocessing import env_config
 from socnav_agents.social.network import OUTPUT_MODES, SocialModule, load_bundled_social_module
 from socnav_agents.social.online import (
     AdaptationCheck,
@@ -76,7 +77,7 @@ NEW_EPISODE_JUMP_STEPS = 3.0
 NEW_EPISODE_HUMAN_JUMP_MPS = 6.0
 
 
-class SocialNavigationPolicy:
+class SocialNavigationPolicy(ObservationPredictor):
     """A base policy's Q plus λ·S(T(a)); SOCSARL (fixed S) or SOCSARL-OL (online S).
 
     Args:
@@ -506,26 +507,21 @@ class SocialNavigationPolicy:
             self._orca = ORCAPolicy(self._base_env(None))
         return self._orca.predict(obs_i)[0]
 
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-        env: Any = None,
-    ):
-        """The combined choice (:attr:`combination`), as SB3's ``predict`` -> ``(action, state)``.
+    def _predict_batch(self, observation, batch, episode_start, deterministic, env) -> np.ndarray:
+        """The combined choice (:attr:`combination`) per row of the checked batch; ``predict``
+        (:class:`~socnav_agents.common.predictor.ObservationPredictor`) returns it as SB3's
+        ``(action, state)``, ``state`` passed through (the policy keeps its own per-episode
+        state).
 
         Args:
-            observation: one observation or a batch (Dict or flat layout). Online learning
-                adapts one module per policy, so ``online=True`` takes one env at a time.
-            state: passed through (the policy keeps its own per-episode state).
+            observation: as given to ``predict``. Online learning adapts one module per policy,
+                so ``online=True`` takes one env at a time.
+            batch: the checked batch.
             episode_start: bool or (B,) bools; where true, the episode restarts (``reset``)
                 before acting.
             deterministic: accepted for API compatibility; the policy is greedy.
             env: the env that produced ``observation`` (``query_env`` bases, ORCA fallback).
         """
-        batch, single = parse_observation(observation)
         b = len(batch["robot"])
         if self.online and b != 1:
             raise ValueError(
@@ -588,7 +584,7 @@ class SocialNavigationPolicy:
         self.num_timesteps += b
         if self.orca_fallback_radius_m is not None:
             choice = self._apply_orca_fallback(batch, choice)
-        return (choice[0] if single else choice), state
+        return choice
 
     def _apply_orca_fallback(self, batch: dict[str, np.ndarray], choice: np.ndarray):
         out = list(choice)

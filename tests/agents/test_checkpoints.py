@@ -88,6 +88,29 @@ def test_pair_round_trip_and_checks(tmp_path):
         load_checkpoint(tmp_path / "none.safetensors", _build, what="toy")
 
 
+def test_required_sidecar_keys_are_checked_before_the_build(tmp_path):
+    weights = tmp_path / "r.safetensors"
+    save_checkpoint(weights, _net().state_dict(), {"format": "f", "width": 3})
+    built = []
+
+    def build(sidecar, path):
+        built.append(path)
+        return _build(sidecar, path)
+
+    with pytest.raises(CheckpointError, match=r"r\.json: missing key\(s\) \['depth'\]; needs "):
+        load_checkpoint(weights, build, what="toy", required=("width", "depth"))
+    assert built == []  # refused before the format's build ran
+    loaded, read = load_checkpoint(weights, build, what="toy", required=("format", "width"))
+    assert read["width"] == 3 and built == [tmp_path / "r.json"]
+    # the formats pass their keys: a PPO sidecar without "hidden" names it
+    out = save_ppo(SimpleNamespace(policy=load_ppo().policy), tmp_path / "ppo")
+    sidecar = json.loads(out.read_text())
+    del sidecar["hidden"]
+    out.write_text(json.dumps(sidecar))
+    with pytest.raises(CheckpointError, match=r"ppo\.json: missing key\(s\) \['hidden'\]"):
+        load_ppo(tmp_path / "ppo")
+
+
 def test_optional_tensor_of_an_older_file_keeps_the_built_value(tmp_path):
     state = {k: v for k, v in _net().state_dict().items() if k != "scale"}
     weights = tmp_path / "old.safetensors"
