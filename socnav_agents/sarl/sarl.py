@@ -310,6 +310,12 @@ class SARL(BaseAlgorithm):
         return model
 
     # ------------------------------------------------------------------ acting
+    def reset(self) -> None:
+        """Start a new episode (the benchmark runner calls it): with a crowd motion model
+        (``policy_kwargs["motion_model"]``), its history and online scores are dropped;
+        otherwise nothing carries over steps."""
+        self.policy.reset()
+
     def predict(self, observation, state=None, episode_start=None, deterministic=True, env=None):
         """Greedy lookahead action(s), ``(action, state)`` as SB3. ``env``: with
         ``query_env=True``, the env that produced ``observation`` (default: the model's);

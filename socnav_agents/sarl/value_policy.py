@@ -337,6 +337,13 @@ class SarlPolicy(BasePolicy):
             of at their current ones (constant velocity); the caller passes ``env``.
         optimizer: ``"rmsprop"`` (paper), ``"sgd"`` (reference, momentum 0.9) or ``"adam"``.
         net_arch: keyword arguments of :class:`ValueNetwork`.
+        motion_model: the crowd motion model's configuration (a
+            :class:`~socnav_agents.sarl.motion_model.MotionModelConfig` or its dict): the
+            observation-only lookahead moves the humans at the velocities it predicts from the
+            observations instead of at their observed ones (issue 22). ``None``: constant
+            velocity. Not with ``query_env``.
+        motion_online: update the motion model online from the episode's observations (else
+            frozen at its offline initialisation).
         inference: the lookahead's forward pass: ``"numpy"`` (default; for these small
             matrices it has less dispatch overhead than torch, see
             ``docs/benchmarks/sarl_predict.md``; it runs with one BLAS thread,
@@ -367,6 +374,8 @@ class SarlPolicy(BasePolicy):
         optimizer: str = "rmsprop",
         net_arch: dict[str, Any] | None = None,
         inference: str = "numpy",
+        motion_model: Any = None,
+        motion_online: bool = True,
     ) -> None:
         super().__init__(observation_space, action_space)
         if inference not in ("torch", "numpy"):
@@ -383,6 +392,32 @@ class SarlPolicy(BasePolicy):
         self.reward = reward
         self.discomfort_dist_m = float(discomfort_dist_m)
         self.query_env = bool(query_env)
+        if not isinstance(motion_online, bool):
+            raise ValueError(f"motion_online={motion_online!r} must be True or False")
+        self.motion_online = motion_online
+        self.motion_model = None
+        self.motion_model_config = None
+        if motion_model is not None:
+            if self.query_env:
+                raise ValueError(
+                    "motion_model is the observation-only lookahead's crowd model; with "
+                    "query_env=True the lookahead reads the env's own human policies (pass one "
+                    "or the other)"
+                )
+            from socnav_agents.sarl.motion_model import CrowdMotionModel, MotionModelConfig
+
+            config = (
+                motion_model
+                if isinstance(motion_model, MotionModelConfig)
+                else MotionModelConfig.from_dict(motion_model)
+            )
+            if not math.isclose(config.time_step_s, self.time_step_s):
+                raise ValueError(
+                    f"motion_model.time_step_s={config.time_step_s!r} differs from the "
+                    f"lookahead's time_step_s={self.time_step_s!r}"
+                )
+            self.motion_model_config = config.to_dict()
+            self.motion_model = CrowdMotionModel(config, online=motion_online)
         self.optimizer_name = optimizer
         self.net_arch = dict(net_arch or {})
         self.kinematics = RobotKinematics(
@@ -425,8 +460,16 @@ class SarlPolicy(BasePolicy):
             net_arch=self.net_arch,
             inference=self.inference,
             lr_schedule=self.lr_schedule,
+            motion_model=self.motion_model_config,
+            motion_online=self.motion_online,
         )
         return data
+
+    def reset(self) -> None:
+        """Start a new episode: the motion model's history and online scores are dropped
+        (nothing else in the lookahead carries over steps)."""
+        if self.motion_model is not None:
+            self.motion_model.reset()
 
     # ------------------------------------------------------------------ values of states
     def state_values(self, obs: Any, target: bool = False) -> np.ndarray:
@@ -472,7 +515,13 @@ class SarlPolicy(BasePolicy):
         pos = robot[:, None, 0:2]
         next_pos = pos + vel * dt
         hpos, hrad = humans[..., 0:2], humans[..., 4]
-        hvel = humans[..., 5:7] if self.query_env else humans[..., 2:4]
+        if self.query_env:
+            hvel = humans[..., 5:7]
+        elif self.motion_model is not None:
+            full = self.motion_model.step(batch).astype(humans.dtype)
+            hvel = drop_padded_slots(full, batch["mask"])[0]
+        else:
+            hvel = humans[..., 2:4]
         # Edge-to-edge minimum distance over the step, robot at v_a, humans at hvel.
         centre = min_distance_over_step(
             pos[:, :, None, :], vel[:, :, None, :], hpos[:, None], hvel[:, None], dt
