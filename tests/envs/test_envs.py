@@ -304,12 +304,15 @@ def test_pooled_pymunk_bodies_carry_nothing_from_one_contact_step_to_the_next():
     contact_steps = 0
     for t in range(80):
         fresh = pickle.loads(pickle.dumps(env))
-        assert all(body is None for body in fresh.world._pool)
+        assert fresh.world.contacts.pooled_bodies == 0
+        ran = fresh.world.contacts.integrations
         a, b = env.step(t % 80), fresh.step(t % 80)
         assert np.array_equal(env.world.positions, fresh.world.positions)
         assert np.array_equal(env.world.velocities, fresh.world.velocities)
         assert a[1] == b[1] and a[4]["collision"] == b[4]["collision"]
-        contact_steps += any(body is not None for body in fresh.world._pool)
+        if fresh.world.contacts.integrations > ran:  # a contact step: bodies were pooled
+            assert fresh.world.contacts.pooled_bodies > 0
+            contact_steps += 1
         if a[2] or a[3]:
             env.reset(seed=100 + t)
     assert contact_steps >= 5
@@ -360,23 +363,14 @@ def _same_outcome(a, b) -> bool:
     ],
     ids=["crowd", "wall"],
 )
-def test_candidates_among_touching_humans_equal_their_own_steps(kwargs, monkeypatch):
+def test_candidates_among_touching_humans_equal_their_own_steps(kwargs):
     """Where humans touch each other every candidate needs contact resolution; the candidates
-    whose robot stays clear share one integration of the crowd (World._crowd_contacts). Each
-    candidate of the batch must equal that candidate simulated alone, bit for bit."""
-    from socnav_envs.core.world import World
-
-    served = []
-    shared = World._crowd_contacts
-
-    def counting(self, *args):
-        out = shared(self, *args)
-        served.append(len(out))
-        return out
-
-    monkeypatch.setattr(World, "_crowd_contacts", counting)
+    whose robot stays clear share one integration of the crowd (ContactSolver.crowd_step,
+    counted in ``shared_candidates``). Each candidate of the batch must equal that candidate
+    simulated alone, bit for bit."""
     env = make("CircleCrossing-v0", **kwargs).unwrapped
     checked = 0
+    served = []
     for seed in range(3):
         env.reset(seed=seed)
         for t in range(40):
@@ -384,7 +378,14 @@ def test_candidates_among_touching_humans_equal_their_own_steps(kwargs, monkeypa
             hv = env.episode.human_velocities()
             vel, heads = env.kinematics.action_velocities(np.arange(80), world.robot_headings[0])
             rv, heads = vel[:, None], heads[:, None]
+            before = world.contacts.integrations, world.contacts.shared_candidates
             batch = world.simulate(rv, hv, heads)
+            ran = world.contacts.integrations - before[0]
+            shared = world.contacts.shared_candidates - before[1]
+            physics = sum(out.physics for out in batch)
+            # A shared integration serves several candidates: fewer integrations than steps.
+            assert shared <= physics and ran == physics - shared + (shared > 0)
+            served += [shared] if shared else []
             for b in range(0, 80, 7):
                 alone = world.simulate(rv[b : b + 1], hv, heads[b : b + 1])[0]
                 assert _same_outcome(batch[b], alone)

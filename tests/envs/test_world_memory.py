@@ -45,7 +45,8 @@ def test_contact_steps_reuse_the_worlds_batch_buffers(monkeypatch):
     assert _push(world, 1) == 1
     first = len(made)
     assert _push(world, 20) == 20
-    assert len(made) == first <= 3  # made once per world, never per step
+    assert len(made) == first == world.contacts.buffers_held == 3  # once per world, not per step
+    assert world.contacts.integrations == 21
 
 
 def test_a_finished_contact_space_is_freed_without_the_cyclic_collector(monkeypatch):
@@ -74,7 +75,7 @@ def test_contact_steps_match_a_fresh_copy_after_buffer_reuse():
     world = _pushing_world()
     _push(world, 3)  # the buffers now hold the last step's arrays and records
     copy = pickle.loads(pickle.dumps(world))
-    assert copy._buffers is None
+    assert copy.contacts.buffers_held == 0 and copy.contacts.pooled_bodies == 0
     for _ in range(5):
         a = world.step([0.0, 1.0], np.zeros((2, 2)), [np.pi / 2])
         b = copy.step([0.0, 1.0], np.zeros((2, 2)), [np.pi / 2])
