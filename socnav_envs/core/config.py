@@ -67,10 +67,12 @@ def config_values(config: Any, kwargs: Mapping[str, Any]) -> dict[str, Any]:
 class OrcaConfig:
     """ORCA (RVO2) parameters for human agents; defaults as CrowdNav.
 
-    ``backend`` picks the implementation of the human ORCA policy: ``"pyrvo"`` (default, the
-    reference: RVO2's C++ simulator through ``pyrvo``) or ``"numba"`` (RVO2's agent update ported
-    to Numba, bit-identical to the shipped ``pyrvo``; needs ``numba``, compiled on first use and
-    cached on disk). It does not change the ORCA robot baseline, which always uses ``pyrvo``.
+    ``backend`` picks the implementation of the human ORCA policy: ``"numba"`` (default: RVO2's
+    agent update ported to Numba, bit-identical to the shipped ``pyrvo``, every world of a
+    native vector env in one compiled call; compiled on first use and cached on disk) or
+    ``"pyrvo"`` (the reference: RVO2's C++ simulator through ``pyrvo``, one per episode; no
+    compile, no ``numba`` import). Both give the same episodes byte for byte. It does not change
+    the ORCA robot baseline, which always uses ``pyrvo``.
     """
 
     neighbor_dist_m: float = 10.0
@@ -78,7 +80,7 @@ class OrcaConfig:
     time_horizon_s: float = 5.0
     time_horizon_obst_s: float = 5.0
     safety_space_m: float = 0.0
-    backend: str = "pyrvo"
+    backend: str = "numba"
 
     def __post_init__(self) -> None:
         _check_positive("neighbor_dist_m", self.neighbor_dist_m)

@@ -224,7 +224,7 @@ def test_backend_is_validated():
         OrcaConfig(backend="cuda")
     with pytest.raises(ConfigError, match="backend"):
         EnvConfig(orca={"backend": 1})
-    assert OrcaConfig().backend == "pyrvo"
+    assert OrcaConfig().backend == "numba"  # exact and faster (docs/benchmarks/orca_kernel.md)
 
 
 # ------------------------------------------------------------------- fidelity: random crowds
@@ -515,12 +515,92 @@ def test_numba_policy_pickles_and_rebuilds_like_pyrvo():
         policies[1].velocities(bigger)
 
 
-def test_import_and_default_backend_do_not_import_numba():
+def test_import_and_pyrvo_backend_do_not_import_numba():
     code = (
         "import sys, gymnasium as gym, socnav_envs\n"
-        "env = gym.make('socnav_envs:CircleCrossing-v0', num_humans=3)\n"
+        "assert 'numba' not in sys.modules, 'numba imported by import socnav_envs'\n"
+        "env = gym.make('socnav_envs:CircleCrossing-v0', num_humans=3,"
+        " orca={'backend': 'pyrvo'})\n"
         "env.reset(seed=0); env.step(env.action_space.sample())\n"
         "assert 'numba' not in sys.modules, 'numba imported'\n"
         "assert 'socnav_envs.humans.orca_kernel' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ------------------------------------------------------------- many policies in one kernel call
+
+
+def _moving_crowd(rng: np.random.Generator, n: int, k: int) -> CrowdState:
+    """A crowd of ``n`` humans among the walls ``WALLS[k % 3 ...]``, the robot visible every
+    other crowd, an extra agent every third."""
+    extra = int(k % 3 == 0)
+    return CrowdState(
+        positions=rng.uniform(-3.5, 3.5, (n, 2)),
+        velocities=rng.uniform(-1, 1, (n, 2)),
+        goals=rng.uniform(-3.5, 3.5, (n, 2)),
+        radii=np.full(n, 0.3),
+        v_pref=rng.uniform(0.5, 1.5, n),
+        robot_position=rng.uniform(-3.5, 3.5, 2),
+        robot_velocity=rng.uniform(-1, 1, 2),
+        robot_radius=0.3,
+        robot_visible=bool(k % 2),
+        obstacles=(WALLS, (), WALLS[4:5])[k % 3],
+        extra_agents_positions=rng.uniform(-3.5, 3.5, (extra, 2)),
+        extra_agents_velocities=rng.uniform(-1, 1, (extra, 2)),
+        extra_agents_radii=np.full(extra, 0.3),
+    )
+
+
+def test_policy_batch_equals_each_policy_alone():
+    """OrcaPolicy.batch over 9 crowds (sizes 1-20, walls or not, robot visible or not, an extra
+    agent, ORCA driving a subset) equals each policy stepping alone, byte for byte, step after
+    step — also when a step in between is taken one policy at a time (the tree orders are the
+    policies' own) and when the batch changes (a new policy in a slot); pyrvo entries are
+    None."""
+    rng = np.random.default_rng(11)
+    sizes = [1, 6, 20, 9, 13, 4, 17, 10, 8]
+    first = [_moving_crowd(rng, n, k) for k, n in enumerate(sizes)]
+    subsets = [np.arange(n) if k % 4 else np.arange(0, n, 2) for k, n in enumerate(sizes)]
+
+    def policies(backend):
+        made = []
+        for state, idx in zip(first, subsets):
+            p = OrcaPolicy(OrcaConfig(backend=backend))
+            p.reset(state, idx, np.random.default_rng(0))
+            made.append(p)
+        return made
+
+    batched, alone, reference = policies("numba"), policies("numba"), policies("pyrvo")
+    assert OrcaPolicy.batch(reference, first) == [None] * len(sizes)
+    for step in range(8):
+        states = [
+            dataclasses.replace(s, positions=s.positions + 0.1 * step * s.velocities)
+            for s in first
+        ]
+        if step == 5:  # slot 2 starts a new episode: a new policy, a new batch
+            batched[2], alone[2] = policies("numba")[2], policies("numba")[2]
+        if step == 3:
+            got = [p.velocities(s) for p, s in zip(batched, states)]
+        else:
+            got = OrcaPolicy.batch(batched, states)
+        for g, p, q, s in zip(got, alone, reference, states):
+            own = p.velocities(s)
+            assert g.dtype == np.float64 and g.tobytes() == own.tobytes()
+            if step < 5:
+                np.testing.assert_array_equal(own, q.velocities(s))
+        for p, q in zip(batched, alone):
+            assert np.array_equal(p.sim.order, q.sim.order)
+
+
+def test_policy_batch_refuses_unreset_policies_and_resized_crowds():
+    rng = np.random.default_rng(2)
+    states = [_moving_crowd(rng, 5, 1), _moving_crowd(rng, 5, 1)]
+    fresh = [OrcaPolicy(OrcaConfig(backend="numba")) for _ in states]
+    with pytest.raises(RuntimeError, match="before reset"):
+        OrcaPolicy.batch(fresh, states)
+    for p, s in zip(fresh, states):
+        p.reset(s, np.arange(5), np.random.default_rng(0))
+    hidden = dataclasses.replace(states[1], robot_visible=False)
+    with pytest.raises(ValueError, match="crowd changed size since reset: 5 agents, expected 6"):
+        OrcaPolicy.batch(fresh, [states[0], hidden])
