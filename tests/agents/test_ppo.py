@@ -159,7 +159,7 @@ def test_training_example_runs_end_to_end(tmp_path):
     out, log = tmp_path / "ppo", tmp_path / "curve.json"
     argv = ["--out", str(out), "--timesteps", "512", "--n-envs", "2", "--eval-freq", "256"]
     argv += ["--eval-episodes", "1", "--hidden", "8", "--log", str(log)]
-    argv += ["--imitation-episodes", "2", "--imitation-epochs", "1"]
+    argv += ["--imitation-episodes", "2", "--imitation-epochs", "1", "--dagger-episodes", "2"]
     argv += ["--plot", str(tmp_path / "curve.png")]
     assert example.main(argv) == 0
     curve = json.loads(log.read_text())
