@@ -10,10 +10,14 @@ autoreset RLlib expects (``NEXT_STEP``). ``--vectorize sync`` is RLlib's default
 side by side on RLlib's own sampling path (``EnvRunner.sample``: env steps, the module's
 batched forward pass, RLlib's episode bookkeeping).
 
-``--env-runners N`` samples on N Ray workers (each with its own vector env; world i of worker w
-is seeded ``seed + w + i`` on its first reset, RLlib's seed per worker plus the vector env's
-seed per world); with 0 the driver samples. Needs ``ray[rllib]``, which pins its own Gymnasium:
-give it its own venv (``pip install "socnav[rllib]"``, docs/rllib.md).
+``--env-runners N`` samples on N Ray workers, each with its own vector env; with 0 the driver
+samples. Seeding: RLlib resets env runner w's env with ``seed + w`` (its seed per worker), and a
+Gymnasium vector env seeds world i with ``seed + i``, so world 1 of runner 0 and world 0 of
+runner 1 would play the same episodes. :class:`DistinctWorldSeeds` seeds world i of runner w
+with ``(seed + w) * num_envs + i`` instead: every world of one run has its own seed.
+
+Needs ``ray[rllib]``, which pins its own Gymnasium: give it its own venv
+(``pip install "socnav[rllib]"``, docs/rllib.md).
 
 The reward is the env's (``reward="paper"``) plus its potential-based progress term
 (``progress_reward``, ``--progress-reward``, default 1): on the sparse reward alone PPO sees
@@ -39,21 +43,55 @@ import ray
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+from ray.tune.registry import register_env
 
 import socnav_envs  # noqa: F401  (registers the ids on the driver; RLlib's workers import it)
 
 ENV_ID = "socnav_envs:CircleCrossing-v0"
 ENV_KWARGS = {"num_humans": 5, "human_policy": "orca", "observation": "flat"}
+#: The name the env creator is registered under with RLlib.
+RLLIB_ENV = "socnav_circle_crossing"
 #: --vectorize -> RLlib's gym_env_vectorize_mode (gymnasium.VectorizeMode values).
 VECTORIZE = {"native": "vector_entry_point", "sync": "sync"}
+
+
+class DistinctWorldSeeds(gym.vector.VectorWrapper):
+    """``reset(seed=s)`` seeds world i with ``s * num_envs + i`` (the vector env's own
+    ``reset(seed=s)`` uses ``s + i``); a list of seeds or None passes through unchanged."""
+
+    def reset(self, *, seed=None, options=None):
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seed = [int(seed) * self.num_envs + i for i in range(self.num_envs)]
+        return self.env.reset(seed=seed, options=options)
+
+
+def env_creator(context: dict):
+    """RLlib's env creator: with ``num_envs`` in ``context`` (``gym_env_vectorize_mode=
+    "vector_entry_point"``) the native vector env of that many worlds, in
+    :class:`DistinctWorldSeeds`; without (``"sync"``), one single env. The other entries of
+    ``context`` (the config's ``env_config``) are the env's keywords."""
+    kwargs = {k: v for k, v in context.items() if k != "num_envs"}
+    if "num_envs" in context:
+        return DistinctWorldSeeds(
+            gym.make_vec(
+                ENV_ID,
+                num_envs=context["num_envs"],
+                vectorization_mode="vector_entry_point",
+                **kwargs,
+            )
+        )
+    return gym.make(ENV_ID, **kwargs)
 
 
 def make_config(args) -> PPOConfig:
     """The PPO config: ``args.num_envs`` worlds per env runner, vectorized as
     ``args.vectorize`` says, the env's progress term at ``args.progress_reward``."""
+    register_env(RLLIB_ENV, env_creator)
     return (
         PPOConfig()
-        .environment(ENV_ID, env_config={**ENV_KWARGS, "progress_reward": args.progress_reward})
+        .environment(
+            RLLIB_ENV, env_config={**ENV_KWARGS, "progress_reward": args.progress_reward}
+        )
         .env_runners(
             num_env_runners=args.env_runners,
             num_envs_per_env_runner=args.num_envs,

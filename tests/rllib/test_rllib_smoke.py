@@ -8,8 +8,9 @@ It checks that RLlib's env runners step our :class:`SocNavVectorEnv` (locally an
 worker), that the episodes RLlib records are our env's (every sampled episode replayed action
 by action in a single ``gymnasium.make`` env gives the same observations and rewards, bit for
 bit), that the seeding is deterministic under RLlib (world i of env runner w starts with
-``reset(seed=seed + w + i)``; two builds with one seed sample the same episodes), and that a
-few PPO iterations run with finite returns and losses and change the weights.
+``reset(seed=(seed + w) * num_envs + i)``, the example's DistinctWorldSeeds; two builds with
+one seed sample the same episodes), and that a few PPO iterations run on a Ray worker with
+finite returns and losses and change the weights.
 """
 
 from __future__ import annotations
@@ -50,6 +51,13 @@ def _load_example():
 
 
 example = _load_example()
+# Ray's workers unpickle the env creator: by value, as examples/ is not importable there.
+ray.cloudpickle.register_pickle_by_value(example)
+
+
+def _world_seeds(runner_index: int) -> list[int]:
+    """The seeds of runner ``runner_index``'s worlds at their first reset."""
+    return [(SEED + runner_index) * NUM_ENVS + i for i in range(NUM_ENVS)]
 
 
 def _args(**overrides) -> argparse.Namespace:
@@ -77,9 +85,9 @@ def _single_env() -> gym.Env:
     return gym.make(example.ENV_ID, **example.ENV_KWARGS, progress_reward=1.0)
 
 
-def _replay(episodes: list[SingleAgentEpisode], first_seed: int) -> int:
+def _replay(episodes: list[SingleAgentEpisode], seeds: list[int]) -> int:
     """Replay every episode of one env runner's first ``sample`` in single envs, world by
-    world: world i starts with ``reset(seed=first_seed + i)`` and continues with unseeded
+    world: world i starts with ``reset(seed=seeds[i])`` and continues with unseeded
     resets, as the vector env's autoreset does. Asserts each episode's observations and
     rewards equal the single env's bit for bit; returns how many episodes were matched."""
     pool = list(episodes)
@@ -87,7 +95,7 @@ def _replay(episodes: list[SingleAgentEpisode], first_seed: int) -> int:
     for world in range(NUM_ENVS):
         env = _single_env()
         env.action_space.seed(0)
-        obs, _ = env.reset(seed=first_seed + world)
+        obs, _ = env.reset(seed=seeds[world])
         while True:
             starts = [e for e in pool if np.array_equal(e.get_observations(0), obs)]
             if not starts:
@@ -131,7 +139,7 @@ def test_env_runner_steps_the_native_vector_env_and_records_our_episodes():
         assert sum(len(e) for e in episodes) >= 240
         assert sum(e.is_done for e in episodes) >= 1  # at least one episode ended
         # The local runner (worker index 0) seeds its first reset with the config's seed.
-        matched = _replay(episodes, first_seed=SEED)
+        matched = _replay(episodes, _world_seeds(0))
         assert matched == len(episodes)
     finally:
         algo.stop()
@@ -163,11 +171,11 @@ def test_ppo_iterations_on_a_ray_worker():
         )
         assert kinds == [(True, NUM_ENVS, 1)]  # CircleCrossingVectorEnv, a SocNavVectorEnv
         # The worker (index 1) seeds its first reset with seed + 1: world i starts at
-        # reset(seed=seed + 1 + i); its episodes are our env's.
+        # reset(seed=(seed + 1) * num_envs + i); its episodes are our env's.
         (episodes,) = group.foreach_env_runner(
             lambda r: r.sample(num_timesteps=120, explore=True), local_env_runner=False
         )
-        assert _replay(episodes, first_seed=SEED + 1) == len(episodes)
+        assert _replay(episodes, _world_seeds(1)) == len(episodes)
         weights = {k: v.clone() for k, v in algo.get_module().state_dict().items()}
         results = [algo.train() for _ in range(2)]
         runners = results[-1]["env_runners"]
