@@ -85,6 +85,27 @@ def _break_handler_cycles(space: pymunk.Space) -> None:
     handlers.clear()
 
 
+def _c_entry_points() -> tuple | None:
+    """pymunk's C entry points behind ``pymunk.batch.get/set_space_bodies`` and
+    ``Space.step``, for the sub-step loop (:meth:`ContactSolver.integrate`), or ``None`` where
+    this pymunk does not expose them (its cffi ``ffi``/``lib`` and the buffers' C arrays are
+    private: then the loop uses the public functions, with the same results)."""
+    ffi, lib = getattr(pb, "ffi", None), getattr(pb, "lib", None)
+    try:
+        return (
+            ffi,
+            lib.cpSpaceEachBody,
+            lib.cpSpaceStep,
+            ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched"),
+            ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched"),
+        )
+    except AttributeError:
+        return None
+
+
+_C_ENTRY_POINTS = _c_entry_points()
+
+
 class StepOutcome(NamedTuple):
     """The result of integrating one control step (not yet committed to the world).
 
@@ -142,6 +163,11 @@ class ContactSolver:
         substeps: pymunk sub-steps run in them.
         shared_candidates: lookahead candidates served by a shared integration of the crowd
             (:meth:`crowd_step`) instead of one of their own.
+        direct_calls: the sub-step loop calls pymunk's C functions directly (the very calls
+            that ``pymunk.batch.set_space_bodies``, ``Space.step`` and
+            ``pymunk.batch.get_space_bodies`` make, without their Python layers: about 40 %
+            of a sub-step's cost); ``True`` wherever this pymunk exposes them. ``False``
+            takes the public functions; the results are the same, bit for bit (tested).
     """
 
     def __init__(self, config: WorldConfig, segments: list[tuple[np.ndarray, np.ndarray]]) -> None:
@@ -153,8 +179,10 @@ class ContactSolver:
         self.integrations = 0
         self.substeps = 0
         self.shared_candidates = 0
+        self.direct_calls = _C_ENTRY_POINTS is not None
         self._pool: list[tuple[pymunk.Body, pymunk.Circle] | None] = []
         self._buffers: tuple[pb.Buffer, pb.Buffer, pb.Buffer] | None = None
+        self._records: tuple | None = None
         self._contacts: set[tuple[int, int]] = set()
 
     # ----------------------------------------------------------------------------- set-up
@@ -226,6 +254,7 @@ class ContactSolver:
         state = dict(self.__dict__)
         state["_pool"] = [None] * len(self._pool)
         state["_buffers"] = None
+        state["_records"] = None
         state["_contacts"] = set()
         return state
 
@@ -371,10 +400,7 @@ class ContactSolver:
         out.clear()
         # Free flyers move straight; pymunk moves the rest, recording each sub-step.
         track = self.free_track(positions, vel, substeps)
-        for _ in range(substeps):
-            pb.set_space_bodies(space, _FORCE, forces)  # pymunk clears forces after a step
-            space.step(h)
-            pb.get_space_bodies(space, _POSITION, out)  # appends this sub-step's positions
+        self._substeps(space, h, substeps)
         track[1:, idx] = np.frombuffer(out.float_buf()).reshape(substeps, -1, 2)[:, :n]
         out.clear()
         pb.get_space_bodies(space, _VELOCITY, out)
@@ -384,6 +410,49 @@ class ContactSolver:
         self.integrations += 1
         self.substeps += substeps
         return track, velocities
+
+    def _substeps(self, space: pymunk.Space, h: float, substeps: int) -> None:
+        """Run ``substeps`` sub-steps of length ``h``: before each, every body's servo force
+        (the forces buffer; pymunk clears forces after a step), and after it every body's
+        position, appended to the output buffer."""
+        _, forces, out = self._batch_buffers()
+        records = self._c_records() if self.direct_calls and not space.threaded else None
+        if records is None:
+            for _ in range(substeps):
+                pb.set_space_bodies(space, _FORCE, forces)
+                space.step(h)
+                pb.get_space_bodies(space, _POSITION, out)  # appends this sub-step's positions
+            return
+        each, step, set_body, get_body, force_records, position_records = records
+        c_space = space._space
+        force_array = forces._float_arr
+        num = force_array.num
+        for _ in range(substeps):
+            # set_space_bodies reads its records from the start of the buffer
+            force_array.num = 0
+            each(c_space, set_body, force_records)
+            force_array.num = num
+            step(c_space, h)
+            each(c_space, get_body, position_records)
+
+    def _c_records(self) -> tuple | None:
+        """The C entry points and the two ``pmBatchedData`` records (forces in, positions out)
+        over the solver's buffers, made once with them; ``None`` where unavailable."""
+        records = self._records
+        if records is None:
+            if _C_ENTRY_POINTS is None:
+                return None
+            ffi, each, step, set_body, get_body = _C_ENTRY_POINTS
+            _, forces, out = self._batch_buffers()
+            made = []
+            for fields, buffer in ((_FORCE, forces), (_POSITION, out)):
+                data = ffi.new("pmBatchedData *")
+                data.fields = fields.value
+                data.floatArray = buffer._float_arr
+                data.intArray = buffer._int_arr
+                made.append(data)
+            records = self._records = (each, step, set_body, get_body, *made)
+        return records
 
     def free_track(self, positions: np.ndarray, vel: np.ndarray, substeps: int) -> np.ndarray:
         """(..., substeps + 1, k, 2) free-flight positions at the sub-step bounds of bodies at
