@@ -13,7 +13,7 @@ import numpy as np
 
 from socnav_envs.core.checks import all_finite
 from socnav_envs.core.metrics import closest_approach
-from socnav_envs.core.world import _MIN, StepOutcome, World
+from socnav_envs.core.world import StepOutcome, World
 
 
 def pair_distances_over_step(
@@ -34,6 +34,32 @@ def pair_distances_over_step(
     return closest_approach(dx, dy, ux, uy, dt)
 
 
+def _free_flight(
+    pos: np.ndarray, v: np.ndarray, offset: np.ndarray, dt: float, R: int, margin: float,
+    exact_all: bool = False,
+):  # fmt: skip
+    """The pair gaps ``pair_distances_over_step(pos, v, dt) + offset`` (G, m, m) and whether each
+    world's are all exact (G,), their world minima (G,) (exact where below ``margin``), the
+    robots' nearest-human and nearest-robot gaps (G, R) and the free-flight positions
+    ``pos + v * dt``, in one compiled call (:func:`socnav_envs.core.worlds_jit.free_flight`:
+    the same operations, the same bytes; human pairs clearly farther than ``margin`` apart are
+    left out unless ``exact_all``)."""
+    from socnav_envs.core import worlds_jit  # imports numba
+
+    G, m = pos.shape[:2]
+    full = np.empty((G, m, m))
+    exact = np.empty(G, dtype=bool)
+    lowest = np.empty(G)
+    min_h = np.empty((G, R))
+    min_r = np.empty((G, R))
+    moved = np.empty((G, m, 2))
+    worlds_jit.free_flight(
+        pos, v, offset, float(dt), R, float(margin), exact_all, full, exact, lowest, min_h,
+        min_r, moved,
+    )  # fmt: skip
+    return full, exact, lowest, min_h, min_r, moved
+
+
 def simulate_worlds(
     worlds: Sequence[World],
     robot_velocities: np.ndarray,
@@ -44,8 +70,9 @@ def simulate_worlds(
 
     ``simulate_worlds(ws, rv, hv, h)[e]`` is ``ws[e].simulate(rv[e][None], hv[e], h[e][None])[0]``
     bit for bit: worlds of one shape (bodies, robots, time step and margin) get their pair
-    checks and free flight as one NumPy computation over a leading world axis (the same
-    element-wise operations), and a world with a possible contact its own pymunk step.
+    checks and free flight in one compiled call (:mod:`socnav_envs.core.worlds_jit`, the same
+    float64 operations in the same order as ``World.simulate``'s NumPy ones), and a world with
+    a possible contact its own pymunk step.
 
     Args:
         worlds: E worlds.
@@ -75,15 +102,19 @@ def simulate_worlds(
         headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
         pos = np.stack([w.positions for w in ws])
         v = np.concatenate([rv, hv], axis=1)
-        full = pair_distances_over_step(pos, v, dt)
-        full += np.stack([w._gap_offset for w in ws])
-        lowest = _MIN(full.reshape(G, -1), axis=1).tolist()
-        moved = pos + v * dt
-        min_h = _MIN(full[:, :R, R:], axis=2) if n else None
-        min_r = _MIN(full[:, :R, :R], axis=2) if R > 1 else None
+        offset = np.stack([w._gap_offset for w in ws])
+        full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
+        lowest = lowest.tolist()
+        min_h = min_h if n else None
+        min_r = min_r if R > 1 else None
         for g, (e, w) in enumerate(zip(members, ws)):
             if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
-                outcomes[e] = w._physics_step(v[g], headings[g], full[g])
+                gaps = full[g]
+                if not exact[g]:  # the contact step reads every pair's exact gap
+                    gaps = _free_flight(
+                        pos[g : g + 1], v[g : g + 1], offset[g : g + 1], dt, R, margin, True
+                    )[0][0]
+                outcomes[e] = w._physics_step(v[g], headings[g], gaps)
                 continue
             outcomes[e] = StepOutcome(
                 positions=moved[g],

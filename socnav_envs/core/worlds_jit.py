@@ -1,0 +1,124 @@
+"""The free-flight pair check of :func:`socnav_envs.core.worlds.simulate_worlds`, compiled with
+Numba (``@njit(cache=True, error_model="numpy")``, no ``fastmath``).
+
+For G worlds of m bodies it computes, in one call, what ``pair_distances_over_step`` followed by
+``+= gap offset``, the world minima, the robots' nearest-human and nearest-robot gaps and the
+free-flight positions compute with NumPy, with the same float64 operations in the same order
+(:func:`socnav_envs.core.metrics.closest_approach`: ``uu = ux*ux; uu += uy*uy; t = dx*ux;
+t += dy*uy; t /= -uu (or 1); t = min(max(t, 0), dt); hypot(dx + ux*t, dy + uy*t)``), so the
+outcomes are the same bytes. ``hypot`` is the C library's, as NumPy's ``np.hypot`` (which has no
+SIMD kernel) calls it; every other operation is a correctly rounded IEEE one, so the results do
+not depend on the CPU's SIMD level. Importing this module imports ``numba``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _min(a, b):
+    """``np.minimum``: NaN wins."""
+    if a != a or a < b:
+        return a
+    if b != b:
+        return b
+    return b if b < a else a
+
+
+@njit(cache=True, error_model="numpy")
+def _gap(pos, vel, g, i, j, dt):
+    """``closest_approach`` of pair (i, j) of world g before its ``hypot``: the relative
+    position at the time of closest approach (x, y)."""
+    dx = pos[g, j, 0] - pos[g, i, 0]
+    dy = pos[g, j, 1] - pos[g, i, 1]
+    ux = vel[g, j, 0] - vel[g, i, 0]
+    uy = vel[g, j, 1] - vel[g, i, 1]
+    uu = ux * ux
+    uu += uy * uy
+    t = dx * ux
+    t += dy * uy
+    t /= -uu if uu > 0 else 1.0
+    if t < 0.0:  # np.maximum(t, 0) (NaN stays)
+        t = 0.0
+    if t > dt:  # np.minimum(t, dt)
+        t = dt
+    return dx + ux * t, dy + uy * t
+
+
+@njit(cache=True, error_model="numpy")
+def _clearly_above(x, y, off, margin):
+    """Whether ``hypot(x, y) + off >= margin`` for certain, judged from the plain
+    ``sqrt(x*x + y*y)`` (within a few ulp of ``hypot`` where it neither overflows nor
+    underflows; the slack of 1e-9 relative is a million times wider). False when unsure (NaN,
+    underflow to 0, or near the margin): then the caller computes the exact value."""
+    d = math.sqrt(x * x + y * y)
+    return d + off > margin + 1e-9 * (1.0 + d + abs(off) + abs(margin))
+
+
+@njit(cache=True, error_model="numpy")
+def free_flight(pos, vel, offset, dt, num_robots, margin, exact_all, full, exact, lowest, min_h,
+                min_r, moved):  # fmt: skip
+    """Pair gaps over the step of G worlds, unchecked.
+
+    Every entry of a robot's row (and column) of ``full`` is exact; a human-human entry is
+    computed exactly (``hypot``) unless the pair is clearly farther than ``margin`` apart, when
+    it is only known to be >= margin (``exact[g]`` False: the world's ``full`` is not complete,
+    which only a world that needs contact resolution reads). ``lowest[g] < margin`` is exactly
+    the test of the full minimum, and ``lowest[g]`` that minimum when it is below ``margin``.
+
+    Args:
+        pos, vel: (G, m, 2) positions and velocities (robots first).
+        offset: (G, m, m) each world's gap offset (minus the radius sums, inf on the diagonal;
+            symmetric).
+        dt: the step.
+        num_robots: R, the first R bodies.
+        margin: the contact margin.
+        exact_all: compute every entry exactly.
+        full: (G, m, m) out: ``min_distance_over_step`` of every pair plus the offset.
+        exact: (G,) bool out: whether every entry of the world's ``full`` is exact.
+        lowest: (G,) out: each world's smallest entry of ``full`` (see above).
+        min_h: (G, R) out: each robot's smallest gap to a human (inf without humans).
+        min_r: (G, R) out: each robot's smallest gap to another robot (inf without one).
+        moved: (G, m, 2) out: ``pos + vel * dt``.
+    """
+    G, m = pos.shape[0], pos.shape[1]
+    R = num_robots
+    for g in range(G):
+        low = np.inf
+        complete = True
+        for i in range(m):
+            for j in range(m):
+                if i >= R and j >= R and j < i:
+                    continue  # the human pair's mirror: computed with (j, i) below
+                x, y = _gap(pos, vel, g, i, j, dt)
+                if i >= R and j >= R and not exact_all:
+                    if _clearly_above(x, y, offset[g, i, j], margin) and _clearly_above(
+                        x, y, offset[g, j, i], margin
+                    ):
+                        complete = False
+                        full[g, i, j] = full[g, j, i] = np.inf
+                        continue
+                d = math.hypot(x, y)
+                full[g, i, j] = d + offset[g, i, j]
+                low = _min(low, full[g, i, j])
+                if i >= R and j >= R:  # (j, i): the negated inputs give the same hypot
+                    full[g, j, i] = d + offset[g, j, i]
+                    low = _min(low, full[g, j, i])
+        exact[g] = complete
+        lowest[g] = low
+        for r in range(R):
+            h = np.inf
+            for j in range(R, m):
+                h = _min(h, full[g, r, j])
+            min_h[g, r] = h
+            o = np.inf
+            for j in range(R):
+                o = _min(o, full[g, r, j])
+            min_r[g, r] = o
+        for i in range(m):
+            moved[g, i, 0] = pos[g, i, 0] + vel[g, i, 0] * dt
+            moved[g, i, 1] = pos[g, i, 1] + vel[g, i, 1] * dt

@@ -1,0 +1,89 @@
+"""The compiled free-flight pair check of ``simulate_worlds`` (core/worlds_jit.py): the same bytes
+as the NumPy computation it replaces and as each world's own ``World.simulate``."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from socnav_envs.core.config import EnvConfig
+from socnav_envs.core.episode import Episode
+from socnav_envs.core.world import _MIN
+from socnav_envs.core.worlds import _free_flight, pair_distances_over_step, simulate_worlds
+
+
+def _worlds(rng: np.random.Generator, count: int, num_robots: int, **values) -> list:
+    cfg = EnvConfig.from_dict({"num_humans": 8, **values})
+    worlds = []
+    for k in range(count):
+        ep = Episode(cfg, num_robots=num_robots)
+        ep.reset(np.random.default_rng(int(rng.integers(1 << 30))))
+        worlds.append(ep.world)
+    return worlds
+
+
+@pytest.mark.parametrize("scale", [0.05, 0.5, 1.0, 3.0])
+def test_kernel_equals_numpy_pair_distances(scale):
+    """Random crowds from packed (overlapping, every pair near) to sparse, with bodies at rest
+    relative to each other: every exact entry, the minima and the moved positions are the
+    NumPy ones byte for byte; the filtered entries are >= margin; the filter never changes
+    whether a world is below the margin."""
+    rng = np.random.default_rng(3)
+    G, m, R, dt, margin = 40, 11, 2, 0.25, 0.001
+    pos = rng.normal(size=(G, m, 2)) * scale * 3
+    vel = rng.normal(size=(G, m, 2))
+    vel[:, 3:6] = vel[:, 3:4]  # three bodies moving alike
+    radii = np.full(m, 0.3)
+    offset = np.broadcast_to(-(radii[:, None] + radii[None]), (G, m, m)).copy()
+    for g in range(G):
+        np.fill_diagonal(offset[g], np.inf)
+    offset[::3, 7:9, 7:9] = np.inf  # kinematic pairs
+    ref = pair_distances_over_step(pos, vel, dt)
+    ref += offset
+    full, exact, lowest, min_h, min_r, moved = _free_flight(pos, vel, offset, dt, R, margin)
+    every = _free_flight(pos, vel, offset, dt, R, margin, exact_all=True)
+    assert every[0].tobytes() == ref.tobytes() and every[1].all()
+    kept = np.isfinite(full) | np.isinf(ref)
+    assert np.array_equal(full[kept], ref[kept])
+    assert np.all(ref[~kept] >= margin)
+    assert np.array_equal(exact, kept.reshape(G, -1).all(axis=1))
+    true_low = _MIN(ref.reshape(G, -1), axis=1)
+    assert np.array_equal(lowest < margin, true_low < margin)
+    assert np.array_equal(lowest[true_low < margin], true_low[true_low < margin])
+    assert min_h.tobytes() == _MIN(ref[:, :R, R:], axis=2).tobytes()
+    assert min_r.tobytes() == _MIN(ref[:, :R, :R], axis=2).tobytes()
+    assert moved.tobytes() == (pos + vel * dt).tobytes()
+    if scale == 0.05:
+        assert (lowest < margin).all()
+    if scale == 3.0:
+        assert not exact.all()
+
+
+@pytest.mark.parametrize(
+    ("num_robots", "values"),
+    [
+        (1, {}),
+        (3, {}),
+        (1, {"obstacles": (((-1.0, -0.5), (1.0, -0.5), (1.0, 0.5), (-1.0, 0.5)),)}),
+        (2, {"scenario": "square_crossing", "num_humans": 12}),
+    ],
+)
+def test_simulate_worlds_equals_each_world(num_robots, values):
+    """Many worlds (some in contact, some near a wall) stepped together: each outcome is the
+    world's own ``simulate`` byte for byte."""
+    rng = np.random.default_rng(num_robots)
+    worlds = _worlds(rng, 24, num_robots, **values)
+    physics = 0
+    for _ in range(6):
+        rv = rng.normal(size=(len(worlds), num_robots, 2))
+        hv = [rng.normal(size=(w.num_humans, 2)) for w in worlds]
+        heads = rng.normal(size=(len(worlds), num_robots))
+        together = simulate_worlds(worlds, rv, hv, heads)
+        for w, out, r, h, hd in zip(worlds, together, rv, hv, heads):
+            own = w.simulate(r[None], h, hd[None])[0]
+            assert pickle.dumps(own) == pickle.dumps(out)
+            physics += out.physics
+            w.commit(out)
+    assert physics > 0
