@@ -364,6 +364,17 @@ class Episode:
             )
         return speeds
 
+    @property
+    def human_policies(self) -> tuple[HumanPolicy, ...]:
+        """The policies driving the scripted crowd now (one per model, each with the
+        ``indices`` of the humans it drives; a replayed crowd's reactive ones, if any)."""
+        return tuple(self._policies)
+
+    @property
+    def human_v_pref(self) -> np.ndarray:
+        """(n,) every human's preferred speed now (m/s; read-only)."""
+        return self._human_v_pref
+
     def crowd_state(self) -> CrowdState:
         """What the human policies see now: every human (learnable ones first), robot 0 and,
         when the robots are visible, the other robots."""

@@ -42,7 +42,7 @@ def run_to_goal_three(env):
     obs, info = env.reset(seed=2)
     u = env.unwrapped.episode
     seen = [
-        (0, info["context_phase"], tuple(u.human_policy_names), u._human_v_pref[0], u.robot_visible)
+        (0, info["context_phase"], tuple(u.human_policy_names), u.human_v_pref[0], u.robot_visible)
     ]
     while True:
         obs, _, terminated, truncated, info = env.step(towards_goal(obs))
@@ -51,7 +51,7 @@ def run_to_goal_three(env):
                 info["goal_index"],
                 info["context_phase"],
                 tuple(u.human_policy_names),
-                u._human_v_pref[0],
+                u.human_v_pref[0],
                 u.robot_visible,
             )
         )
@@ -160,7 +160,7 @@ def test_benchmark_shift_scenarios_are_frozen_and_json_able():
     hash(speed)  # frozen and hashable
     env = speed.make_env()
     env.reset(seed=speed.base_seed)
-    assert env.unwrapped.episode._human_v_pref[0] == 0.5
+    assert env.unwrapped.episode.human_v_pref[0] == 0.5
     assert env.unwrapped.episode.context_phase == 0
 
 

@@ -54,7 +54,7 @@ def placements(name: str, seeds=range(25), num_humans: int = 6):
     ep = Episode(cfg)
     for seed in seeds:
         ep.reset(np.random.default_rng(seed))
-        yield ep.scenario, ep.human_starts.copy(), ep.human_goals.copy(), ep._human_v_pref.copy()
+        yield ep.scenario, ep.human_starts.copy(), ep.human_goals.copy(), ep.human_v_pref.copy()
 
 
 # ------------------------------------------------------------------------ registry
@@ -181,12 +181,12 @@ def test_overtaking_humans_are_slower_and_walk_the_robot_way():
     # The humans walk at their own speeds; a context phase's speed overrides them.
     env = make("Overtaking-v0", human_policy="linear")
     env.reset(seed=1)
-    speeds = env.unwrapped.episode._human_v_pref.copy()
+    speeds = env.unwrapped.episode.human_v_pref.copy()
     env.step(0)
     np.testing.assert_allclose(np.hypot(*env.unwrapped.world.velocities[1:].T), speeds)
     env = make("Overtaking-v0", context_shift=[{"from_goal": 0, "human_v_pref_mps": 0.8}])
     env.reset(seed=1)
-    np.testing.assert_array_equal(env.unwrapped.episode._human_v_pref, [0.8, 0.8])
+    np.testing.assert_array_equal(env.unwrapped.episode.human_v_pref, [0.8, 0.8])
 
 
 def test_intersection_flow_crosses_the_middle_perpendicularly():

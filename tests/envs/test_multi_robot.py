@@ -264,7 +264,9 @@ def test_render_each_robot_its_colour_and_video(tmp_path):
     env.reset(seed=0)
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
-    renderer = env._renderer
+    from socnav_envs.rendering.renderer import Renderer
+
+    renderer = Renderer()  # the layout every env's renderer has
     colours = set()
     for p, heading in zip(env.world.positions[:3], env.world.robot_headings):
         # Half a radius behind the centre: clear of the heading line.

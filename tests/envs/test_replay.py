@@ -270,13 +270,13 @@ def test_reactive_humans_switch_when_the_robot_comes_close_and_not_before(tmp_pa
         # Reactive exactly from the step the robot first comes within the radius, not before.
         assert ep.replay.reactive.tolist() == came_near.tolist()
         assert ep.human_policy_names == [model if e else "replay" for e in came_near]
-        assert (w._kinematic[1:] == ~came_near).all()
+        assert (w.kinematic_humans == ~came_near).all()
         if came_near.any():
-            (policy,) = ep._policies
+            (policy,) = ep.human_policies
             assert policy.name == model
             assert policy.indices.tolist() == np.flatnonzero(came_near).tolist()
         else:
-            assert ep._policies == []
+            assert ep.human_policies == ()
         if switched_at is None and came_near[slot]:
             switched_at = k
         previous = occupant

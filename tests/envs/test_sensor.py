@@ -428,7 +428,7 @@ def test_multi_robot_each_agent_has_its_own_view():
     sensor = Sensor(cfg)
     w = env.world
     views = set()
-    for agent, b in env._body.items():
+    for b, agent in enumerate(env.agents):  # (robots, then learnable humans: bodies 0..)
         others = np.delete(np.arange(len(w.positions)), b)
         want = sensor.geometric(
             w.positions[b], w.robot_headings[b], w.positions[others], w.radii[others],
@@ -453,7 +453,9 @@ def test_render_draws_the_field_of_view_and_hollow_undetected_humans():
     env = SocNavEnv(num_humans=6, sensor=cfg, render_mode="rgb_array")
     env.reset(seed=2)
     frame = env.render()
-    renderer = env._renderer
+    from socnav_envs.rendering.renderer import Renderer
+
+    renderer = Renderer()  # the layout every env's renderer has
     half = env.scenario.arena_half_size_m
     state = env.render_state()
     assert state.human_detected.tolist() == env.visible_humans.tolist()

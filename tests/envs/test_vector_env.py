@@ -337,7 +337,7 @@ def test_batched_kernels_equal_their_single_forms():
             ep.reset(np.random.default_rng(k))
             for _ in range(4):  # moving crowds
                 ep.commit(ep.simulate(np.full((1, 1, 2), 0.3), np.zeros((1, 1)))[0])
-        policies = [ep._policies[0] for ep in episodes]
+        policies = [ep.human_policies[0] for ep in episodes]
         states = [ep.crowd_state() for ep in episodes]
         assert SocialForcePolicy.can_batch(policies, states)
         batch = SocialForcePolicy.batch_velocities(policies, states)

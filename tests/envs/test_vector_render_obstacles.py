@@ -81,7 +81,8 @@ def test_orca_humans_avoid_a_wall():
     env.episode.human_starts = np.array([[0.1, -3.0]])
     env.episode.human_goals = np.array([[0.1, 3.0]])
     env.world.reset([[6.0, -6.0]], [0.0], env.episode.human_starts)
-    env.episode._policies[0].sim = None  # rebuilt from the new state
+    (policy,) = env.episode.human_policies  # reset on the hand-placed state
+    policy.reset(env.episode.crowd_state(), policy.indices, np.random.default_rng(0))
     closest = np.inf
     for _ in range(60):
         env.step(0)
