@@ -134,14 +134,14 @@ def write_report(
     marked = privileged(payload)
     labels = {p["label"]: report.display(p["label"], marked) for p in payload["policies"]}
     folders = () if pictures is None else (out / report_html.PICTURE_DIR, *pictures)
-    return report_html.write_report(
-        out,
+    page = report_html.render_report(
         payload,
         md if md is not None else markdown(payload),
         labels,
-        plots=(report.PLOT_SUCCESS, report.PLOT_TIME) if plots else (),
+        plots=[out / p for p in (report.PLOT_SUCCESS, report.PLOT_TIME)] if plots else (),
         pictures=folders,
     )
+    return report_html.write_report(out, page)
 
 
 def write_pictures(out: Path, scens) -> None:

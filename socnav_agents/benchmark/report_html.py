@@ -254,17 +254,6 @@ def render_report(
     )
 
 
-def write_report(
-    out: Path,
-    payload: dict[str, Any],
-    markdown: str,
-    labels: dict[str, str],
-    plots: Sequence[str] = (),
-    pictures: Sequence[Path] = (),
-) -> Path:
-    """``out/report.html`` (atomic); ``plots``: file names in ``out``; ``pictures``: the
-    folders of scenario pictures to look in, in order."""
-    page = render_report(
-        payload, markdown, labels, plots=[out / p for p in plots], pictures=pictures
-    )
+def write_report(out: Path, page: str) -> Path:
+    """``out/report.html`` holding ``page`` (:func:`render_report`'s HTML), written atomically."""
     return atomic_write_text(out / REPORT_FILE, page)

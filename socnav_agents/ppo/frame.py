@@ -25,7 +25,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from socnav_envs.observations import OBS_BOUND, SELF_DIM, as_dict_obs, joint_state
+from socnav_envs.observations import (
+    OBS_BOUND,
+    SELF_DIM,
+    as_dict_obs,
+    fit_crowd_slots,
+    joint_state,
+)
 
 #: Per-human entries of the robot-centric view (joint-state columns 6..12).
 HUMAN_FEATURES = 7
@@ -56,6 +62,22 @@ def goal_bearing(obs: Any) -> np.ndarray:
     """World-frame angle from the robot to its goal (rad), per observation."""
     robot = np.asarray(as_dict_obs(obs)["robot"], dtype=np.float64)
     return np.arctan2(robot[..., 6] - robot[..., 1], robot[..., 5] - robot[..., 0])
+
+
+def fitted_view(obs: Any, num_slots: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(robot_centric(o), goal_bearing(o))`` of an env observation ``o`` (either layout, one
+    or a batch, any number of human slots) re-laid on ``num_slots`` human slots
+    (:func:`socnav_envs.observations.fit_crowd_slots`): what a policy trained with
+    ``num_slots`` slots sees. Always batched: ``(B, observation_size(num_slots))`` and ``(B,)``.
+    """
+    o = as_dict_obs(obs)
+    if o["robot"].ndim == 1:
+        rows = [o]
+    else:
+        rows = [{k: v[i] for k, v in o.items()} for i in range(o["robot"].shape[0])]
+    fitted = [fit_crowd_slots(row, num_slots) for row in rows]
+    stacked = {k: np.stack([f[k] for f in fitted]) for k in fitted[0]}
+    return robot_centric(stacked), goal_bearing(stacked)
 
 
 def to_world_action(action: Any, bearing: Any) -> np.ndarray:

@@ -23,25 +23,17 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from socnav_agents.common.checkpoints import (
-    PRETRAINED_DIR,
-    CheckpointError,
-    load_checkpoint,
-    save_checkpoint,
-)
+from socnav_agents.common import checkpoints
+from socnav_agents.common.checkpoints import CheckpointError
 from socnav_agents.common.predictor import ObservationPredictor
 from socnav_agents.ppo.features import DeepSetExtractor
-from socnav_agents.ppo.frame import (
-    NUM_ACTIONS,
-    goal_bearing,
-    observation_size,
-    robot_centric,
-    to_world_action,
-)
-from socnav_envs.observations import OBS_BOUND, as_dict_obs, fit_crowd_slots
+from socnav_agents.ppo.frame import NUM_ACTIONS, fitted_view, observation_size, to_world_action
+from socnav_envs.observations import OBS_BOUND
 
 FORMAT = "socnav-ppo-v1"
+"""The sidecar's ``"format"`` value."""
 REQUIRED_KEYS = ("format", "num_slots", "net_arch", "hidden", "nearest")
+"""Sidecar keys :func:`load_ppo` needs (``algorithm`` and ``record`` are optional)."""
 
 
 def _policy(num_slots: int, net_arch: list[int], hidden: int, nearest: int) -> ActorCriticPolicy:
@@ -93,7 +85,8 @@ def save_ppo(model: Any, path: str | Path, record: dict[str, Any] | None = None)
         "nearest": extractor.nearest,
         "record": record or {},
     }
-    return save_checkpoint(Path(path).with_suffix(".safetensors"), _own_state(policy), config)
+    weights = Path(path).with_suffix(".safetensors")
+    return checkpoints.save_checkpoint(weights, _own_state(policy), config)
 
 
 class PPOPolicy(ObservationPredictor):
@@ -122,21 +115,11 @@ class PPOPolicy(ObservationPredictor):
         self.num_slots = num_slots
         self.record = record or {}
 
-    def _view(self, obs: Any) -> tuple[np.ndarray, np.ndarray]:
-        o = as_dict_obs(obs)
-        if o["robot"].ndim == 1:
-            batch = [o]
-        else:
-            batch = [{k: v[i] for k, v in o.items()} for i in range(o["robot"].shape[0])]
-        fitted = [fit_crowd_slots(b, self.num_slots) for b in batch]
-        stacked = {k: np.stack([f[k] for f in fitted]) for k in fitted[0]}
-        return robot_centric(stacked), goal_bearing(stacked)
-
     def _predict_batch(self, observation, batch, episode_start, deterministic, env) -> np.ndarray:
         """The world-frame action indices of the checked batch (:meth:`predict`, from
         :class:`~socnav_agents.common.predictor.ObservationPredictor`); ``episode_start`` and
         ``env`` are ignored (PPO acts on the observation alone)."""
-        view, bearing = self._view(observation)
+        view, bearing = fitted_view(observation, self.num_slots)
         with th.no_grad():
             actions, _ = self.policy.predict(view, deterministic=deterministic)
         return to_world_action(np.asarray(actions).reshape(-1), bearing)
@@ -162,8 +145,8 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
                 f"the PPO baseline acts in the holonomic Discrete({NUM_ACTIONS}) action space; "
                 f"the env has {space}"
             )
-    path = Path(path) if path is not None else PRETRAINED_DIR / "ppo"
-    policy, config = load_checkpoint(
+    path = Path(path) if path is not None else checkpoints.PRETRAINED_DIR / "ppo"
+    policy, config = checkpoints.load_checkpoint(
         path.with_suffix(".safetensors"),
         _build,
         what="PPO",
@@ -177,8 +160,9 @@ def load_ppo(path: str | Path | None = None, env: Any = None) -> PPOPolicy:
 
 
 def _build(config: dict[str, Any], json_path: Path) -> ActorCriticPolicy:
-    """The policy a PPO sidecar describes, its values checked (:func:`load_checkpoint`'s build,
-    which has checked that the :data:`REQUIRED_KEYS` are there)."""
+    """The policy a PPO sidecar describes, its values checked (the build of
+    :func:`~socnav_agents.common.checkpoints.load_checkpoint`, which has checked that the
+    :data:`REQUIRED_KEYS` are there)."""
     n, hidden, arch = config["num_slots"], config["hidden"], config["net_arch"]
     nearest = config["nearest"]
     for key, value, low in (("num_slots", n, 1), ("hidden", hidden, 1), ("nearest", nearest, 0)):
