@@ -11,10 +11,18 @@ at N = 8, 32 and 128 worlds, 10 humans, beside one env and the bare RVO2 loop in
 included, one torch thread) on the SB3 adapter (``socnav_envs.sb3.make_vec_env``) against the
 same PPO on SB3's ``DummyVecEnv`` of single envs.
 
+First, the issue-23 targets side by side (:func:`targets_table`, 10 humans, process CPU time):
+one env and the native vector env at N = 64 per world-step against the bare ``pyrvo`` loop,
+ORCA humans with each ORCA backend (``orca={"backend": "pyrvo" | "numba"}``) and social-force
+humans with each social-force backend the checkout has (``social_force={"backend": ...}``);
+the first step's time in a fresh process with an empty and with a warm Numba cache
+(:func:`first_step_s`); and ``import socnav_envs`` (:func:`import_s`).
+
 Usage::
 
     python benchmarks/env_throughput.py            # full table -> docs/benchmarks/env_throughput.md
     python benchmarks/env_throughput.py --quick    # fewer steps, prints only
+    python benchmarks/env_throughput.py --only-targets   # the targets table (prints only)
 """
 
 from __future__ import annotations
@@ -22,6 +30,9 @@ from __future__ import annotations
 import argparse
 import os
 import pickle
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,9 +92,18 @@ class Stepper:
     env of ``num_envs`` worlds. ``chunk(steps)`` returns world-steps/s over about ``steps``
     world-steps."""
 
-    def __init__(self, num_humans: int, policy: str, num_envs: int | None, seed: int = 0):
-        kwargs = crowd_kwargs(num_humans, policy)
+    def __init__(
+        self,
+        num_humans: int,
+        policy: str,
+        num_envs: int | None,
+        seed: int = 0,
+        clock=time.perf_counter,
+        **extra,
+    ):
+        kwargs = {**crowd_kwargs(num_humans, policy), **extra}
         self.num_envs = num_envs
+        self.clock = clock
         self.rng = np.random.default_rng(seed)
         if num_envs is None:
             self.env = gym.make("socnav_envs:CircleCrossing-v0", **kwargs)
@@ -97,28 +117,220 @@ class Stepper:
         self.env.reset(seed=seed)
 
     def chunk(self, steps: int) -> float:
-        env = self.env
+        env, clock = self.env, self.clock
         if self.num_envs is None:
             actions = self.rng.integers(0, 80, steps).tolist()
-            t0 = time.perf_counter()
+            t0 = clock()
             for a in actions:
                 _, _, terminated, truncated, _ = env.step(a)
                 if terminated or truncated:
                     env.reset()
-            return steps / (time.perf_counter() - t0)
+            return steps / (clock() - t0)
         batches = max(4, steps // self.num_envs)
         actions = self.rng.integers(0, 80, (batches, self.num_envs))
-        t0 = time.perf_counter()
+        t0 = clock()
         for a in actions:
             env.step(a)  # autoreset (NEXT_STEP) handles episode ends
-        return batches * self.num_envs / (time.perf_counter() - t0)
+        return batches * self.num_envs / (clock() - t0)
 
 
 class RvoStepper:
-    """The bare RVO2 loop of :func:`pyrvo_floor` in timed chunks."""
+    """The bare RVO2 loop of :func:`pyrvo_floor` in timed chunks (``clock``: wall time by
+    default, as the env steppers)."""
+
+    def __init__(self, clock=time.perf_counter) -> None:
+        self.clock = clock
 
     def chunk(self, steps: int) -> float:
-        return pyrvo_floor(10, steps)
+        return 1.0 / bare_pyrvo_s_per_step(10, steps, self.clock)
+
+
+#: The issue-23 targets (10 humans, per world-step, cost relative to the bare pyrvo loop).
+TARGET_SINGLE_ORCA = 2.0
+TARGET_VECTOR_ORCA = 0.4
+TARGET_VECTOR_SF = 0.7
+TARGET_FREE_FLIGHT_RATE = 100_000
+TARGET_WORLDS = 64
+
+
+def social_force_backends() -> tuple[str, ...]:
+    """The social-force backends this checkout accepts (``SocialForceConfig.backend``): the
+    NumPy model alone where the config has no ``backend`` field (before the numba kernel)."""
+    from socnav_envs.humans import social_force
+
+    return tuple(getattr(social_force, "SOCIAL_FORCE_BACKENDS", ("numpy",)))
+
+
+def _backend_kwargs(policy: str, backend: str) -> dict:
+    if policy == "orca":
+        return {"orca": {"backend": backend}}
+    return {} if social_force_backends() == ("numpy",) else {"social_force": {"backend": backend}}
+
+
+def targets_table(steps: int, rounds: int) -> tuple[str, list[str]]:
+    """The issue-23 throughput targets, 10 humans, side by side in one process: one env and
+    the native vector env of N = 64 worlds for each (human policy, backend), and the bare RVO2
+    loop; every configuration built once, stepped in chunks of about ``steps`` world-steps,
+    all in turn, ``rounds`` times, its best chunk kept. Rates are world-steps per second of
+    the process's CPU time (other jobs on a shared machine do not count); cost = floor rate
+    / rate. Returns the Markdown table and one verdict line per target."""
+    clock = time.process_time
+    n = 10
+    configs = [("orca", b) for b in ("pyrvo", "numba")]
+    configs += [("social_force", b) for b in social_force_backends()]
+    steppers = {"pyrvo": RvoStepper(clock)}
+    for policy, backend in configs:
+        extra = _backend_kwargs(policy, backend)
+        steppers[policy, backend, 1] = Stepper(n, policy, None, clock=clock, **extra)
+        steppers[policy, backend, TARGET_WORLDS] = Stepper(
+            n, policy, TARGET_WORLDS, clock=clock, **extra
+        )
+    for s in steppers.values():
+        s.chunk(max(200, steps // 5))  # warm-up (and the JIT's compile or cache load)
+    best = dict.fromkeys(steppers, 0.0)
+    for _ in range(rounds):
+        for key, s in steppers.items():
+            best[key] = max(best[key], s.chunk(steps * 3 if key == "pyrvo" else steps))
+    floor = best["pyrvo"]
+    rows, verdicts = [], []
+    for policy, backend in configs:
+        one, vec = best[policy, backend, 1], best[policy, backend, TARGET_WORLDS]
+        rows.append(
+            [
+                policy,
+                backend,
+                f"{one:,.0f}",
+                f"{floor / one:.2f}x",
+                f"{vec:,.0f}",
+                f"{floor / vec:.2f}x",
+                f"{vec / one:.1f}x",
+            ]
+        )
+        print(rows[-1], flush=True)
+        if policy == "orca":
+            verdicts.append(
+                _verdict(f"single env, ORCA ({backend})", floor / one, TARGET_SINGLE_ORCA)
+            )
+            verdicts.append(
+                _verdict(f"vector N=64, ORCA ({backend})", floor / vec, TARGET_VECTOR_ORCA)
+            )
+            met = vec >= TARGET_FREE_FLIGHT_RATE
+            verdicts.append(
+                f"stretch, vector N=64 ORCA ({backend}) >= {TARGET_FREE_FLIGHT_RATE:,} "
+                f"world-steps/s on one core: {vec:,.0f} (random actions, contacts included) "
+                f"-> {'met' if met else 'not met'}"
+            )
+        else:
+            verdicts.append(
+                _verdict(f"vector N=64, social force ({backend})", floor / vec, TARGET_VECTOR_SF)
+            )
+    rows.append(["(bare pyrvo loop)", "-", f"{floor:,.0f}", "1.00x", "-", "-", "-"])
+    header = [
+        "human policy",
+        "backend",
+        "one env world-steps/s",
+        "one env cost / pyrvo",
+        f"vector N={TARGET_WORLDS} world-steps/s (per world)",
+        f"vector N={TARGET_WORLDS} cost / pyrvo",
+        "vector / one env",
+    ]
+    return markdown_table(header, rows), verdicts
+
+
+def _verdict(what: str, cost: float, target: float) -> str:
+    return (
+        f"{what}: {cost:.2f}x the bare pyrvo loop (target <= {target}x) -> "
+        f"{'met' if cost <= target else 'not met'}"
+    )
+
+
+FIRST_STEP = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import socnav_envs
+t1 = time.perf_counter()
+kwargs = {kwargs!r}
+if {num_envs} == 1:
+    env = gym.make("socnav_envs:CircleCrossing-v0", **kwargs)
+    action = 0
+else:
+    env = gym.make_vec("socnav_envs:CircleCrossing-v0", num_envs={num_envs},
+                       vectorization_mode="vector_entry_point", **kwargs)
+    action = [0] * {num_envs}
+env.reset(seed=0)
+t2 = time.perf_counter()
+env.step(action)
+t3 = time.perf_counter()
+print(t3 - t2, t3 - t1)
+"""
+
+
+def first_step_s(kwargs: dict, num_envs: int) -> dict[str, tuple[float, float]]:
+    """Wall seconds of the first ``step`` in a fresh process (after ``reset``; the JIT
+    compiles or loads the kernels there), and of make + reset + first step: ``"cold"`` with
+    an empty Numba cache, ``"warm"`` with the cache the cold run wrote."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        code = FIRST_STEP.format(kwargs=kwargs, num_envs=num_envs)
+        for name in ("cold", "warm"):
+            run = subprocess.run(
+                [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
+            )
+            step, total = (float(v) for v in run.stdout.split()[-2:])
+            out[name] = (step, total)
+    return out
+
+
+def import_s(repeats: int = 5) -> tuple[float, bool]:
+    """The fastest of ``repeats`` fresh processes' ``import socnav_envs`` (wall seconds), and
+    whether it imported numba."""
+    code = (
+        "import time, sys; t = time.perf_counter(); import socnav_envs; "
+        "print(time.perf_counter() - t, 'numba' in sys.modules)"
+    )
+    times, numba = [], False
+    for _ in range(repeats):
+        out = subprocess.run(
+            [sys.executable, "-c", code], check=True, capture_output=True, text=True
+        ).stdout.split()
+        times.append(float(out[0]))
+        numba = numba or out[1] == "True"
+    return min(times), numba
+
+
+def jit_table() -> str:
+    """First-step times (cold and warm Numba cache) for each JIT configuration."""
+    rows = []
+    faces = [("orca", "numba")] + [
+        ("social_force", b) for b in social_force_backends() if b == "numba"
+    ]
+    for policy, backend in faces:
+        for worlds in (1, TARGET_WORLDS):
+            kwargs = {**crowd_kwargs(10, policy), **_backend_kwargs(policy, backend)}
+            t = first_step_s(kwargs, worlds)
+            face = "one env" if worlds == 1 else f"vector N={worlds}"
+            rows.append(
+                [
+                    f"{policy} ({backend})",
+                    face,
+                    f"{t['cold'][0]:.2f}",
+                    f"{t['warm'][0]:.3f}",
+                    f"{t['cold'][1]:.2f}",
+                    f"{t['warm'][1]:.2f}",
+                ]
+            )
+            print(rows[-1], flush=True)
+    header = [
+        "human policy (backend)",
+        "face",
+        "first step, cold cache (s)",
+        "first step, warm cache (s)",
+        "make + reset + first step, cold (s)",
+        "the same, warm (s)",
+    ]
+    return markdown_table(header, rows)
 
 
 def vector_table(steps: int, rounds: int) -> str:
@@ -261,7 +473,11 @@ def step_breakdown(num_humans: int, calls: int = 2000) -> dict[str, float]:
     its own); the whole ``step`` is timed on copies of the env unpickled from that state: four
     steps each after one untimed step (which rebuilds the copy's RVO2 simulator).
     """
-    env = gym.make("socnav_envs:CircleCrossing-v0", **crowd_kwargs(num_humans, "orca")).unwrapped
+    env = gym.make(
+        "socnav_envs:CircleCrossing-v0",
+        **crowd_kwargs(num_humans, "orca"),
+        orca={"backend": "pyrvo"},  # it times RVO2's own do_step on the env's simulator
+    ).unwrapped
     env.reset(seed=0)
     action = 60
     while True:
@@ -352,9 +568,27 @@ def main() -> None:
     parser.add_argument(
         "--only-vector", action="store_true", help="only the vector env and PPO tables"
     )
+    parser.add_argument(
+        "--only-targets", action="store_true", help="only the issue-23 targets (prints only)"
+    )
     args = parser.parse_args()
+    for flag in ("steps", "repeats", "rounds"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag}={getattr(args, flag)} must be >= 1")
     steps = 300 if args.quick else args.steps
     rounds = 1 if args.quick else args.rounds
+    started = time.perf_counter()
+    imported, imports_numba = import_s()
+    print(f"import socnav_envs: {imported:.3f} s (numba imported: {imports_numba})", flush=True)
+    jit = jit_table()
+    print(jit)
+    targets, verdicts = targets_table(steps // 3, rounds)
+    print(targets)
+    print("\n".join(verdicts))
+    targets_load = os.getloadavg()[0]
+    if args.only_targets:
+        print(f"{time.perf_counter() - started:.0f} s")
+        return
     vectors = vector_table(steps // 3, rounds)
     print(vectors)
     ppo = ppo_table(rounds)
@@ -416,10 +650,46 @@ def main() -> None:
     )
     print(breakdown)
     if not args.quick:
+        verdict_lines = "\n".join(f"* {v}" for v in verdicts)
         text = (
             "# Env throughput\n\n"
             "`python benchmarks/env_throughput.py` on this machine "
-            f"({machine_line()}).\n\n{table}\n\n"
+            f"({machine_line()}; the whole run took {time.perf_counter() - started:.0f} s).\n"
+            "\n## Issue 23 targets (10 humans)\n\n"
+            f"{targets}\n\n{verdict_lines}\n\n"
+            "World-steps per second of the process's CPU time (other jobs on the shared machine "
+            "do not count), seeded random robot actions, resets included, `CircleCrossing-v0` "
+            "with 10 humans (flat defaults otherwise): one `gymnasium.make` env, and the native "
+            f"vector env (`gymnasium.make_vec(..., num_envs={TARGET_WORLDS}, "
+            "vectorization_mode='vector_entry_point')`) per world, beside the bare RVO2 loop "
+            "(one `pyrvo` simulator of the same 11 agents: set preferred velocities, step, read "
+            "velocities). Every configuration is built once and stepped in chunks of about "
+            f"{steps // 3:,} world-steps, all in turn, `--rounds` ({rounds}) times; each keeps "
+            "its best chunk. *backend*: `orca={'backend': ...}` for ORCA humans (numba is the "
+            "default), `social_force={'backend': ...}` for social-force humans where the "
+            "checkout has that option (`numpy` alone otherwise). Targets: one env <= "
+            f"{TARGET_SINGLE_ORCA}x the pyrvo loop with ORCA humans; N = {TARGET_WORLDS} <= "
+            f"{TARGET_VECTOR_ORCA}x with ORCA humans and <= {TARGET_VECTOR_SF}x with "
+            f"social-force humans; stretch >= {TARGET_FREE_FLIGHT_RATE:,} world-steps/s on one "
+            "core for ORCA crowds in free flight (the rate above is of random actions, contact "
+            f"steps included, so it is a lower bound). Load average (1 min) after this table: "
+            f"{targets_load:.1f} on {os.cpu_count()} cores.\n\n"
+            "### JIT warm-up and import\n\n"
+            f"{jit}\n\n"
+            "Wall time in a fresh process (`NUMBA_CACHE_DIR` a new temporary folder): *cold* "
+            "with the cache empty (Numba compiles the kernels during the first step), *warm* "
+            "in a second process with the cache the first one wrote (`@njit(cache=True)` "
+            "loads them). The last two columns add `gymnasium.make`/`make_vec` and `reset`. "
+            f"`import socnav_envs`: **{imported * 1000:.0f} ms** (fastest of 5 fresh "
+            f"processes; numba imported: {'yes' if imports_numba else 'no'}).\n\n"
+            "The training and protocol targets of issue 23 (`examples/train_ppo.py` >= 0.95 "
+            "validation success on 3 seeds in <= 5 min each; the same for "
+            "`examples/train_sarl.py`; the full protocol in <= 10 min) are trainings and "
+            "benchmark runs, not throughput figures: they are measured and stated where those "
+            "scripts are documented ([ppo.md](../ppo.md), [agents.md](../agents.md), "
+            "[benchmark.md](../benchmark.md)).\n\n"
+            "## Env steps/s by crowd size\n\n"
+            f"{table}\n\n"
             "*env steps/s*: one `gymnasium.make('socnav_envs:CircleCrossing-v0')` env, seeded "
             "random robot actions, resets included. *bare pyrvo*: one RVO2 simulator with the "
             "same number of agents (humans + robot), setting preferred velocities, stepping and "
