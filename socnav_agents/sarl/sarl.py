@@ -206,6 +206,9 @@ class SARL(BaseAlgorithm):
         self.replay_buffer: TransitionBuffer | None = None
         self._n_updates = 0
         self.exploration_rate = exploration_initial_eps
+        #: TD steps (one per env and vector step) whose action was ε's random draw, counted
+        #: over every ``learn`` call: with ``td_transitions="greedy"`` these are not stored.
+        self.num_explored_steps = 0
         if _init_setup_model:
             self._setup_model()
 
@@ -530,6 +533,7 @@ class SARL(BaseAlgorithm):
             batch, _ = parse_observation(obs)
             actions, _ = policy.predict(batch, env=env if self.query_env else None)
             explore = self._rng.random(n_envs) < self.exploration_rate
+            self.num_explored_steps += int(np.count_nonzero(explore))
             if np.any(explore):
                 random_actions = self._rng.integers(0, policy.num_actions, size=n_envs)
                 actions = np.where(explore, random_actions, actions)

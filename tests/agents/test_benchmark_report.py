@@ -90,7 +90,10 @@ def test_new_metrics_reach_json_csv_and_tables(run_dir):
         assert ttc == "inf" or (isinstance(ttc, float) and ttc >= 0)
     row = res["summary"][0]
     assert row["personal_space_cost"]["n"] == 2 and row["personal_space_cost"]["missing"] == 0
-    assert 0 <= row["min_time_to_collision_s"]["finite_fraction"] <= 1
+    key = (row["policy"], row["scenario"])
+    cell = [e for e in res["episodes"] if (e["policy"], e["scenario"]) == key]
+    finite = [e["min_time_to_collision_s"] != "inf" for e in cell]
+    assert row["min_time_to_collision_s"]["finite_fraction"] == sum(finite) / len(cell)
     assert set(SOCIAL_METRICS) <= res["paired"][0].keys()
     assert "p_holm" in res["paired"][0]["personal_space_cost"]
     rows = list(csv.DictReader((out / "results.csv").open()))

@@ -116,13 +116,13 @@ def test_ppo_predict_refuses_a_nan_observation():
     ppo = load_pretrained("ppo")
     env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=3)
     obs, _ = env.reset(seed=0)
-    assert 0 <= ppo.predict(obs)[0] < 80
+    flat = gym.make("socnav_envs:CircleCrossing-v0", num_humans=3, observation="flat")
+    fobs, _ = flat.reset(seed=0)
+    assert ppo.predict(obs)[0] == ppo.predict(fobs)[0]  # the same state in either layout
     bad = {k: v.copy() for k, v in obs.items()}
     bad["humans"][1, 2] = np.nan
     with pytest.raises(ValueError, match=r"non-finite.*'humans'.*\[1, 2\]"):
         ppo.predict(bad)
-    flat = gym.make("socnav_envs:CircleCrossing-v0", num_humans=3, observation="flat")
-    fobs, _ = flat.reset(seed=0)
     fobs[0] = np.inf
     with pytest.raises(ValueError, match="non-finite"):
         ppo.predict(fobs)

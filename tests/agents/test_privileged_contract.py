@@ -87,7 +87,8 @@ def test_socsarl_over_the_privileged_sarl_refuses_another_env():
     obs, _ = eval_env.reset(seed=0)
     with pytest.raises(ObservationMismatchError):
         policy.predict(obs)
-    assert policy.predict(obs, env=eval_env)[0] in range(80)
+    bound = load_pretrained("socsarl-ol", env=eval_env)  # the same policy bound to eval_env
+    assert policy.predict(obs, env=eval_env)[0] == bound.predict(obs)[0]
 
 
 def test_predict_without_env_says_how_to_pass_it():

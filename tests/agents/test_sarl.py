@@ -194,7 +194,7 @@ def test_save_load_round_trip(trained_tiny_sarl, tmp_path, one_human_env):
     big = gym.make("CircleCrossing-v0", num_humans=10)
     loaded.set_env(big)
     obs, _ = big.reset(seed=0)
-    assert 0 <= int(loaded.predict(obs)[0]) < 80
+    assert loaded.predict(obs)[0] == model.predict(obs, env=big)[0]
 
 
 def test_seeded_trainings_give_identical_weights():
@@ -280,8 +280,8 @@ def test_progress_remaining_drives_the_learning_rate_schedule(tmp_path):
     model = _tiny_vec_sarl(learning_rate=lambda progress: 1e-3 * (1 + progress))
     model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
     model.learn(200, log_interval=1)
-    assert model._current_progress_remaining == pytest.approx(0.0)
-    # As in SB3's off-policy loop, the update after the last step sees progress 0.
+    # As in SB3's off-policy loop, the update after the last step sees progress 0:
+    # lr = 1e-3 (1 + 0), not the initial 2e-3.
     assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
     lines = (tmp_path / "log" / "progress.csv").read_text().splitlines()
     column = lines[0].split(",").index("train/learning_rate")

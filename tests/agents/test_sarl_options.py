@@ -1,7 +1,6 @@
 """SARL's training options beyond the paper's: ``td_transitions``; the scripts' flags."""
 
 import gymnasium as gym
-import numpy as np
 import pytest
 from conftest import TINY_NET, tiny_sarl_kwargs
 from stable_baselines3.common.env_util import make_vec_env
@@ -40,35 +39,21 @@ def test_td_transitions_rejects_bad_values(bad):
 def test_all_stores_every_step():
     model = _tiny("all", eps=1.0).learn(40)
     assert len(model.replay_buffer) == 40
+    assert model.num_explored_steps == 40  # ε = 1: every action was a random draw
 
 
 def test_greedy_skips_the_random_steps():
     # ε = 1: every step is random, so nothing is stored; ε = 0: every step is stored.
     assert len(_tiny("greedy", eps=1.0).learn(40).replay_buffer) == 0
-    assert len(_tiny("greedy", eps=0.0).learn(40).replay_buffer) == 40
-
-
-class _RecordingRng:
-    """The model's generator, recording which ε draws chose a random action."""
-
-    def __init__(self, model):
-        self.model, self.rng, self.explored = model, model._rng, []
-
-    def random(self, n):
-        r = self.rng.random(n)
-        self.explored.append(r < self.model.exploration_rate)
-        return r
-
-    def __getattr__(self, name):
-        return getattr(self.rng, name)
+    greedy = _tiny("greedy", eps=0.0).learn(40)
+    assert len(greedy.replay_buffer) == 40 and greedy.num_explored_steps == 0
 
 
 def test_greedy_stores_exactly_the_greedy_steps():
     model = _tiny("greedy", eps=0.5)
-    model._rng = recorder = _RecordingRng(model)
     model.learn(60)
-    n_greedy = int(np.sum(~np.concatenate(recorder.explored)))
-    assert 0 < n_greedy < 60
+    n_greedy = model.num_timesteps - model.num_explored_steps
+    assert model.num_timesteps == 60 and 0 < n_greedy < 60
     assert len(model.replay_buffer) == n_greedy
 
 

@@ -56,7 +56,10 @@ def test_pretrained_with_another_crowd_size():
     env = gym.make("CircleCrossing-v0", num_humans=10, human_policy="social_force")
     model = load_pretrained("sarl", env=env)
     obs, _ = env.reset(seed=0)
-    assert 0 <= int(model.predict(obs)[0]) < 80
+    action = int(model.predict(obs)[0])
+    actions, q = model.policy.action_values(obs, env)
+    assert q.shape == (80,) and np.isfinite(q).all()  # every candidate valued, 10 humans in
+    assert action == actions[np.argmax(q)]  # predict is the lookahead's greedy choice
 
 
 def test_registry_lists_valid_names(monkeypatch):

@@ -211,7 +211,6 @@ def test_choice_breakdown_example_records_every_social_step(tmp_path, load_examp
     if episode["outcome"] == "cut":  # the social term is on from the 11th state: steps 11..30
         assert len(rec.follows_social) == len(rec.q_spread) == 20
     summary = rec.summary()
-    assert 0.0 <= summary["choice = argmax λ·S"] <= 1.0
     assert summary["spread of λ·S (median)"] > 0.0
     assert -1.0 <= summary["cos(velocity, goal) (median)"] <= 1.0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

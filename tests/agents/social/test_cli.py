@@ -90,7 +90,10 @@ def test_provenance_path_is_never_absolute(tmp_path):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["evaluate", "--data", str(DATA / "eth_bad_columns.txt")], "eth_bad_columns.txt, line 2: expected 4 columns"),
+        (
+            ["evaluate", "--data", str(DATA / "eth_bad_columns.txt")],
+            "eth_bad_columns.txt, line 2: expected 4 columns",
+        ),
         (["evaluate", "--data", str(DATA / "eth_too_short.txt")], "too short"),
         (["evaluate", "--data", str(DATA / "nothing_here.txt")], "not found"),
         (
