@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 from socnav_agents.social.cli import REPO_ROOT, build_parser, main, provenance_path
+from socnav_agents.social.datasets import build_dataset
+from socnav_agents.social.network import load_social_module
+from socnav_agents.social.training import evaluate_social_module
 
 DATA = Path(__file__).parent / "data"
 REPO = Path(__file__).resolve().parents[3]
@@ -47,7 +50,9 @@ def test_evaluate_json_with_bundled_module_subprocess():
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     assert set(result) == {"accuracy", "n_tracklets", "per_file"}
-    assert result["n_tracklets"] == 8 and 0.0 <= result["accuracy"] <= 1.0
+    # the command reports what the API computes on the same recording (default options)
+    expected = evaluate_social_module(load_social_module(), build_dataset(DATA / "eth_small.txt"))
+    assert result["n_tracklets"] == 8 and result["accuracy"] == expected["accuracy"]
     assert set(result["per_file"]) == {"eth_small"}
 
 

@@ -105,7 +105,9 @@ def test_leave_one_scene_out_reports_every_scene():
     ds = _toy_dataset(16, scenes=2)
     results = leave_one_scene_out(ds, epochs=1, progress=False)
     assert set(results) == {"scene0", "scene1"}
-    assert all(0.0 <= r["accuracy"] <= 1.0 and r["n_tracklets"] == 16 for r in results.values())
+    for r in results.values():  # each held-out scene's 16 tracklets: accuracy = k / 16
+        k = r["accuracy"] * 16
+        assert r["n_tracklets"] == 16 and k == pytest.approx(round(k))
 
 
 def test_train_settings_and_keywords_are_the_same_call():
