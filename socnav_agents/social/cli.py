@@ -204,9 +204,10 @@ def _dataset(args: argparse.Namespace, log=None) -> TrackletDataset:
     )
 
 
-def _train_kwargs(args: argparse.Namespace) -> dict:
-    """Keywords of :func:`train_social_module`; the training options are named after the
-    :class:`TrainSettings` fields."""
+def train_keywords(args: argparse.Namespace) -> dict:
+    """The keywords of :func:`~socnav_agents.social.training.train_social_module` that parsed
+    ``train``/``loso`` options give; the training options are named after the
+    :class:`~socnav_agents.social.training.TrainSettings` fields."""
     fields = dataclasses.fields(TrainSettings)
     return {
         "config": SocialModuleConfig.from_preset(args.preset, rotation=args.rotation),
@@ -240,7 +241,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"--out must end in .safetensors, got {args.out}")
     dataset = _dataset(args, log=_stderr)
     _print_counts(dataset)
-    module, history = train_social_module(dataset, log=print, **_train_kwargs(args))
+    module, history = train_social_module(dataset, log=print, **train_keywords(args))
     record = {
         "data": provenance_path(args.data),
         "build": {k: v for k, v in dataset.info.items() if k != "scenes"},
@@ -297,7 +298,7 @@ def _cmd_loso(args: argparse.Namespace) -> int:
         log=_stderr,
         test_dataset=test_dataset,
         scenes=args.held_out,
-        **_train_kwargs(args),
+        **train_keywords(args),
     )
     if args.json:
         print(json.dumps(results, indent=2, sort_keys=True))

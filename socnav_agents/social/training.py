@@ -226,7 +226,7 @@ def _rotate(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor
     return out
 
 
-def _reflect(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+def reflect_tracklets(tracklets: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """Mirror each ``(L, 4)`` tracklet across the x axis (y, v_y negated) with probability 1/2.
 
     A mirror image of a walk is as human (or as ORCA-like) as the walk itself; the reflection
@@ -333,7 +333,7 @@ def train_social_module(
                 if recipe.augment_rotation:
                     inputs = _rotate(inputs, generator)
                 if recipe.augment_reflection:
-                    inputs = _reflect(inputs, generator)
+                    inputs = reflect_tracklets(inputs, generator)
                 logits = module.logits(inputs)
                 loss = loss_fn(logits, targets[batch])
                 opt.zero_grad(set_to_none=True)

@@ -10,14 +10,14 @@ import pytest
 import torch
 from test_training import _toy_dataset as toy_dataset  # same folder, on pytest's path
 
-from socnav_agents.social.cli import _train_kwargs, build_parser, main
+from socnav_agents.social.cli import build_parser, main, train_keywords
 from socnav_agents.social.datasets import TrackletDataset, build_dataset
 from socnav_agents.social.tracklets import (
     cut_tracklets,
     finite_difference_velocities,
     normalize,
 )
-from socnav_agents.social.training import TrainSettings, _reflect, train_social_module
+from socnav_agents.social.training import TrainSettings, reflect_tracklets, train_social_module
 
 DATA = Path(__file__).parent / "data"
 
@@ -62,7 +62,7 @@ def test_build_dataset_with_a_stride_holds_the_non_overlapping_tracklets():
 
 def test_reflect_mirrors_about_half_and_only_y():
     x = torch.from_numpy(normalize(np.random.default_rng(0).normal(size=(2000, 16, 4)))).float()
-    out = _reflect(x, torch.Generator().manual_seed(0))
+    out = reflect_tracklets(x, torch.Generator().manual_seed(0))
     torch.testing.assert_close(out[..., [0, 2]], x[..., [0, 2]])
     flipped = torch.all(out[..., [1, 3]] == -x[..., [1, 3]], dim=(1, 2))
     kept = torch.all(out[..., [1, 3]] == x[..., [1, 3]], dim=(1, 2))
@@ -136,7 +136,7 @@ def test_bad_recipe_options_raise(kwargs, message):
 
 def test_cli_passes_the_recipe_options(tmp_path, capsys):
     parser = build_parser()
-    defaults = _train_kwargs(parser.parse_args(["loso", "--data", "d"]))["settings"]
+    defaults = train_keywords(parser.parse_args(["loso", "--data", "d"]))["settings"]
     assert defaults == TrainSettings()  # the CLI's defaults are the paper's
     assert parser.parse_args(["build", "--data", "d", "--out", "x.npz"]).tracklet_stride is None
     weights = tmp_path / "w.safetensors"
