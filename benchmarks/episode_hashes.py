@@ -1,4 +1,4 @@
-"""Episode fingerprints: a SHA-256 over everything that six env configurations emit.
+"""Episode fingerprints: a SHA-256 over everything that seven env configurations emit.
 
     python benchmarks/episode_hashes.py                      # print the table
     python benchmarks/episode_hashes.py --check docs/benchmarks/episode_hashes.json
@@ -89,6 +89,9 @@ CONFIGS: dict[str, tuple[str, dict, bool]] = {
         {"num_robots": 2, "num_humans": 4, "learnable_humans": 2, "human_policy": "social_force"},
         False,
     ),
+    # Groups of social-force humans (coherence, repulsion, gaze terms; np.tanh softens the
+    # coherence): NumPy's AVX2 tanh rounds differently from its baseline one.
+    "group-crossing-sf": ("GroupCrossing-v0", {"human_policy": "social_force"}, False),
 }
 
 
@@ -234,10 +237,10 @@ SIMD_LEVELS = (
 def simd_dependent(name: str) -> bool:
     """Whether configuration ``name``'s bytes depend on the CPU's SIMD level: those with
     social-force humans (anywhere in their keywords: crowd, mixture or context shift) call
-    NumPy's float64 ``exp``, ``arctan2`` and ``tanh``, which NumPy dispatches to AVX-512
-    (``X86_V4``) kernels that round differently from the baseline ones. The ORCA-only
-    configurations' floats come from RVO2 (compiled C++, no dispatch) and from arithmetic
-    that is correctly rounded at every SIMD width.
+    NumPy's float64 ``exp`` and ``arctan2`` (AVX-512 kernels that round differently from the
+    baseline ones) and, with groups, ``tanh`` (its AVX2 kernel already differs). The ORCA-only
+    configurations' floats come from RVO2 or the numba kernel (compiled without fastmath) and
+    from arithmetic that is correctly rounded at every SIMD width.
 
     Raises:
         KeyError: ``name`` is not one of :data:`CONFIGS`.

@@ -41,6 +41,7 @@ SOCIAL_FORCE_CONFIGS = {
     "square-sf-flat-continuous",
     "long-mixed-unicycle-shift",
     "multi-robot-learnable-sf",
+    "group-crossing-sf",
 }
 ORCA_ONLY_CONFIGS = {"circle-orca-dict", "circle-orca-peek", "multi-robot-orca"}
 
@@ -212,10 +213,7 @@ def test_write_keeps_other_platforms_only_when_they_agree(tmp_path, result, docu
     assert path.read_text() == before
 
 
-def test_platform_info_follows_numpys_dispatch(tmp_path):
-    """NPY_DISABLE_CPU_FEATURES takes NumPy's dispatch targets out: the record sees it."""
-    here = eh.platform_info()
-    assert here["machine"] and here["python"] == ".".join(map(str, sys.version_info[:3]))
+def _simd_in_subprocess(disable: str | None, cwd: Path) -> dict:
     script = str(ROOT / "benchmarks" / "episode_hashes.py")
     code = (
         "import importlib.util, json, sys\n"
@@ -223,10 +221,21 @@ def test_platform_info_follows_numpys_dispatch(tmp_path):
         "m = importlib.util.module_from_spec(spec); sys.modules['eh'] = m\n"
         "spec.loader.exec_module(m); print(json.dumps(m.platform_info()['simd']))\n"
     )
-    env = {"NPY_DISABLE_CPU_FEATURES": " ".join(here["simd"]["numpy_dispatch"])}
+    env = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"}
+    if disable is not None:
+        env["NPY_DISABLE_CPU_FEATURES"] = disable
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env={**os.environ, **env},
-        cwd=tmp_path, timeout=120, check=True,
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=cwd,
+        timeout=120, check=True,
     )  # fmt: skip
-    simd = json.loads(out.stdout.strip().splitlines()[-1])
-    assert simd["numpy_dispatch"] == [] and simd["numpy_baseline"] == here["simd"]["numpy_baseline"]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_platform_info_follows_numpys_dispatch(tmp_path):
+    """NPY_DISABLE_CPU_FEATURES takes NumPy's dispatch targets out: the record sees it."""
+    here = eh.platform_info()
+    assert here["machine"] and here["python"] == ".".join(map(str, sys.version_info[:3]))
+    full = _simd_in_subprocess(None, tmp_path)
+    none = _simd_in_subprocess(" ".join(full["numpy_dispatch"]), tmp_path)
+    assert none["numpy_dispatch"] == [] and none["numpy_baseline"] == full["numpy_baseline"]
+    assert none["highest"] == full["highest"]  # the CPU's features, not NumPy's choice
