@@ -204,6 +204,69 @@ def env_step_us(num_humans: int, backend: str, steps: int) -> float:
     return elapsed / steps * 1e6
 
 
+#: The env configurations of the kernels table (10 humans): name -> (num_envs, keywords).
+ENV_CASES = {
+    "single env, ORCA, pyrvo": (1, {"orca": {"backend": "pyrvo"}}),
+    "single env, ORCA, numba": (1, {"orca": {"backend": "numba"}}),
+    "single env, social force, numpy": (1, {"human_policy": "social_force"}),
+    "single env, social force, numba": (
+        1, {"human_policy": "social_force", "social_force": {"backend": "numba"}}
+    ),
+    "vector N=64, ORCA, pyrvo": (64, {"orca": {"backend": "pyrvo"}}),
+    "vector N=64, ORCA, numba": (64, {"orca": {"backend": "numba"}}),
+    "vector N=64, social force, numpy": (64, {"human_policy": "social_force"}),
+    "vector N=64, social force, numba": (
+        64, {"human_policy": "social_force", "social_force": {"backend": "numba"}}
+    ),
+}  # fmt: skip
+
+
+def _make(num_envs: int, kwargs: dict):
+    if num_envs == 1:
+        env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=10, **kwargs)
+    else:
+        env = gym.make_vec(
+            "socnav_envs:CircleCrossing-v0", num_envs=num_envs,
+            vectorization_mode="vector_entry_point", num_humans=10, **kwargs,
+        )  # fmt: skip
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    return env
+
+
+def world_step_us(env, num_envs: int, world_steps: int) -> float:
+    """µs of CPU time per world-step of ``world_steps`` seeded random-action world-steps
+    (single env: resets included; vector env: its autoreset)."""
+    t0 = clock()
+    if num_envs == 1:
+        for _ in range(world_steps):
+            *_, terminated, truncated, _ = env.step(env.action_space.sample())
+            if terminated or truncated:
+                env.reset()
+    else:
+        for _ in range(max(1, world_steps // num_envs)):
+            env.step(env.action_space.sample())
+        world_steps = max(1, world_steps // num_envs) * num_envs
+    return (clock() - t0) / world_steps * 1e6
+
+
+def env_table(rounds: int, world_steps: int) -> tuple[list, float]:
+    """The kernels in the envs: µs per world-step of every :data:`ENV_CASES` entry and of the
+    bare pyrvo loop (10 humans), all built first and measured in turn in each round (best
+    round kept), and each against the bare loop."""
+    envs = {name: (n, _make(n, kw)) for name, (n, kw) in ENV_CASES.items()}
+    for n, env in envs.values():  # compile / load the kernels, warm the caches
+        world_step_us(env, n, 2 * n)
+    best = dict.fromkeys([*envs, "bare"], math.inf)
+    for _ in range(rounds):
+        for name, (n, env) in envs.items():
+            best[name] = min(best[name], world_step_us(env, n, world_steps))
+        best["bare"] = min(best["bare"], bare_pyrvo_us(10, world_steps))
+    rows = [[name, f"{best[name]:.1f}", f"{best[name] / best['bare']:.2f}x"] for name in envs]
+    rows.append(["bare pyrvo loop (11 agents)", f"{best['bare']:.1f}", "1.00x"])
+    return rows, best["bare"]
+
+
 FIRST_CALL = """
 import time
 t0 = time.perf_counter()
@@ -227,15 +290,36 @@ print(f"{t2 - t1:.6f}")
 """
 
 
-def first_call_s() -> tuple[float, float]:
-    """Seconds of the first ``velocities`` call of a fresh process (``import numba``, the
-    kernel's compile or cache load): with an empty cache, then with the cache it wrote."""
+FIRST_STEP = """
+import sys, time
+import gymnasium as gym
+import socnav_envs
+kwargs = eval(sys.argv[1])
+env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=10, **kwargs)
+env.reset(seed=0)
+t0 = time.perf_counter()
+env.step(0)
+print(f"{time.perf_counter() - t0:.6f}")
+"""
+
+
+def first_call_s(script: str = FIRST_CALL, *args: str) -> tuple[float, float]:
+    """Seconds of the first call of a fresh process (``import numba``, the kernel's compile or
+    cache load): with an empty cache, then with the cache it wrote."""
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        run = [sys.executable, "-c", FIRST_CALL]
+        run = [sys.executable, "-c", script, *args]
         cold = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
         warm = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
     return cold, warm
+
+
+#: The first env step of a fresh process, per backend: label -> env keywords.
+FIRST_STEPS = {
+    "ORCA, numba": {"orca": {"backend": "numba"}},
+    "social force, numba": {"human_policy": "social_force", "social_force": {"backend": "numba"}},
+    "ORCA, pyrvo (no compile)": {"orca": {"backend": "pyrvo"}},
+}
 
 
 def main() -> None:
@@ -243,11 +327,23 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer rounds; do not write docs")
     parser.add_argument("--rounds", type=int, default=5, help="rounds per figure (best kept)")
     parser.add_argument("--states", type=int, default=400, help="recorded states per crowd")
+    parser.add_argument(
+        "--world-steps", type=int, default=1024, help="world-steps per round in the env table"
+    )
     args = parser.parse_args()
     rounds = 1 if args.quick else args.rounds
     states = 100 if args.quick else args.states
     cold, warm = first_call_s()
     print(f"first call: cold {cold:.2f} s, warm {warm:.3f} s", flush=True)
+    first_steps = {}
+    for label, kwargs in FIRST_STEPS.items():
+        first_steps[label] = first_call_s(FIRST_STEP, repr(kwargs))
+        print(f"first step {label}: cold {first_steps[label][0]:.2f} s, "
+              f"warm {first_steps[label][1]:.3f} s", flush=True)  # fmt: skip
+    env_rows, _ = env_table(rounds, 200 if args.quick else args.world_steps)
+    env_md = markdown_table(["configuration (10 humans)", "µs per world-step",
+                             "/ bare pyrvo loop"], env_rows)  # fmt: skip
+    print(env_md, flush=True)
     rows = []
     warm_up = record_states(CROWDS[0], states)
     for backend in ("pyrvo", "numba"):  # the first measurements of a process run slow
@@ -322,7 +418,23 @@ def main() -> None:
         f"First `velocities` call of a fresh process with the numba backend (imports numba, "
         f"loads or compiles the kernel): **cold {cold:.1f} s** (empty Numba cache: compiles), "
         f"**warm {warm:.2f} s** (the on-disk cache of `@njit(cache=True)`, in the package's "
-        "`__pycache__` or `NUMBA_CACHE_DIR`).\n"
+        "`__pycache__` or `NUMBA_CACHE_DIR`).\n\n"
+        "## The kernels in the envs\n\n"
+        f"{env_md}\n\n"
+        "µs of CPU time per world-step, best of the rounds, all configurations built first and "
+        "measured in turn in each round (seeded random actions; the single env's resets and the "
+        "vector env's autoresets included; "
+        f"{args.world_steps} world-steps per configuration and round). *vector N=64*: "
+        "`gymnasium.make_vec(..., num_envs=64, vectorization_mode='vector_entry_point')`, whose "
+        "step computes every world's ORCA crowd in one call of the batch kernel (numba), or "
+        "every social-force crowd in one call of the social-force kernel (numba) or one NumPy "
+        "computation (numpy), and every world's free-flight pair check in one compiled call.\n\n"
+        "First env step of a fresh process (wall time; `import socnav_envs` imports no numba):\n\n"
+        + "\n".join(
+            f"* {label}: {c:.3f} s with an empty Numba cache, {w:.3f} s with the cache on disk"
+            for label, (c, w) in first_steps.items()
+        )
+        + "\n"
     )
     write_report(DOC, text)
     print(f"wrote {DOC}")

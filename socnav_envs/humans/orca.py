@@ -7,10 +7,12 @@ world state, so its result depends on the state alone (no drift from pymunk cont
 function as the :class:`HumanPolicy` contract requires). CrowdNav instead builds a new simulator
 per human per step, which makes a step cost quadratic in the crowd size.
 
-With ``OrcaConfig(backend="numba")`` no simulator is built: the same update runs in
-:mod:`socnav_envs.humans.orca_kernel` (RVO2 ported to Numba, bit-identical to ``pyrvo``), on
+With ``OrcaConfig(backend="numba")`` (the default) no simulator is built: the same update runs
+in :mod:`socnav_envs.humans.orca_kernel` (RVO2 ported to Numba, bit-identical to ``pyrvo``), on
 the same state, with RVO2's k-d tree agent order carried from step to step as the simulator
-carries it. ``numba`` is imported only then.
+carries it, and :meth:`OrcaPolicy.batch` computes the crowds of many episodes (the native vector
+env's worlds) in one compiled call. ``numba`` is imported only then; ``backend="pyrvo"`` (the
+reference) builds an RVO2 simulator as described above.
 """
 
 from __future__ import annotations
@@ -195,18 +197,34 @@ class _BatchPack:
         self.targets = cat([p.indices for p in policies]).astype(np.int64)
         self.target_start = np.cumsum([0, *(len(p.indices) for p in policies)], dtype=np.int64)
         self.bounds = self.target_start.tolist()
-        self.obstacles = orca_kernel.pack_obstacles(sim.obstacle_arrays for sim in sims)
+        if any(sim.obstacle_arrays.root >= 0 for sim in sims):
+            self.obstacles = orca_kernel.pack_obstacles(sim.obstacle_arrays for sim in sims)
+        else:  # no world has obstacles
+            none = np.zeros(len(sims) + 1, dtype=np.int64)
+            self.obstacles = orca_kernel.PackedObstacles(
+                _NO_VERTICES, _NO_LINKS, _NO_LINKS, np.full(len(sims), -1), none, none
+            )
         is_human = cat([sim.is_human for sim in sims])
         self.human_rows = np.flatnonzero(is_human)
         self.agent_rows = np.flatnonzero(~is_human)
-        driven = np.zeros(len(self.human_rows), dtype=bool)
-        human_start = np.cumsum([0, *(sim.num_humans for sim in sims)]).tolist()
-        for h0, p in zip(human_start, policies):
-            driven[h0 + p.indices] = True
-        self.driven = driven
-        self.everyone = bool(driven.all())
+        self.everyone = all(len(p.indices) == sim.num_humans for p, sim in zip(policies, sims))
+        if not self.everyone:  # which humans of each crowd the policy drives
+            self.driven = cat([_driven(p, sim) for p, sim in zip(policies, sims)])
         self.params = sims[0].params
         self.max_neighbors = sims[0].max_neighbors
+
+
+_NO_VERTICES = np.zeros((0, 4), dtype=np.float32)
+_NO_LINKS = np.zeros((0, 3), dtype=np.int64)
+
+
+def _driven(policy: OrcaPolicy, sim: _KernelSim) -> np.ndarray:
+    """(n,) bool: the humans ``policy`` drives (kept on its simulator, built with it)."""
+    driven = getattr(sim, "driven", None)
+    if driven is None:
+        driven = sim.driven = np.zeros(sim.num_humans, dtype=bool)
+        driven[policy.indices] = True
+    return driven
 
 
 def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:

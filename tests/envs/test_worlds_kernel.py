@@ -17,7 +17,7 @@ from socnav_envs.core.worlds import _free_flight, pair_distances_over_step, simu
 def _worlds(rng: np.random.Generator, count: int, num_robots: int, **values) -> list:
     cfg = EnvConfig.from_dict({"num_humans": 8, **values})
     worlds = []
-    for k in range(count):
+    for _ in range(count):
         ep = Episode(cfg, num_robots=num_robots)
         ep.reset(np.random.default_rng(int(rng.integers(1 << 30))))
         worlds.append(ep.world)
