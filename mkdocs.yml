@@ -94,6 +94,7 @@ nav:
       - Envs and registration: api/envs.md
       - Configuration: api/config.md
       - Simulator core: api/core.md
+      - File writes: api/files.md
       - Observations: api/observations.md
       - Rewards: api/rewards.md
       - Humans: api/humans.md
