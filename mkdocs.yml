@@ -79,6 +79,7 @@ nav:
       - Training the social module: records/social_module.md
       - SOCSARL-OL's online loop and combination rule: records/socsarl_online.md
       - Training the PPO baseline: records/ppo_training.md
+      - Training the multi-robot examples: records/multi_robot_training.md
   - Speed:
       - Speed benchmarks: speed.md
       - Env throughput: benchmarks/env_throughput.md
