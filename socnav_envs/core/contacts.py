@@ -165,9 +165,12 @@ class ContactSolver:
             (:meth:`crowd_step`) instead of one of their own.
         direct_calls: the sub-step loop calls pymunk's C functions directly (the very calls
             that ``pymunk.batch.set_space_bodies``, ``Space.step`` and
-            ``pymunk.batch.get_space_bodies`` make, without their Python layers: about 40 %
-            of a sub-step's cost); ``True`` wherever this pymunk exposes them. ``False``
-            takes the public functions; the results are the same, bit for bit (tested).
+            ``pymunk.batch.get_space_bodies`` make, without their Python layers, which took
+            about 60 % of the sub-step loop's time); ``True`` wherever this pymunk exposes
+            them. ``False`` takes the public functions; the results are the same, bit for bit
+            (tested).
+        num_robots, radii, radius_sums, kinematic: the episode's discs (robots first), their
+            pairwise radius sums and kinematic flags (:meth:`reset`, :meth:`set_kinematic`).
     """
 
     def __init__(self, config: WorldConfig, segments: list[tuple[np.ndarray, np.ndarray]]) -> None:
@@ -175,7 +178,10 @@ class ContactSolver:
         self.segments = segments
         self.num_robots = 0
         self.radii = np.zeros(0)
+        self.radius_sums = np.zeros((0, 0))
         self.kinematic = np.zeros(0, dtype=bool)
+        self._substep_bound = np.zeros((0, 0))
+        self._no_distance = np.zeros(0)
         self.integrations = 0
         self.substeps = 0
         self.shared_candidates = 0
