@@ -158,13 +158,12 @@ class OrcaPolicy(HumanPolicy):
                 raise RuntimeError("OrcaPolicy.batch called before reset")
             if policy.sim is None:
                 policy.sim = policy._build(state)
-            sim = policy.sim
-            key = (sim.params.tobytes(), sim.max_neighbors, float(state.time_step_s))
-            groups.setdefault(key, []).append(i)
+            groups.setdefault(policy.sim.batch_key, []).append(i)
         for members in groups.values():
-            if len(members) == 1:
-                (i,) = members
-                result[i] = policies[i].velocities(states[i])
+            dt = states[members[0]].time_step_s
+            if len(members) == 1 or any(states[i].time_step_s != dt for i in members):
+                for i in members:  # (a state whose step is not its simulator's: one by one)
+                    result[i] = policies[i].velocities(states[i])
                 continue
             ps = [policies[i] for i in members]
             for i, rows in zip(members, _kernel_batch(ps, [states[i] for i in members])):
@@ -319,6 +318,8 @@ class _KernelSim:
         )
         self.max_neighbors = int(cfg.max_neighbors)
         self.time_step_s = float(state.time_step_s)
+        #: Simulators of one key batch together (parameters and the goal velocities' step).
+        self.batch_key = (self.params.tobytes(), self.max_neighbors, self.time_step_s)
         obstacles = orca_kernel.build_obstacles(state.obstacles if state.obstacles else ())
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
