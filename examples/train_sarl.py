@@ -7,6 +7,9 @@ The defaults are the bundled weights' recipe (docs/agents.md): CrowdNav's reward
 recipe is ``--reward paper --no-query-env --timesteps 300000``. The observation-only ``sarl-obs``
 weights: ``--init-from socnav_agents/pretrained/sarl --no-query-env --human-policy social_force
 --num-humans 5-10 --timesteps 40000`` and the options in docs/agents.md (Observation-only SARL).
+The observation-only ``sarl-mm`` (a crowd motion model in the lookahead, fitted offline on
+ETH/UCY and updated online): ``--init-from socnav_agents/pretrained/sarl --no-query-env
+--motion-model --timesteps 0`` (docs/records/sarl_obs.md).
 
 Reads top to bottom: training envs (a SubprocVecEnv, the main process does the batched
 lookahead and the gradient steps), the model, an evaluation callback that records success vs
@@ -239,6 +242,24 @@ def main(argv: list[str] | None = None) -> None:
         "were trained with torch, the default then; the two differ by float32 rounding, "
         "which can flip near-tied argmaxes)",
     )
+    p.add_argument(
+        "--motion-model",
+        action="store_true",
+        help="the lookahead moves the humans at the velocities of a crowd motion model "
+        "(socnav_agents.sarl.motion_model) fitted here on the shipped ETH/UCY recordings and "
+        "updated online from each episode's observations; needs --no-query-env",
+    )
+    p.add_argument(
+        "--motion-forgetting",
+        type=float,
+        default=None,
+        help="the motion model's online forgetting factor in [0, 1) (default: the config's)",
+    )
+    p.add_argument(
+        "--motion-frozen",
+        action="store_true",
+        help="freeze the motion model at its ETH/UCY fit (no online update)",
+    )
     p.add_argument("--eval-freq", type=int, default=20_000)
     p.add_argument("--eval-episodes", type=int, default=100)
     p.add_argument("--test-episodes", type=int, default=500)
@@ -248,6 +269,38 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     t0 = time.time()
+    policy_kwargs: dict = {"inference": args.inference}
+    motion_summary = None
+    if args.motion_model or args.motion_frozen or args.motion_forgetting is not None:
+        if not args.motion_model:
+            raise SystemExit("--motion-frozen / --motion-forgetting need --motion-model")
+        if args.query_env:
+            raise SystemExit(
+                "--motion-model is the observation-only lookahead's crowd model: add "
+                "--no-query-env (--query-env reads the env's own human policies)"
+            )
+        from socnav_agents.sarl.motion_model import MotionModelConfig, fit_prior
+
+        try:
+            base = MotionModelConfig(
+                **(
+                    {}
+                    if args.motion_forgetting is None
+                    else {"forgetting": args.motion_forgetting}
+                )
+            )
+        except ValueError as e:
+            raise SystemExit(f"--motion-forgetting: {e}") from None
+        motion_config, motion_summary = fit_prior(config=base)
+        print(
+            f"[motion model] ETH/UCY fit: {motion_summary['pairs']} one-step pairs, offline "
+            f"choice {motion_config.candidates()[motion_summary['chosen']]} (None: constant "
+            f"velocity), {time.time() - t0:.1f} s",
+            flush=True,
+        )
+        policy_kwargs.update(
+            motion_model=motion_config.to_dict(), motion_online=not args.motion_frozen
+        )
     env_kwargs = {
         "num_humans": parse_num_humans(args.num_humans),
         "human_policy": parse_human_policy(args.human_policy),
@@ -287,7 +340,7 @@ def main(argv: list[str] | None = None) -> None:
         optimizer=args.optimizer,
         train_freq=args.train_freq,
         gradient_steps=args.gradient_steps,
-        policy_kwargs={"inference": args.inference},
+        policy_kwargs=policy_kwargs,
     )
     if args.eval_scenario:
         from socnav_agents.benchmark.suite import SCENARIOS
@@ -334,6 +387,10 @@ def main(argv: list[str] | None = None) -> None:
         "init_from": args.init_from,
         "eval_scenario": args.eval_scenario,
     }
+    if motion_summary is not None:
+        record["motion_model_fit"] = {
+            k: motion_summary[k] for k in ("recordings", "window_steps", "pairs", "chosen")
+        }
     out = save_pretrained(model, args.out, record)
     print(f"wrote {out}", flush=True)
     if args.log:

@@ -23,6 +23,12 @@ def _load_sarl_obs(**kwargs: Any) -> Any:
     return load_sarl_obs(**kwargs)
 
 
+def _load_sarl_mm(**kwargs: Any) -> Any:
+    from socnav_agents.sarl.pretrained import load_sarl_mm
+
+    return load_sarl_mm(**kwargs)
+
+
 def _load_socsarl_ol_obs(**kwargs: Any) -> Any:
     from socnav_agents.socsarl.pretrained import load_socsarl_obs
 
@@ -71,6 +77,8 @@ PRETRAINED: dict[str, Callable[..., Any]] = {
     # reference; "sarl-obs" looks ahead with what the observation holds.
     "sarl": _load_sarl,
     "sarl-obs": _load_sarl_obs,
+    # The observation-only SARL with a crowd motion model (ETH/UCY prior, updated online).
+    "sarl-mm": _load_sarl_mm,
     "socsarl": _load_socsarl,
     "socsarl-ol": _load_socsarl_ol,
     # The spec's literal combination rule Q + λ·S over every candidate (the two above use the

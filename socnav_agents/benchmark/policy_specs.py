@@ -5,7 +5,8 @@ A policy spec is a string, optionally prefixed by a label (``LABEL=SPEC``):
 * a built-in name (:data:`BUILTIN_POLICIES`): ``orca``, ``social-force``, ``goal-seeking``,
   ``sarl``, ``socsarl``, ``socsarl-ol`` (the trust-region combination, the default) and
   ``socsarl-paper``, ``socsarl-ol-paper`` (the spec's literal ``Q + λ·S``), ``sarl-obs`` and
-  ``socsarl-ol-obs`` (the observation-only SARL and SOCSARL-OL over it), ``ppo`` (the PPO
+  ``socsarl-ol-obs`` (the observation-only SARL and SOCSARL-OL over it), ``sarl-mm`` (the
+  observation-only SARL with a crowd motion model learned online), ``ppo`` (the PPO
   baseline) — the baselines of :mod:`socnav_agents.baselines` and the bundled weights of
   :func:`socnav_agents.load_pretrained`, imported only when used (a loader registered with
   :func:`socnav_agents.register_pretrained` gets the scenario's env when its signature has an
@@ -64,6 +65,7 @@ BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
     "goal-seeking": ("baseline", "GoalSeekingPolicy"),
     "sarl": ("pretrained", "sarl"),
     "sarl-obs": ("pretrained", "sarl-obs"),
+    "sarl-mm": ("pretrained", "sarl-mm"),
     "socsarl": ("pretrained", "socsarl"),
     "socsarl-ol": ("pretrained", "socsarl-ol"),
     "socsarl-paper": ("pretrained", "socsarl-paper"),
@@ -78,6 +80,7 @@ DISPLAY_NAMES = {
     "goal-seeking": "goal-seeking",
     "sarl": "SARL",
     "sarl-obs": "SARL (observations)",
+    "sarl-mm": "SARL (observations, motion model)",
     "socsarl": "SOCSARL",
     "socsarl-ol": "SOCSARL-OL",
     "socsarl-paper": "SOCSARL (literal rule)",

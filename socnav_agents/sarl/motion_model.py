@@ -75,6 +75,10 @@ class MotionModelConfig:
         huber_mps: the scores' loss is Huber's of the error e (m/s): e² up to this, then
             linear, ``c·(2e − c)``, so a rare jump (a human stopping at its goal, a contact)
             moves a score no more than a few ordinary errors do; > 0.
+        margin_m: while a social-force candidate predicts, SARL's lookahead counts a
+            candidate action that passes within this edge distance (m) of a human as a
+            collision (a margin for a predicted, not known, crowd; constant velocity gets
+            none), >= 0.
         time_step_s: Δt of the predictions (the env's control step), > 0.
         prior_errors: the offline score of each candidate, constant velocity first, then the
             grid in (τ, A_h, k) order (:meth:`candidates`); ``None``: all zero (the first
@@ -89,8 +93,9 @@ class MotionModelConfig:
     interaction_n_per_m: float = 2.0
     interaction_n_prime_per_m: float = 3.0
     max_speed_multiplier: float = 1.3
-    forgetting: float = 0.9
+    forgetting: float = 0.8
     huber_mps: float = 0.1
+    margin_m: float = 0.0
     time_step_s: float = 0.25
     prior_errors: tuple[float, ...] | None = None
 
@@ -116,6 +121,7 @@ class MotionModelConfig:
             ("interaction_lambda_s_per_m", False),
             ("interaction_n_per_m", False),
             ("interaction_n_prime_per_m", False),
+            ("margin_m", False),
             ("max_speed_multiplier", True),
             ("huber_mps", True),
             ("time_step_s", True),
@@ -257,6 +263,9 @@ class CrowdMotionModel:
     Attributes:
         last_choice: (B,) index of the candidate each observation's prediction came from, at
             the last :meth:`step` (0: constant velocity; :meth:`MotionModelConfig.candidates`).
+        last_margin_m: (B,) the lookahead's collision margin for each observation at the last
+            :meth:`step` (:attr:`MotionModelConfig.margin_m` under a social-force candidate,
+            0 under constant velocity).
         choice_counts: how often each candidate predicted, over every :meth:`step` since
             construction (for the record of an evaluation).
         episodes_detected: new episodes found from a jump in the observations.
@@ -281,6 +290,7 @@ class CrowdMotionModel:
         self._prior = np.zeros(c) if prior is None else np.asarray(prior, float)
         self._tracks: list[_Track] = []
         self.last_choice = np.zeros(0, dtype=np.int64)
+        self.last_margin_m = np.zeros(0)
         self.error_sum = np.zeros(c)
         self.chosen_error_sum = 0.0
         self.error_count = 0
@@ -334,6 +344,7 @@ class CrowdMotionModel:
                 )
             out[i], choice[i] = self._step_one(self._track(i), robot[i], humans[i], mask[i])
         self.last_choice = choice
+        self.last_margin_m = np.where(self._cv[choice], 0.0, self.config.margin_m)
         np.add.at(self.choice_counts, choice, 1)
         return out
 

@@ -87,7 +87,12 @@ def save_pretrained(model: Any, path: str | Path, record: dict[str, Any] | None 
 TRAINED_REWARD_KEYS = ("reward", "discomfort_dist_m")
 
 
-def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
+def load_sarl(
+    path: str | Path | None = None,
+    env: Any = None,
+    motion_online: bool | None = None,
+    **kwargs: Any,
+):
     """A ready :class:`~socnav_agents.sarl.SARL` from ``path.{json,safetensors}`` (no pickle).
 
     Args:
@@ -98,6 +103,9 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
             dynamics (``time_step_s``, ``kinematics``, ``v_pref_mps``, ...); without an env it
             keeps the stored ones. The reward (``reward``, ``discomfort_dist_m``) is always the
             checkpoint's: the value network was trained with it, and Q = R + γV mixes the two.
+        motion_online: with a crowd motion model in the checkpoint (``policy_kwargs``'
+            ``motion_model``): ``True`` updates it online, ``False`` freezes it at its offline
+            initialisation; ``None`` keeps the stored setting.
         **kwargs: SARL hyper-parameters overriding the stored ones (e.g. ``query_env=True``).
 
     Raises:
@@ -112,6 +120,10 @@ def load_sarl(path: str | Path | None = None, env: Any = None, **kwargs: Any):
     env_kwargs = env_policy_kwargs(env) if env is not None else {}
     for key in TRAINED_REWARD_KEYS:  # the value was trained with the stored reward
         env_kwargs.pop(key, None)
+    if motion_online is not None:
+        if not isinstance(motion_online, bool):
+            raise ValueError(f"motion_online={motion_online!r} must be True, False or None")
+        env_kwargs["motion_online"] = motion_online
     built: list[Any] = []
 
     def build(sidecar: dict[str, Any], json_path: Path):
@@ -214,3 +226,53 @@ def load_sarl_obs(path: str | Path | None = None, env: Any = None, **kwargs: Any
             f"{path.with_suffix('.json')} stores query_env=True: not an observation-only SARL"
         )
     return model
+
+
+#: The bundled observation-only SARL with the crowd motion model (issue 22's moonshot).
+MOTION_MODEL = "sarl-mm"
+
+
+def load_sarl_mm(
+    path: str | Path | None = None, env: Any = None, online: bool = True, **kwargs: Any
+):
+    """The observation-only SARL whose lookahead moves the humans at the velocities a crowd
+    motion model predicts from the observations (``load_pretrained("sarl-mm")``;
+    :mod:`socnav_agents.sarl.motion_model`): initialised offline on ETH/UCY and, with
+    ``online=True`` (default), updated online from each episode's observations. ``predict(obs)``
+    needs no env; ``information`` is ``"observations"``; call ``reset()`` at episode starts
+    (the benchmark does; a jump in the observations is caught too).
+
+    Args:
+        path: path stem (default: the bundled ``socnav_agents/pretrained/sarl-mm``).
+        env: optional env to attach (as :func:`load_sarl`).
+        online: update the motion model online (``False``: frozen at its offline fit, the
+            ablation of ``socnav-bench -p socnav_agents.sarl.pretrained:load_sarl_mm_frozen``).
+        **kwargs: SARL hyper-parameters overriding the stored ones, except ``query_env``.
+
+    Raises:
+        ValueError: ``query_env=True`` asked for.
+        CheckpointError: as :func:`load_sarl`; also a checkpoint without a motion model or
+            with ``query_env=True``.
+    """
+    if kwargs.get("query_env"):
+        raise ValueError(
+            "sarl-mm is the observation-only SARL with a crowd motion model (query_env=False); "
+            "the privileged lookahead is load_pretrained('sarl')"
+        )
+    if not isinstance(online, bool):
+        raise ValueError(f"online={online!r} must be True or False")
+    path = Path(path) if path is not None else PRETRAINED_DIR / MOTION_MODEL
+    model = load_sarl(path, env=env, motion_online=online, **kwargs)
+    if model.query_env or model.policy.motion_model is None:
+        raise CheckpointError(
+            f"{path.with_suffix('.json')} holds no crowd motion model (policy_kwargs."
+            "motion_model) or stores query_env=True: not the motion-model SARL"
+        )
+    return model
+
+
+def load_sarl_mm_frozen(env: Any = None, **kwargs: Any):
+    """``sarl-mm`` with its motion model frozen at the offline (ETH/UCY) fit: the ablation of
+    the online update (``socnav-bench -p
+    frozen=socnav_agents.sarl.pretrained:load_sarl_mm_frozen``)."""
+    return load_sarl_mm(env=env, online=False, **kwargs)

@@ -515,11 +515,13 @@ class SarlPolicy(BasePolicy):
         pos = robot[:, None, 0:2]
         next_pos = pos + vel * dt
         hpos, hrad = humans[..., 0:2], humans[..., 4]
+        margin = None
         if self.query_env:
             hvel = humans[..., 5:7]
         elif self.motion_model is not None:
             full = self.motion_model.step(batch).astype(humans.dtype)
             hvel = drop_padded_slots(full, batch["mask"])[0]
+            margin = self.motion_model.last_margin_m[:, None]  # (B, 1)
         else:
             hvel = humans[..., 2:4]
         # Edge-to-edge minimum distance over the step, robot at v_a, humans at hvel.
@@ -531,7 +533,8 @@ class SarlPolicy(BasePolicy):
         d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
         to_goal = robot[:, None, 5:7] - next_pos
         reached = goal_reached(np.hypot(to_goal[..., 0], to_goal[..., 1]), robot[:, 4, None])
-        collision = d_min < 0
+        # With a motion model, a candidate that passes within its margin counts as a collision.
+        collision = d_min < 0 if margin is None else d_min < margin
         # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
         events = StepEvents(
             collision=collision,
