@@ -68,6 +68,7 @@ nav:
       - Interaction scenarios: scenarios.md
       - Social-force humans: humans_social_force.md
       - Multi-robot env: multi_agent.md
+      - Training with RLlib: rllib.md
       - Agents: agents.md
       - PPO baseline: ppo.md
       - The social module S: social.md

@@ -136,8 +136,10 @@ def success_rate(module, episodes: int, seed: int) -> float:
 
 
 def sampling_rate(args, vectorize: str, steps: int, rounds: int) -> float:
-    """Env steps/s of RLlib's local env runner sampling ``steps`` steps (module forward passes
-    and episode bookkeeping included), best of ``rounds`` after one warm-up round."""
+    """Env steps per second of the sampling thread's CPU time (``time.thread_time``: other
+    jobs on a shared machine and Ray's own threads do not count) of RLlib's local env runner
+    sampling ``steps`` steps (module forward passes and episode bookkeeping included), best of
+    ``rounds`` after one warm-up round."""
     algo = make_config(
         argparse.Namespace(**{**vars(args), "vectorize": vectorize, "env_runners": 0})
     ).build_algo()
@@ -145,9 +147,9 @@ def sampling_rate(args, vectorize: str, steps: int, rounds: int) -> float:
     runner.sample(num_timesteps=steps, explore=True)  # warm-up
     best = 0.0
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         episodes = runner.sample(num_timesteps=steps, explore=True)
-        seconds = time.perf_counter() - t0
+        seconds = time.thread_time() - t0
         best = max(best, sum(len(e) for e in episodes) / seconds)
     algo.stop()
     return best
@@ -187,7 +189,7 @@ def main() -> None:
             steps = 2000 if not args.tiny else 200
             for name in ("native", "sync"):
                 rate = sampling_rate(args, name, steps, rounds=3 if not args.tiny else 1)
-                print(f"{name}: {rate:,.0f} env steps/s sampled ({args.num_envs} worlds)")
+                print(f"{name}: {rate:,.0f} env steps/s sampled, CPU time ({args.num_envs} worlds)")
             return
         algo = make_config(args).build_algo()
         module = algo.get_module()
