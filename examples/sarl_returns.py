@@ -9,7 +9,7 @@ Runs each policy on CircleCrossing-v0 (5 ORCA humans, robot visible; validation 
 success and time. The rewards only score the episodes: every policy acts the same under each
 (SARL's lookahead keeps its stored reward). The policy with the higher return is the one a
 perfect SARL learner would converge to under that reward: this is how the cause of the old SARL's
-detours was found (docs/agents.md).
+detours was found (docs/records/sarl_training.md).
 """
 
 from __future__ import annotations

@@ -2,11 +2,11 @@
 
     python examples/train_sarl.py --out socnav_agents/pretrained/sarl
 
-The defaults are the bundled weights' recipe (docs/agents.md): CrowdNav's reward, the
-``query_env`` lookahead and the imitation warm start alone (``--timesteps 0``); the spec's full
+The defaults are the bundled weights' recipe (docs/records/sarl_training.md): CrowdNav's reward, the
+``query_env`` lookahead and the imitation warm start alone (``--timesteps 0``); the paper's full
 recipe is ``--reward paper --no-query-env --timesteps 300000``. The observation-only ``sarl-obs``
 weights: ``--init-from socnav_agents/pretrained/sarl --no-query-env --human-policy social_force
---num-humans 5-10 --timesteps 40000`` and the options in docs/agents.md (Observation-only SARL).
+--num-humans 5-10 --timesteps 40000`` (docs/records/sarl_obs.md has the run).
 The observation-only ``sarl-mm`` (a crowd motion model in the lookahead, fitted offline on
 ETH/UCY and updated online): ``--init-from socnav_agents/pretrained/sarl --no-query-env
 --motion-model --timesteps 0`` (docs/records/sarl_obs.md).
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> None:
         default=0,
         help="RL (TD) env steps after the imitation warm start (default 0: the bundled weights "
         "are the warm start; within 20 min the TD phase trades directness for no safety gain, "
-        "docs/agents.md; the spec's recipe: --reward paper --no-query-env --timesteps 300000)",
+        "docs/records/sarl_training.md; paper: --reward paper --no-query-env --timesteps 300000)",
     )
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--vec-env", choices=["subproc", "dummy"], default="subproc")
@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
         choices=["paper", "crowdnav"],
         default="crowdnav",
         help="the training env's reward (the lookahead uses the same one); the paper's makes "
-        "detours optimal where humans give way (docs/agents.md)",
+        "detours optimal where humans give way (docs/records/sarl_training.md)",
     )
     p.add_argument("--gamma", type=float, default=0.9, help="discount per second at v_pref")
     p.add_argument(

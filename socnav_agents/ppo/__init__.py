@@ -7,7 +7,7 @@
   :class:`~socnav_agents.ppo.policy.PPOPolicy`, which acts on any env of the family
   (``load_pretrained("ppo")``, the benchmark's ``ppo``).
 
-Trained by ``examples/train_ppo.py`` (docs/agents.md).
+Trained by ``examples/train_ppo.py`` (docs/ppo.md; the run: docs/records/ppo_training.md).
 """
 
 from socnav_agents.ppo.features import DeepSetExtractor

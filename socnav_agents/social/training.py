@@ -8,7 +8,7 @@ best validation epoch instead). Options beyond the paper, all off by default:
 ``augment_rotation``, ``augment_reflection`` (mirror images), ``lr_schedule="cosine"``,
 ``weight_decay`` and ``label_smoothing``; the data set adds ``tracklet_stride`` (overlapping
 training tracklets). Which of them raise leave-one-scene-out accuracy on ETH/UCY, and which the
-bundled module uses, is recorded in docs/social.md.
+bundled module uses, is recorded in docs/records/social_module.md.
 
 Determinism: for a given seed, data split, initialisation and batch order come from one
 ``torch.Generator`` and a seeded, *forked* global torch RNG (the caller's RNG state is left
