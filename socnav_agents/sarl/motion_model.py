@@ -1,4 +1,4 @@
-"""A crowd motion model for SARL's observation-only lookahead (issue 22).
+"""A crowd motion model for SARL's observation-only lookahead.
 
 The privileged lookahead (``query_env``) moves each human at the velocity the env's own human
 policy chose for the coming step. :class:`CrowdMotionModel` predicts that velocity from the

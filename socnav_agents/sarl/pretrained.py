@@ -228,7 +228,7 @@ def load_sarl_obs(path: str | Path | None = None, env: Any = None, **kwargs: Any
     return model
 
 
-#: The bundled observation-only SARL with the crowd motion model (issue 22's moonshot).
+#: The bundled observation-only SARL with the crowd motion model.
 MOTION_MODEL = "sarl-mm"
 
 

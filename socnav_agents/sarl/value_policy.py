@@ -340,7 +340,7 @@ class SarlPolicy(BasePolicy):
         motion_model: the crowd motion model's configuration (a
             :class:`~socnav_agents.sarl.motion_model.MotionModelConfig` or its dict): the
             observation-only lookahead moves the humans at the velocities it predicts from the
-            observations instead of at their observed ones (issue 22). ``None``: constant
+            observations instead of at their observed ones. ``None``: constant
             velocity. Not with ``query_env``.
         motion_online: update the motion model online from the episode's observations (else
             frozen at its offline initialisation).

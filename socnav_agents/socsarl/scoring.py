@@ -8,7 +8,7 @@ retrain), so
 it always computes exactly the module's current eval-mode function; a test checks it against
 :meth:`SocialModule.score`.
 
-The module also holds the geometric terms of the combination-rule ablation (issue 22,
+The module also holds the geometric terms of the combination-rule ablation (see
 docs/results.md "SOCSARL-OL: the combination rule on the social metrics"): where the
 candidates' predicted robot points lie against the observed humans walked on at constant
 velocity (:func:`predicted_robot_points`, :func:`predicted_human_points`), whether a human is

@@ -22,7 +22,7 @@
 
 Before 11 robot states exist the social term is 0 and the action is the base's.
 
-Two options of the combination-rule ablation (issue 22; off by default, docs/results.md
+Two options of the combination-rule ablation (off by default, docs/results.md
 "SOCSARL-OL: the combination rule on the social metrics"): ``social_gate_radius_m`` lets the
 social term act only when a human is within r of the robot or of a candidate's predicted path
 (else the choice is the base's), and ``personal_space_weight`` adds −w·PS(a), the largest

@@ -1,4 +1,4 @@
-"""The combination-rule ablation's options of SOCSARL-OL (issue 22): the gate near humans, the
+"""The combination-rule ablation's options of SOCSARL-OL: the gate near humans, the
 trust region scaled to Q's spread, the personal-space term; hand-built cases."""
 
 from __future__ import annotations
