@@ -11,7 +11,7 @@ at N = 8, 32 and 128 worlds, 10 humans, beside one env and the bare RVO2 loop in
 included, one torch thread) on the SB3 adapter (``socnav_envs.sb3.make_vec_env``) against the
 same PPO on SB3's ``DummyVecEnv`` of single envs.
 
-First, the issue-23 targets side by side (:func:`targets_table`, 10 humans, process CPU time):
+First, the throughput targets side by side (:func:`targets_table`, 10 humans, process CPU time):
 one env and the native vector env at N = 64 per world-step against the bare ``pyrvo`` loop,
 ORCA humans with each ORCA backend (``orca={"backend": "pyrvo" | "numba"}``) and social-force
 humans with each social-force backend the checkout has (``social_force={"backend": ...}``);
@@ -145,7 +145,7 @@ class RvoStepper:
         return 1.0 / bare_pyrvo_s_per_step(10, steps, self.clock)
 
 
-#: The issue-23 targets (10 humans, per world-step, cost relative to the bare pyrvo loop).
+#: The throughput targets (10 humans, per world-step, cost relative to the bare pyrvo loop).
 TARGET_SINGLE_ORCA = 2.0
 TARGET_VECTOR_ORCA = 0.4
 TARGET_VECTOR_SF = 0.7
@@ -168,7 +168,7 @@ def _backend_kwargs(policy: str, backend: str) -> dict:
 
 
 def targets_table(steps: int, rounds: int) -> tuple[str, list[str]]:
-    """The issue-23 throughput targets, 10 humans, side by side in one process: one env and
+    """The throughput targets, 10 humans, side by side in one process: one env and
     the native vector env of N = 64 worlds for each (human policy, backend), and the bare RVO2
     loop; every configuration built once, stepped in chunks of about ``steps`` world-steps,
     all in turn, ``rounds`` times, its best chunk kept. Rates are world-steps per second of
@@ -569,7 +569,7 @@ def main() -> None:
         "--only-vector", action="store_true", help="only the vector env and PPO tables"
     )
     parser.add_argument(
-        "--only-targets", action="store_true", help="only the issue-23 targets (prints only)"
+        "--only-targets", action="store_true", help="only the throughput targets (prints only)"
     )
     args = parser.parse_args()
     for flag in ("steps", "repeats", "rounds"):
@@ -655,7 +655,7 @@ def main() -> None:
             "# Env throughput\n\n"
             "`python benchmarks/env_throughput.py` on this machine "
             f"({machine_line()}; the whole run took {time.perf_counter() - started:.0f} s).\n"
-            "\n## Issue 23 targets (10 humans)\n\n"
+            "\n## Targets (10 humans)\n\n"
             f"{targets}\n\n{verdict_lines}\n\n"
             "World-steps per second of the process's CPU time (other jobs on the shared machine "
             "do not count), seeded random robot actions, resets included, `CircleCrossing-v0` "
@@ -682,7 +682,7 @@ def main() -> None:
             "loads them). The last two columns add `gymnasium.make`/`make_vec` and `reset`. "
             f"`import socnav_envs`: **{imported * 1000:.0f} ms** (fastest of 5 fresh "
             f"processes; numba imported: {'yes' if imports_numba else 'no'}).\n\n"
-            "The training and protocol targets of issue 23 (`examples/train_ppo.py` >= 0.95 "
+            "The training and protocol targets (`examples/train_ppo.py` >= 0.95 "
             "validation success on 3 seeds in <= 5 min each; the same for "
             "`examples/train_sarl.py`; the full protocol in <= 10 min) are trainings and "
             "benchmark runs, not throughput figures: they are measured and stated where those "
@@ -709,7 +709,7 @@ def main() -> None:
             "num_envs=N, vectorization_mode='vector_entry_point')` with seeded random actions "
             "(autoreset included), beside one env and the bare RVO2 loop: each configuration "
             "is built once and stepped in chunks of about 1,000 world-steps, all in turn, "
-            "`--rounds` (8) times, keeping its best chunk. Targets (issue 15): N = 32 at >= 3x "
+            "`--rounds` (8) times, keeping its best chunk. Targets: N = 32 at >= 3x "
             "one env with ORCA humans, >= 5x with social force. Load average (1 min) after "
             f"this and the PPO table: {load:.1f} on {os.cpu_count()} cores.\n"
             "\n## PPO training throughput\n\n"
@@ -721,7 +721,7 @@ def main() -> None:
             "flat observations: SB3's `DummyVecEnv` of single envs "
             "(its `make_vec_env`) against the adapter `socnav_envs.sb3.make_vec_env` "
             "(+ `VecMonitor`), same seed; each learns in chunks of one rollout and update, the "
-            "two alternated `--rounds` times, best chunk kept. Target (issue 15): >= 2x.\n"
+            "two alternated `--rounds` times, best chunk kept. Target: >= 2x.\n"
         )
         write_report(OUT, text)
         print(f"wrote {OUT}")
