@@ -63,6 +63,8 @@ _POSITION = pb.BodyFields.POSITION
 _VELOCITY = pb.BodyFields.VELOCITY
 _FORCE = pb.BodyFields.FORCE
 _STATE = _POSITION | _VELOCITY
+#: Sub-step bounds as fractions of the step, (substeps + 1, 1, 1) per sub-step count (cached).
+_FRACTIONS: dict[int, np.ndarray] = {}
 
 
 def _break_handler_cycles(space: pymunk.Space) -> None:
@@ -397,9 +399,14 @@ class ContactSolver:
         # pymunk.batch reads one record per body of the space, dynamic bodies first (in the
         # order added), then the static body holding the walls, which is left at rest at the
         # origin. The arrays stay referenced here while pymunk reads them.
-        pad = np.zeros((1 if self.segments else 0, 2))
-        start = np.hstack([np.vstack([positions[idx], pad]), np.vstack([v, pad])]).ravel()
-        push = np.vstack([v / h, pad]).ravel()  # unit mass
+        records = n + (1 if self.segments else 0)
+        start = np.zeros((records, 4))  # position, velocity
+        start[:n, :2] = positions[idx]
+        start[:n, 2:] = v
+        start = start.ravel()
+        push = np.zeros((records, 2))
+        np.divide(v, h, out=push[:n])  # unit mass
+        push = push.ravel()
         space, objects = self.space(idx, start)
         _, forces, out = self._batch_buffers()
         forces.set_float_buf(push)
@@ -463,7 +470,12 @@ class ContactSolver:
     def free_track(self, positions: np.ndarray, vel: np.ndarray, substeps: int) -> np.ndarray:
         """(..., substeps + 1, k, 2) free-flight positions at the sub-step bounds of bodies at
         ``positions`` (k, 2) moving at ``vel`` (..., k, 2) (leading axes: candidates)."""
-        frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+        frac = _FRACTIONS.get(substeps)
+        if frac is None:
+            frac = np.linspace(0.0, 1.0, substeps + 1)[:, None, None]
+            frac.flags.writeable = False
+            if len(_FRACTIONS) < 256:
+                _FRACTIONS[substeps] = frac
         return positions + frac * (vel * self.config.time_step_s)[..., None, :, :]
 
     def _outcomes(
@@ -479,7 +491,8 @@ class ContactSolver:
         num_humans = len(self.radii) - R
         h = self.config.time_step_s / substeps
         # Exact minimum distances within each sub-step (constant velocity over a sub-step).
-        seg_vel = np.diff(tracks, axis=1) / h
+        seg_vel = tracks[:, 1:] - tracks[:, :-1]  # (np.diff's subtraction)
+        seg_vel /= h
         d = min_distance_over_step(
             tracks[:, :-1, :R, None],
             seg_vel[:, :, :R, None],
