@@ -58,20 +58,25 @@ class PolicyError(ValueError):
     """A policy spec that cannot be resolved, built or run."""
 
 
+#: The bundled checkpoints (``socnav_agents.PRETRAINED`` names) that are built-in policies
+#: under their own names, in the order they are listed.
+PRETRAINED_POLICIES = (
+    "sarl",
+    "sarl-obs",
+    "sarl-mm",
+    "socsarl",
+    "socsarl-ol",
+    "socsarl-paper",
+    "socsarl-ol-paper",
+    "socsarl-ol-obs",
+    "ppo",
+)
 #: Built-in policy names -> how to build them (see :func:`build_policy_object`).
 BUILTIN_POLICIES: dict[str, tuple[str, str]] = {
     "orca": ("baseline", "ORCAPolicy"),
     "social-force": ("baseline", "SocialForceRobotPolicy"),
     "goal-seeking": ("baseline", "GoalSeekingPolicy"),
-    "sarl": ("pretrained", "sarl"),
-    "sarl-obs": ("pretrained", "sarl-obs"),
-    "sarl-mm": ("pretrained", "sarl-mm"),
-    "socsarl": ("pretrained", "socsarl"),
-    "socsarl-ol": ("pretrained", "socsarl-ol"),
-    "socsarl-paper": ("pretrained", "socsarl-paper"),
-    "socsarl-ol-paper": ("pretrained", "socsarl-ol-paper"),
-    "socsarl-ol-obs": ("pretrained", "socsarl-ol-obs"),
-    "ppo": ("pretrained", "ppo"),
+    **{name: ("pretrained", name) for name in PRETRAINED_POLICIES},
 }
 #: Names in tables and plots.
 DISPLAY_NAMES = {

@@ -222,6 +222,12 @@ class SocialNavigationPolicy(ObservationPredictor):
             raise ValueError(
                 f"trust_region_delta must be finite and >= 0, got {trust_region_delta}"
             )
+        if num_threads is not None and (
+            isinstance(num_threads, bool)
+            or not isinstance(num_threads, (int, np.integer))
+            or num_threads < 1
+        ):
+            raise ValueError(f"num_threads must be None or an int >= 1, got {num_threads!r}")
         if not 1 <= observed_points < tracklet_length:
             raise ValueError(
                 f"observed_points must be in [1, tracklet_length), got {observed_points} "
@@ -286,7 +292,7 @@ class SocialNavigationPolicy(ObservationPredictor):
         self.kinematics = kinematics
         self.env = env
         self.inference = inference
-        self.num_threads = num_threads
+        self.num_threads = None if num_threads is None else int(num_threads)
         self.seed = int(seed)
         self.logger = logger
         settings = AdaptationSettings(

@@ -400,6 +400,11 @@ def test_online_rejects_batches_and_bad_options(tiny_sarl):
         SocialNavigationPolicy(tiny_sarl, inference="jax")
     with pytest.raises(ValueError, match="output"):
         SocialNavigationPolicy(tiny_sarl, output="logit")
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"num_threads must be None or an int >= 1, got "):
+            SocialNavigationPolicy(tiny_sarl, num_threads=bad)
+    threads = SocialNavigationPolicy(tiny_sarl, online=False, num_threads=np.int64(2)).num_threads
+    assert type(threads) is int and threads == 2  # stored as a plain int (the JSON records it)
 
 
 def test_seeded_runs_are_deterministic(tiny_sarl):
