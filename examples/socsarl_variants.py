@@ -332,8 +332,8 @@ def ablation_table(results_dir: Path, alpha: float = 0.05) -> str:
         ]
         better = matters = worse = False
         for k in keys:
-            if k not in p:
-                row.append("–")
+            if k not in p or p[k].get("difference") is None or p[k].get("p_holm") is None:
+                row.append("–")  # not measured here (no counterfactual, no pairs)
                 continue
             sign = _direction(ref_eps, eps, k)
             diff = float(p[k]["difference"])  # results.json may spell inf/nan as strings
@@ -368,6 +368,58 @@ def ablation_table(results_dir: Path, alpha: float = 0.05) -> str:
     return "\n".join(lines)
 
 
+def choice_statistics(factory: str, scenario: str, episodes: int, seed_offset: int) -> dict:
+    """How much room a variant's rule leaves S, over greedy episodes of a benchmark scenario.
+
+    Runs ``factory`` (a name of this module, or ``"socsarl-ol"``) on seeds ``base_seed +
+    seed_offset + k`` and, at every step, reads the policy's ``last_base_q``,
+    ``last_eligible``, ``last_social_term`` and ``last_gate_open``.
+
+    Returns:
+        steps; the fraction of steps where the rule chose among more than one candidate with
+        the social term on; the median number of candidates chosen among then; the medians
+        of Q's spread over all candidates and of the social term's spread over the chosen-among
+        ones; the fraction of steps whose action differs from SARL's argmax Q.
+    """
+    import numpy as np
+
+    from socnav_agents.benchmark.suite import SCENARIOS
+
+    sc = SCENARIOS[scenario]
+    env = sc.make_env()
+    make = globals()[factory] if factory != "socsarl-ol" else None
+    policy = make(env=env) if make else load_pretrained("socsarl-ol", env=env)
+    steps = acting = changed = 0
+    sizes, q_spread, s_spread = [], [], []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=sc.base_seed + seed_offset + k)
+        policy.reset()
+        done = False
+        while not done:
+            action, _ = policy.predict(obs, env=env)
+            q, e = policy.last_base_q[0], policy.last_eligible[0]
+            term = policy.last_social_term[0]
+            steps += 1
+            q_spread.append(float(np.ptp(q)))
+            changed += int(action != policy.last_actions[int(np.argmax(q))])
+            if e.sum() > 1 and policy.last_gate_open[0] and np.any(term != 0.0):
+                acting += 1
+                sizes.append(int(e.sum()))
+                s_spread.append(float(np.ptp(term[e])))
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    env.close()
+    median = lambda x: float(np.median(x)) if x else float("nan")  # noqa: E731
+    return {
+        "steps": steps,
+        "acting": acting / steps,
+        "candidates": median(sizes),
+        "q_spread": median(q_spread),
+        "s_spread": median(s_spread),
+        "changed": changed / steps,
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -377,7 +429,16 @@ def main(argv: list[str] | None = None) -> None:
     t.add_argument("--seed", type=int, default=0)
     tab = sub.add_parser("table", help="the ablation tables of a socnav-bench results folder")
     tab.add_argument("results", type=Path, help="a socnav-bench output folder (results.json)")
+    c = sub.add_parser("choices", help="how much room a variant leaves S (choice_statistics)")
+    c.add_argument("variant", help="a factory of this file, or socsarl-ol")
+    c.add_argument("--scenario", default="frontal-sf-v0")
+    c.add_argument("--episodes", type=int, default=5)
+    c.add_argument("--seed-offset", type=int, default=50000)
     args = p.parse_args(argv)
+    if args.command == "choices":
+        stats = choice_statistics(args.variant, args.scenario, args.episodes, args.seed_offset)
+        print(" ".join(f"{k}={v:.3g}" for k, v in stats.items()))
+        return
     if args.command == "table":
         print(ablation_table(args.results))
         return
