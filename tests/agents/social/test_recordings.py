@@ -80,19 +80,19 @@ def test_thor_magni_fixture():
     np.testing.assert_allclose(h2.positions[:, 1], -1.0 + 0.3 * t, atol=1e-9)
 
 
-def test_thor_magni_errors(tmp_path):
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("FILE_ID,x\nTime,Helmet_1 X\n0,1\n", "'Frame'"),
+        ("Frame,Time,Robot X,Robot Y\n0,0,1,1\n", "no position columns"),
+        ("Frame,Time,Helmet_1 X,Helmet_1 Y\n0,0,1\n", "3 columns, the header has 4"),
+        ("Frame,Time,Helmet_1 X,Helmet_1 Y\n0,0,1,oops\n", "non-numeric value 'oops'"),
+    ],
+)
+def test_thor_magni_errors(tmp_path, text, message):
     bad = tmp_path / "bad.csv"
-    bad.write_text("FILE_ID,x\nTime,Helmet_1 X\n0,1\n")
-    with pytest.raises(RecordingError, match="'Frame'"):
-        load_thor_magni(bad)
-    bad.write_text("Frame,Time,Robot X,Robot Y\n0,0,1,1\n")
-    with pytest.raises(RecordingError, match="no position columns"):
-        load_thor_magni(bad)
-    bad.write_text("Frame,Time,Helmet_1 X,Helmet_1 Y\n0,0,1\n")
-    with pytest.raises(RecordingError, match="3 columns, the header has 4"):
-        load_thor_magni(bad)
-    bad.write_text("Frame,Time,Helmet_1 X,Helmet_1 Y\n0,0,1,oops\n")
-    with pytest.raises(RecordingError, match="non-numeric value 'oops'"):
+    bad.write_text(text)
+    with pytest.raises(RecordingError, match=message):
         load_thor_magni(bad)
 
 
