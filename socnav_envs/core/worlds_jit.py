@@ -71,7 +71,8 @@ def free_flight(pos, vel, offset, dt, num_robots, margin, exact_all, full, exact
     the test of the full minimum, and ``lowest[g]`` that minimum when it is below ``margin``.
 
     Args:
-        pos, vel: (G, m, 2) positions and velocities (robots first).
+        pos: (G, m, 2) positions (robots first).
+        vel: (G, m, 2) velocities.
         offset: (G, m, m) each world's gap offset (minus the radius sums, inf on the diagonal;
             symmetric).
         dt: the step.

@@ -279,10 +279,14 @@ def desired_velocities(
 
     Args:
         config: the model's parameters.
-        positions, velocities, goals: (n, 2) every human's.
-        v_pref, radii: (n,) every human's.
+        positions: (n, 2) every human's centre.
+        velocities: (n, 2) every human's velocity.
+        goals: (n, 2) every human's goal (or way point).
+        v_pref: (n,) every human's preferred speed.
+        radii: (n,) every human's radius.
         targets: (k,) the driven humans (indices into the crowd).
-        agent_positions, agent_velocities: (a, 2) the visible agents (default none).
+        agent_positions: (a, 2) the visible agents' centres (default none).
+        agent_velocities: (a, 2) their velocities.
         points: (p, 2) the obstacle points (default none).
         time_step_s: the step (> 0).
         group_ids: (n,) int group of each human (-1: alone), or None: no group terms.
