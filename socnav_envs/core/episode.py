@@ -617,6 +617,7 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
                 found[member] = vel
     if not found:
         return
+    filled = []
     for e, (ep, state) in enumerate(zip(pending, states)):
         policies = ep._policies
         n = state.num_humans
@@ -624,12 +625,15 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
             vel = found.get((e, 0))
             if vel is None:
                 vel = policies[0].velocities(state)
-            vel = np.asarray(vel, dtype=np.float64).reshape(n, 2)
+            if not (type(vel) is np.ndarray and vel.dtype == np.float64 and vel.shape == (n, 2)):
+                vel = np.asarray(vel, dtype=np.float64).reshape(n, 2)
         else:
             vel = np.zeros((n, 2))
             for k, policy in enumerate(policies):
                 rows = found.get((e, k))
                 vel[policy.indices] = policy.velocities(state) if rows is None else rows
-        if not all_finite(vel):
-            raise FloatingPointError("a human policy returned a non-finite velocity")
+        filled.append(vel)
+    if not all_finite(*filled):  # (one check for all: an error leaves every cache unfilled)
+        raise FloatingPointError("a human policy returned a non-finite velocity")
+    for ep, vel in zip(pending, filled):
         ep._human_velocities = vel

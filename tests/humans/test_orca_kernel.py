@@ -604,3 +604,29 @@ def test_policy_batch_refuses_unreset_policies_and_resized_crowds():
     hidden = dataclasses.replace(states[1], robot_visible=False)
     with pytest.raises(ValueError, match="crowd changed size since reset: 5 agents, expected 6"):
         OrcaPolicy.batch(fresh, [states[0], hidden])
+
+
+def test_batched_non_finite_velocity_raises_and_fills_no_cache(monkeypatch):
+    """A NaN from the batch (RVO2 gives NaN for agents on one spot) stops the vector step with
+    FloatingPointError, as the one-episode path does, and leaves no episode's cache filled."""
+    from socnav_envs.core.episode import Episode, simulate_episodes
+
+    cfg = EnvConfig.from_dict({"num_humans": 4})
+    episodes = [Episode(cfg) for _ in range(3)]
+    for k, ep in enumerate(episodes):
+        ep.reset(np.random.default_rng(k))
+    real = OrcaPolicy.batch
+
+    def poisoned(policies, states):
+        rows = real(policies, states)
+        rows[1] = rows[1].copy()
+        rows[1][2, 0] = np.nan
+        return rows
+
+    monkeypatch.setattr(OrcaPolicy, "batch", staticmethod(poisoned))
+    with pytest.raises(FloatingPointError, match="non-finite velocity"):
+        simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))
+    assert all(ep._human_velocities is None for ep in episodes)
+    monkeypatch.undo()
+    out = simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))
+    assert len(out) == 3
