@@ -256,6 +256,13 @@ def main(argv: list[str] | None = None) -> None:
         help="the motion model's online forgetting factor in [0, 1) (default: the config's)",
     )
     p.add_argument(
+        "--motion-margin",
+        type=float,
+        default=None,
+        help="the lookahead's collision margin (m) while a social-force candidate predicts "
+        "(default: the config's, 0)",
+    )
+    p.add_argument(
         "--motion-frozen",
         action="store_true",
         help="freeze the motion model at its ETH/UCY fit (no online update)",
@@ -271,9 +278,16 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.time()
     policy_kwargs: dict = {"inference": args.inference}
     motion_summary = None
-    if args.motion_model or args.motion_frozen or args.motion_forgetting is not None:
+    motion_options = {
+        k: v
+        for k, v in (("forgetting", args.motion_forgetting), ("margin_m", args.motion_margin))
+        if v is not None
+    }
+    if args.motion_model or args.motion_frozen or motion_options:
         if not args.motion_model:
-            raise SystemExit("--motion-frozen / --motion-forgetting need --motion-model")
+            raise SystemExit(
+                "--motion-frozen / --motion-forgetting / --motion-margin need --motion-model"
+            )
         if args.query_env:
             raise SystemExit(
                 "--motion-model is the observation-only lookahead's crowd model: add "
@@ -282,15 +296,9 @@ def main(argv: list[str] | None = None) -> None:
         from socnav_agents.sarl.motion_model import MotionModelConfig, fit_prior
 
         try:
-            base = MotionModelConfig(
-                **(
-                    {}
-                    if args.motion_forgetting is None
-                    else {"forgetting": args.motion_forgetting}
-                )
-            )
+            base = MotionModelConfig(**motion_options)
         except ValueError as e:
-            raise SystemExit(f"--motion-forgetting: {e}") from None
+            raise SystemExit(f"--motion-forgetting / --motion-margin: {e}") from None
         motion_config, motion_summary = fit_prior(config=base)
         print(
             f"[motion model] ETH/UCY fit: {motion_summary['pairs']} one-step pairs, offline "

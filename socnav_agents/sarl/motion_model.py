@@ -78,7 +78,7 @@ class MotionModelConfig:
         margin_m: while a social-force candidate predicts, SARL's lookahead counts a
             candidate action that passes within this edge distance (m) of a human as a
             collision (a margin for a predicted, not known, crowd; constant velocity gets
-            none), >= 0.
+            none) unless every candidate does (then only real overlaps count), >= 0.
         time_step_s: Δt of the predictions (the env's control step), > 0.
         prior_errors: the offline score of each candidate, constant velocity first, then the
             grid in (τ, A_h, k) order (:meth:`candidates`); ``None``: all zero (the first

@@ -533,8 +533,13 @@ class SarlPolicy(BasePolicy):
         d_min = edge.min(axis=2) if n else np.full((b, a), np.inf)
         to_goal = robot[:, None, 5:7] - next_pos
         reached = goal_reached(np.hypot(to_goal[..., 0], to_goal[..., 1]), robot[:, 4, None])
-        # With a motion model, a candidate that passes within its margin counts as a collision.
-        collision = d_min < 0 if margin is None else d_min < margin
+        collision = d_min < 0
+        if margin is not None and margin.any():
+            # With a motion model, a candidate that passes within its margin counts as a
+            # collision, unless every candidate of that observation does (then the margin
+            # would leave no choice, and the real overlaps decide).
+            near = d_min < margin
+            collision = np.where(near.all(axis=1, keepdims=True), collision, near)
         # Straight-line ratio of the segment is unknown to a Markov policy: 1 (the best).
         events = StepEvents(
             collision=collision,

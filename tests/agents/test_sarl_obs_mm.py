@@ -15,7 +15,7 @@ from socnav_agents.benchmark.policy_specs import (
     policy_information,
 )
 from socnav_agents.common.checkpoints import CheckpointError
-from socnav_agents.sarl.motion_model import MotionModelConfig
+from socnav_agents.sarl.motion_model import CrowdMotionModel, MotionModelConfig
 from socnav_agents.sarl.pretrained import PRETRAINED_DIR, load_sarl, load_sarl_mm
 
 
@@ -119,3 +119,41 @@ def test_reset_drops_the_episode_and_benchmark_builtin():
     assert BUILTIN_POLICIES["sarl-mm"] == ("pretrained", "sarl-mm")
     built = build_policy_object(parse_policy_spec("sarl-mm"), env)
     assert policy_information(built, "sarl-mm") == "observations"
+
+
+def margin_lookahead(margin_m):
+    """The bundled sarl-mm's lookahead with a social-force motion model of margin ``margin_m``
+    (chosen: its offline score is the lower) for a robot at the origin and a human standing
+    0.4 m (edge to edge) ahead of it."""
+    model = load_sarl_mm()
+    cfg = MotionModelConfig(
+        relaxation_times_s=(0.5,),
+        human_strengths_mps2=(5.1,),
+        robot_factors=(1.0,),
+        prior_errors=(1.0, 0.0),
+        margin_m=margin_m,
+    )
+    model.policy.motion_model = CrowdMotionModel(cfg)
+    humans = np.zeros((2, 5), dtype=np.float32)
+    humans[0] = [0.0, 1.0, 0.0, 0.0, 0.3]
+    obs = {
+        "robot": np.array([0, 0, 0, 0, 0.3, 4.0, 0.0, 1.0, 0], dtype=np.float32),
+        "humans": humans,
+        "mask": np.array([1, 0], dtype=np.float32),
+    }
+    return model.policy.lookahead(obs), model.policy.kinematics
+
+
+def test_motion_model_margin_counts_near_passes_as_collisions():
+    plain, kin = margin_lookahead(0.0)
+    near, _ = margin_lookahead(0.3)
+    vel = plain.velocities[0]
+    towards = int(np.argmax(vel[:, 1]))  # full speed at the human: edge 0.4 -> 0.15 m
+    away = int(np.argmin(vel[:, 1]))
+    assert not plain.terminal.any()  # nothing overlaps within a step
+    assert near.terminal[0, towards] and not near.terminal[0, away]
+    assert near.rewards[0, towards] == -0.25  # the collision reward
+    # A margin every candidate falls within leaves the choice to the real overlaps.
+    every, _ = margin_lookahead(2.0)
+    np.testing.assert_array_equal(every.terminal, plain.terminal)
+    np.testing.assert_array_equal(every.q_values, plain.q_values)
