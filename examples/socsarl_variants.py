@@ -420,6 +420,109 @@ def choice_statistics(factory: str, scenario: str, episodes: int, seed_offset: i
     }
 
 
+def merge_runs(
+    out: Path,
+    sources: list[tuple[Path, list[str]]],
+    reference: str,
+    scenarios: list[str] | None = None,
+) -> dict:
+    """One ``results.json`` of the episodes of some policies from several ``socnav-bench`` runs
+    of the same scenarios and seeds, then the benchmark's own statistics over them.
+
+    For reusing the rows of a deterministic policy (the privileged SARL) run earlier instead of
+    running it again: the paired tests need both policies in one results file. Checked: every
+    source is a readable benchmark run (:func:`socnav_agents.benchmark.load_results`); the
+    sources define every scenario identically (env, arguments, seeds, fingerprint) and record
+    the same metrics; every label taken exists in its source, is taken once, and has one
+    episode per seed of the reference's seeds in every scenario. The episodes are copied as
+    recorded; ``run`` names the sources; the statistics, tables and plots are the benchmark's
+    :func:`~socnav_agents.benchmark.reanalyse` with ``reference``.
+
+    Args:
+        out: the folder to write (``results.json`` and what ``--reanalyse`` writes).
+        sources: (run folder, labels to take from it) pairs.
+        reference: the label of the paired tests' reference.
+        scenarios: the scenarios to keep (each defined identically by every source); default:
+            the first source's, which every other source must run too.
+
+    Raises:
+        ValueError: naming the source, scenario, label or seed that does not fit.
+    """
+    import json
+
+    from socnav_agents.benchmark import load_results, reanalyse
+    from socnav_envs.files import atomic_write_text
+
+    raws, taken = [], {}
+    for folder, labels in sources:
+        load_results(folder)  # the benchmark's own checks of the file
+        raw = json.loads((Path(folder) / "results.json").read_text())
+        known = {p["label"] for p in raw["policies"]}
+        for label in labels:
+            if label not in known:
+                raise ValueError(f"{folder}: no policy {label!r} (has {sorted(known)})")
+            if label in taken:
+                raise ValueError(f"policy {label!r} taken from both {taken[label]} and {folder}")
+            taken[label] = folder
+        raws.append((folder, labels, raw))
+    if reference not in taken:
+        raise ValueError(f"reference {reference!r} is not among the policies taken {list(taken)}")
+    first_folder, _, first = raws[0]
+    names = list(first["scenarios"]) if scenarios is None else list(scenarios)
+
+    def definition(sc: dict) -> dict:
+        return {k: sc.get(k) for k in ("env_id", "env_kwargs", "base_seed", "fingerprint")}
+
+    def metric_keys(raw: dict) -> list[str]:
+        return sorted(raw["episodes"][0]) if raw["episodes"] else []
+
+    for folder, _, raw in raws:
+        missing = [n for n in names if n not in raw["scenarios"]]
+        if missing:
+            raise ValueError(f"{folder} does not run the scenario(s) {missing}")
+        for name in names:
+            if definition(raw["scenarios"][name]) != definition(first["scenarios"][name]):
+                raise ValueError(f"{folder} and {first_folder} define scenario {name!r} apart")
+        if metric_keys(raw) != metric_keys(first):
+            raise ValueError(f"{folder} and {first_folder} record different metrics")
+    episodes, policies = [], []
+    for _, labels, raw in raws:
+        policies += [p for p in raw["policies"] if p["label"] in labels]
+        episodes += [e for e in raw["episodes"] if e["policy"] in labels and e["scenario"] in names]
+    seeds: dict[tuple[str, str], list[int]] = {}
+    for e in episodes:
+        seeds.setdefault((e["scenario"], e["policy"]), []).append(e["seed"])
+    for name in names:
+        want = sorted(seeds.get((name, reference), []))
+        for label in taken:
+            got = sorted(seeds.get((name, label), []))
+            if got != want:
+                raise ValueError(
+                    f"{taken[label]}: policy {label!r} has {len(got)} episodes of {name!r}, the "
+                    f"reference {len(want)}; the seeds must be the same"
+                )
+    payload = {
+        **first,
+        "scenarios": {n: first["scenarios"][n] for n in names},
+        "policies": policies,
+        "episodes": episodes,
+        "videos": [],
+        "summary": [],
+        "paired": [],
+        "run": {
+            "merged_from": [
+                {"source": str(f), "policies": labels, "command": raw["run"].get("command")}
+                for f, labels, raw in raws
+            ],
+            "command": "python examples/socsarl_variants.py merge",
+        },
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "results.json", json.dumps(payload, indent=1, allow_nan=True))
+    return reanalyse(out, reference=reference, out_dir=out, plots=False, log=print)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -434,7 +537,28 @@ def main(argv: list[str] | None = None) -> None:
     c.add_argument("--scenario", default="frontal-sf-v0")
     c.add_argument("--episodes", type=int, default=5)
     c.add_argument("--seed-offset", type=int, default=50000)
+    m = sub.add_parser("merge", help="one results file from several runs (merge_runs)")
+    m.add_argument("out", type=Path)
+    m.add_argument(
+        "--take",
+        action="append",
+        required=True,
+        metavar="RUN:LABEL[,LABEL]",
+        help="a run folder and the policies to take from it (repeat per run)",
+    )
+    m.add_argument("--reference", required=True)
+    m.add_argument("--scenarios", nargs="+", help="the scenarios to keep (default: all)")
     args = p.parse_args(argv)
+    if args.command == "merge":
+        sources = []
+        for item in args.take:
+            folder, sep, labels = item.rpartition(":")
+            if not sep or not folder or not labels:
+                p.error(f"--take {item!r}: expected RUN:LABEL[,LABEL]")
+            sources.append((Path(folder), labels.split(",")))
+        merge_runs(args.out, sources, args.reference, args.scenarios)
+        print(f"wrote {args.out}/results.json and the benchmark's tables")
+        return
     if args.command == "choices":
         stats = choice_statistics(args.variant, args.scenario, args.episodes, args.seed_offset)
         print(" ".join(f"{k}={v:.3g}" for k, v in stats.items()))
