@@ -157,3 +157,13 @@ def test_motion_model_margin_counts_near_passes_as_collisions():
     every, _ = margin_lookahead(2.0)
     np.testing.assert_array_equal(every.terminal, plain.terminal)
     np.testing.assert_array_equal(every.q_values, plain.q_values)
+
+
+def test_bundled_file_saves_back_byte_for_byte(tmp_path):
+    from socnav_agents.sarl.pretrained import save_pretrained
+
+    model = load_sarl_mm()
+    save_pretrained(model, tmp_path / "sarl-mm", record=model.pretrained_record)
+    for suffix in (".json", ".safetensors"):
+        got = (tmp_path / "sarl-mm").with_suffix(suffix).read_bytes()
+        assert got == (PRETRAINED_DIR / "sarl-mm").with_suffix(suffix).read_bytes(), suffix
