@@ -167,3 +167,28 @@ def test_bundled_file_saves_back_byte_for_byte(tmp_path):
     for suffix in (".json", ".safetensors"):
         got = (tmp_path / "sarl-mm").with_suffix(suffix).read_bytes()
         assert got == (PRETRAINED_DIR / "sarl-mm").with_suffix(suffix).read_bytes(), suffix
+
+
+def test_same_seed_same_episode_with_or_without_reset():
+    def actions(model, reset):
+        env = sf_env()
+        out = []
+        for seed in (5, 6):
+            if reset:
+                model.reset()
+            obs, _ = env.reset(seed=seed)
+            for _ in range(25):
+                a = int(model.predict(obs)[0])
+                out.append(a)
+                obs, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    break
+        return out
+
+    model = load_pretrained("sarl-mm")
+    first = actions(model, reset=True)
+    assert actions(model, reset=True) == first
+    # Without reset() the jump to the next episode's crowd is detected: the same actions.
+    fresh = load_pretrained("sarl-mm")
+    assert actions(fresh, reset=False) == first
+    assert fresh.policy.motion_model.episodes_detected >= 1
