@@ -165,9 +165,7 @@ class MotionModelConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able fields (tuples as lists)."""
-        return {
-            k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()
-        }
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> MotionModelConfig:
@@ -183,11 +181,7 @@ class MotionModelConfig:
 
 
 def _finite(value: Any) -> bool:
-    return (
-        not isinstance(value, bool)
-        and isinstance(value, (int, float))
-        and math.isfinite(value)
-    )
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
 def _unit(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -217,9 +211,10 @@ def repulsion(
         exclude_self: sources are the humans themselves (m = n): no force on oneself.
     """
     e, d = _unit(positions[:, None, :] - source_positions[None, :, :])
-    interaction = config.interaction_lambda_s_per_m * (
-        source_velocities[None, :, :] - velocities[:, None, :]
-    ) + e
+    interaction = (
+        config.interaction_lambda_s_per_m * (source_velocities[None, :, :] - velocities[:, None, :])
+        + e
+    )
     t, length = _unit(interaction)
     theta = np.arctan2(t[..., 1], t[..., 0]) - np.arctan2(e[..., 1], e[..., 0])
     theta = np.pi - np.mod(np.pi - theta, 2.0 * np.pi)
@@ -359,8 +354,10 @@ class CrowdMotionModel:
                 self.episodes_detected += 1
                 track.reset()
                 prev = None
-            elif np.array_equal(prev[0], robot) and np.array_equal(prev[1], p) and (
-                np.array_equal(prev[3], mask)
+            elif (
+                np.array_equal(prev[0], robot)
+                and np.array_equal(prev[1], p)
+                and (np.array_equal(prev[3], mask))
             ):
                 return self._predict(track, v, prev[4], prev[5], mask)  # the same observation
         fh = np.zeros((n, 2))
