@@ -187,10 +187,11 @@ def collect(
     ``(robot-centric views, the expert's goal-frame actions, discounted training returns)``.
 
     The worlds (``--n-envs`` of them, world k seeded ``seed + k``) are driven by the expert
-    (``model=None``: demonstrations) or by the model's stochastic policy (a DAgger round); the
-    returns are those of the policy that drove (the training reward, shaping and collision
-    reward included): the critic's targets. Episodes are kept in the order they end (ties by
-    world index) and unfinished ones dropped, so the same seed gives the same samples.
+    (``model=None``: demonstrations) or by the model's stochastic policy, as PPO then acts (a
+    DAgger round); the returns are those of the policy that drove (the training reward, shaping
+    and collision reward included): the critic's targets. Episodes are kept in the order they
+    end (ties by world index) and unfinished ones dropped, so the same seed gives the same
+    samples.
     """
     from socnav_agents.baselines import ORCAPolicy
 
@@ -317,11 +318,19 @@ class CurveCallback(BaseCallback):
     once a validation reaches ``target`` success, after ``max_wall_s`` or on SIGTERM/SIGINT."""
 
     def __init__(
-        self, eval_freq: int, episodes: int, t0: float, c0: float, max_wall_s: float, target: float
+        self,
+        eval_freq: int,
+        episodes: int,
+        t0: float,
+        c0: float,
+        max_wall_s: float,
+        target: float,
+        max_cpu_s: float = float("inf"),
     ) -> None:
         super().__init__()
         self.eval_freq, self.episodes = eval_freq, episodes
         self.t0, self.c0, self.max_wall_s, self.target = t0, c0, max_wall_s, target
+        self.max_cpu_s = max_cpu_s
         self.curve: list[dict] = []
         self.best_key = None
         self.best: dict | None = None
@@ -370,7 +379,7 @@ class CurveCallback(BaseCallback):
         if self.num_timesteps >= self._next:
             self._next += self.eval_freq
             self.evaluate()
-        out_of_time = time.time() - self.t0 > self.max_wall_s
+        out_of_time = time.time() - self.t0 > self.max_wall_s or cpu_s() - self.c0 > self.max_cpu_s
         return not (self.stop or out_of_time or self.reached)
 
 
@@ -434,7 +443,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, required=True, help="output stem (.safetensors + .json)")
     p.add_argument("--timesteps", type=int, default=600_000, help="PPO env steps at most")
     p.add_argument("--max-wall-s", type=float, default=1200.0, help="stop training after this")
-    p.add_argument("--target-success", type=float, default=0.97, help="stop once validated")
+    p.add_argument(
+        "--max-cpu-s",
+        type=float,
+        default=float("inf"),
+        help="stop after this much CPU time (comparable on a busy machine)",
+    )
+    p.add_argument("--target-success", type=float, default=0.96, help="stop once validated")
     p.add_argument("--vec-env", choices=("native", "dummy"), default="native")
     p.add_argument("--n-envs", type=int, default=32)
     p.add_argument("--n-steps", type=int, default=128, help="rollout steps per env")
@@ -445,7 +460,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--collision-reward", type=float, default=-10.0, help="a collision's reward in training"
     )
-    p.add_argument("--learning-rate", type=float, default=1e-4)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--lr-schedule", choices=("linear", "constant"), default="linear")
     p.add_argument("--clip-range", type=float, default=0.2)
     p.add_argument("--ent-coef", type=float, default=0.003)
@@ -457,8 +472,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--imitation-epochs", type=int, default=10)
     p.add_argument("--expert-safety-m", type=float, default=0.3, help="ORCA robot's safety space")
-    p.add_argument("--dagger-rounds", type=int, default=2, help="DAgger rounds after cloning")
-    p.add_argument("--dagger-episodes", type=int, default=500, help="episodes per DAgger round")
+    p.add_argument("--dagger-rounds", type=int, default=4, help="DAgger rounds after cloning")
+    p.add_argument("--dagger-episodes", type=int, default=250, help="episodes per DAgger round")
     p.add_argument("--dagger-epochs", type=int, default=5, help="refit passes per DAgger round")
     p.add_argument("--eval-freq", type=int, default=50_000, help="env steps between validations")
     p.add_argument("--eval-episodes", type=int, default=100)
@@ -484,7 +499,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
-    for name in ("learning_rate", "clip_range", "max_wall_s"):
+    for name in ("learning_rate", "clip_range", "max_wall_s", "max_cpu_s"):
         if not getattr(args, name) > 0:
             p.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be > 0")
     if not 0 < args.target_success <= 1:
@@ -506,7 +521,13 @@ def main(argv: list[str] | None = None) -> int:
     t0, c0 = time.time(), cpu_s()
     imitation = None
     callback = CurveCallback(
-        args.eval_freq, args.eval_episodes, t0, c0, args.max_wall_s, args.target_success
+        args.eval_freq,
+        args.eval_episodes,
+        t0,
+        c0,
+        args.max_wall_s,
+        args.target_success,
+        args.max_cpu_s,
     )
     try:
         if args.imitation_episodes:
