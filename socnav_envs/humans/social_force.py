@@ -260,9 +260,7 @@ class SocialForcePolicy(HumanPolicy):
         if self.indices.size == 0:
             return np.zeros((0, 2))
         if self.config.backend == "numba":
-            from socnav_envs.humans import social_force_jit
-
-            return social_force_jit.crowd_velocities(self, state)
+            return _kernel_crowd(self, state)
         agent_pos, agent_vel, _ = state.visible_agents()
         return self._desired(
             state.positions,
@@ -309,7 +307,7 @@ class SocialForcePolicy(HumanPolicy):
         ``states[i]``, as ``[p.velocities(s) for p, s in zip(policies, states)]`` gives them.
 
         ``"numba"`` policies of one config: one call of the compiled kernel for all their crowds
-        (:func:`socnav_envs.humans.social_force_jit.batch_velocities`; any crowd sizes, mixed
+        (:func:`socnav_envs.humans.social_force_jit.batch_kernel`; any crowd sizes, mixed
         crowds included; bit for bit what each policy's :meth:`velocities` gives, which uses the
         same kernel). ``"numpy"`` policies that drive a whole crowd: one NumPy computation per
         group of crowds of one size that :meth:`can_batch` accepts (bit for bit, the same
@@ -332,9 +330,7 @@ class SocialForcePolicy(HumanPolicy):
             ps = [policies[i] for i in members]
             ss = [states[i] for i in members]
             if backend == "numba":
-                from socnav_envs.humans import social_force_jit
-
-                rows = social_force_jit.batch_velocities(ps, ss)
+                rows = _kernel_batch(ps, ss)
             elif ps[0].can_batch(ps, ss):
                 rows = list(np.asarray(SocialForcePolicy.batch_velocities(ps, ss), np.float64))
             else:
@@ -582,3 +578,195 @@ class SocialForcePolicy(HumanPolicy):
         near = dist < cfg.obstacle_threshold_m + radii[..., None]
         weight = np.where(near, np.exp(-dist / cfg.obstacle_sigma_m), 0.0)
         return np.sum(directions * weight[..., None], axis=-2) * cfg.obstacle_strength_mps2
+
+
+# ----------------------------------------------------------------- the numba backend
+
+_NO_IDS = np.zeros(0, dtype=np.int64)
+
+
+def kernel_params(config: SocialForceConfig) -> np.ndarray:
+    """The compiled kernel's (19,) float64 parameter vector of a config
+    (``social_force_jit.PARAM_FIELDS``: the flags as 1.0 / 0.0, then
+    :data:`MIN_INTERACTION_RANGE_M`)."""
+    values = [float(getattr(config, name)) for name in _KERNEL_FIELDS]
+    return np.array([*values, MIN_INTERACTION_RANGE_M], dtype=np.float64)
+
+
+#: The config fields of the kernel's parameter vector, in its order (the last row is the floor).
+_KERNEL_FIELDS = (
+    "relaxation_time_s", "goal_threshold_m", "stop_distance_m", "agent_strength_mps2",
+    "interaction_lambda_s_per_m", "interaction_gamma_m", "interaction_n_per_m",
+    "interaction_n_prime_per_m", "obstacle_strength_mps2", "obstacle_sigma_m",
+    "obstacle_threshold_m", "max_speed_multiplier", "group_coherence_factor_per_s2",
+    "group_repulsion_factor_per_s2", "group_repulsion_threshold_m", "group_gaze_strength_mps2",
+    "wrap_interaction_angle", "soften_coherence_by_distance",
+)  # fmt: skip
+
+
+def _points(policy, obstacles: tuple) -> np.ndarray:
+    """The policy's obstacle points, computed once per obstacle set (kept on the policy)."""
+    cached = getattr(policy, "_jit_points", None)
+    if cached is None or cached[0] is not obstacles:
+        points = obstacle_points(obstacles, policy.config.obstacle_resolution_per_m)
+        cached = policy._jit_points = (obstacles, np.ascontiguousarray(points, np.float64))
+    return cached[1]
+
+
+def _f64(name: str, value, shape: tuple) -> np.ndarray:
+    array = np.ascontiguousarray(value, dtype=np.float64)
+    if array.ndim != len(shape) or any(s is not None and s != d for s, d in
+                                        zip(shape, array.shape)):  # fmt: skip
+        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
+    return array
+
+
+def kernel_velocities(
+    config: SocialForceConfig,
+    positions,
+    velocities,
+    goals,
+    v_pref,
+    radii,
+    targets,
+    agent_positions=None,
+    agent_velocities=None,
+    points=None,
+    time_step_s: float = 0.25,
+    group_ids=None,
+) -> np.ndarray:
+    """The desired velocities of the humans ``targets`` of one crowd by the compiled kernel
+    (the ``"numba"`` backend's checked entry; ``config.backend`` is not read).
+
+    Args:
+        config: the model's parameters.
+        positions: (n, 2) every human's centre.
+        velocities: (n, 2) every human's velocity.
+        goals: (n, 2) every human's goal (or way point).
+        v_pref: (n,) every human's preferred speed.
+        radii: (n,) every human's radius.
+        targets: (k,) the driven humans (indices into the crowd).
+        agent_positions: (a, 2) the visible agents' centres (default none).
+        agent_velocities: (a, 2) their velocities.
+        points: (p, 2) the obstacle points (default none).
+        time_step_s: the step (> 0).
+        group_ids: (n,) int group of each human (-1: alone), or None: no group terms.
+
+    Returns:
+        (k, 2) float64 desired velocities.
+
+    Raises:
+        ValueError: an array of the wrong shape, a target out of range, a non-finite input or a
+            time step that is not > 0.
+    """
+    pos = _f64("positions", positions, (None, 2))
+    n = len(pos)
+    vel, gl = _f64("velocities", velocities, (n, 2)), _f64("goals", goals, (n, 2))
+    vp, rd = _f64("v_pref", v_pref, (n,)), _f64("radii", radii, (n,))
+    ap = _f64("agent_positions", np.zeros((0, 2)) if agent_positions is None
+              else agent_positions, (None, 2))  # fmt: skip
+    av = _f64("agent_velocities", np.zeros((0, 2)) if agent_velocities is None
+              else agent_velocities, (len(ap), 2))  # fmt: skip
+    pts = _f64("points", np.zeros((0, 2)) if points is None else points, (None, 2))
+    tg = np.asarray(targets)
+    if tg.ndim != 1 or not (tg.size == 0 or np.issubdtype(tg.dtype, np.integer)):
+        raise ValueError(f"targets must be a 1-D integer array, got {tg!r}")
+    tg = tg.astype(np.int64)
+    bad = tg[(tg < 0) | (tg >= n)]
+    if bad.size:
+        raise ValueError(f"targets {bad.tolist()} out of range for {n} humans")
+    if not (isinstance(time_step_s, (int, float)) and math.isfinite(time_step_s)
+            and time_step_s > 0):  # fmt: skip
+        raise ValueError(f"time_step_s={time_step_s!r} must be finite and > 0")
+    for name, array in (("positions", pos), ("velocities", vel), ("goals", gl),
+                        ("v_pref", vp), ("radii", rd), ("agent_positions", ap),
+                        ("agent_velocities", av), ("points", pts)):  # fmt: skip
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f"{name} must be finite (got NaN or inf)")
+    grouped = group_ids is not None
+    ids = _NO_IDS
+    if grouped:
+        ids = np.asarray(group_ids)
+        if ids.shape != (n,) or not np.issubdtype(ids.dtype, np.integer):
+            raise ValueError(f"group_ids must be an integer array of shape ({n},), got {ids!r}")
+        ids = ids.astype(np.int64)
+    from socnav_envs.humans import social_force_jit  # imports numba
+
+    out = np.empty((len(tg), 2))
+    social_force_jit.crowd_kernel(pos, vel, gl, vp, rd, ids, grouped, ap, av, pts,
+                                  float(time_step_s), tg, kernel_params(config), out)  # fmt: skip
+    return out
+
+
+def _kernel_crowd(policy: SocialForcePolicy, state: CrowdState) -> np.ndarray:
+    """``policy.velocities(state)`` with the compiled kernel (the policy's one-crowd path)."""
+    from socnav_envs.humans import social_force_jit  # imports numba
+
+    agent_pos, agent_vel, _ = state.visible_agents()
+    params = getattr(policy, "_jit_params", None)
+    if params is None:
+        params = policy._jit_params = kernel_params(policy.config)
+    idx = np.asarray(policy.indices, dtype=np.int64)
+    out = np.empty((len(idx), 2))
+    grouped = state.group_ids.size > 0
+    social_force_jit.crowd_kernel(
+        state.positions, state.velocities, state.goals, state.v_pref, state.radii,
+        state.group_ids.astype(np.int64, copy=False) if grouped else _NO_IDS, grouped,
+        agent_pos.reshape(-1, 2), agent_vel.reshape(-1, 2), _points(policy, state.obstacles),
+        float(state.time_step_s), idx, params, out,
+    )  # fmt: skip
+    return out
+
+
+def _kernel_batch(
+    policies: Sequence[SocialForcePolicy], states: Sequence[CrowdState]
+) -> list[np.ndarray]:
+    """``[p.velocities(s) for p, s in zip(policies, states)]`` bit for bit, for ``"numba"``
+    social-force policies of one config (any crowd sizes, agents, obstacles, steps and groups)
+    in one call of the compiled kernel."""
+    from socnav_envs.humans import social_force_jit  # imports numba
+
+    agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
+    agent_vel: list[np.ndarray] = []
+    agent_count = [0]
+    for s in states:
+        if s.robot_visible:
+            agent_pos.append(s.robot_position[None])
+            agent_vel.append(s.robot_velocity[None])
+        agent_pos.append(s.extra_agents_positions)
+        agent_vel.append(s.extra_agents_velocities)
+        agent_count.append(int(s.robot_visible) + len(s.extra_agents_radii))
+    points = [_points(p, s.obstacles) for p, s in zip(policies, states)]
+    idx = [p.indices for p in policies]
+    counts = np.cumsum
+    grouped = np.array([s.group_ids.size > 0 for s in states])
+    total = sum(s.num_humans for s in states)
+    if grouped.all():
+        ids = np.concatenate([s.group_ids for s in states]).astype(np.int64, copy=False)
+    elif not grouped.any():  # never read
+        ids = np.full(total, -1, dtype=np.int64)
+    else:
+        ids = np.concatenate(
+            [s.group_ids if g else np.full(s.num_humans, -1) for s, g in zip(states, grouped)]
+        ).astype(np.int64, copy=False)
+    out = social_force_jit.batch_kernel(
+        np.concatenate([s.positions for s in states]),
+        np.concatenate([s.velocities for s in states]),
+        np.concatenate([s.goals for s in states]),
+        np.concatenate([s.v_pref for s in states]),
+        np.concatenate([s.radii for s in states]),
+        ids,
+        grouped,
+        counts([0, *(s.num_humans for s in states)], dtype=np.int64),
+        np.concatenate(agent_pos).reshape(-1, 2),
+        np.concatenate(agent_vel).reshape(-1, 2),
+        counts(agent_count, dtype=np.int64),
+        np.concatenate(points),
+        counts([0, *map(len, points)], dtype=np.int64),
+        np.array([s.time_step_s for s in states], dtype=np.float64),
+        np.concatenate(idx).astype(np.int64),
+        counts([0, *map(len, idx)], dtype=np.int64),
+        kernel_params(policies[0].config),
+    )
+    bounds = counts([0, *map(len, idx)]).tolist()
+    return [out[t0:t1] for t0, t1 in zip(bounds[:-1], bounds[1:])]

@@ -26,6 +26,8 @@ from socnav_envs.humans.base import CrowdState
 from socnav_envs.humans.social_force import (
     SocialForceConfig,
     SocialForcePolicy,
+    kernel_params,
+    kernel_velocities,
     obstacle_points,
 )
 
@@ -165,7 +167,7 @@ def test_batch_of_crowds_equals_one_at_a_time():
     for t, s in enumerate(states):
         n = s.num_humans
         policies.append(_policy("numba", np.arange(n) if t % 3 else np.arange(0, n, 2)))
-    batch = social_force_jit.batch_velocities(policies, states)
+    batch = SocialForcePolicy.batch(policies, states)  # all numba: one kernel call
     for rows, policy, state in zip(batch, policies, states, strict=True):
         assert rows.tobytes() == policy.velocities(state).tobytes()
     # through the policy class's batch entry: the same, and None for a lone NumPy policy
@@ -292,14 +294,23 @@ def test_checked_entry_rejects_bad_arguments(key, value, message):
     }  # fmt: skip
     args[key] = value
     with pytest.raises(ValueError, match=message):
-        social_force_jit.desired_velocities(SocialForceConfig(), **args)
+        kernel_velocities(SocialForceConfig(), **args)
+
+
+def test_kernel_parameters_in_the_kernels_order():
+    config = SocialForceConfig(relaxation_time_s=0.7, wrap_interaction_angle=False)
+    params = kernel_params(config)
+    assert len(params) == len(social_force_jit.PARAM_FIELDS) == 19
+    for value, name in zip(params[:-1], social_force_jit.PARAM_FIELDS):
+        assert value == float(getattr(config, name)), name
+    assert social_force_jit.PARAM_FIELDS[-1] == "min_interaction_range_m" and params[-1] == 1e-9
 
 
 def test_checked_entry_equals_the_policy():
     rng = np.random.default_rng(5)
     state = _random_state(rng, 9, 0)  # groups, obstacles
     idx = np.array([1, 4, 8])
-    got = social_force_jit.desired_velocities(
+    got = kernel_velocities(
         SocialForceConfig(), state.positions, state.velocities, state.goals, state.v_pref,
         state.radii, idx, *(a.reshape(-1, 2) for a in state.visible_agents()[:2]),
         obstacle_points(state.obstacles, 10.0), state.time_step_s, state.group_ids,
