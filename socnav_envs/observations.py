@@ -26,7 +26,8 @@ lookahead).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -116,6 +117,74 @@ def robot_observation(
     body 0 is the robot and bodies 1.. the humans (``visible``: see :func:`crowd_rows`)."""
     robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
     humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
+    obs = {"robot": robot, "humans": humans, "mask": mask}
+    return obs if layout == "dict" else flatten(obs)
+
+
+class ObservationView(NamedTuple):
+    """The inputs of one single-robot observation (:func:`robot_observation`'s arguments after
+    ``layout`` and ``num_slots``, in its order): a state whose body 0 is the robot and bodies
+    1.. the humans, as the robot sees them.
+
+    ``robot_observation(layout, num_slots, *view)`` builds one; :func:`stack_robot_observations`
+    builds a batch of them in one array computation per crowd size (the native vector env).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    goal: np.ndarray
+    v_pref: float
+    theta: float
+    visible: np.ndarray | None = None
+
+
+def stack_robot_observations(layout: str, num_slots: int, views: Sequence[ObservationView]):
+    """The observations of many views, stacked along a leading axis: exactly
+    ``stack_observations([robot_observation(layout, num_slots, *v) for v in views], layout)``
+    (every entry is the float32 or int8 cast of the same float64 value), but computed with one
+    set of array operations per group of views with the same number of bodies instead of a
+    dozen small ones per view."""
+    E = len(views)
+    if E == 0:
+        raise ValueError("stack_robot_observations needs at least one view, got none")
+    robot = np.empty((E, ROBOT_DIM), dtype=np.float32)
+    humans = np.zeros((E, num_slots, HUMAN_DIM), dtype=np.float32)
+    mask = np.zeros((E, num_slots), dtype=np.int8)
+    groups: dict[int, list[int]] = {}
+    for e, view in enumerate(views):
+        groups.setdefault(len(view.positions), []).append(e)
+    for m, members in groups.items():
+        group = [views[e] for e in members]
+        whole = len(members) == E  # (the common case: one crowd size, no fancy indexing)
+        pos = np.stack([v.positions for v in group])
+        vel = np.stack([v.velocities for v in group])
+        radii = np.stack([v.radii for v in group])
+        rows = np.empty((len(group), ROBOT_DIM))
+        rows[:, 0:2] = pos[:, 0]
+        rows[:, 2:4] = vel[:, 0]
+        rows[:, 4] = radii[:, 0]
+        rows[:, 5:7] = [v.goal for v in group]
+        rows[:, 7] = [v.v_pref for v in group]
+        rows[:, 8] = [v.theta for v in group]
+        n = m - 1
+        h = humans if whole else np.zeros((len(group), num_slots, HUMAN_DIM), dtype=np.float32)
+        k = mask if whole else np.zeros((len(group), num_slots), dtype=np.int8)
+        h[:, :n, 0:2] = pos[:, 1:]
+        h[:, :n, 2:4] = vel[:, 1:]
+        h[:, :n, 4] = radii[:, 1:]
+        k[:, :n] = 1
+        if any(v.visible is not None for v in group):
+            seen = np.stack(
+                [np.ones(n, dtype=bool) if v.visible is None else v.visible for v in group]
+            )
+            hidden = ~np.asarray(seen, dtype=bool)
+            h[:, :n][hidden] = 0.0
+            k[:, :n][hidden] = 0
+        if whole:
+            robot[:] = rows
+        else:
+            robot[members], humans[members], mask[members] = rows, h, k
     obs = {"robot": robot, "humans": humans, "mask": mask}
     return obs if layout == "dict" else flatten(obs)
 

@@ -14,6 +14,7 @@ from socnav_envs.core.progress import RouteProgress
 from socnav_envs.core.sensor import Sensor
 from socnav_envs.envs.render_mixin import RenderMixin
 from socnav_envs.observations import (
+    ObservationView,
     action_space,
     dict_space,
     flat_space,
@@ -234,10 +235,25 @@ class SocNavEnv(RenderMixin, gym.Env):
         step: int,
         present: np.ndarray | None = None,
     ):
-        """Observation of a state and the humans it shows ((n,) bool). ``theta``: the
-        unicycle's heading, or for a holonomic robot its last direction of motion; ``step``:
-        the control step whose end the state is (the sensor's draws depend on it);
-        ``present``: the humans in the scene then (default: now, ``Episode.human_present``)."""
+        """Observation of a state and the humans it shows ((n,) bool); the arguments are
+        :meth:`_view`'s."""
+        view, visible = self._view(positions, velocities, goal_index, theta, step, present)
+        return robot_observation(self.config.observation, self.num_slots, *view), visible
+
+    def _view(
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        goal_index: int,
+        theta,
+        step: int,
+        present: np.ndarray | None = None,
+    ) -> tuple[ObservationView, np.ndarray]:
+        """What the robot sees of a state (the inputs of its observation) and the humans it
+        shows ((n,) bool). ``theta``: the unicycle's heading, or for a holonomic robot its last
+        direction of motion; ``step``: the control step whose end the state is (the sensor's
+        draws depend on it); ``present``: the humans in the scene then (default: now,
+        ``Episode.human_present``)."""
         cfg = self.config
         ep = self.episode
         present = ep.human_present if present is None else present
@@ -254,18 +270,16 @@ class SocNavEnv(RenderMixin, gym.Env):
             # Everyone is there unless a replay crowd parks someone (the cheapest full check).
             visible = present
             shown = None if np.count_nonzero(present) == len(present) else present
-        obs = robot_observation(
-            cfg.observation,
-            self.num_slots,
+        view = ObservationView(
             positions,
             velocities,
             radii,
             ep.progress[0].goal(goal_index),
             cfg.world.robot_v_pref_mps,
             theta,
-            visible=shown,
+            shown,
         )
-        return obs, visible
+        return view, visible
 
     # ------------------------------------------------------------------------------ step
     def _transitions(self, actions, single: bool = False) -> list[Transition]:
@@ -281,8 +295,13 @@ class SocNavEnv(RenderMixin, gym.Env):
     def _candidate_observation(self, tr: Transition, step: int):
         """The observation after transition ``tr`` (ending control step ``step``) and the
         humans it shows; changes nothing."""
+        view, visible = self._candidate_view(tr, step)
+        return robot_observation(self.config.observation, self.num_slots, *view), visible
+
+    def _candidate_view(self, tr: Transition, step: int) -> tuple[ObservationView, np.ndarray]:
+        """:meth:`_candidate_observation`'s inputs (the view) instead of the observation."""
         out = tr.outcome
-        return self._observation(
+        return self._view(
             out.positions, out.velocities, tr.agents[0].goal_index, out.robot_headings[0], step,
             tr.human_present,
         )  # fmt: skip
@@ -299,7 +318,9 @@ class SocNavEnv(RenderMixin, gym.Env):
         the state stays readable (:meth:`query_state`) once an episode has begun."""
         return self._needs_reset
 
-    def commit_step(self, transition: Transition) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def commit_step(
+        self, transition: Transition, observe: bool = True
+    ) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Commit one simulated transition of the current state and return what ``step``
         returns for it.
 
@@ -311,6 +332,11 @@ class SocNavEnv(RenderMixin, gym.Env):
         Args:
             transition: a :class:`~socnav_envs.core.episode.Transition` of :attr:`episode`'s
                 current state (``episode.simulate``, ``simulate_episodes``).
+            observe: ``False`` returns the observation's inputs, an
+                :class:`~socnav_envs.observations.ObservationView`, in the observation's place
+                (``robot_observation(layout, num_slots, *view)`` is the observation; the
+                vector env builds all its worlds' at once with
+                :func:`~socnav_envs.observations.stack_robot_observations`).
 
         Returns:
             ``(observation, reward, terminated, truncated, info)``, exactly as :meth:`step`.
@@ -326,7 +352,9 @@ class SocNavEnv(RenderMixin, gym.Env):
         robot = transition.agents[0]
         self.episode.commit(transition)
         self.last_reward = robot.reward
-        obs, self.visible_humans = self._candidate_observation(transition, self.episode.steps)
+        obs, self.visible_humans = self._candidate_view(transition, self.episode.steps)
+        if observe:
+            obs = robot_observation(self.config.observation, self.num_slots, *obs)
         info = self._step_info(robot)
         if robot.terminated or robot.truncated:
             self._needs_reset = True

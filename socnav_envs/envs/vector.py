@@ -27,7 +27,12 @@ from socnav_envs.envs.registered import (
     SquareCrossingEnv,
 )
 from socnav_envs.envs.socnav_env import SocNavEnv
-from socnav_envs.observations import stack_observations
+from socnav_envs.observations import (
+    ObservationView,
+    robot_observation,
+    stack_observations,
+    stack_robot_observations,
+)
 
 #: The per-step ``info`` keys that are plain values (``rewards`` is a dict of them), with the
 #: dtype ``VectorEnv._add_info`` gives each.
@@ -249,8 +254,11 @@ class SocNavVectorEnv(VectorEnv):
             )
             world_infos = []
             for i, env, tr in zip(idx, envs, transitions):
-                # Each world commits its transition exactly as its single env's step does.
-                obs[i], rewards[i], terminated[i], truncated[i], info = env.commit_step(tr)
+                # Each world commits its transition exactly as its single env's step does;
+                # the observations of all worlds are then built at once (_batch_obs).
+                obs[i], rewards[i], terminated[i], truncated[i], info = env.commit_step(
+                    tr, observe=False
+                )
                 world_infos.append(info)
             self._infos = dict(zip(idx, world_infos))
             self._add_step_infos(infos, stepped, world_infos)
@@ -292,8 +300,9 @@ class SocNavVectorEnv(VectorEnv):
                 infos, {"metrics": final["metrics"], "is_success": final["is_success"]}, i
             )
             return
-        self._finals[i] = (self._obs_cache[i], final)
-        self._add_info(infos, {"final_obs": self._obs_cache[i], "final_info": final}, i)
+        final_obs = self._world_obs(i)
+        self._finals[i] = (final_obs, final)
+        self._add_info(infos, {"final_obs": final_obs, "final_info": final}, i)
         # The reset's info replaces the step's keys for this world (SyncVectorEnv's layout).
         for key in list(infos):
             if key.startswith("_") or key in ("final_obs", "final_info"):
@@ -302,8 +311,36 @@ class SocNavVectorEnv(VectorEnv):
         self._obs_cache[i], info = env.reset()
         self._add_info(infos, info, i)
 
+    def _world_obs(self, i: int):
+        """World ``i``'s cached observation (built from its view if it is one)."""
+        obs = self._obs_cache[i]
+        if isinstance(obs, ObservationView):
+            obs = robot_observation(self.config.observation, self.envs[i].num_slots, *obs)
+        return obs
+
     def _batch_obs(self, obs: list):
-        return stack_observations(obs, self.config.observation)
+        """The worlds' observations stacked: the stepped worlds' from their views
+        (``commit_step(..., observe=False)``) in one array computation, the reset worlds' as
+        their resets built them; the same arrays as stacking each world's own observation."""
+        layout = self.config.observation
+        views = [i for i, o in enumerate(obs) if isinstance(o, ObservationView)]
+        if not views:
+            return stack_observations(obs, layout)
+        slots = self.envs[0].num_slots
+        batch = stack_robot_observations(layout, slots, [obs[i] for i in views])
+        if len(views) == len(obs):
+            return batch
+        built = [i for i, o in enumerate(obs) if not isinstance(o, ObservationView)]
+        rest = stack_observations([obs[i] for i in built], layout)
+        if layout != "dict":
+            out = np.empty((len(obs), *batch.shape[1:]), dtype=batch.dtype)
+            out[views], out[built] = batch, rest
+            return out
+        out = {}
+        for key, rows in batch.items():
+            out[key] = np.empty((len(obs), *rows.shape[1:]), dtype=rows.dtype)
+            out[key][views], out[key][built] = rows, rest[key]
+        return out
 
     # ------------------------------------------------------------------------------ the rest
     def world_infos(self) -> list[dict[str, Any]]:

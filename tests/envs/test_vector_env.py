@@ -144,6 +144,8 @@ def test_same_step_autoreset_bit_identical(env_id):
         {"action_type": "continuous"},
         {"world": {"kinematics": "unicycle"}, "num_humans": (2, 5)},
         {"context_shift": [{"from_goal": 1, "human_policy": "social_force"}], "progress_reward": 1},
+        {"sensor": {"range_m": 3.0}, "num_humans": (2, 5)},
+        {"sensor": {"range_m": 3.0}, "observation": "flat"},
     ],
 )
 def test_variants_bit_identical(kwargs):
@@ -343,3 +345,39 @@ def test_batched_kernels_equal_their_single_forms():
         batch = SocialForcePolicy.batch_velocities(policies, states)
         for g, (policy, state) in enumerate(zip(policies, states)):
             assert batch[g].tobytes() == policy.velocities(state).tobytes()
+
+
+def test_stack_robot_observations_equals_one_at_a_time():
+    """The batched builder of the vector step gives the bytes of stacking each view's own
+    observation: crowds of two sizes in one batch, hidden humans, both layouts."""
+    from socnav_envs.observations import (
+        ObservationView,
+        robot_observation,
+        stack_observations,
+        stack_robot_observations,
+    )
+
+    rng = np.random.default_rng(4)
+
+    def view(n, visible=None):
+        m = n + 1
+        return ObservationView(
+            rng.normal(size=(m, 2)) * 3, rng.normal(size=(m, 2)), np.full(m, 0.3) + rng.random(m),
+            rng.normal(size=2), 1.0, float(rng.normal()), visible,
+        )  # fmt: skip
+
+    views = [
+        view(3), view(5), view(3, np.array([True, False, True])), view(0),
+        view(5, np.array([False] * 5)), view(3),
+    ]  # fmt: skip
+    for layout in ("dict", "flat"):
+        batch = stack_robot_observations(layout, 6, views)
+        one = stack_observations([robot_observation(layout, 6, *v) for v in views], layout)
+        assert_same(batch, one, layout)
+    obs = stack_robot_observations("dict", 6, views)
+    # (view 2 hides its human 1: a zero row, masked; view 3 has no humans)
+    assert obs["mask"].tolist()[2:4] == [[1, 0, 1, 0, 0, 0], [0] * 6]
+    assert not obs["humans"][2, 1].any() and obs["humans"][2, 2, 4] == np.float32(views[2].radii[3])
+    assert obs["robot"][1, 8] == np.float32(views[1].theta)
+    with pytest.raises(ValueError, match="at least one view"):
+        stack_robot_observations("dict", 6, [])
