@@ -141,8 +141,22 @@ def walk_back(
     """
     if not enabled or len(positions) == 0:
         return starts, goals
+    return turn_back(arrived_humans(positions, goals, radii), starts, goals)
+
+
+def arrived_humans(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Which humans are within one radius of their goal: (..., n) bool for positions and goals
+    (..., n, 2) and radii (..., n), element by element (the same bytes for a crowd alone or
+    within a stack of crowds)."""
     d = positions - goals
-    arrived = np.hypot(d[:, 0], d[:, 1]) < radii
+    return np.hypot(d[..., 0], d[..., 1]) < radii
+
+
+def turn_back(
+    arrived: np.ndarray, starts: np.ndarray, goals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The walk-back of the ``arrived`` humans ((n,) bool): start and goal swapped (new arrays),
+    or the inputs themselves when nobody arrived."""
     if not arrived.any():
         return starts, goals
     new_starts, new_goals = starts.copy(), goals.copy()
@@ -436,7 +450,10 @@ class Episode:
         return self.transitions(outcomes, live)
 
     def transitions(
-        self, outcomes: Sequence[StepOutcome], live: Sequence[bool] | None = None
+        self,
+        outcomes: Sequence[StepOutcome],
+        live: Sequence[bool] | None = None,
+        walked: Sequence[tuple[np.ndarray, np.ndarray] | None] | None = None,
     ) -> list[Transition]:
         """The transitions of world outcomes of the current state (the second half of
         :meth:`simulate`: route progress, reward, walk-back; nothing changes).
@@ -444,6 +461,9 @@ class Episode:
         Args:
             outcomes: the world's integration of each candidate step.
             live: as in :meth:`simulate`.
+            walked: per outcome, the scripted crowd's ``(starts, goals)`` after its walk-back
+                when the caller computed it (:func:`simulate_episodes`, for many episodes at
+                once), ``None`` to compute it here.
         """
         cfg = self.config
         w = self.world
@@ -459,7 +479,7 @@ class Episode:
         time_s = self.time_s + cfg.world.time_step_s
         progress = self.progress
         result = []
-        for outcome in outcomes:
+        for k, outcome in enumerate(outcomes):
             present = None
             if self.replay is not None:  # the crowd where the recording puts it
                 outcome, present = self.replay.settle(outcome, R, radii)
@@ -478,9 +498,13 @@ class Episode:
                 else None
                 for b in range(T)
             ]
-            new_starts, new_goals = walk_back(
-                cfg.humans_return and self.replay is None, pos[T:], starts, goals, crowd_radii
-            )
+            done = None if walked is None else walked[k]
+            if done is not None:
+                new_starts, new_goals = done
+            else:
+                new_starts, new_goals = walk_back(
+                    cfg.humans_return and self.replay is None, pos[T:], starts, goals, crowd_radii
+                )
             if self.replay is not None:
                 new_goals = self.replay.next_goals()
             if L:
@@ -582,7 +606,40 @@ def simulate_episodes(
         hv = ep.human_velocities()
         crowd.append(hv[ep.num_learnable :] if ep.num_learnable else hv)
     outcomes = simulate_worlds([ep.world for ep in episodes], velocities, crowd, headings)
-    return [ep.transitions([out])[0] for ep, out in zip(episodes, outcomes)]
+    walked = _walk_back_episodes(episodes, outcomes)
+    return [
+        ep.transitions([out], walked=[done])[0]
+        for ep, out, done in zip(episodes, outcomes, walked)
+    ]
+
+
+def _walk_back_episodes(
+    episodes: Sequence[Episode], outcomes: Sequence[StepOutcome]
+) -> list[tuple[np.ndarray, np.ndarray] | None]:
+    """Each episode's scripted crowd ``(starts, goals)`` after the walk-back of its outcome
+    (what :meth:`Episode.transitions` computes alone), the arrivals of all crowds of one size
+    in one computation (:func:`arrived_humans` over the stack); ``None`` for an episode that
+    computes its own (a replayed crowd, or ``humans_return`` off)."""
+    result: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(episodes)
+    groups: dict[int, list[int]] = {}
+    for e, ep in enumerate(episodes):
+        if ep.replay is None and ep.config.humans_return:
+            groups.setdefault(ep.num_humans - ep.num_learnable, []).append(e)
+    for n, members in groups.items():
+        if n == 0:
+            continue  # (walk_back returns the crowd itself: transitions does it)
+        eps = [episodes[e] for e in members]
+        L = [ep.num_learnable for ep in eps]
+        pos = np.stack([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
+        # (the arrays transitions walks back: the crowd's own with no learnable humans)
+        goals = [ep.human_goals[k:] if k else ep.human_goals for ep, k in zip(eps, L)]
+        radii = np.stack([ep.world.radii[ep.num_tracked :] for ep in eps])
+        arrived = arrived_humans(pos, np.stack(goals), radii)
+        turned = arrived.any(axis=1).tolist()
+        for g, (e, ep, k) in enumerate(zip(members, eps, L)):
+            starts = ep.human_starts[k:] if k else ep.human_starts
+            result[e] = turn_back(arrived[g], starts, goals[g]) if turned[g] else (starts, goals[g])
+    return result
 
 
 def _batch_human_velocities(episodes: Sequence[Episode]) -> None:

@@ -381,3 +381,30 @@ def test_stack_robot_observations_equals_one_at_a_time():
     assert obs["robot"][1, 8] == np.float32(views[1].theta)
     with pytest.raises(ValueError, match="at least one view"):
         stack_robot_observations("dict", 6, [])
+
+
+def test_walk_back_batched_as_single_envs():
+    """The crowds' walk-back, computed for all worlds at once, turns the same humans at the
+    same steps as each single env (crowd sizes 2-5 in one batch; humans do turn)."""
+    kwargs = {"num_humans": (2, 5), "human_policy": "orca"}
+    vec = native("CircleCrossing-v0", 4, **kwargs)
+    singles = [gym.make("socnav_envs:CircleCrossing-v0", **kwargs).unwrapped for _ in range(4)]
+    vec.reset(seed=7)
+    for i, env in enumerate(singles):
+        env.reset(seed=7 + i)
+    first = [env.episode.human_goals.copy() for env in singles]
+    turned = 0
+    for _ in range(90):
+        actions = np.zeros(4, dtype=np.int64)  # (standing still: the episodes run long)
+        vec.step(actions)
+        for i, env in enumerate(singles):
+            if env.needs_reset:
+                continue
+            env.step(0)
+            mine = vec.envs[i].episode
+            assert mine.human_goals.tobytes() == env.episode.human_goals.tobytes()
+            assert mine.human_starts.tobytes() == env.episode.human_starts.tobytes()
+    for f, env in zip(first, singles):
+        if len(f) == len(env.episode.human_goals):
+            turned += int((env.episode.human_goals != f).any())
+    assert turned > 0
