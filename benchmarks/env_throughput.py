@@ -711,7 +711,7 @@ def main() -> None:
             "(autoreset included), beside one env and the bare RVO2 loop: each configuration "
             f"is built once and stepped in chunks of about {steps // 3:,} world-steps (wall "
             f"time), all in turn, `--rounds` ({rounds}) times, keeping its best chunk; default "
-            "backends (ORCA: numba, social force: numpy). Targets (issue 15): N = 32 at >= 3x "
+            "backends (ORCA: numba, social force: numpy). Targets: N = 32 at >= 3x "
             "one env with ORCA humans, >= 5x with social force. Load average (1 min) after "
             f"this and the PPO table: {load:.1f} on {os.cpu_count()} cores.\n"
             "\n## PPO training throughput\n\n"

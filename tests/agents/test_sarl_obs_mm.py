@@ -1,4 +1,4 @@
-"""The bundled observation-only SARL with a crowd motion model (``sarl-mm``, issue 22)."""
+"""The bundled observation-only SARL with a crowd motion model (``sarl-mm``)."""
 
 import json
 import shutil
