@@ -207,7 +207,10 @@ class Episode:
         self.human_kinematics = RobotKinematics(
             "holonomic", cfg.action_type, w.human_v_pref_mps, w.time_step_s
         )
-        self.world = World(cfg.world, static_obstacles(cfg, self.scenario))
+        # (the compiled one-command step unless the config asks for no numba: ORCA by pyrvo)
+        self.world = World(
+            cfg.world, static_obstacles(cfg, self.scenario), compiled=cfg.orca.backend == "numba"
+        )
         self.progress: list[RouteProgress] = []
         #: The replayed crowd of a replay scenario's episode (``socnav_envs.replay``), else None.
         self.replay = None

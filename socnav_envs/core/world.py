@@ -42,14 +42,22 @@ class World:
     Args:
         config: physical parameters.
         obstacles: static polygons, each a (k, 2) vertex array (k == 2 is a wall segment).
+        compiled: whether a one-command step (the single env's) runs the compiled pair check
+            and free flight of the vector env (:func:`~socnav_envs.core.worlds.simulate_group`,
+            imports numba on the first step) or the NumPy one; the same bytes either way.
+            The episode turns it off with ``orca={"backend": "pyrvo"}``, the configuration
+            that imports no numba.
 
     Attributes:
         contacts: the :class:`~socnav_envs.core.contacts.ContactSolver` that integrates the
             steps with a possible contact (its counters tell how many ran).
     """
 
-    def __init__(self, config: WorldConfig, obstacles: tuple[np.ndarray, ...] = ()) -> None:
+    def __init__(
+        self, config: WorldConfig, obstacles: tuple[np.ndarray, ...] = (), compiled: bool = True
+    ) -> None:
         self.config = config
+        self.compiled = bool(compiled)
         self.obstacles = tuple(np.asarray(o, dtype=np.float64) for o in obstacles)
         self._segments = [
             (poly[i], poly[(i + 1) % len(poly)])
@@ -181,8 +189,14 @@ class World:
         radii = self.radii
         margin = self.config.contact_margin_m
         offset = self._gap_offset
+        if batch == 1 and self.compiled:
+            # One candidate (a step): the compiled pair check and free flight of the vector
+            # env's worlds (the same float64 operations as the NumPy ones below).
+            from socnav_envs.core.worlds import simulate_group  # (imports numba)
+
+            return simulate_group([self], rv, hv[None], headings)
         if batch == 1:
-            # One candidate (a step): every pair at once, no per-candidate bookkeeping.
+            # The same in NumPy: every pair at once, no per-candidate bookkeeping.
             v = np.concatenate([rv[0], hv])
             full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
             full += offset

@@ -70,9 +70,10 @@ def simulate_worlds(
 
     ``simulate_worlds(ws, rv, hv, h)[e]`` is ``ws[e].simulate(rv[e][None], hv[e], h[e][None])[0]``
     bit for bit: worlds of one shape (bodies, robots, time step and margin) get their pair
-    checks and free flight in one compiled call (:mod:`socnav_envs.core.worlds_jit`, the same
-    float64 operations in the same order as ``World.simulate``'s NumPy ones), and a world with
-    a possible contact its own pymunk step.
+    checks and free flight in one compiled call (:func:`simulate_group`;
+    :mod:`socnav_envs.core.worlds_jit`, the same float64 operations in the same order as the
+    NumPy ones of ``World.simulate``'s candidate batches), and a world with a possible contact
+    its own pymunk step.
 
     Args:
         worlds: E worlds.
@@ -85,38 +86,63 @@ def simulate_worlds(
         key = (len(w.radii), w.num_robots, w.config.time_step_s, w.config.contact_margin_m)
         groups.setdefault(key, []).append(e)
     outcomes: list[StepOutcome | None] = [None] * len(worlds)
-    for (m, R, dt, margin), members in groups.items():
-        if len(members) == 1:
-            (e,) = members
-            outcomes[e] = worlds[e].simulate(
-                robot_velocities[e][None], human_velocities[e], robot_headings[e][None]
-            )[0]
-            continue
-        ws = [worlds[e] for e in members]
-        G, n = len(ws), m - R
+    for (m, R, _dt, _margin), members in groups.items():
+        G, n = len(members), m - R
         rv = np.asarray(robot_velocities, dtype=np.float64)[members].reshape(G, R, 2)
         hv = np.stack([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
-        hv = hv.reshape(G, n, 2)
         if not all_finite(rv, hv):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
         headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
-        pos = np.stack([w.positions for w in ws])
-        v = np.concatenate([rv, hv], axis=1)
-        offset = np.stack([w._gap_offset for w in ws])
-        full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
-        lowest = lowest.tolist()
-        min_h = min_h if n else None
-        min_r = min_r if R > 1 else None
-        for g, (e, w) in enumerate(zip(members, ws)):
-            if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
-                gaps = full[g]
-                if not exact[g]:  # the contact step reads every pair's exact gap
-                    gaps = _free_flight(
-                        pos[g : g + 1], v[g : g + 1], offset[g : g + 1], dt, R, margin, True
-                    )[0][0]
-                outcomes[e] = w._physics_step(v[g], headings[g], gaps)
-                continue
-            outcomes[e] = StepOutcome(
+        group = simulate_group([worlds[e] for e in members], rv, hv.reshape(G, n, 2), headings)
+        for e, outcome in zip(members, group):
+            outcomes[e] = outcome
+    return outcomes
+
+
+def simulate_group(
+    worlds: Sequence[World],
+    robot_velocities: np.ndarray,
+    human_velocities: np.ndarray,
+    robot_headings: np.ndarray,
+) -> list[StepOutcome]:
+    """:func:`simulate_worlds` of G worlds of one shape (bodies, robots, time step, margin):
+    their pair checks and free flight in one compiled call, a world with a possible contact
+    its own pymunk step. ``World.simulate`` of one command is this with G = 1.
+
+    Args:
+        worlds: G worlds of one shape.
+        robot_velocities: (G, R, 2) float64 desired robot velocities.
+        human_velocities: (G, n, 2) float64 desired human velocities.
+        robot_headings: (G, R) float64 robot headings after the step.
+
+    The velocities must be finite (the callers check them).
+    """
+    rv, hv, headings = robot_velocities, human_velocities, robot_headings
+    first = worlds[0]
+    R, n = first.num_robots, first.num_humans
+    dt, margin = first.config.time_step_s, first.config.contact_margin_m
+    if len(worlds) == 1:  # (views, no copies)
+        pos, offset = first.positions[None], first._gap_offset[None]
+    else:
+        pos = np.stack([w.positions for w in worlds])
+        offset = np.stack([w._gap_offset for w in worlds])
+    v = np.concatenate([rv, hv], axis=1)
+    full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
+    lowest = lowest.tolist()
+    min_h = min_h if n else None
+    min_r = min_r if R > 1 else None
+    outcomes = []
+    for g, w in enumerate(worlds):
+        if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
+            gaps = full[g]
+            if not exact[g]:  # the contact step reads every pair's exact gap
+                gaps = _free_flight(
+                    pos[g : g + 1], v[g : g + 1], offset[g : g + 1], dt, R, margin, True
+                )[0][0]
+            outcomes.append(w._physics_step(v[g], headings[g], gaps))
+            continue
+        outcomes.append(
+            StepOutcome(
                 positions=moved[g],
                 velocities=v[g],
                 robot_headings=headings[g].copy(),
@@ -126,4 +152,5 @@ def simulate_worlds(
                 collided_with_robot=w._no_contact,
                 physics=False,
             )
+        )
     return outcomes

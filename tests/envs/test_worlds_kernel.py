@@ -10,6 +10,7 @@ import pytest
 
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.episode import Episode
+from socnav_envs.core.metrics import min_distance_over_step
 from socnav_envs.core.world import _MIN
 from socnav_envs.core.worlds import _free_flight, pair_distances_over_step, simulate_worlds
 
@@ -87,3 +88,49 @@ def test_simulate_worlds_equals_each_world(num_robots, values):
             physics += out.physics
             w.commit(out)
     assert physics > 0
+
+
+def _numpy_step(w, rv, hv, heading):
+    """The NumPy one-command step ``World.simulate`` made before it called the kernel (the
+    reference): every pair's gap at once, a contact step below the margin or near a wall."""
+    R, dt, margin = w.num_robots, w.config.time_step_s, w.config.contact_margin_m
+    pos = w.positions
+    v = np.concatenate([rv, hv])
+    full = min_distance_over_step(pos[:, None], v[:, None], pos[None], v[None], dt)
+    full += w._gap_offset
+    if _MIN(full, axis=None) < margin or (w._segments and w._near_wall(pos, v, w.radii)):
+        return w._physics_step(v, heading, full)
+    return w._free_flight(v, heading, full[:R])
+
+
+@pytest.mark.parametrize(
+    ("num_robots", "values"),
+    [
+        (1, {}),
+        (3, {}),
+        (1, {"obstacles": (((-1.0, -0.5), (1.0, -0.5), (1.0, 0.5), (-1.0, 0.5)),)}),
+        (1, {"num_humans": 0}),
+    ],
+)
+def test_one_world_step_equals_numpy(num_robots, values):
+    """``World.simulate`` of one command (the compiled pair check and free flight, the single
+    env's step) gives the bytes of the NumPy computation, contact steps and walls included."""
+    rng = np.random.default_rng(10 + num_robots)
+    worlds = _worlds(rng, 12, num_robots, **values)
+    physics = 0
+    for _ in range(6):
+        for w in worlds:
+            r = rng.normal(size=(num_robots, 2))
+            h = rng.normal(size=(w.num_humans, 2))
+            hd = rng.normal(size=num_robots)
+            ref = _numpy_step(w, r, h, hd)
+            (own,) = w.simulate(r[None], h, hd[None])
+            assert w.compiled and pickle.dumps(own) == pickle.dumps(ref)
+            w.compiled = False  # (the NumPy one-command step, orca={"backend": "pyrvo"}'s)
+            (plain,) = w.simulate(r[None], h, hd[None])
+            w.compiled = True
+            assert pickle.dumps(plain) == pickle.dumps(ref)
+            physics += own.physics
+            w.commit(own)
+    if values.get("num_humans") != 0:
+        assert physics > 0
