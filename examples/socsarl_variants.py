@@ -49,12 +49,19 @@ combination rule on the social metrics"; the bundled ``sarl`` and S, only the ru
 * ``ps_soft_0_05``: no S; the personal-space term added over every candidate
   (literal rule, w = 0.05).
 
-Screen (seeds the benchmark does not publish)::
+Screen (seeds the benchmark does not publish), then the tables the results page shows::
 
     socnav-bench -p sarl g010=examples/socsarl_variants.py:gate2_d010 ... \\
         -s circle-sf-v0 route40-circle-sf-v0 frontal-sf-v0 groups-sf-v0 corridor-sf-v0 \\
         replay-zara01-v0 \\
-        -n 30 --seed-offset 50000 --reference sarl --no-video -j 2 -o results/screen-social
+        -n 30 --seed-offset 50000 --reference sarl --no-video -j 1 -o results/screen-social
+    python examples/socsarl_variants.py table results/screen-social
+
+Two more commands serve the ablation: ``choices VARIANT --scenario NAME`` (how much room a
+rule leaves S, :func:`choice_statistics`) and ``merge OUT --take RUN:LABELS ... --reference R``
+(the episodes of policies from several runs of the same scenarios and seeds in one results
+file, with the benchmark's statistics over them, :func:`merge_runs`: reuses the rows of a
+deterministic policy run earlier).
 
 (``carry_over=True`` is not offered here: it makes an episode depend on the episodes the same
 worker ran before it, which the benchmark's paired, worker-count-independent design rules out.)
