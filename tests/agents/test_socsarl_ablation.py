@@ -221,6 +221,16 @@ def test_variants_example_ablation_factories(load_example):
     assert (m.combination, m.social_weight, m.personal_space_weight) == ("paper", 0.05, 0.0)
     ps = variants.ps_d010(env=env)
     assert (ps.social_weight, ps.personal_space_weight, ps.trust_region_delta) == (0.0, 0.5, 0.01)
+    expected = {  # factory: (combination, λ, w, gate radius, δ)
+        "gate2_d010": ("trust_region", 0.6, 0.0, 2.0, 0.01),
+        "gate2_d100": ("trust_region", 0.6, 0.0, 2.0, 0.1),
+        "margin_0_02": ("paper", 0.02, 0.0, None, 0.002),
+        "ps_soft_0_05": ("paper", 0.0, 0.05, None, 0.002),
+    }
+    for name, values in expected.items():
+        v = getattr(variants, name)(env=env)
+        got = (v.combination, v.social_weight, v.personal_space_weight, v.social_gate_radius_m)
+        assert got + (v.trust_region_delta,) == values, name
     sps = variants.s_ps_gate2_d010(env=env)
     assert (sps.social_weight, sps.personal_space_weight, sps.social_gate_radius_m) == (
         0.6,
