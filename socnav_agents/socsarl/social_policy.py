@@ -22,13 +22,15 @@
 
 Before 11 robot states exist the social term is 0 and the action is the base's.
 
-Two options of the combination-rule ablation (off by default, docs/results.md
+Three options of the combination-rule ablation (off by default, docs/results.md
 "SOCSARL-OL: the combination rule on the social metrics"): ``social_gate_radius_m`` lets the
 social term act only when a human is within r of the robot or of a candidate's predicted path
-(else the choice is the base's), and ``personal_space_weight`` adds −w·PS(a), the largest
+(else the choice is the base's), ``trust_region_spread_fraction`` widens the trust region to a
+fraction of Q's spread, and ``personal_space_weight`` adds −w·PS(a), the largest
 personal-space cost of the candidate's predicted points against the humans walked on at
 constant velocity (:func:`~socnav_agents.socsarl.scoring.path_personal_space`) — a term that
-sees the humans, which S does not.
+sees the humans, which S does not. Measured: none makes SOCSARL-OL better than SARL on the
+social metrics without costing success somewhere, so the defaults leave them off.
 """
 
 from __future__ import annotations
