@@ -157,9 +157,9 @@ def stack_robot_observations(layout: str, num_slots: int, views: Sequence[Observ
     for m, members in groups.items():
         group = [views[e] for e in members]
         whole = len(members) == E  # (the common case: one crowd size, no fancy indexing)
-        pos = np.stack([v.positions for v in group])
-        vel = np.stack([v.velocities for v in group])
-        radii = np.stack([v.radii for v in group])
+        pos = np.array([v.positions for v in group])
+        vel = np.array([v.velocities for v in group])
+        radii = np.array([v.radii for v in group])
         rows = np.empty((len(group), ROBOT_DIM))
         rows[:, 0:2] = pos[:, 0]
         rows[:, 2:4] = vel[:, 0]
@@ -175,7 +175,7 @@ def stack_robot_observations(layout: str, num_slots: int, views: Sequence[Observ
         h[:, :n, 4] = radii[:, 1:]
         k[:, :n] = 1
         if any(v.visible is not None for v in group):
-            seen = np.stack(
+            seen = np.array(
                 [np.ones(n, dtype=bool) if v.visible is None else v.visible for v in group]
             )
             hidden = ~np.asarray(seen, dtype=bool)
@@ -263,10 +263,11 @@ def crowd_slots(space: spaces.Space) -> tuple[str, int] | None:
 
 def stack_observations(observations: list, layout: str):
     """Observations of one layout stacked along a new leading batch axis (a dict of arrays for
-    ``"dict"``, one array for ``"flat"``)."""
+    ``"dict"``, one array for ``"flat"``; ``np.array`` of the list: ``np.stack``'s result at a
+    fraction of its cost for many small arrays)."""
     if layout == "dict":
-        return {k: np.stack([o[k] for o in observations]) for k in observations[0]}
-    return np.stack(observations)
+        return {k: np.array([o[k] for o in observations]) for k in observations[0]}
+    return np.array(observations)
 
 
 # ---------------------------------------------------------------------------------- spaces

@@ -633,11 +633,11 @@ def _walk_back_episodes(
             continue  # (walk_back returns the crowd itself: transitions does it)
         eps = [episodes[e] for e in members]
         L = [ep.num_learnable for ep in eps]
-        pos = np.stack([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
+        pos = np.array([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
         # (the arrays transitions walks back: the crowd's own with no learnable humans)
         goals = [ep.human_goals[k:] if k else ep.human_goals for ep, k in zip(eps, L)]
-        radii = np.stack([ep.world.radii[ep.num_tracked :] for ep in eps])
-        arrived = arrived_humans(pos, np.stack(goals), radii)
+        radii = np.array([ep.world.radii[ep.num_tracked :] for ep in eps])
+        arrived = arrived_humans(pos, np.array(goals), radii)
         turned = arrived.any(axis=1).tolist()
         for g, (e, ep, k) in enumerate(zip(members, eps, L)):
             starts = ep.human_starts[k:] if k else ep.human_starts

@@ -89,7 +89,9 @@ def simulate_worlds(
     for (m, R, _dt, _margin), members in groups.items():
         G, n = len(members), m - R
         rv = np.asarray(robot_velocities, dtype=np.float64)[members].reshape(G, R, 2)
-        hv = np.stack([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
+        # (np.array of a list of equal-shape arrays: np.stack's array at a third of its cost
+        # for many small ones; it refuses unequal shapes as np.stack does)
+        hv = np.array([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
         if not all_finite(rv, hv):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
         headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
@@ -124,8 +126,8 @@ def simulate_group(
     if len(worlds) == 1:  # (views, no copies)
         pos, offset = first.positions[None], first._gap_offset[None]
     else:
-        pos = np.stack([w.positions for w in worlds])
-        offset = np.stack([w._gap_offset for w in worlds])
+        pos = np.array([w.positions for w in worlds])
+        offset = np.array([w._gap_offset for w in worlds])
     v = np.concatenate([rv, hv], axis=1)
     full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
     lowest = lowest.tolist()
