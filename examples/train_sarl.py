@@ -263,6 +263,13 @@ def main(argv: list[str] | None = None) -> None:
         "(default: the config's, 0)",
     )
     p.add_argument(
+        "--motion-margin-min-robot-strength",
+        type=float,
+        default=None,
+        help="apply --motion-margin only while the predicting candidate's robot repulsion is at "
+        "least this (m/s^2; default: the config's, 0 = under every social-force candidate)",
+    )
+    p.add_argument(
         "--motion-frozen",
         action="store_true",
         help="freeze the motion model at its ETH/UCY fit (no online update)",
@@ -280,13 +287,18 @@ def main(argv: list[str] | None = None) -> None:
     motion_summary = None
     motion_options = {
         k: v
-        for k, v in (("forgetting", args.motion_forgetting), ("margin_m", args.motion_margin))
+        for k, v in (
+            ("forgetting", args.motion_forgetting),
+            ("margin_m", args.motion_margin),
+            ("margin_min_robot_strength_mps2", args.motion_margin_min_robot_strength),
+        )
         if v is not None
     }
     if args.motion_model or args.motion_frozen or motion_options:
         if not args.motion_model:
             raise SystemExit(
-                "--motion-frozen / --motion-forgetting / --motion-margin need --motion-model"
+                "--motion-frozen / --motion-forgetting / --motion-margin(-min-robot-strength) need "
+                "--motion-model"
             )
         if args.query_env:
             raise SystemExit(

@@ -79,6 +79,12 @@ class MotionModelConfig:
             candidate action that passes within this edge distance (m) of a human as a
             collision (a margin for a predicted, not known, crowd; constant velocity gets
             none) unless every candidate does (then only real overlaps count), >= 0.
+        margin_min_robot_strength_mps2: the margin applies only while the predicting
+            candidate's robot repulsion A_r = k·A_h is at least this (m/s²), >= 0; 0 (the
+            default): under every social-force candidate. Among crowds that barely react to
+            the robot (ORCA's humans), the online choice is constant velocity or a weak-A_r
+            candidate, so a threshold keeps the margin where the prediction of a strong
+            reaction is what a near pass relies on.
         time_step_s: Δt of the predictions (the env's control step), > 0.
         prior_errors: the offline score of each candidate, constant velocity first, then the
             grid in (τ, A_h, k) order (:meth:`candidates`); ``None``: all zero (the first
@@ -96,6 +102,7 @@ class MotionModelConfig:
     forgetting: float = 0.8
     huber_mps: float = 0.1
     margin_m: float = 0.0
+    margin_min_robot_strength_mps2: float = 0.0
     time_step_s: float = 0.25
     prior_errors: tuple[float, ...] | None = None
 
@@ -122,6 +129,7 @@ class MotionModelConfig:
             ("interaction_n_per_m", False),
             ("interaction_n_prime_per_m", False),
             ("margin_m", False),
+            ("margin_min_robot_strength_mps2", False),
             ("max_speed_multiplier", True),
             ("huber_mps", True),
             ("time_step_s", True),
@@ -259,8 +267,8 @@ class CrowdMotionModel:
         last_choice: (B,) index of the candidate each observation's prediction came from, at
             the last :meth:`step` (0: constant velocity; :meth:`MotionModelConfig.candidates`).
         last_margin_m: (B,) the lookahead's collision margin for each observation at the last
-            :meth:`step` (:attr:`MotionModelConfig.margin_m` under a social-force candidate,
-            0 under constant velocity).
+            :meth:`step` (:attr:`MotionModelConfig.margin_m` under a social-force candidate
+            whose robot repulsion reaches ``margin_min_robot_strength_mps2``, else 0).
         choice_counts: how often each candidate predicted, over every :meth:`step` since
             construction (for the record of an evaluation).
         episodes_detected: new episodes found from a jump in the observations.
@@ -339,7 +347,8 @@ class CrowdMotionModel:
                 )
             out[i], choice[i] = self._step_one(self._track(i), robot[i], humans[i], mask[i])
         self.last_choice = choice
-        self.last_margin_m = np.where(self._cv[choice], 0.0, self.config.margin_m)
+        weak = self._a_r[choice] < self.config.margin_min_robot_strength_mps2
+        self.last_margin_m = np.where(self._cv[choice] | weak, 0.0, self.config.margin_m)
         np.add.at(self.choice_counts, choice, 1)
         return out
 

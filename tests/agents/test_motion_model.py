@@ -189,6 +189,7 @@ def test_masked_slots_and_non_finite_rows():
         ({"forgetting": 1.0}, "forgetting=1.0"),
         ({"huber_mps": 0.0}, "huber_mps=0.0"),
         ({"margin_m": float("nan")}, "margin_m=nan"),
+        ({"margin_min_robot_strength_mps2": -1.0}, "margin_min_robot_strength_mps2=-1.0"),
         ({"prior_errors": (0.0, 1.0)}, "prior_errors holds 2 values; the grid has 25"),
         ({"prior_errors": (float("inf"),) * 25}, "prior_errors holds inf"),
     ],

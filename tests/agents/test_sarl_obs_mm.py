@@ -121,10 +121,11 @@ def test_reset_drops_the_episode_and_benchmark_builtin():
     assert policy_information(built, "sarl-mm") == "observations"
 
 
-def margin_lookahead(margin_m):
+def margin_lookahead(margin_m, min_robot_strength=0.0):
     """The bundled sarl-mm's lookahead with a social-force motion model of margin ``margin_m``
-    (chosen: its offline score is the lower) for a robot at the origin and a human standing
-    0.4 m (edge to edge) ahead of it."""
+    (chosen: its offline score is the lower; robot repulsion A_r = 5.1 m/s², the margin's
+    threshold ``min_robot_strength``) for a robot at the origin and a human standing 0.4 m
+    (edge to edge) ahead of it."""
     model = load_sarl_mm()
     cfg = MotionModelConfig(
         relaxation_times_s=(0.5,),
@@ -132,6 +133,7 @@ def margin_lookahead(margin_m):
         robot_factors=(1.0,),
         prior_errors=(1.0, 0.0),
         margin_m=margin_m,
+        margin_min_robot_strength_mps2=min_robot_strength,
     )
     model.policy.motion_model = CrowdMotionModel(cfg)
     humans = np.zeros((2, 5), dtype=np.float32)
@@ -157,6 +159,20 @@ def test_motion_model_margin_counts_near_passes_as_collisions():
     every, _ = margin_lookahead(2.0)
     np.testing.assert_array_equal(every.terminal, plain.terminal)
     np.testing.assert_array_equal(every.q_values, plain.q_values)
+
+
+def test_motion_model_margin_only_under_a_strong_enough_robot_repulsion():
+    plain, _ = margin_lookahead(0.0)
+    near, _ = margin_lookahead(0.3)
+    # The chosen candidate's A_r is 5.1 m/s²: a threshold at it keeps the margin, above it
+    # the lookahead is the margin-free one exactly.
+    kept, _ = margin_lookahead(0.3, min_robot_strength=5.1)
+    dropped, _ = margin_lookahead(0.3, min_robot_strength=5.2)
+    np.testing.assert_array_equal(kept.terminal, near.terminal)
+    np.testing.assert_array_equal(kept.q_values, near.q_values)
+    np.testing.assert_array_equal(dropped.terminal, plain.terminal)
+    np.testing.assert_array_equal(dropped.q_values, plain.q_values)
+    assert near.terminal.any() and not plain.terminal.any()
 
 
 def test_bundled_file_saves_back_byte_for_byte(tmp_path):
