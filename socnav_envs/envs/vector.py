@@ -58,10 +58,12 @@ class SocNavVectorEnv(VectorEnv):
     :class:`~socnav_envs.core.episode.Episode` and ``np_random``). ``reset`` resets each world
     through that env; ``step`` steps all of them together through the episode core
     (:func:`~socnav_envs.core.episode.simulate_episodes`: the crowd models, the worlds' pair
-    checks and free flight batched over the worlds with NumPy, one RVO2 simulator per world
-    for ORCA, pymunk for the worlds with a possible contact), then commits each world's
-    transition through that world's public :meth:`SocNavEnv.commit_step` (the very commit its
-    own ``step`` makes: observation, reward, flags, info, ``needs_reset`` once it ends) and
+    checks, free flight and walk-back batched over the worlds in compiled kernels and NumPy,
+    pymunk for the worlds with a possible contact), then commits each world's transition
+    through that world's public :meth:`SocNavEnv.commit_step` (the very commit its own
+    ``step`` makes: reward, flags, info, ``needs_reset`` once it ends; with ``observe=False``
+    it returns the observation's inputs, and the observations of all worlds are built in one
+    array computation, :func:`~socnav_envs.observations.stack_robot_observations`) and
     batches the results. It touches no private state of the worlds. Every world's trajectory
     is bit-identical to a single env's with the same seed and actions, across autoresets
     (tested on every id, both human models, contact steps and route goals).
