@@ -14,7 +14,16 @@ walk at in the coming step of ``Δt``:
   (τ, A_h, robot factor k) of the grid in :class:`MotionModelConfig`:
   ``v' = v + Δt·((u − v)/τ + A_h·F_h + k·A_h·F_r)``, capped at ``max_speed_multiplier·|u|``.
   ``F_h`` sums the unit-strength repulsion of every other human the observation shows, ``F_r``
-  the robot's (:func:`repulsion`), ``u`` is the human's intended velocity.
+  the robot's (:func:`repulsion`), ``u`` is the human's intended velocity;
+* optionally (off unless :attr:`MotionModelConfig.orca_time_horizons_s` is set) ORCA
+  predictors, one per (time horizon, preferred-velocity rule): one RVO2 update of the observed
+  crowd by the project's Numba port (:func:`socnav_envs.humans.orca_kernel.orca_velocities`):
+  every visible human at its observed position and velocity, radius + 1 cm (the env's pad),
+  speed limit the fastest it has been seen walking in the episode, the robot as an agent at its
+  observed position and velocity (preferred velocity: its velocity), and each human's
+  preferred velocity inferred from its observed motion: ``"observed"`` its velocity,
+  ``"fastest"`` its velocity's direction at that fastest speed (a human slowed by avoidance
+  walks back up to its own speed).
 
 **Intent.** A human's intended velocity ``u`` (where it wants to go, at what speed) is not in
 the observation. Each social-force candidate infers it from the last observed step by inverting
@@ -54,6 +63,10 @@ from socnav_envs.core.config import ConfigError, config_from_dict
 #: or a human faster than :data:`NEW_EPISODE_HUMAN_JUMP_MPS`, starts a new episode.
 NEW_EPISODE_JUMP_STEPS = 3.0
 NEW_EPISODE_HUMAN_JUMP_MPS = 6.0
+#: The ORCA candidates' preferred-velocity rules (:attr:`MotionModelConfig.orca_preferred`).
+ORCA_PREFERRED = ("observed", "fastest")
+#: Added to each observed radius for the ORCA candidates, as the env's ORCA humans add it.
+ORCA_RADIUS_PAD_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -86,9 +99,18 @@ class MotionModelConfig:
             candidate, so a threshold keeps the margin where the prediction of a strong
             reaction is what a near pass relies on.
         time_step_s: Δt of the predictions (the env's control step), > 0.
+        orca_time_horizons_s: the ORCA candidates' time horizons (s), each > 0; ``()`` (the
+            default): no ORCA candidate.
+        orca_preferred: the ORCA candidates' preferred-velocity rules, each ``"observed"``
+            (the human's observed velocity) or ``"fastest"`` (its direction at the fastest speed
+            it was seen walking in the episode); one candidate per (horizon, rule). No
+            collision margin applies while an ORCA candidate predicts.
+        orca_neighbor_dist_m: RVO2's neighbour distance (m) of the ORCA candidates, > 0.
+        orca_max_neighbors: RVO2's ``maxNeighbors`` of the ORCA candidates, an int >= 1.
         prior_errors: the offline score of each candidate, constant velocity first, then the
-            grid in (τ, A_h, k) order (:meth:`candidates`); ``None``: all zero (the first
-            candidate, constant velocity, until online scores differ).
+            grid in (τ, A_h, k) order, then the ORCA candidates in (horizon, rule) order
+            (:meth:`candidates`); ``None``: all zero (the first candidate, constant velocity,
+            until online scores differ).
     """
 
     relaxation_times_s: tuple[float, ...] = (0.5, 1.0)
@@ -104,6 +126,10 @@ class MotionModelConfig:
     margin_m: float = 0.0
     margin_min_robot_strength_mps2: float = 0.0
     time_step_s: float = 0.25
+    orca_time_horizons_s: tuple[float, ...] = ()
+    orca_preferred: tuple[str, ...] = ("observed",)
+    orca_neighbor_dist_m: float = 10.0
+    orca_max_neighbors: int = 10
     prior_errors: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
@@ -111,11 +137,15 @@ class MotionModelConfig:
             ("relaxation_times_s", True),
             ("human_strengths_mps2", False),
             ("robot_factors", False),
+            ("orca_time_horizons_s", True),
         ):
             values = getattr(self, name)
             if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
                 raise ConfigError(f"{name}={values!r} must be a non-empty list of numbers")
             values = tuple(values)
+            if not values and name == "orca_time_horizons_s":
+                object.__setattr__(self, name, ())
+                continue
             if not values:
                 raise ConfigError(f"{name}=() must hold at least one value")
             for v in values:
@@ -133,6 +163,7 @@ class MotionModelConfig:
             ("max_speed_multiplier", True),
             ("huber_mps", True),
             ("time_step_s", True),
+            ("orca_neighbor_dist_m", True),
         ):
             v = getattr(self, name)
             if not _finite(v) or v < 0 or (strictly and v == 0):
@@ -140,6 +171,20 @@ class MotionModelConfig:
                 raise ConfigError(f"{name}={v!r} must be finite and {bound}")
         if not _finite(self.forgetting) or not 0.0 <= self.forgetting < 1.0:
             raise ConfigError(f"forgetting={self.forgetting!r} must be in [0, 1)")
+        rules = self.orca_preferred
+        if isinstance(rules, (str, bytes)) or not isinstance(rules, Sequence) or not rules:
+            raise ConfigError(
+                f"orca_preferred={rules!r} must be a non-empty list of {list(ORCA_PREFERRED)}"
+            )
+        for r in rules:
+            if r not in ORCA_PREFERRED:
+                raise ConfigError(
+                    f"orca_preferred holds {r!r}; each must be one of {list(ORCA_PREFERRED)}"
+                )
+        object.__setattr__(self, "orca_preferred", tuple(rules))
+        k = self.orca_max_neighbors
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ConfigError(f"orca_max_neighbors={k!r} must be an int >= 1")
         if self.prior_errors is not None:
             prior = self.prior_errors
             if isinstance(prior, (str, bytes)) or not isinstance(prior, Sequence):
@@ -149,7 +194,7 @@ class MotionModelConfig:
                 raise ConfigError(
                     f"prior_errors holds {len(prior)} values; the grid has {n} candidates "
                     "(constant velocity + relaxation_times_s x human_strengths_mps2 x "
-                    "robot_factors)"
+                    "robot_factors + orca_time_horizons_s x orca_preferred)"
                 )
             for v in prior:
                 if not _finite(v) or v < 0:
@@ -157,18 +202,28 @@ class MotionModelConfig:
             object.__setattr__(self, "prior_errors", tuple(float(v) for v in prior))
 
     @property
-    def num_candidates(self) -> int:
-        """Constant velocity plus the social-force grid."""
+    def num_social_force(self) -> int:
+        """The social-force grid's size."""
         grid = len(self.relaxation_times_s) * len(self.human_strengths_mps2)
-        return 1 + grid * len(self.robot_factors)
+        return grid * len(self.robot_factors)
 
-    def candidates(self) -> list[tuple[float, float, float] | None]:
-        """``None`` (constant velocity), then (τ, A_h, A_r) of each social-force candidate."""
-        out: list[tuple[float, float, float] | None] = [None]
+    @property
+    def num_candidates(self) -> int:
+        """Constant velocity plus the social-force grid plus the ORCA candidates."""
+        orca = len(self.orca_time_horizons_s) * len(self.orca_preferred)
+        return 1 + self.num_social_force + orca
+
+    def candidates(self) -> list[tuple[float, float, float] | tuple[str, float, str] | None]:
+        """``None`` (constant velocity), then (τ, A_h, A_r) of each social-force candidate, then
+        ``("orca", time horizon, rule)`` of each ORCA candidate."""
+        out: list = [None]
         for tau in self.relaxation_times_s:
             for a_h in self.human_strengths_mps2:
                 for k in self.robot_factors:
                     out.append((tau, a_h, k * a_h))
+        for horizon in self.orca_time_horizons_s:
+            for rule in self.orca_preferred:
+                out.append(("orca", horizon, rule))
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -248,6 +303,7 @@ class _Track:
     def reset(self) -> None:
         self.scores = self.prior.copy()
         self.prev: tuple[np.ndarray, ...] | None = None  # robot, p, v, mask, fh, fr
+        self.fastest: np.ndarray | None = None  # (N,) each slot's fastest observed speed
         self.intent: np.ndarray | None = None  # (C, N, 2)
         self.known: np.ndarray | None = None  # (N,) intent inferred
         self.pred: np.ndarray | None = None  # (C, N, 2) last step's predictions
@@ -285,10 +341,20 @@ class CrowdMotionModel:
             raise TypeError(f"config={config!r} must be a MotionModelConfig")
         self.online = bool(online)
         cands = self.config.candidates()
-        self._cv = np.array([c is None for c in cands])
-        params = np.array([c if c is not None else (1.0, 0.0, 0.0) for c in cands], float)
-        self._tau, self._a_h, self._a_r = params[:, 0], params[:, 1], params[:, 2]
         c = len(cands)
+        n_sf = 1 + self.config.num_social_force  # constant velocity + the social-force grid
+        self._cv = np.array([cand is None for cand in cands])
+        self._orca_cands = [cand for cand in cands[n_sf:]]
+        self._orca = np.arange(c) >= n_sf
+        params = np.array([cand or (1.0, 0.0, 0.0) for cand in cands[:n_sf]], float)
+        self._tau, self._a_h, self._a_r = params[:, 0], params[:, 1], params[:, 2]
+        self._a_r_all = np.concatenate([self._a_r, np.zeros(c - n_sf)])
+        self._orca_params: dict[float, np.ndarray] = {
+            h: np.array(
+                [self.config.orca_neighbor_dist_m, h, h, self.config.time_step_s], np.float32
+            )
+            for h in self.config.orca_time_horizons_s
+        }
         prior = self.config.prior_errors
         self._prior = np.zeros(c) if prior is None else np.asarray(prior, float)
         self._tracks: list[_Track] = []
@@ -302,7 +368,7 @@ class CrowdMotionModel:
 
     @property
     def num_candidates(self) -> int:
-        return len(self._tau)
+        return len(self._cv)
 
     def scores(self, index: int = 0) -> np.ndarray:
         """The candidates' current scores (m²/s²) of env ``index`` (a copy)."""
@@ -347,8 +413,9 @@ class CrowdMotionModel:
                 )
             out[i], choice[i] = self._step_one(self._track(i), robot[i], humans[i], mask[i])
         self.last_choice = choice
-        weak = self._a_r[choice] < self.config.margin_min_robot_strength_mps2
-        self.last_margin_m = np.where(self._cv[choice] | weak, 0.0, self.config.margin_m)
+        weak = self._a_r_all[choice] < self.config.margin_min_robot_strength_mps2
+        none = self._cv[choice] | self._orca[choice] | weak
+        self.last_margin_m = np.where(none, 0.0, self.config.margin_m)
         np.add.at(self.choice_counts, choice, 1)
         return out
 
@@ -368,7 +435,7 @@ class CrowdMotionModel:
                 and np.array_equal(prev[1], p)
                 and (np.array_equal(prev[3], mask))
             ):
-                return self._predict(track, v, prev[4], prev[5], mask)  # the same observation
+                return self._predict(track, robot, humans, prev[4], prev[5], mask)  # the same
         fh = np.zeros((n, 2))
         fr = np.zeros((n, 2))
         idx = np.flatnonzero(mask)
@@ -376,9 +443,11 @@ class CrowdMotionModel:
             pv, vv = p[idx], v[idx]
             fh[idx] = repulsion(pv, vv, pv, vv, cfg, exclude_self=True)
             fr[idx] = repulsion(pv, vv, robot[None, 0:2], robot[None, 2:4], cfg, False)
+        speed = np.sqrt((v**2).sum(-1))
         if prev is None:
-            track.intent = np.repeat(v[None], self.num_candidates, axis=0)
+            track.intent = np.repeat(v[None], len(self._tau), axis=0)
             track.known = np.zeros(n, dtype=bool)
+            track.fastest = np.where(mask, speed, 0.0)
         else:
             _, _, pvel, pmask, pfh, pfr = prev
             both = mask & pmask
@@ -400,11 +469,50 @@ class CrowdMotionModel:
             implied = pvel[None] + self._tau[:, None, None] * (accel[None] - push)
             track.intent = np.where(both[None, :, None], implied, v[None])
             track.known = both
+            track.fastest = np.where(mask, np.maximum(track.fastest, speed), track.fastest)
         track.prev = (robot.copy(), p.copy(), v.copy(), mask.copy(), fh, fr)
-        return self._predict(track, v, fh, fr, mask)
+        return self._predict(track, robot, humans, fh, fr, mask)
 
-    def _predict(self, track: _Track, v, fh, fr, mask) -> tuple[np.ndarray, int]:
+    def _orca_predictions(self, track: _Track, robot, humans, mask) -> np.ndarray:
+        """(K, N, 2) each ORCA candidate's velocities: one RVO2 update of the observed crowd."""
+        from socnav_envs.humans import orca_kernel  # imports numba
+
         cfg = self.config
+        v = humans[:, 2:4]
+        out = np.repeat(v[None], len(self._orca_cands), axis=0)
+        idx = np.flatnonzero(mask)
+        if not len(idx):
+            return out
+        h = len(idx)
+        pos = np.concatenate([humans[idx, 0:2], robot[None, 0:2]]).astype(np.float32)
+        vel = np.concatenate([v[idx], robot[None, 2:4]]).astype(np.float32)
+        radii = np.concatenate([humans[idx, 4], robot[4:5]]) + ORCA_RADIUS_PAD_M
+        fastest = track.fastest[idx]
+        max_speeds = np.concatenate([fastest, [10.0]]).astype(np.float32)
+        unit, speed = _unit(v[idx])
+        prefs = {
+            "observed": vel,
+            "fastest": np.concatenate(
+                [np.where(speed[:, None] > 0, unit * fastest[:, None], 0.0), robot[None, 2:4]]
+            ).astype(np.float32),
+        }
+        targets = np.arange(h, dtype=np.int64)
+        no_obstacles = _NO_OBSTACLES[0]
+        if no_obstacles is None:
+            no_obstacles = _NO_OBSTACLES[0] = orca_kernel.build_obstacles(())
+        for k, (_, horizon, rule) in enumerate(self._orca_cands):
+            new = orca_kernel.orca_velocities(
+                pos, vel, prefs[rule], radii.astype(np.float32), max_speeds,
+                np.arange(h + 1, dtype=np.int64), targets, self._orca_params[horizon],
+                cfg.orca_max_neighbors, no_obstacles,
+            ).astype(np.float64)  # fmt: skip
+            finite = np.isfinite(new).all(-1)  # RVO2 gives NaN for agents on the same spot
+            out[k, idx] = np.where(finite[:, None], new, v[idx])
+        return out
+
+    def _predict(self, track: _Track, robot, humans, fh, fr, mask) -> tuple[np.ndarray, int]:
+        cfg = self.config
+        v = humans[:, 2:4]
         u = track.intent
         accel = (u - v[None]) / self._tau[:, None, None]
         accel = accel + self._a_h[:, None, None] * fh[None] + self._a_r[:, None, None] * fr[None]
@@ -413,7 +521,9 @@ class CrowdMotionModel:
         cap = cfg.max_speed_multiplier * np.sqrt((u**2).sum(-1))
         factor = np.where(speed > cap, cap / np.where(speed > 0, speed, 1.0), 1.0)
         pred = pred * factor[..., None]
-        pred[self._cv] = v[None]
+        pred[self._cv[: len(pred)]] = v[None]
+        if self._orca_cands:
+            pred = np.concatenate([pred, self._orca_predictions(track, robot, humans, mask)])
         pred[:, ~track.known] = v[~track.known]  # first sight: constant velocity
         track.pred = pred
         best = int(np.argmin(track.scores))
@@ -429,6 +539,10 @@ class CrowdMotionModel:
         both = mask & prev[3]
         moved = np.sqrt(((p[both] - prev[1][both]) ** 2).sum(-1))
         return bool(np.any(moved > NEW_EPISODE_HUMAN_JUMP_MPS * dt))
+
+
+#: The empty obstacle set of the ORCA candidates (built on first use, numba imported then).
+_NO_OBSTACLES: list = [None]
 
 
 def fit_prior(

@@ -224,3 +224,117 @@ def test_fit_prior_constant_velocity_error_by_hand():
     assert len(cfg.prior_errors) == cfg.num_candidates
     with pytest.raises(ValueError, match="window_steps=2"):
         fit_prior([name], window_steps=2)
+
+
+#: ORCA candidates only (one horizon, the "observed" rule), beside constant velocity.
+ORCA_ONLY = dict(
+    relaxation_times_s=(0.5,), human_strengths_mps2=(5.1,), robot_factors=(1.0,),
+    orca_time_horizons_s=(5.0,), orca_preferred=("observed",),
+)  # fmt: skip
+
+
+def _orca_crowd(steps):
+    """Three humans crossing in front of a robot, each step one RVO2 update by the project's
+    kernel in which every human prefers its current velocity (and the robot keeps its own):
+    the crowd the ORCA candidate's "observed" rule assumes. Returns (robot, humans) per step."""
+    from socnav_envs.humans import orca_kernel
+
+    p = np.array([[-2.0, 0.1], [2.0, -0.1], [0.0, -2.0]])
+    v = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 0.8]])
+    rp, rv = np.array([0.0, 1.5]), np.array([0.0, -0.5])
+    radii = np.full(4, 0.3 + 0.01, dtype=np.float32)
+    speeds = np.array([1.0, 1.0, 0.8, 10.0], dtype=np.float32)
+    params = np.array([10.0, 5.0, 5.0, DT], dtype=np.float32)
+    empty = orca_kernel.build_obstacles(())
+    out = []
+    for _ in range(steps):
+        out.append((np.concatenate([rp, rv]), np.concatenate([p, v], axis=1)))
+        pos = np.concatenate([p, rp[None]]).astype(np.float32)
+        vel = np.concatenate([v, rv[None]]).astype(np.float32)
+        new = orca_kernel.orca_velocities(
+            pos, vel, vel, radii, speeds, np.arange(4), np.arange(3), params, 10, empty
+        ).astype(np.float64)
+        p, v = p + DT * new, new
+        rp = rp + DT * rv
+    return out
+
+
+def test_orca_candidate_predicts_an_orca_crowd_exactly():
+    model = CrowdMotionModel(MotionModelConfig(**ORCA_ONLY))
+    assert model.config.candidates() == [None, (0.5, 5.1, 5.1), ("orca", 5.0, "observed")]
+    crowd = _orca_crowd(14)
+    cv_err, orca_err = [], []
+    for k, (robot, humans) in enumerate(crowd[:-1]):
+        pred = model.step(obs(robot, humans))[0]
+        if k >= 1:  # from the second sight on
+            nxt = crowd[k + 1][1][:, 2:4]
+            orca_err.append(np.abs(pred - nxt).max() if model.last_choice[0] == 2 else np.inf)
+            cv_err.append(np.abs(humans[:, 2:4] - nxt).max())
+    # The crowd does avoid (constant velocity is off by more than 5 cm/s at some step), and
+    # once the online score has moved to it the ORCA candidate predicts every step to float32 rounding.
+    assert max(cv_err) > 0.05
+    chosen = [e for e in orca_err if np.isfinite(e)]
+    assert len(chosen) >= 8 and max(chosen) < 1e-5
+    assert model.last_margin_m[0] == 0.0  # no margin under an ORCA candidate
+
+
+def test_orca_candidate_sees_the_robot():
+    # The same first two observations with the robot far away: the humans' predicted
+    # velocities differ (ORCA humans avoid the robot reciprocally).
+    crowd = _orca_crowd(3)
+    near, far = CrowdMotionModel(MotionModelConfig(**ORCA_ONLY)), None
+    far = CrowdMotionModel(MotionModelConfig(**ORCA_ONLY))
+    for robot, humans in crowd[:2]:
+        near.step(obs(robot, humans))
+        far.step(obs(FAR_ROBOT, humans))
+    orca_near = near._tracks[0].pred[2]
+    orca_far = far._tracks[0].pred[2]
+    assert np.abs(orca_near - orca_far).max() > 0.01
+
+
+def test_orca_fastest_rule_walks_back_up_to_speed():
+    # One human alone, seen at 1.0 m/s and then slowed to 0.5 m/s along +x: "observed" keeps
+    # 0.5, "fastest" predicts (1.0, 0) (nobody within reach, so ORCA returns the preference).
+    cfg = MotionModelConfig(
+        **{**ORCA_ONLY, "orca_preferred": ("observed", "fastest")}
+    )
+    model = CrowdMotionModel(cfg)
+    model.step(obs(FAR_ROBOT, [[0.0, 0.0, 1.0, 0.0]]))
+    model.step(obs(FAR_ROBOT, [[0.25, 0.0, 0.5, 0.0]]))
+    pred = model._tracks[0].pred
+    np.testing.assert_allclose(pred[2, 0], [0.5, 0.0], atol=1e-7)
+    np.testing.assert_allclose(pred[3, 0], [1.0, 0.0], atol=1e-7)
+
+
+def test_orca_off_by_default_and_old_dicts_load():
+    cfg = MotionModelConfig()
+    assert cfg.orca_time_horizons_s == () and cfg.num_candidates == 25
+    old = {k: v for k, v in cfg.to_dict().items() if not k.startswith("orca_")}
+    assert MotionModelConfig.from_dict(old) == cfg
+    on = MotionModelConfig(orca_time_horizons_s=(5.0, 2.0), orca_preferred=("observed", "fastest"))
+    assert on.num_candidates == 29
+    assert on.candidates()[25:] == [
+        ("orca", 5.0, "observed"), ("orca", 5.0, "fastest"),
+        ("orca", 2.0, "observed"), ("orca", 2.0, "fastest"),
+    ]  # fmt: skip
+    assert MotionModelConfig.from_dict(on.to_dict()) == on
+    with pytest.raises(ConfigError, match="29 candidates"):
+        MotionModelConfig(orca_time_horizons_s=(5.0,), prior_errors=[0.0] * 25)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"orca_time_horizons_s": (5.0, 0.0)}, "orca_time_horizons_s holds 0.0"),
+        ({"orca_time_horizons_s": 5.0}, "orca_time_horizons_s=5.0 must be"),
+        ({"orca_preferred": ("goal",)}, "orca_preferred holds 'goal'"),
+        ({"orca_preferred": ()}, "orca_preferred=\\(\\) must be a non-empty"),
+        ({"orca_preferred": "observed"}, "orca_preferred='observed' must be"),
+        ({"orca_neighbor_dist_m": 0.0}, "orca_neighbor_dist_m=0.0"),
+        ({"orca_max_neighbors": 0}, "orca_max_neighbors=0"),
+        ({"orca_max_neighbors": 2.0}, "orca_max_neighbors=2.0"),
+    ],
+)
+def test_orca_config_rejects_bad_values(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        MotionModelConfig(**kwargs)
