@@ -271,7 +271,8 @@ def test_orca_candidate_predicts_an_orca_crowd_exactly():
             orca_err.append(np.abs(pred - nxt).max() if model.last_choice[0] == 2 else np.inf)
             cv_err.append(np.abs(humans[:, 2:4] - nxt).max())
     # The crowd does avoid (constant velocity is off by more than 5 cm/s at some step), and
-    # once the online score has moved to it the ORCA candidate predicts every step to float32 rounding.
+    # once the online score has moved to it the ORCA candidate predicts every step to float32
+    # rounding.
     assert max(cv_err) > 0.05
     chosen = [e for e in orca_err if np.isfinite(e)]
     assert len(chosen) >= 8 and max(chosen) < 1e-5
@@ -318,7 +319,7 @@ def test_orca_off_by_default_and_old_dicts_load():
         ("orca", 2.0, "observed"), ("orca", 2.0, "fastest"),
     ]  # fmt: skip
     assert MotionModelConfig.from_dict(on.to_dict()) == on
-    with pytest.raises(ConfigError, match="29 candidates"):
+    with pytest.raises(ConfigError, match="26 candidates"):
         MotionModelConfig(orca_time_horizons_s=(5.0,), prior_errors=[0.0] * 25)
 
 
