@@ -5,7 +5,9 @@ is given a desired velocity by its controller. Over the step the exact minimum d
 every pair of bodies under constant velocity is computed first:
 
 * if no pair can come within ``contact_margin_m`` of touching (and no body nears a wall), the
-  step is free flight and is integrated exactly in numpy (p + v dt);
+  step is free flight, p + v dt (the pair check and free flight of one command in a compiled
+  kernel, :func:`simulate_group`, the same bytes as the NumPy computation of a candidate
+  batch);
 * otherwise the step goes to the world's contact solver
   (:class:`~socnav_envs.core.contacts.ContactSolver`, ``World.contacts``): pymunk, with enough
   sub-steps that no pair closes by more than ``max_substep_travel_m`` per sub-step and a
@@ -19,6 +21,8 @@ and bit-identical to :meth:`World.step`.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -43,7 +47,7 @@ class World:
         config: physical parameters.
         obstacles: static polygons, each a (k, 2) vertex array (k == 2 is a wall segment).
         compiled: whether a one-command step (the single env's) runs the compiled pair check
-            and free flight of the vector env (:func:`~socnav_envs.core.worlds.simulate_group`,
+            and free flight of the vector env (:func:`simulate_group`,
             imports numba on the first step) or the NumPy one; the same bytes either way.
             The episode turns it off with ``orca={"backend": "pyrvo"}``, the configuration
             that imports no numba.
@@ -192,8 +196,6 @@ class World:
         if batch == 1 and self.compiled:
             # One candidate (a step): the compiled pair check and free flight of the vector
             # env's worlds (the same float64 operations as the NumPy ones below).
-            from socnav_envs.core.worlds import simulate_group  # (imports numba)
-
             return simulate_group([self], rv, hv[None], headings)
         if batch == 1:
             # The same in NumPy: every pair at once, no per-candidate bookkeeping.
@@ -276,3 +278,86 @@ class World:
             touch_gap = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], dt)
             touch_gap += self._gap_offset
         return self.contacts.step(self.positions, vel, headings, touch_gap)
+
+
+def _free_flight(
+    pos: np.ndarray, v: np.ndarray, offset: np.ndarray, dt: float, R: int, margin: float,
+    exact_all: bool = False,
+):  # fmt: skip
+    """The pair gaps ``pair_distances_over_step(pos, v, dt) + offset`` (G, m, m) and whether each
+    world's are all exact (G,), their world minima (G,) (exact where below ``margin``), the
+    robots' nearest-human and nearest-robot gaps (G, R) and the free-flight positions
+    ``pos + v * dt``, in one compiled call (:func:`socnav_envs.core.worlds_jit.free_flight`:
+    the same operations, the same bytes; human pairs clearly farther than ``margin`` apart are
+    left out unless ``exact_all``)."""
+    from socnav_envs.core import worlds_jit  # imports numba
+
+    G, m = pos.shape[:2]
+    full = np.empty((G, m, m))
+    exact = np.empty(G, dtype=bool)
+    lowest = np.empty(G)
+    min_h = np.empty((G, R))
+    min_r = np.empty((G, R))
+    moved = np.empty((G, m, 2))
+    worlds_jit.free_flight(
+        pos, v, offset, float(dt), R, float(margin), exact_all, full, exact, lowest, min_h,
+        min_r, moved,
+    )  # fmt: skip
+    return full, exact, lowest, min_h, min_r, moved
+
+
+def simulate_group(
+    worlds: Sequence[World],
+    robot_velocities: np.ndarray,
+    human_velocities: np.ndarray,
+    robot_headings: np.ndarray,
+) -> list[StepOutcome]:
+    """:func:`simulate_worlds` of G worlds of one shape (bodies, robots, time step, margin):
+    their pair checks and free flight in one compiled call, a world with a possible contact
+    its own pymunk step (imports numba). ``World.simulate`` of one command is this with G = 1.
+
+    Args:
+        worlds: G worlds of one shape.
+        robot_velocities: (G, R, 2) float64 desired robot velocities.
+        human_velocities: (G, n, 2) float64 desired human velocities.
+        robot_headings: (G, R) float64 robot headings after the step.
+
+    The velocities must be finite (the callers check them).
+    """
+    rv, hv, headings = robot_velocities, human_velocities, robot_headings
+    first = worlds[0]
+    R, n = first.num_robots, first.num_humans
+    dt, margin = first.config.time_step_s, first.config.contact_margin_m
+    if len(worlds) == 1:  # (views, no copies)
+        pos, offset = first.positions[None], first._gap_offset[None]
+    else:
+        pos = np.array([w.positions for w in worlds])
+        offset = np.array([w._gap_offset for w in worlds])
+    v = np.concatenate([rv, hv], axis=1)
+    full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
+    lowest = lowest.tolist()
+    min_h = min_h if n else None
+    min_r = min_r if R > 1 else None
+    outcomes = []
+    for g, w in enumerate(worlds):
+        if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
+            gaps = full[g]
+            if not exact[g]:  # the contact step reads every pair's exact gap
+                gaps = _free_flight(
+                    pos[g : g + 1], v[g : g + 1], offset[g : g + 1], dt, R, margin, True
+                )[0][0]
+            outcomes.append(w._physics_step(v[g], headings[g], gaps))
+            continue
+        outcomes.append(
+            StepOutcome(
+                positions=moved[g],
+                velocities=v[g],
+                robot_headings=headings[g].copy(),
+                min_human_distance=w._no_distance if min_h is None else min_h[g],
+                min_robot_distance=w._no_distance if min_r is None else min_r[g],
+                collided=w._no_contact,
+                collided_with_robot=w._no_contact,
+                physics=False,
+            )
+        )
+    return outcomes

@@ -13,7 +13,7 @@ import numpy as np
 
 from socnav_envs.core.checks import all_finite
 from socnav_envs.core.metrics import closest_approach
-from socnav_envs.core.world import StepOutcome, World
+from socnav_envs.core.world import StepOutcome, World, simulate_group
 
 
 def pair_distances_over_step(
@@ -34,32 +34,6 @@ def pair_distances_over_step(
     return closest_approach(dx, dy, ux, uy, dt)
 
 
-def _free_flight(
-    pos: np.ndarray, v: np.ndarray, offset: np.ndarray, dt: float, R: int, margin: float,
-    exact_all: bool = False,
-):  # fmt: skip
-    """The pair gaps ``pair_distances_over_step(pos, v, dt) + offset`` (G, m, m) and whether each
-    world's are all exact (G,), their world minima (G,) (exact where below ``margin``), the
-    robots' nearest-human and nearest-robot gaps (G, R) and the free-flight positions
-    ``pos + v * dt``, in one compiled call (:func:`socnav_envs.core.worlds_jit.free_flight`:
-    the same operations, the same bytes; human pairs clearly farther than ``margin`` apart are
-    left out unless ``exact_all``)."""
-    from socnav_envs.core import worlds_jit  # imports numba
-
-    G, m = pos.shape[:2]
-    full = np.empty((G, m, m))
-    exact = np.empty(G, dtype=bool)
-    lowest = np.empty(G)
-    min_h = np.empty((G, R))
-    min_r = np.empty((G, R))
-    moved = np.empty((G, m, 2))
-    worlds_jit.free_flight(
-        pos, v, offset, float(dt), R, float(margin), exact_all, full, exact, lowest, min_h,
-        min_r, moved,
-    )  # fmt: skip
-    return full, exact, lowest, min_h, min_r, moved
-
-
 def simulate_worlds(
     worlds: Sequence[World],
     robot_velocities: np.ndarray,
@@ -70,7 +44,7 @@ def simulate_worlds(
 
     ``simulate_worlds(ws, rv, hv, h)[e]`` is ``ws[e].simulate(rv[e][None], hv[e], h[e][None])[0]``
     bit for bit: worlds of one shape (bodies, robots, time step and margin) get their pair
-    checks and free flight in one compiled call (:func:`simulate_group`;
+    checks and free flight in one compiled call (:func:`~socnav_envs.core.world.simulate_group`;
     :mod:`socnav_envs.core.worlds_jit`, the same float64 operations in the same order as the
     NumPy ones of ``World.simulate``'s candidate batches), and a world with a possible contact
     its own pymunk step.
@@ -98,61 +72,4 @@ def simulate_worlds(
         group = simulate_group([worlds[e] for e in members], rv, hv.reshape(G, n, 2), headings)
         for e, outcome in zip(members, group):
             outcomes[e] = outcome
-    return outcomes
-
-
-def simulate_group(
-    worlds: Sequence[World],
-    robot_velocities: np.ndarray,
-    human_velocities: np.ndarray,
-    robot_headings: np.ndarray,
-) -> list[StepOutcome]:
-    """:func:`simulate_worlds` of G worlds of one shape (bodies, robots, time step, margin):
-    their pair checks and free flight in one compiled call, a world with a possible contact
-    its own pymunk step. ``World.simulate`` of one command is this with G = 1.
-
-    Args:
-        worlds: G worlds of one shape.
-        robot_velocities: (G, R, 2) float64 desired robot velocities.
-        human_velocities: (G, n, 2) float64 desired human velocities.
-        robot_headings: (G, R) float64 robot headings after the step.
-
-    The velocities must be finite (the callers check them).
-    """
-    rv, hv, headings = robot_velocities, human_velocities, robot_headings
-    first = worlds[0]
-    R, n = first.num_robots, first.num_humans
-    dt, margin = first.config.time_step_s, first.config.contact_margin_m
-    if len(worlds) == 1:  # (views, no copies)
-        pos, offset = first.positions[None], first._gap_offset[None]
-    else:
-        pos = np.array([w.positions for w in worlds])
-        offset = np.array([w._gap_offset for w in worlds])
-    v = np.concatenate([rv, hv], axis=1)
-    full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
-    lowest = lowest.tolist()
-    min_h = min_h if n else None
-    min_r = min_r if R > 1 else None
-    outcomes = []
-    for g, w in enumerate(worlds):
-        if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
-            gaps = full[g]
-            if not exact[g]:  # the contact step reads every pair's exact gap
-                gaps = _free_flight(
-                    pos[g : g + 1], v[g : g + 1], offset[g : g + 1], dt, R, margin, True
-                )[0][0]
-            outcomes.append(w._physics_step(v[g], headings[g], gaps))
-            continue
-        outcomes.append(
-            StepOutcome(
-                positions=moved[g],
-                velocities=v[g],
-                robot_headings=headings[g].copy(),
-                min_human_distance=w._no_distance if min_h is None else min_h[g],
-                min_robot_distance=w._no_distance if min_r is None else min_r[g],
-                collided=w._no_contact,
-                collided_with_robot=w._no_contact,
-                physics=False,
-            )
-        )
     return outcomes

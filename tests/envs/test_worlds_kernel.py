@@ -11,8 +11,8 @@ import pytest
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.episode import Episode
 from socnav_envs.core.metrics import min_distance_over_step
-from socnav_envs.core.world import _MIN
-from socnav_envs.core.worlds import _free_flight, pair_distances_over_step, simulate_worlds
+from socnav_envs.core.world import _MIN, _free_flight
+from socnav_envs.core.worlds import pair_distances_over_step, simulate_worlds
 
 
 def _worlds(rng: np.random.Generator, count: int, num_robots: int, **values) -> list:
