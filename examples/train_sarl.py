@@ -270,6 +270,23 @@ def main(argv: list[str] | None = None) -> None:
         "least this (m/s^2; default: the config's, 0 = under every social-force candidate)",
     )
     p.add_argument(
+        "--motion-orca-horizons",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="S",
+        help="add ORCA candidates to the motion model, one per time horizon (s) and "
+        "--motion-orca-preferred rule (default: none)",
+    )
+    p.add_argument(
+        "--motion-orca-preferred",
+        nargs="+",
+        default=None,
+        metavar="RULE",
+        help="the ORCA candidates' preferred-velocity rules: observed, fastest (default: the "
+        "config's, observed); needs --motion-orca-horizons",
+    )
+    p.add_argument(
         "--motion-frozen",
         action="store_true",
         help="freeze the motion model at its ETH/UCY fit (no online update)",
@@ -291,13 +308,16 @@ def main(argv: list[str] | None = None) -> None:
             ("forgetting", args.motion_forgetting),
             ("margin_m", args.motion_margin),
             ("margin_min_robot_strength_mps2", args.motion_margin_min_robot_strength),
+            ("orca_time_horizons_s", args.motion_orca_horizons),
+            ("orca_preferred", args.motion_orca_preferred),
         )
         if v is not None
     }
     if args.motion_model or args.motion_frozen or motion_options:
         if not args.motion_model:
             raise SystemExit(
-                "--motion-frozen / --motion-forgetting / --motion-margin(-min-robot-strength) need "
+                "--motion-frozen / --motion-forgetting / --motion-margin(-min-robot-strength) / "
+                "--motion-orca-horizons / --motion-orca-preferred need "
                 "--motion-model"
             )
         if args.query_env:
