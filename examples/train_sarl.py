@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> None:
         try:
             base = MotionModelConfig(**motion_options)
         except ValueError as e:
-            raise SystemExit(f"--motion-forgetting / --motion-margin: {e}") from None
+            raise SystemExit(f"--motion-* option: {e}") from None
         motion_config, motion_summary = fit_prior(config=base)
         print(
             f"[motion model] ETH/UCY fit: {motion_summary['pairs']} one-step pairs, offline "
