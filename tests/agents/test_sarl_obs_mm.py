@@ -208,3 +208,24 @@ def test_same_seed_same_episode_with_or_without_reset():
     fresh = load_pretrained("sarl-mm")
     assert actions(fresh, reset=False) == first
     assert fresh.policy.motion_model.episodes_detected >= 1
+
+
+def test_bundled_orca_candidates_predict_orca_humans_better_than_constant_velocity():
+    # v3: the bundled model holds two ORCA candidates (horizon 5 s; "observed", "fastest")
+    # after the 25 of v2. Among the env's ORCA humans (the robot visible to them) their summed
+    # one-step loss is below constant velocity's; no margin while one of them predicts.
+    model = load_pretrained("sarl-mm")
+    mm = model.policy.motion_model
+    assert mm.config.candidates()[25:] == [("orca", 5.0, "observed"), ("orca", 5.0, "fastest")]
+    env = gym.make("CircleCrossing-v0", num_humans=5, human_policy="orca", robot_visible=True)
+    obs, _ = env.reset(seed=7)
+    model.reset()
+    for _ in range(30):
+        action, _ = model.predict(obs)
+        if mm.last_choice[0] >= 25:
+            assert mm.last_margin_m[0] == 0.0
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    assert mm.error_count > 50
+    assert mm.error_sum[25] < mm.error_sum[0]
