@@ -476,7 +476,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--dagger-episodes", type=int, default=250, help="episodes per DAgger round")
     p.add_argument("--dagger-epochs", type=int, default=5, help="refit passes per DAgger round")
     p.add_argument("--eval-freq", type=int, default=50_000, help="env steps between validations")
-    p.add_argument("--eval-episodes", type=int, default=100)
+    p.add_argument("--eval-episodes", type=int, default=200)
     p.add_argument("--log", type=Path, help="write the learning curve (JSON) here")
     p.add_argument("--plot", type=Path, help="write the learning curve (PNG) here")
     args = p.parse_args(argv)
