@@ -1,7 +1,7 @@
 """Train the PPO baseline (SB3 PPO, robot-centric view, deep set over humans) and export it.
 
-    python examples/train_ppo.py --out socnav_agents/pretrained/ppo \
-        --log docs/img/ppo_learning_curve.json --plot docs/img/ppo_learning_curve.png
+    python examples/train_ppo.py --out results/ppo/ppo --log results/ppo/curve.json \
+        --plot results/ppo/curve.png
 
 Reads top to bottom, CleanRL-style: the settings, the training envs (the native vector env
 through its SB3 adapter, :func:`socnav_envs.sb3.make_vec_env`, seen robot-centric with the
