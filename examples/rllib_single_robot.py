@@ -89,9 +89,7 @@ def make_config(args) -> PPOConfig:
     register_env(RLLIB_ENV, env_creator)
     return (
         PPOConfig()
-        .environment(
-            RLLIB_ENV, env_config={**ENV_KWARGS, "progress_reward": args.progress_reward}
-        )
+        .environment(RLLIB_ENV, env_config={**ENV_KWARGS, "progress_reward": args.progress_reward})
         .env_runners(
             num_env_runners=args.env_runners,
             num_envs_per_env_runner=args.num_envs,

@@ -185,9 +185,7 @@ def resolve_policies(
     spec (:attr:`PolicySpec.allow_pickle`)."""
     defaults = specs is None
     texts = list(DEFAULT_POLICIES if defaults else specs)
-    parsed = [
-        dataclasses.replace(parse_policy_spec(s), allow_pickle=allow_pickle) for s in texts
-    ]
+    parsed = [dataclasses.replace(parse_policy_spec(s), allow_pickle=allow_pickle) for s in texts]
     if not parsed:
         raise PolicyError("no policy given")
     labels = [s.label for s in parsed]

@@ -147,8 +147,8 @@ def load_sarl(
                 _init_setup_model=False,
                 **hyper,
             )
-            model.observation_space = dict_space(n) if config["observation"] == "dict" else (
-                flat_space(n)
+            model.observation_space = (
+                dict_space(n) if config["observation"] == "dict" else (flat_space(n))
             )
             model.action_space = spaces.Discrete(config["num_actions"])
             model._setup_model()

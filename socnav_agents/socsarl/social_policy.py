@@ -630,9 +630,7 @@ class SocialNavigationPolicy(ObservationPredictor):
         except FileNotFoundError as e:
             raise CheckpointError(f"{saved.path}: the base SARL is missing: {e}") from e
         try:
-            return cls(
-                base, saved.social_module, env=env, sarl_base=saved.base, **saved.options
-            )
+            return cls(base, saved.social_module, env=env, sarl_base=saved.base, **saved.options)
         except (TypeError, ValueError) as e:
             raise CheckpointError(f"{saved.path}: invalid options: {e}") from e
 

@@ -611,8 +611,7 @@ def simulate_episodes(
     outcomes = simulate_worlds([ep.world for ep in episodes], velocities, crowd, headings)
     walked = _walk_back_episodes(episodes, outcomes)
     return [
-        ep.transitions([out], walked=[done])[0]
-        for ep, out, done in zip(episodes, outcomes, walked)
+        ep.transitions([out], walked=[done])[0] for ep, out, done in zip(episodes, outcomes, walked)
     ]
 
 
@@ -655,9 +654,7 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
     once, mixed crowds included; ``None`` entries, and the policies of other models, compute
     their own. Replayed crowds and episodes whose cache is filled are left alone.
     """
-    pending = [
-        ep for ep in episodes if ep._human_velocities is None and ep.replay is None
-    ]
+    pending = [ep for ep in episodes if ep._human_velocities is None and ep.replay is None]
     if len(pending) < 2:
         return
     states = [ep.crowd_state() for ep in pending]

@@ -111,9 +111,7 @@ def human_headings(
     return headings
 
 
-def personal_space_cost(
-    relative: np.ndarray, heading: np.ndarray, speed: np.ndarray
-) -> np.ndarray:
+def personal_space_cost(relative: np.ndarray, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """Kirby's asymmetric Gaussian personal-space cost of a point around a human, in [0, 1].
 
     ``exp(-(x'²/(2σ_x²) + y'²/(2σ_s²)))`` with x' along the human's heading and y' to its
@@ -188,8 +186,7 @@ def hull_distance(point: np.ndarray, hull: np.ndarray) -> float:
         return float(np.hypot(*(point - hull[0])))
     edges = [(hull[i], hull[(i + 1) % len(hull)]) for i in range(len(hull) if len(hull) > 2 else 1)]
     if len(hull) > 2 and all(
-        (b[0] - a[0]) * (point[1] - a[1]) - (b[1] - a[1]) * (point[0] - a[0]) >= 0
-        for a, b in edges
+        (b[0] - a[0]) * (point[1] - a[1]) - (b[1] - a[1]) * (point[0] - a[0]) >= 0 for a, b in edges
     ):
         return 0.0
     return float(min(point_segment_distance(point[None], a, b)[0] for a, b in edges))
@@ -457,4 +454,3 @@ def agent_crowd_metrics(episode: Any, agent: int, steps: int) -> CrowdMetrics:
         human_delay_s=delay,
         human_extra_path_m=extra,
     )
-

@@ -130,7 +130,6 @@ class OrcaPolicy(HumanPolicy):
         rows = map(pyrvo.Vector2.to_tuple, map(sim.get_agent_velocity, idx.tolist()))
         return np.array(list(rows), dtype=np.float64).reshape(len(idx), 2)
 
-
     @staticmethod
     def batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
         """The new velocities of many ORCA policies, policy ``i`` on its own crowd ``states[i]``
@@ -232,8 +231,10 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
 
     sims = tuple(p.sim for p in policies)
     pack = _LAST_PACK[0]
-    if pack is None or len(pack.sims) != len(sims) or any(
-        a is not b for a, b in zip(pack.sims, sims)
+    if (
+        pack is None
+        or len(pack.sims) != len(sims)
+        or any(a is not b for a, b in zip(pack.sims, sims))
     ):
         pack = _LAST_PACK[0] = _BatchPack(sims, policies)
     agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents

@@ -149,9 +149,7 @@ def check_groups(config: Any) -> None:
         )
 
 
-def draw_group_sizes(
-    num_humans: int, groups: GroupConfig, rng: np.random.Generator
-) -> list[int]:
+def draw_group_sizes(num_humans: int, groups: GroupConfig, rng: np.random.Generator) -> list[int]:
     """The sizes of this episode's groups (step 1 of the module docstring)."""
     low, high = groups.sizes
     left = int(math.floor(groups.fraction * num_humans + 0.5))

@@ -296,9 +296,7 @@ def test_orca_candidate_sees_the_robot():
 def test_orca_fastest_rule_walks_back_up_to_speed():
     # One human alone, seen at 1.0 m/s and then slowed to 0.5 m/s along +x: "observed" keeps
     # 0.5, "fastest" predicts (1.0, 0) (nobody within reach, so ORCA returns the preference).
-    cfg = MotionModelConfig(
-        **{**ORCA_ONLY, "orca_preferred": ("observed", "fastest")}
-    )
+    cfg = MotionModelConfig(**{**ORCA_ONLY, "orca_preferred": ("observed", "fastest")})
     model = CrowdMotionModel(cfg)
     model.step(obs(FAR_ROBOT, [[0.0, 0.0, 1.0, 0.0]]))
     model.step(obs(FAR_ROBOT, [[0.25, 0.0, 0.5, 0.0]]))

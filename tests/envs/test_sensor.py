@@ -72,7 +72,10 @@ def test_wall_segments_are_the_worlds():
 def test_range_is_inclusive_and_on_centres():
     near = SensorConfig(range_m=3.0)
     assert seen(near, [(2.9, 0.0), (3.0, 0.0), (0.0, -3.1), (2.1, 2.1)]) == [
-        True, True, False, True,
+        True,
+        True,
+        False,
+        True,
     ]  # fmt: skip  (2.1 √2 = 2.97 m)
     assert seen(SensorConfig(), [(1e3, 0.0)]) == [True]  # inf: unlimited
 

@@ -212,18 +212,14 @@ def test_robot_passing_a_standing_human_at_a_known_offset():
     costs = [kirby(x, y, hx, hy, heading, 0.0) for x, y in states]
     assert m["personal_space_cost"] == pytest.approx(np.mean(costs), abs=1e-9)
     assert m["min_time_to_collision_s"] == np.inf  # 0.8 m offset > 0.6 m of radii
-    assert m["mean_speed_mps"] == pytest.approx(
-        (11 * abs(vx) * DT + 25 * DT) / (36 * DT), abs=1e-9
-    )
+    assert m["mean_speed_mps"] == pytest.approx((11 * abs(vx) * DT + 25 * DT) / (36 * DT), abs=1e-9)
     # third differences: non-zero only around the corner (velocity (vx,0) -> (0,1))
     corner = np.array([0.0 - vx, 1.0]) / DT**2  # the jump in acceleration
     jerks = [np.hypot(*corner), np.hypot(*corner)]  # + then - : two third differences
     assert m["mean_jerk_mps3"] == pytest.approx(sum(jerks) / (36 - 2), abs=1e-9)
     goal_dirs = np.array([0.0, 4.0]) - path[:-1]
     motion = np.diff(path, axis=0)
-    angles = [
-        abs(math.atan2(s[0] * g[1] - s[1] * g[0], s @ g)) for s, g in zip(motion, goal_dirs)
-    ]
+    angles = [abs(math.atan2(s[0] * g[1] - s[1] * g[0], s @ g)) for s, g in zip(motion, goal_dirs)]
     assert m["path_irregularity_rad"] == pytest.approx(np.mean(angles), abs=1e-9)
     assert m["group_intrusions"] == 0
     assert m["human_delay_s"] is None and m["human_extra_path_m"] is None

@@ -575,8 +575,7 @@ def test_policy_batch_equals_each_policy_alone():
     assert OrcaPolicy.batch(reference, first) == [None] * len(sizes)
     for step in range(8):
         states = [
-            dataclasses.replace(s, positions=s.positions + 0.1 * step * s.velocities)
-            for s in first
+            dataclasses.replace(s, positions=s.positions + 0.1 * step * s.velocities) for s in first
         ]
         if step == 5:  # slot 2 starts a new episode: a new policy, a new batch
             batched[2], alone[2] = policies("numba")[2], policies("numba")[2]

@@ -249,8 +249,13 @@ def _random_states(rng, count: int, n: int, grouped: bool) -> list[CrowdState]:
     for _ in range(count):
         ids = rng.integers(-1, 3, n) if grouped else np.zeros(0, dtype=np.int64)
         states.append(
-            make_state(rng.uniform(-3, 3, (n, 2)), rng.normal(0, 0.6, (n, 2)),
-                       rng.uniform(-3, 3, (n, 2)), ids, obstacles=(WALL,))  # fmt: skip
+            make_state(
+                rng.uniform(-3, 3, (n, 2)),
+                rng.normal(0, 0.6, (n, 2)),
+                rng.uniform(-3, 3, (n, 2)),
+                ids,
+                obstacles=(WALL,),
+            )  # fmt: skip
         )
     return states
 

@@ -134,9 +134,14 @@ def test_recorded_episode_states_within_bound(monkeypatch):
     subset), each computed by both backends."""
     records = (
         _record(monkeypatch, "socnav_envs:GroupCrossing-v0", 16)
-        + _record(monkeypatch, "socnav_envs:SquareCrossing-v0", 8, num_humans=10,
-                  human_policy={"social_force": 0.6, "orca": 0.4},
-                  obstacles=(tuple(map(tuple, PILLAR)),))  # fmt: skip
+        + _record(
+            monkeypatch,
+            "socnav_envs:SquareCrossing-v0",
+            8,
+            num_humans=10,
+            human_policy={"social_force": 0.6, "orca": 0.4},
+            obstacles=(tuple(map(tuple, PILLAR)),),
+        )  # fmt: skip
         + _record(monkeypatch, "socnav_envs:NarrowCorridor-v0", 6, human_policy="social_force")
     )
     updates, worst, subsets, grouped = 0, 0.0, 0, 0
