@@ -588,20 +588,13 @@ _NO_IDS = np.zeros(0, dtype=np.int64)
 def kernel_params(config: SocialForceConfig) -> np.ndarray:
     """The compiled kernel's (19,) float64 parameter vector of a config
     (``social_force_jit.PARAM_FIELDS``: the flags as 1.0 / 0.0, then
-    :data:`MIN_INTERACTION_RANGE_M`)."""
-    values = [float(getattr(config, name)) for name in _KERNEL_FIELDS]
+    :data:`MIN_INTERACTION_RANGE_M`). Imports the kernel module (and numba): only the numba
+    backend calls it."""
+    from socnav_envs.humans import social_force_jit  # imports numba
+
+    # Every field but the last (the floor, not a config field).
+    values = [float(getattr(config, name)) for name in social_force_jit.PARAM_FIELDS[:-1]]
     return np.array([*values, MIN_INTERACTION_RANGE_M], dtype=np.float64)
-
-
-#: The config fields of the kernel's parameter vector, in its order (the last row is the floor).
-_KERNEL_FIELDS = (
-    "relaxation_time_s", "goal_threshold_m", "stop_distance_m", "agent_strength_mps2",
-    "interaction_lambda_s_per_m", "interaction_gamma_m", "interaction_n_per_m",
-    "interaction_n_prime_per_m", "obstacle_strength_mps2", "obstacle_sigma_m",
-    "obstacle_threshold_m", "max_speed_multiplier", "group_coherence_factor_per_s2",
-    "group_repulsion_factor_per_s2", "group_repulsion_threshold_m", "group_gaze_strength_mps2",
-    "wrap_interaction_angle", "soften_coherence_by_distance",
-)  # fmt: skip
 
 
 def _points(policy, obstacles: tuple) -> np.ndarray:
