@@ -6,6 +6,9 @@ from __future__ import annotations
 import math
 import os
 import platform
+import subprocess
+import sys
+import tempfile
 from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
@@ -53,3 +56,15 @@ def bare_pyrvo_s_per_step(num_humans: int, steps: int, clock) -> float:
         for i in range(n):
             sim.get_agent_velocity(i)
     return (clock() - t0) / steps
+
+
+def cold_and_warm_outputs(code: str, *args: str) -> tuple[str, str]:
+    """The stdout of ``python -c code *args`` run twice in fresh processes sharing a new, empty
+    ``NUMBA_CACHE_DIR``: *cold* (Numba compiles and writes the cache), then *warm* (it loads
+    the cache the first run wrote)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", code, *args]
+        cold = subprocess.run(run, env=env, check=True, capture_output=True, text=True).stdout
+        warm = subprocess.run(run, env=env, check=True, capture_output=True, text=True).stdout
+    return cold, warm

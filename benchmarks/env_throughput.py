@@ -32,13 +32,18 @@ import os
 import pickle
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from _table import bare_pyrvo_s_per_step, machine_line, markdown_table, write_report
+from _table import (
+    bare_pyrvo_s_per_step,
+    cold_and_warm_outputs,
+    machine_line,
+    markdown_table,
+    write_report,
+)
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "benchmarks" / "env_throughput.md"
 
@@ -270,16 +275,11 @@ def first_step_s(kwargs: dict, num_envs: int) -> dict[str, tuple[float, float]]:
     """Wall seconds of the first ``step`` in a fresh process (after ``reset``; the JIT
     compiles or loads the kernels there), and of make + reset + first step: ``"cold"`` with
     an empty Numba cache, ``"warm"`` with the cache the cold run wrote."""
+    code = FIRST_STEP.format(kwargs=kwargs, num_envs=num_envs)
     out = {}
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        code = FIRST_STEP.format(kwargs=kwargs, num_envs=num_envs)
-        for name in ("cold", "warm"):
-            run = subprocess.run(
-                [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
-            )
-            step, total = (float(v) for v in run.stdout.split()[-2:])
-            out[name] = (step, total)
+    for name, stdout in zip(("cold", "warm"), cold_and_warm_outputs(code)):
+        step, total = (float(v) for v in stdout.split()[-2:])
+        out[name] = (step, total)
     return out
 
 

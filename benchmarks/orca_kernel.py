@@ -29,9 +29,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _table import (  # noqa: E402
     bare_pyrvo_s_per_step,
+    cold_and_warm_outputs,
     machine_line,
     markdown_table,
     write_report,
@@ -306,12 +305,8 @@ print(f"{time.perf_counter() - t0:.6f}")
 def first_call_s(script: str = FIRST_CALL, *args: str) -> tuple[float, float]:
     """Seconds of the first call of a fresh process (``import numba``, the kernel's compile or
     cache load): with an empty cache, then with the cache it wrote."""
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        run = [sys.executable, "-c", script, *args]
-        cold = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
-        warm = float(subprocess.run(run, env=env, check=True, capture_output=True).stdout)
-    return cold, warm
+    cold, warm = cold_and_warm_outputs(script, *args)
+    return float(cold), float(warm)
 
 
 #: The first env step of a fresh process, per backend: label -> env keywords.
