@@ -118,12 +118,15 @@ def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np
     """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero."""
     n = state.num_humans
     if len(policies) == 1 and len(policies[0].indices) == n:  # one model drives everyone
-        vel = np.asarray(policies[0].velocities(state), dtype=np.float64).reshape(n, 2)
+        vel, finite = policies[0].checked_velocities(state)
     else:
         vel = np.zeros((n, 2))
+        finite = True
         for policy in policies:
-            vel[policy.indices] = policy.velocities(state)
-    if not all_finite(vel):
+            rows, ok = policy.checked_velocities(state)
+            vel[policy.indices] = rows
+            finite = finite and ok
+    if not finite:
         raise FloatingPointError("a human policy returned a non-finite velocity")
     return vel
 
@@ -394,29 +397,48 @@ class Episode:
 
     def crowd_state(self) -> CrowdState:
         """What the human policies see now: every human (learnable ones first), robot 0 and,
-        when the robots are visible, the other robots."""
+        when the robots are visible, the other robots.
+
+        The fields that do not move (radii, preferred speeds, visibility, obstacles, groups)
+        are built once and kept while the arrays they come from are the same objects (a new
+        episode, a context phase or a replay's new speeds replace them)."""
         w = self.world
         R = self.num_robots
         visible = self.robot_visible
         others = visible and R > 1
-        return CrowdState(
-            positions=w.positions[R:],
-            velocities=w.velocities[R:],
+        key = getattr(self, "_crowd_constant", None)
+        if (
+            key is None
+            or key[0] is not w.radii
+            or key[1] is not self._human_v_pref
+            or key[2] != visible
+            or key[3] is not self.human_group_ids
+        ):
+            constant = CrowdState.constant_parts(
+                radii=w.radii[R:],
+                v_pref=self._human_v_pref,
+                robot_radius=float(w.radii[0]),
+                robot_visible=visible,
+                obstacles=w.obstacles,
+                time_step_s=self.config.world.time_step_s,
+                extra_agents_radii=w.radii[1:R] if others else _NO_RADII,
+                # Empty (no group terms at all) unless someone walks in a group.
+                group_ids=self.human_group_ids if self.config.groups is not None else _NO_IDS,
+            )
+            key = (w.radii, self._human_v_pref, visible, self.human_group_ids, constant)
+            self._crowd_constant = key
+        pos, vel = w.positions, w.velocities
+        humans = pos[R:]
+        return CrowdState.assemble(
+            key[4],
+            humans,
+            vel[R:],
             # Where each human heads now: its goal, or a scenario's way point round a wall.
-            goals=self.scenario.human_targets(w.positions[R:], self.human_goals),
-            radii=w.radii[R:],
-            v_pref=self._human_v_pref,
-            robot_position=w.positions[0],
-            robot_velocity=w.velocities[0],
-            robot_radius=float(w.radii[0]),
-            robot_visible=visible,
-            obstacles=w.obstacles,
-            time_step_s=self.config.world.time_step_s,
-            extra_agents_positions=w.positions[1:R] if others else _NO_XY,
-            extra_agents_velocities=w.velocities[1:R] if others else _NO_XY,
-            extra_agents_radii=w.radii[1:R] if others else _NO_RADII,
-            # Empty (no group terms at all) unless someone walks in a group.
-            group_ids=self.human_group_ids if self.config.groups is not None else _NO_IDS,
+            self.scenario.human_targets(humans, self.human_goals),
+            pos[0],
+            vel[0],
+            pos[1:R] if others else _NO_XY,
+            vel[1:R] if others else _NO_XY,
         )
 
     def human_velocities(self) -> np.ndarray:

@@ -181,9 +181,18 @@ class World:
         dt = self.config.time_step_s
         rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, self.num_robots, 2)
         hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
+        batch = rv.shape[0]
+        if batch == 1 and self.compiled:
+            # One candidate (a step): the compiled pair check and free flight of the vector
+            # env's worlds (the same float64 operations as the NumPy ones below; the kernel
+            # also checks that the velocities are finite).
+            if robot_headings is None:
+                headings = self.robot_headings[None]
+            else:
+                headings = np.asarray(robot_headings, dtype=np.float64).reshape(1, -1)
+            return simulate_group([self], rv, hv[None], headings)
         if not all_finite(rv, hv):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
-        batch = rv.shape[0]
         if robot_headings is None:
             headings = np.broadcast_to(self.robot_headings, (batch, self.num_robots)).copy()
         else:
@@ -193,10 +202,6 @@ class World:
         radii = self.radii
         margin = self.config.contact_margin_m
         offset = self._gap_offset
-        if batch == 1 and self.compiled:
-            # One candidate (a step): the compiled pair check and free flight of the vector
-            # env's worlds (the same float64 operations as the NumPy ones below).
-            return simulate_group([self], rv, hv[None], headings)
         if batch == 1:
             # The same in NumPy: every pair at once, no per-candidate bookkeeping.
             v = np.concatenate([rv[0], hv])
@@ -322,7 +327,8 @@ def simulate_group(
         human_velocities: (G, n, 2) float64 desired human velocities.
         robot_headings: (G, R) float64 robot headings after the step.
 
-    The velocities must be finite (the callers check them).
+    Raises:
+        ValueError: a desired velocity that is not finite (checked in the compiled call).
     """
     rv, hv, headings = robot_velocities, human_velocities, robot_headings
     first = worlds[0]
@@ -333,8 +339,21 @@ def simulate_group(
     else:
         pos = np.array([w.positions for w in worlds])
         offset = np.array([w._gap_offset for w in worlds])
-    v = np.concatenate([rv, hv], axis=1)
-    full, exact, lowest, min_h, min_r, moved = _free_flight(pos, v, offset, dt, R, margin)
+    from socnav_envs.core import worlds_jit  # imports numba
+
+    G, m = pos.shape[:2]
+    v = np.empty((G, m, 2))
+    full = np.empty((G, m, m))
+    exact = np.empty(G, dtype=bool)
+    lowest = np.empty(G)
+    min_h = np.empty((G, R))
+    min_r = np.empty((G, R))
+    moved = np.empty((G, m, 2))
+    if not worlds_jit.free_flight_step(
+        pos, rv, hv, offset, float(dt), R, float(margin), v, full, exact, lowest, min_h, min_r,
+        moved,
+    ):  # fmt: skip
+        raise ValueError("desired velocities must be finite (got NaN or inf)")
     lowest = lowest.tolist()
     min_h = min_h if n else None
     min_r = min_r if R > 1 else None

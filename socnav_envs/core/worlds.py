@@ -11,7 +11,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from socnav_envs.core.checks import all_finite
 from socnav_envs.core.metrics import closest_approach
 from socnav_envs.core.world import StepOutcome, World, simulate_group
 
@@ -49,6 +48,9 @@ def simulate_worlds(
     NumPy ones of ``World.simulate``'s candidate batches), and a world with a possible contact
     its own pymunk step.
 
+    Raises:
+        ValueError: a desired velocity that is not finite.
+
     Args:
         worlds: E worlds.
         robot_velocities: (E, R, 2) desired robot velocities.
@@ -66,8 +68,6 @@ def simulate_worlds(
         # (np.array of a list of equal-shape arrays: np.stack's array at a third of its cost
         # for many small ones; it refuses unequal shapes as np.stack does)
         hv = np.array([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
-        if not all_finite(rv, hv):
-            raise ValueError("desired velocities must be finite (got NaN or inf)")
         headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
         group = simulate_group([worlds[e] for e in members], rv, hv.reshape(G, n, 2), headings)
         for e, outcome in zip(members, group):

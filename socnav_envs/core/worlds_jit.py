@@ -123,3 +123,36 @@ def free_flight(pos, vel, offset, dt, num_robots, margin, exact_all, full, exact
         for i in range(m):
             moved[g, i, 0] = pos[g, i, 0] + vel[g, i, 0] * dt
             moved[g, i, 1] = pos[g, i, 1] + vel[g, i, 1] * dt
+
+
+@njit(cache=True, error_model="numpy")
+def free_flight_step(pos, robot_vel, human_vel, offset, dt, num_robots, margin, vel, full, exact,
+                     lowest, min_h, min_r, moved):  # fmt: skip
+    """:func:`free_flight` of the commanded velocities: the robots' ``robot_vel`` (G, R, 2) and
+    the humans' ``human_vel`` (G, n, 2) are first written into ``vel`` (G, R + n, 2), as
+    ``np.concatenate([robot_vel, human_vel], axis=1)`` (the step's velocities), then the pair
+    check of :func:`free_flight` (``exact_all`` off) runs on them, unchecked.
+
+    Returns:
+        Whether every commanded velocity is finite (the caller raises if not; the outputs are
+        then meaningless).
+    """
+    G = pos.shape[0]
+    R = num_robots
+    n = human_vel.shape[1]
+    finite = True
+    for g in range(G):
+        for i in range(R):
+            for c in range(2):
+                x = robot_vel[g, i, c]
+                vel[g, i, c] = x
+                if not math.isfinite(x):
+                    finite = False
+        for i in range(n):
+            for c in range(2):
+                x = human_vel[g, i, c]
+                vel[g, R + i, c] = x
+                if not math.isfinite(x):
+                    finite = False
+    free_flight(pos, vel, offset, dt, R, margin, False, full, exact, lowest, min_h, min_r, moved)
+    return finite

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from socnav_envs.core.checks import all_finite
+
 
 def _read_only(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -73,6 +75,49 @@ class CrowdState:
     def num_humans(self) -> int:
         return int(self.positions.shape[0])
 
+    @classmethod
+    def constant_parts(cls, **values) -> dict:
+        """The fields that stay fixed from step to step (every field but those of
+        :meth:`assemble`), checked by name, for :meth:`assemble`: an episode builds them once
+        and again only when one of them changes.
+
+        Raises:
+            TypeError: a missing or unknown field name.
+        """
+        if set(values) != _CONSTANT_FIELDS:
+            missing = sorted(_CONSTANT_FIELDS - set(values))
+            unknown = sorted(set(values) - _CONSTANT_FIELDS)
+            raise TypeError(f"constant_parts: missing fields {missing}, unknown fields {unknown}")
+        return values
+
+    @classmethod
+    def assemble(
+        cls,
+        constant: dict,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        goals: np.ndarray,
+        robot_position: np.ndarray,
+        robot_velocity: np.ndarray,
+        extra_agents_positions: np.ndarray,
+        extra_agents_velocities: np.ndarray,
+    ) -> CrowdState:
+        """The state of these moving parts and the ``constant`` ones (:meth:`constant_parts`):
+        the object the constructor builds with the same values (it checks nothing either),
+        filled by one dictionary update instead of fifteen frozen-field assignments (a third of
+        the cost, on the step's hot path)."""
+        state = object.__new__(cls)
+        fields = state.__dict__
+        fields.update(constant)
+        fields["positions"] = positions
+        fields["velocities"] = velocities
+        fields["goals"] = goals
+        fields["robot_position"] = robot_position
+        fields["robot_velocity"] = robot_velocity
+        fields["extra_agents_positions"] = extra_agents_positions
+        fields["extra_agents_velocities"] = extra_agents_velocities
+        return state
+
     def visible_agents(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, velocities and radii of the non-human agents the humans perceive."""
         if self.robot_visible and len(self.extra_agents_radii) == 0:
@@ -92,6 +137,16 @@ class CrowdState:
             np.vstack([self.robot_velocity[None, :], self.extra_agents_velocities]),
             np.concatenate([[self.robot_radius], self.extra_agents_radii]),
         )
+
+
+#: The fields of :meth:`CrowdState.constant_parts` (those :meth:`CrowdState.assemble` does not
+#: take).
+_CONSTANT_FIELDS = frozenset(
+    {
+        "radii", "v_pref", "robot_radius", "robot_visible", "obstacles", "time_step_s",
+        "extra_agents_radii", "group_ids",
+    }
+)  # fmt: skip
 
 
 class HumanPolicy(ABC):
@@ -116,3 +171,10 @@ class HumanPolicy(ABC):
         Must be a pure function of ``state`` (and of what ``reset`` set up): calling it twice on
         the same state returns the same array.
         """
+
+    def checked_velocities(self, state: CrowdState) -> tuple[np.ndarray, bool]:
+        """:meth:`velocities` as a float64 (len(indices), 2) array, and whether every entry is
+        finite (what the episode checks before it uses them). A model whose compiled call
+        already knows the answer overrides this to spare the second pass."""
+        vel = np.asarray(self.velocities(state), dtype=np.float64).reshape(len(self.indices), 2)
+        return vel, all_finite(vel)

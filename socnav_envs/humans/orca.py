@@ -50,7 +50,7 @@ class OrcaPolicy(HumanPolicy):
     def _build(self, state: CrowdState) -> pyrvo.RVOSimulator | _KernelSim:
         cfg = self.config
         if cfg.backend == "numba":
-            sim = _KernelSim(cfg, state)
+            sim = _KernelSim(cfg, state, self.indices)
             self._num_agents = sim.num_agents
             return sim
         sim = pyrvo.RVOSimulator()
@@ -112,7 +112,7 @@ class OrcaPolicy(HumanPolicy):
             )
         idx = self.indices
         if isinstance(sim, _KernelSim):
-            return sim.velocities(state, idx, agent_pos, agent_vel)
+            return sim.velocities(state, idx, agent_pos, agent_vel)[0]
         pref = _preferred_velocities(state, idx)
         set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
         set_pref = sim.set_agent_pref_velocity
@@ -130,6 +130,17 @@ class OrcaPolicy(HumanPolicy):
         rows = map(pyrvo.Vector2.to_tuple, map(sim.get_agent_velocity, idx.tolist()))
         return np.array(list(rows), dtype=np.float64).reshape(len(idx), 2)
 
+    def checked_velocities(self, state: CrowdState) -> tuple[np.ndarray, bool]:
+        """:meth:`velocities` and whether they are all finite; with the ``"numba"`` backend the
+        compiled call tells (no second pass over the result)."""
+        sim = self.sim
+        if isinstance(sim, _KernelSim) and hasattr(self, "indices"):
+            agent_pos, agent_vel, _ = state.visible_agents()
+            if state.num_humans + len(agent_pos) != self._num_agents:
+                self.velocities(state)  # (raises the size error)
+            return sim.velocities(state, self.indices, agent_pos, agent_vel)
+        return super().checked_velocities(state)
+
     @staticmethod
     def batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
         """The new velocities of many ORCA policies, policy ``i`` on its own crowd ``states[i]``
@@ -137,12 +148,12 @@ class OrcaPolicy(HumanPolicy):
         bit for bit.
 
         The policies of the ``"numba"`` backend that share their parameters and time step get
-        theirs from ONE call of the batch kernel
-        (:func:`~socnav_envs.humans.orca_jit.orca_velocities_batch`: each world its own RVO2
-        update, its k-d tree order carried as its own simulator carries it), with the goal
-        velocities of all their humans in one NumPy computation (element-wise, so each crowd's
-        own values). The entries of the ``"pyrvo"`` policies are ``None``: RVO2's simulators
-        step one at a time, the caller calls their :meth:`velocities`.
+        theirs from ONE compiled call
+        (:func:`~socnav_envs.humans.orca_jit.crowd_velocities_batch`: the goal velocities, the
+        float32 rounding and each world's own RVO2 update, its k-d tree order carried as its
+        own simulator carries it; the single env's :meth:`velocities` is the same call for one
+        world). The entries of the ``"pyrvo"`` policies are ``None``: RVO2's simulators step one
+        at a time, the caller calls their :meth:`velocities`.
 
         Raises:
             RuntimeError: a policy that was never reset.
@@ -177,9 +188,9 @@ _LAST_PACK: list = [None]
 
 class _BatchPack:
     """The constant arrays of a batch of kernel simulators, concatenated world after world: radii,
-    speed limits, targets, the obstacles, and the rows of the humans and of the other agents.
-    Each simulator's k-d tree order becomes a view into the batch's ``order``, so that the
-    kernel's in-place permutation is the simulator's own."""
+    speed limits, targets, which humans the policies drive, the obstacles and the offsets of each
+    world's humans and agents. Each simulator's k-d tree order becomes a view into the batch's
+    ``order``, so that the kernel's in-place permutation is the simulator's own."""
 
     def __init__(self, sims: tuple, policies: Sequence[OrcaPolicy]) -> None:
         from socnav_envs.humans import orca_kernel
@@ -187,6 +198,7 @@ class _BatchPack:
         self.sims = sims
         cat = np.concatenate
         self.agent_start = np.cumsum([0, *(sim.num_agents for sim in sims)], dtype=np.int64)
+        self.human_start = np.cumsum([0, *(sim.num_humans for sim in sims)], dtype=np.int64)
         self.radii = cat([sim.radii for sim in sims])
         self.max_speeds = cat([sim.max_speeds for sim in sims])
         self.order = cat([sim.order for sim in sims])
@@ -202,27 +214,14 @@ class _BatchPack:
             self.obstacles = orca_kernel.PackedObstacles(
                 _NO_VERTICES, _NO_LINKS, _NO_LINKS, np.full(len(sims), -1), none, none
             )
-        is_human = cat([sim.is_human for sim in sims])
-        self.human_rows = np.flatnonzero(is_human)
-        self.agent_rows = np.flatnonzero(~is_human)
-        self.everyone = all(len(p.indices) == sim.num_humans for p, sim in zip(policies, sims))
-        if not self.everyone:  # which humans of each crowd the policy drives
-            self.driven = cat([_driven(p, sim) for p, sim in zip(policies, sims)])
+        self.driven = cat([sim.driven for sim in sims])
         self.params = sims[0].params
         self.max_neighbors = sims[0].max_neighbors
 
 
 _NO_VERTICES = np.zeros((0, 4), dtype=np.float32)
 _NO_LINKS = np.zeros((0, 3), dtype=np.int64)
-
-
-def _driven(policy: OrcaPolicy, sim: _KernelSim) -> np.ndarray:
-    """(n,) bool: the humans ``policy`` drives (kept on its simulator, built with it)."""
-    driven = getattr(sim, "driven", None)
-    if driven is None:
-        driven = sim.driven = np.zeros(sim.num_humans, dtype=bool)
-        driven[policy.indices] = True
-    return driven
+_NO_AGENTS = np.zeros((0, 2))
 
 
 def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
@@ -245,43 +244,31 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
             agent_pos.append(state.robot_position[None])
             agent_vel.append(state.robot_velocity[None])
             size += 1
-        agent_pos.append(state.extra_agents_positions)
-        agent_vel.append(state.extra_agents_velocities)
+        if len(state.extra_agents_radii):
+            agent_pos.append(state.extra_agents_positions)
+            agent_vel.append(state.extra_agents_velocities)
         if size != sim.num_agents:
             raise ValueError(
                 f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
             )
-    positions = np.concatenate([s.positions for s in states])
-    velocities = np.concatenate([s.velocities for s in states])
-    pref = goal_velocity(
-        positions,
-        np.concatenate([s.goals for s in states]),
-        np.concatenate([s.v_pref for s in states]),
-        states[0].time_step_s,
-    )
-    if not pack.everyone:  # the humans another model drives keep their velocity
-        pref = np.where(pack.driven[:, None], pref, velocities)
-    total = int(pack.agent_start[-1])
-    pos, vel, pv = (np.empty((total, 2), dtype=np.float32) for _ in range(3))
-    rows = pack.human_rows
-    pos[rows], vel[rows], pv[rows] = positions, velocities, pref  # RVO2's float rounding
-    if len(pack.agent_rows):
-        rows = pack.agent_rows
-        pos[rows] = np.concatenate(agent_pos).reshape(-1, 2)
-        vel[rows] = pv[rows] = np.concatenate(agent_vel).reshape(-1, 2)
+    cat = np.concatenate
     o = pack.obstacles
-    out = orca_jit.orca_velocities_batch(
-        pos, vel, pv, pack.radii, pack.max_speeds, pack.order, pack.agent_start, pack.targets,
-        pack.target_start, pack.params, pack.max_neighbors, o.vertices, o.links, o.tree, o.roots,
-        o.vertex_start, o.node_start,
-    ).astype(np.float64)  # fmt: skip
+    out, _ = orca_jit.crowd_velocities_batch(
+        cat([s.positions for s in states]), cat([s.velocities for s in states]),
+        cat([s.goals for s in states]), cat([s.v_pref for s in states]), pack.driven,
+        pack.human_start, cat(agent_pos) if agent_pos else _NO_AGENTS,
+        cat(agent_vel) if agent_vel else _NO_AGENTS, float(states[0].time_step_s), pack.radii,
+        pack.max_speeds, pack.order, pack.agent_start, pack.targets, pack.target_start,
+        pack.params, pack.max_neighbors, o.vertices, o.links, o.tree, o.roots, o.vertex_start,
+        o.node_start,
+    )  # fmt: skip
     bounds = pack.bounds
     return [out[t0:t1] for t0, t1 in zip(bounds[:-1], bounds[1:])]
 
 
 def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:
-    """The humans' preferred velocities: towards the goal for the driven humans ``idx``, the
-    current velocity for the others."""
+    """The humans' preferred velocities (the ``"pyrvo"`` backend's): towards the goal for the
+    driven humans ``idx``, the current velocity for the others."""
     if len(idx) == state.num_humans:  # ORCA drives the whole crowd: no gather/scatter
         return goal_velocity(state.positions, state.goals, state.v_pref, state.time_step_s)
     pref = state.velocities.copy()
@@ -294,12 +281,14 @@ def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:
 class _KernelSim:
     """What an RVO2 simulator holds, as the compiled kernel's arrays (float32 as RVO2 stores
     them): the agents' radii and speed limits, the parameters and the processed obstacles, all
-    fixed when it is built, and RVO2's k-d tree agent order, carried between steps."""
+    fixed when it is built, which humans its policy drives (``indices``), and RVO2's k-d tree
+    agent order, carried between steps. Its :meth:`velocities` is the batch kernel's call for
+    one world (B = 1)."""
 
-    def __init__(self, cfg: OrcaConfig, state: CrowdState) -> None:
+    def __init__(self, cfg: OrcaConfig, state: CrowdState, indices: np.ndarray) -> None:
         from socnav_envs.humans import orca_jit, orca_kernel  # import numba
 
-        self._kernel = orca_jit.crowd_velocities
+        self._kernel = orca_jit.crowd_velocities_batch
         _, _, agent_radii = state.visible_agents()
         # The same float64 sums as the pyrvo path (radius + pad + safety), then RVO2's float.
         radii = [float(r) + RADIUS_PAD_M + cfg.safety_space_m for r in state.radii]
@@ -308,11 +297,11 @@ class _KernelSim:
         speeds = [float(v) for v in state.v_pref] + [10.0] * len(agent_radii)
         self.max_speeds = np.array(speeds, dtype=np.float32)
         self.num_agents = len(radii)
-        self.num_humans = state.num_humans
-        #: Per agent row: a human (True) or another visible agent.
-        self.is_human = np.arange(self.num_agents) < state.num_humans
+        self.num_humans = n = state.num_humans
+        #: (n,) bool: the humans the policy drives (their preferred velocity is the goal's).
+        self.driven = np.zeros(n, dtype=bool)
+        self.driven[indices] = True
         self.order = np.arange(self.num_agents, dtype=np.int64)
-        self._buffers = np.empty((3, self.num_agents, 2), dtype=np.float32)
         self.params = np.array(
             [cfg.neighbor_dist_m, cfg.time_horizon_s, cfg.time_horizon_obst_s, state.time_step_s],
             dtype=np.float32,
@@ -325,12 +314,28 @@ class _KernelSim:
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
+        # The offsets of a batch of this one world.
+        self._starts = (
+            np.array([0, n], dtype=np.int64),
+            np.array([0, self.num_agents], dtype=np.int64),
+            np.array([0, len(indices)], dtype=np.int64),
+        )
+        self._packed = (
+            obstacles.vertices, obstacles.links, obstacles.tree,
+            np.array([obstacles.root], dtype=np.int64),
+            np.array([0, len(obstacles.vertices)], dtype=np.int64),
+            np.array([0, len(obstacles.tree)], dtype=np.int64),
+        )  # fmt: skip
 
     def velocities(
         self, state: CrowdState, idx: np.ndarray, agent_pos: np.ndarray, agent_vel: np.ndarray
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, bool]:
+        """The new velocities (len(idx), 2) of the humans ``idx`` (those of ``driven``) and
+        whether they are all finite."""
+        human_start, agent_start, target_start = self._starts
         return self._kernel(
-            state.positions, state.velocities, _preferred_velocities(state, idx), agent_pos,
-            agent_vel, self._buffers, self.radii, self.max_speeds, self.order, idx, self.params,
-            self.max_neighbors, *self.obstacles,
+            state.positions, state.velocities, state.goals, state.v_pref, self.driven,
+            human_start, agent_pos, agent_vel, float(state.time_step_s), self.radii,
+            self.max_speeds, self.order, agent_start, idx, target_start, self.params,
+            self.max_neighbors, *self._packed,
         )  # fmt: skip

@@ -42,6 +42,8 @@ their arguments, or as the ORCA policy does with arrays it built itself.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -641,42 +643,112 @@ def orca_velocities(
 
 
 @njit(cache=True, error_model="numpy")
-def crowd_velocities(
-    positions, velocities, pref, agent_pos, agent_vel, buffers, radii, max_speeds, order,
-    targets, params, max_neighbors, verts, links, tree, root,
-):  # fmt: skip
-    """``orca_velocities`` on a crowd state's float64 arrays, as the ORCA policy calls it.
+def _max_nan(a, b):
+    """``np.maximum`` of two float64: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a > b else b
 
-    The humans' ``positions``, ``velocities`` and preferred velocities ``pref`` (n, 2), then the
-    other visible agents' ``agent_pos`` and ``agent_vel`` (m, 2) (their preferred velocity is
-    their velocity) are rounded to float32 into ``buffers`` (3, n + m, 2), as ``pyrvo`` rounds
-    them; the result comes back as float64 (exact).
-    """
+
+@njit(cache=True, error_model="numpy")
+def _min_nan(a, b):
+    """``np.minimum`` of two float64: NaN wins."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a < b else b
+
+
+@njit(cache=True, error_model="numpy")
+def goal_velocity(px, py, gx, gy, v_pref, inv_dt):
+    """:func:`socnav_envs.humans.simple.goal_velocity` of one human, the same float64
+    operations in the same order: ``delta = goal - position``, ``scale = min(v_pref /
+    max(hypot(delta), 1e-300), inv_dt)`` (NaN propagating as NumPy's ``maximum`` /
+    ``minimum``), ``delta * scale``. ``math.hypot`` is the C library's ``hypot``, which NumPy's
+    ``np.hypot`` calls too (``tests/humans/test_orca_fused.py`` compares them on 4 million
+    pairs); so the result is the NumPy function's bytes. Returns (vx, vy)."""
+    dx = gx - px
+    dy = gy - py
+    scale = _min_nan(v_pref / _max_nan(math.hypot(dx, dy), 1e-300), inv_dt)
+    return dx * scale, dy * scale
+
+
+@njit(cache=True, error_model="numpy")
+def goal_velocities(positions, goals, v_pref, dt):
+    """:func:`goal_velocity` of every row: (n, 2) float64 (the NumPy function's bytes)."""
     n = positions.shape[0]
-    pos = buffers[0]
-    vel = buffers[1]
-    pv = buffers[2]
+    out = np.empty((n, 2), dtype=np.float64)
+    inv_dt = 1.0 / dt
     for i in range(n):
-        for c in range(2):
-            pos[i, c] = np.float32(positions[i, c])
-            vel[i, c] = np.float32(velocities[i, c])
-            pv[i, c] = np.float32(pref[i, c])
-    for j in range(agent_pos.shape[0]):
-        for c in range(2):
-            pos[n + j, c] = np.float32(agent_pos[j, c])
-            vel[n + j, c] = np.float32(agent_vel[j, c])
-            pv[n + j, c] = np.float32(agent_vel[j, c])
-    k = targets.shape[0]
-    out = np.empty((k, 2), dtype=np.float32)
-    _world_velocities(
-        pos, vel, pv, radii, max_speeds, order, targets, params, max_neighbors, verts, links,
-        tree, root, out,
+        out[i, 0], out[i, 1] = goal_velocity(
+            positions[i, 0], positions[i, 1], goals[i, 0], goals[i, 1], v_pref[i], inv_dt
+        )
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def crowd_velocities_batch(
+    positions, velocities, goals, v_pref, driven, human_start, agent_pos, agent_vel, dt, radii,
+    max_speeds, order, agent_start, targets, target_start, params, max_neighbors, verts, links,
+    tree, roots, vertex_start, node_start,
+):  # fmt: skip
+    """The ORCA step of B crowds from their crowd states' float64 arrays, in one call: what the
+    ORCA policy computed with ``goal_velocity``, the float32 rounding and
+    :func:`orca_velocities_batch` one after the other (the same bytes), unchecked.
+
+    World ``w``'s humans are rows ``human_start[w]:human_start[w + 1]`` of ``positions``,
+    ``velocities``, ``goals``, ``v_pref`` and ``driven`` (whether the ORCA policy drives the
+    human: its preferred velocity is then its goal velocity, :func:`goal_velocity` with step
+    ``dt``, else its velocity); its other visible agents (preferred velocity: their velocity) are
+    rows ``agent_start[w] - human_start[w]`` on of ``agent_pos`` / ``agent_vel``, and its RVO2
+    agents the rows ``agent_start[w]:agent_start[w + 1]`` of ``radii``, ``max_speeds`` and
+    ``order`` (its humans first, then its agents); targets, parameters and obstacles as in
+    :func:`orca_velocities_batch`.
+
+    Returns:
+        ((len(targets), 2) float64 new velocities, world after world; whether all are finite).
+    """
+    total = agent_start[agent_start.shape[0] - 1]
+    pos = np.empty((total, 2), dtype=np.float32)
+    vel = np.empty((total, 2), dtype=np.float32)
+    pv = np.empty((total, 2), dtype=np.float32)
+    inv_dt = 1.0 / dt
+    for w in range(agent_start.shape[0] - 1):
+        a0 = agent_start[w]
+        h0, h1 = human_start[w], human_start[w + 1]
+        for i in range(h0, h1):
+            r = a0 + i - h0
+            px, py = positions[i, 0], positions[i, 1]
+            vx, vy = velocities[i, 0], velocities[i, 1]
+            pos[r, 0], pos[r, 1] = np.float32(px), np.float32(py)
+            vel[r, 0], vel[r, 1] = np.float32(vx), np.float32(vy)
+            if driven[i]:
+                vx, vy = goal_velocity(px, py, goals[i, 0], goals[i, 1], v_pref[i], inv_dt)
+            pv[r, 0], pv[r, 1] = np.float32(vx), np.float32(vy)
+        j0 = a0 - h0
+        for r in range(a0 + h1 - h0, agent_start[w + 1]):
+            j = j0 + r - a0 - (h1 - h0)
+            pos[r, 0], pos[r, 1] = np.float32(agent_pos[j, 0]), np.float32(agent_pos[j, 1])
+            vel[r, 0], vel[r, 1] = np.float32(agent_vel[j, 0]), np.float32(agent_vel[j, 1])
+            pv[r, 0], pv[r, 1] = vel[r, 0], vel[r, 1]
+    out = orca_velocities_batch(
+        pos, vel, pv, radii, max_speeds, order, agent_start, targets, target_start, params,
+        max_neighbors, verts, links, tree, roots, vertex_start, node_start,
     )  # fmt: skip
+    k = targets.shape[0]
     result = np.empty((k, 2), dtype=np.float64)
+    finite = True
     for q in range(k):
-        result[q, 0] = out[q, 0]
-        result[q, 1] = out[q, 1]
-    return result
+        x = np.float64(out[q, 0])
+        y = np.float64(out[q, 1])
+        result[q, 0] = x
+        result[q, 1] = y
+        if not (math.isfinite(x) and math.isfinite(y)):
+            finite = False
+    return result, finite
 
 
 @njit(cache=True, error_model="numpy")

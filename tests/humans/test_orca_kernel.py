@@ -155,7 +155,7 @@ def test_kernel_compiles_without_fastmath_and_with_ieee_division():
     """Exactness needs every operation rounded on its own: no fastmath (which would allow
     fused multiply-adds and reordering) and IEEE division by zero (inf/nan as RVO2's C++)."""
     kernels = [f for f in vars(orca_jit).values() if hasattr(f, "targetoptions")]
-    assert len(kernels) == 14
+    assert len(kernels) == 18
     for f in kernels:
         assert not f.targetoptions.get("fastmath"), f.__name__
         assert f.targetoptions.get("error_model") == "numpy", f.__name__
@@ -350,7 +350,12 @@ def _record(monkeypatch, run) -> list[list[tuple[CrowdState, np.ndarray]]]:
         calls.setdefault(id(self), (self, []))[1].append((copy, self.indices.copy()))
         return original(self, state)
 
+    def checked(self, state):  # (the episode's call: through the recorded velocities)
+        vel = recording(self, state)
+        return vel, bool(np.isfinite(vel).all())
+
     monkeypatch.setattr(OrcaPolicy, "velocities", recording)
+    monkeypatch.setattr(OrcaPolicy, "checked_velocities", checked)
     run()
     monkeypatch.undo()
     return [sequence for _, sequence in calls.values()]
