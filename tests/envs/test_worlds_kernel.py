@@ -134,3 +134,56 @@ def test_one_world_step_equals_numpy(num_robots, values):
             w.commit(own)
     if values.get("num_humans") != 0:
         assert physics > 0
+
+
+def test_free_flight_step_hand_case():
+    """One robot and two humans: the step's velocities are the commands side by side, the
+    robot's nearest-human gap is known by hand, and a NaN command is flagged."""
+    from socnav_envs.core import worlds_jit
+
+    pos = np.array([[[0.0, 0.0], [3.0, 0.0], [0.0, 5.0]]])
+    rv = np.array([[[1.0, 0.0]]])
+    hv = np.array([[[-1.0, 0.0], [0.0, 0.0]]])
+    radii = np.array([0.3, 0.3, 0.3])
+    offset = -(radii[:, None] + radii[None])[None].copy()
+    np.fill_diagonal(offset[0], np.inf)
+    out = [np.empty((1, 3, 2)), np.empty((1, 3, 3)), np.empty(1, dtype=bool), np.empty(1),
+           np.empty((1, 1)), np.empty((1, 1)), np.empty((1, 3, 2))]  # fmt: skip
+    assert worlds_jit.free_flight_step(pos, rv, hv, offset, 0.25, 1, 0.001, *out)
+    vel, full, exact, lowest, min_h, min_r, moved = out
+    assert vel.tolist() == [[[1.0, 0.0], [-1.0, 0.0], [0.0, 0.0]]]
+    # Robot and human 1 close at 2 m/s from 3 m apart: 2.5 m after 0.25 s, minus 0.6 m.
+    assert min_h[0, 0] == 2.5 - 0.6 and min_r[0, 0] == np.inf
+    assert moved.tolist() == [[[0.25, 0.0], [2.75, 0.0], [0.0, 5.0]]]
+    assert lowest[0] == min_h[0, 0]
+    hv[0, 1, 0] = np.nan
+    assert not worlds_jit.free_flight_step(pos, rv, hv, offset, 0.25, 1, 0.001, *out)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_non_finite_commands_raise_on_every_face(compiled):
+    """A NaN or inf command stops ``World.simulate`` (one command, compiled or not; a batch)
+    and ``simulate_worlds`` with the same error; with no headings given the robots keep
+    theirs."""
+    rng = np.random.default_rng(4)
+    worlds = _worlds(rng, 3, 1)
+    w = worlds[0]
+    w.compiled = compiled
+    r = np.zeros((1, 1, 2))
+    h = np.zeros((w.num_humans, 2))
+    (out,) = w.simulate(r, h)
+    assert out.robot_headings.tobytes() == w.robot_headings.tobytes()
+    assert out.robot_headings is not w.robot_headings
+    for bad in (np.nan, np.inf):
+        hb = h.copy()
+        hb[2, 1] = bad
+        with pytest.raises(ValueError, match="desired velocities must be finite"):
+            w.simulate(r, hb)
+        with pytest.raises(ValueError, match="desired velocities must be finite"):
+            w.simulate(np.zeros((3, 1, 2)), hb)
+        rb = r.copy()
+        rb[0, 0, 0] = bad
+        with pytest.raises(ValueError, match="desired velocities must be finite"):
+            w.simulate(rb, h)
+        with pytest.raises(ValueError, match="desired velocities must be finite"):
+            simulate_worlds(worlds, np.zeros((3, 1, 2)), [h, h, hb], np.zeros((3, 1)))
