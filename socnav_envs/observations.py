@@ -89,17 +89,47 @@ def crowd_rows(
     ``visible`` ((n,) bool, default all): the humans the agent observes; the others keep their
     slot, masked 0 with a zero row (an unseen human, as padding)."""
     n = len(positions)
-    rows = np.zeros((num_slots, HUMAN_DIM), dtype=np.float32)
-    rows[:n, 0:2] = positions
-    rows[:n, 2:4] = velocities
-    rows[:n, 4] = radii
-    mask = np.zeros(num_slots, dtype=np.int8)
-    mask[:n] = 1
+    rows = (np.empty if n == num_slots else np.zeros)((num_slots, HUMAN_DIM), dtype=np.float32)
+    _fill_crowd(rows, n, positions, velocities, radii)
+    if n == num_slots:
+        mask = _full_mask(num_slots)
+    else:
+        mask = np.zeros(num_slots, dtype=np.int8)
+        mask[:n] = 1
     if visible is not None:
-        hidden = np.flatnonzero(~np.asarray(visible, dtype=bool))
+        _hide(rows, mask, visible)
+    return rows, mask
+
+
+#: num_slots -> a read-only mask of ones (copied: cheaper than ``np.ones``, a Python function).
+_ONES: dict[int, np.ndarray] = {}
+
+
+def _full_mask(num_slots: int) -> np.ndarray:
+    """A fresh int8 mask of ``num_slots`` ones."""
+    ones = _ONES.get(num_slots)
+    if ones is None:
+        ones = _ONES[num_slots] = np.ones(num_slots, dtype=np.int8)
+        ones.flags.writeable = False
+    return ones.copy()
+
+
+def _fill_crowd(
+    rows: np.ndarray, n: int, positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray
+) -> None:
+    """Write n humans' rows px, py, vx, vy, radius into the first n of ``rows`` (num_slots, 5;
+    the caller zeroes the rest): one ``concatenate`` into the float32 rows, each entry the
+    float32 cast of its float64 value, as three slice assignments would give."""
+    out = rows if n == len(rows) else rows[:n]
+    np.concatenate((positions, velocities, np.asarray(radii)[:, None]), axis=1, out=out)
+
+
+def _hide(rows: np.ndarray, mask: np.ndarray, visible: np.ndarray) -> None:
+    """Zero the rows and mask entries of the humans not ``visible`` ((n,) bool)."""
+    hidden = np.flatnonzero(~np.asarray(visible, dtype=bool))
+    if len(hidden):
         rows[hidden] = 0.0
         mask[hidden] = 0
-    return rows, mask
 
 
 def robot_observation(
@@ -115,10 +145,33 @@ def robot_observation(
 ):
     """The single-robot observation (``layout`` ``"dict"`` or ``"flat"``) of a state whose
     body 0 is the robot and bodies 1.. the humans (``visible``: see :func:`crowd_rows`)."""
-    robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
-    humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
-    obs = {"robot": robot, "humans": humans, "mask": mask}
-    return obs if layout == "dict" else flatten(obs)
+    if layout == "dict":
+        robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
+        humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
+        return {"robot": robot, "humans": humans, "mask": mask}
+    # "flat": the entries written straight into one float32 vector, each the same float32 cast
+    # of the same float64 value as ``flatten`` of the dict gives (the mask's 0/1 as 0.0/1.0)
+    n = len(positions) - 1
+    flat = np.empty(flat_size(num_slots), dtype=np.float32)
+    flat[:ROBOT_DIM] = [
+        *positions[0].tolist(),
+        *velocities[0].tolist(),
+        radii[0],
+        *goal.tolist(),
+        v_pref,
+        theta,
+    ]
+    end = ROBOT_DIM + num_slots * HUMAN_DIM
+    rows = flat[ROBOT_DIM:end].reshape(num_slots, HUMAN_DIM)
+    _fill_crowd(rows, n, positions[1:], velocities[1:], radii[1:])
+    if n < num_slots:
+        rows[n:] = 0.0
+    mask = flat[end:]
+    mask[:n] = 1.0
+    mask[n:] = 0.0
+    if visible is not None:
+        _hide(rows, mask, visible)
+    return flat
 
 
 class ObservationView(NamedTuple):

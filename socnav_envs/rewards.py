@@ -105,6 +105,55 @@ def step_reward(name: str, events: StepEvents) -> tuple[float, dict[str, float]]
     return float(sum(terms.values())), terms
 
 
+def scalar_step_reward(
+    name: str,
+    collision: bool,
+    reached_goal: bool,
+    min_distance_m: float,
+    segment_ratio: float,
+    discomfort_dist_m: float,
+    time_step_s: float,
+) -> tuple[float, dict[str, float]]:
+    """:func:`step_reward` of one step's events given as plain Python values (the env step's
+    hot path: no :class:`StepEvents`, no array checks).
+
+    For the built-in rewards (``REWARDS[name]`` is :func:`paper_reward` or
+    :func:`crowdnav_reward`) the terms are computed here with the very float operations of
+    those functions, in their order, and summed as :func:`step_reward` sums them, so the result
+    equals ``step_reward(name, StepEvents(...))`` bit for bit (tested); any other entry of
+    :data:`REWARDS` goes through :func:`step_reward`.
+
+    Args:
+        name: the reward's name in :data:`REWARDS`.
+        collision, reached_goal: Python bools.
+        min_distance_m, segment_ratio, discomfort_dist_m, time_step_s: Python floats
+            (the fields of :class:`StepEvents`).
+    """
+    fn = REWARDS.get(name)
+    if fn is paper_reward:
+        goal = reached_goal and not collision
+        c = COLLISION_PENALTY if collision else 0.0
+        g = segment_ratio if goal else 0.0
+        near = min_distance_m < discomfort_dist_m and not collision and not goal
+        d = -0.1 + min_distance_m / 2.0 if near else 0.0
+    elif fn is crowdnav_reward:
+        goal = reached_goal and not collision
+        c = COLLISION_PENALTY if collision else 0.0
+        g = 1.0 if goal else 0.0
+        near = min_distance_m < discomfort_dist_m and not collision and not goal
+        d = (min_distance_m - discomfort_dist_m) * 0.5 * time_step_s if near else 0.0
+    else:
+        return step_reward(
+            name,
+            StepEvents(
+                collision, reached_goal, min_distance_m, segment_ratio, discomfort_dist_m,
+                time_step_s,
+            ),
+        )  # fmt: skip
+    # (sum() over the three terms in this order: exactly step_reward's sum of the dict values)
+    return float(sum((c, g, d))), {"collision": c, "goal": g, "discomfort": d}
+
+
 def step_rewards(name: str, events: StepEvents) -> np.ndarray:
     """Total rewards for a batch: ``events`` fields may be arrays (broadcast together).
 

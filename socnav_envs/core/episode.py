@@ -160,7 +160,7 @@ def turn_back(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The walk-back of the ``arrived`` humans ((n,) bool): start and goal swapped (new arrays),
     or the inputs themselves when nobody arrived."""
-    if not arrived.any():
+    if not np.count_nonzero(arrived):  # (a third of ``arrived.any()``'s cost on a small mask)
         return starts, goals
     new_starts, new_goals = starts.copy(), goals.copy()
     new_starts[arrived], new_goals[arrived] = goals[arrived], starts[arrived]
@@ -503,22 +503,23 @@ class Episode:
         )  # fmt: skip
         time_s = self.time_s + cfg.world.time_step_s
         progress = self.progress
+        agent_radii = radii[:T].tolist()
         result = []
         for k, outcome in enumerate(outcomes):
             present = None
             if self.replay is not None:  # the crowd where the recording puts it
                 outcome, present = self.replay.settle(outcome, R, radii)
             pos = outcome.positions
+            # (the agents' entries as Python scalars in one call each: the same values as
+            # float() / bool() of each element, min() of the two distances as before)
+            collided = outcome.collided[:T].tolist()
+            d_human = outcome.min_human_distance[:T].tolist()
+            d_robot = outcome.min_robot_distance[:T].tolist()
             agents = [
                 progress[b].advance(
-                    cfg,
-                    before[b],
-                    pos[b],
-                    float(radii[b]),
-                    bool(outcome.collided[b]),
-                    float(min(outcome.min_human_distance[b], outcome.min_robot_distance[b])),
-                    time_s,
-                )
+                    cfg, before[b], pos[b], agent_radii[b], collided[b],
+                    min(d_human[b], d_robot[b]), time_s,
+                )  # fmt: skip
                 if live is None or live[b]
                 else None
                 for b in range(T)
@@ -654,10 +655,16 @@ def _walk_back_episodes(
             continue  # (walk_back returns the crowd itself: transitions does it)
         eps = [episodes[e] for e in members]
         L = [ep.num_learnable for ep in eps]
-        pos = np.array([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
+        tracked = {ep.num_tracked for ep in eps}
+        if len(tracked) == 1:  # (the common case: the whole bodies stacked, then one slice)
+            (T,) = tracked
+            pos = np.array([outcomes[e].positions for e in members])[:, T:]
+            radii = np.array([ep.world.radii for ep in eps])[:, T:]
+        else:
+            pos = np.array([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
+            radii = np.array([ep.world.radii[ep.num_tracked :] for ep in eps])
         # (the arrays transitions walks back: the crowd's own with no learnable humans)
         goals = [ep.human_goals[k:] if k else ep.human_goals for ep, k in zip(eps, L)]
-        radii = np.array([ep.world.radii[ep.num_tracked :] for ep in eps])
         arrived = arrived_humans(pos, np.array(goals), radii)
         turned = arrived.any(axis=1).tolist()
         for g, (e, ep, k) in enumerate(zip(members, eps, L)):

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -159,7 +159,14 @@ class EpisodeMetrics:
     human_extra_path_m: float | None
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        """The fields in order as a plain dict (``dataclasses.asdict``'s result: every field is
+        a bool, int, float or ``None``, which ``asdict`` would only deep-copy; this skips its
+        recursion, a tenth of an episode's metrics)."""
+        return {name: getattr(self, name) for name in _METRIC_FIELDS}
+
+
+#: The field names of :class:`EpisodeMetrics`, in order (``info["metrics"]``'s keys).
+_METRIC_FIELDS = tuple(f.name for f in fields(EpisodeMetrics))
 
 
 def episode_metrics(

@@ -17,7 +17,7 @@ import numpy as np
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.core.metrics import episode_metrics
 from socnav_envs.core.social_metrics import CrowdMetrics
-from socnav_envs.rewards import StepEvents, step_reward
+from socnav_envs.rewards import scalar_step_reward
 
 #: Truncation tolerance on the time limit (floating-point sums of Δt).
 TIME_LIMIT_EPS_S = 1e-9
@@ -63,6 +63,8 @@ class RouteProgress:
     def __init__(self, start: np.ndarray, goals: np.ndarray, time_limit_s: float) -> None:
         self.route_start = start
         self.route_goals = goals
+        #: The goals as Python ``(x, y)`` pairs (the step's distances, without NumPy calls).
+        self._goal_xy: list[tuple[float, float]] = [tuple(g) for g in goals.tolist()]
         self.time_limit_s = time_limit_s
         self.goal_index = 0
         self.segment_start = start.copy()
@@ -107,47 +109,38 @@ class RouteProgress:
             time_s: episode time at the end of the step.
         """
         b, a = before.tolist(), after.tolist()
-        seg_len = self.segment_length + _distance(a, b)
+        ax, ay = a
+        seg_len = self.segment_length + math.hypot(ax - b[0], ay - b[1])
         goal_index = self.goal_index
-        reached = goal_reached(_distance(a, self.route_goals[goal_index].tolist()), radius_m)
+        goals = self._goal_xy
+        gx, gy = goals[goal_index]
+        reached = goal_reached(math.hypot(ax - gx, ay - gy), radius_m)
         seg_start = self.segment_start
         ratio = 1.0
         if reached:
-            straight = _distance(a, seg_start.tolist())
+            sx, sy = seg_start.tolist()
+            straight = math.hypot(ax - sx, ay - sy)
             # <= 1 by the triangle inequality; min() only drops a last-bit rounding excess
             # (1.0000000000000002 on a straight path).
             ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
             goal_index += 1
             seg_start, seg_len = after.copy(), 0.0
-        events = StepEvents(
-            collision=collision,
-            reached_goal=reached,
-            min_distance_m=min_distance_m,
-            segment_ratio=ratio,
-            discomfort_dist_m=cfg.discomfort_dist_m,
-            time_step_s=cfg.world.time_step_s,
-        )
-        reward, terms = step_reward(cfg.reward, events)
+        # (plain Python floats: rewards.scalar_step_reward, the same bytes as step_reward)
+        reward, terms = scalar_step_reward(
+            cfg.reward, collision, reached, min_distance_m, ratio, cfg.discomfort_dist_m,
+            cfg.world.time_step_s,
+        )  # fmt: skip
         if cfg.progress_reward:
-            goal = self.route_goals[self.goal_index].tolist()
+            goal = goals[self.goal_index]
             progress = cfg.progress_reward * (_distance(b, goal) - _distance(a, goal))
             terms["progress"] = progress
             reward += progress
-        terminated = collision or goal_index >= self.num_goals
+        terminated = collision or goal_index >= len(goals)
         truncated = (not terminated) and time_s >= self.time_limit_s - TIME_LIMIT_EPS_S
         return AgentStep(
-            goal_index=goal_index,
-            segment_start=seg_start,
-            segment_length=seg_len,
-            reached_goal=reached,
-            collision=collision,
-            min_distance=min_distance_m,
-            reward=reward,
-            reward_terms=terms,
-            terminated=terminated,
-            truncated=truncated,
-            time_s=time_s,
-        )
+            goal_index, seg_start, seg_len, reached, collision, min_distance_m, reward, terms,
+            terminated, truncated, time_s,
+        )  # fmt: skip
 
     def commit(self, step: AgentStep, position: np.ndarray) -> None:
         """Apply ``step``; ``position`` is the agent's centre at its end."""

@@ -1,0 +1,144 @@
+"""The bookkeeping half of a step on its fast paths: observation rows, the flat layout written
+in place, the metrics dict and the route progress, each against the plain formulation it
+replaces (hand-built cases with known answers, and equality bit for bit)."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from socnav_envs.core.config import EnvConfig
+from socnav_envs.core.metrics import EpisodeMetrics
+from socnav_envs.core.progress import RouteProgress
+from socnav_envs.observations import crowd_rows, flatten, robot_observation, self_row
+from socnav_envs.rewards import StepEvents, step_reward
+
+
+def _reference_crowd_rows(num_slots, positions, velocities, radii, visible=None):
+    """crowd_rows as it was written before the fast path (zeros, then the rows)."""
+    n = len(positions)
+    rows = np.zeros((num_slots, 5), dtype=np.float32)
+    rows[:n, 0:2] = positions
+    rows[:n, 2:4] = velocities
+    rows[:n, 4] = radii
+    mask = np.zeros(num_slots, dtype=np.int8)
+    mask[:n] = 1
+    if visible is not None:
+        hidden = np.flatnonzero(~np.asarray(visible, dtype=bool))
+        rows[hidden] = 0.0
+        mask[hidden] = 0
+    return rows, mask
+
+
+def test_crowd_rows_hand_built():
+    pos = np.array([[1.0, 2.0], [-3.0, 0.5]])
+    vel = np.array([[0.1, -0.2], [0.0, 1.0]])
+    radii = np.array([0.3, 0.25])
+    rows, mask = crowd_rows(3, pos, vel, radii, np.array([True, False]))
+    assert rows.dtype == np.float32 and mask.dtype == np.int8
+    want = np.array(
+        [[1.0, 2.0, 0.1, -0.2, 0.3], [0, 0, 0, 0, 0], [0, 0, 0, 0, 0]], dtype=np.float32
+    )
+    assert np.array_equal(rows, want)
+    assert mask.tolist() == [1, 0, 0]
+    full, full_mask = crowd_rows(2, pos, vel, radii)  # every slot taken: no padding
+    assert full_mask.tolist() == [1, 1]
+    assert full[1].tolist() == [-3.0, 0.5, 0.0, 1.0, np.float32(0.25)]
+
+
+@pytest.mark.parametrize("n", [0, 1, 4, 6])
+@pytest.mark.parametrize("hide", [False, True])
+def test_observations_equal_the_reference_bytes(n, hide):
+    """Random states of 0..6 humans in 6 slots, with and without hidden humans (the signed
+    zeros and sub-float32 values included): the dict layout equals the reference rows, and the
+    flat layout written in place equals ``flatten`` of the dict, byte for byte."""
+    rng = np.random.default_rng(n + 10 * hide)
+    for _ in range(50):
+        m = n + 1
+        pos = rng.normal(scale=4.0, size=(m, 2))
+        vel = rng.normal(size=(m, 2))
+        pos[rng.random((m, 2)) < 0.1] = -0.0
+        vel[rng.random((m, 2)) < 0.1] = 1e-50  # rounds to float32 zero
+        radii = rng.uniform(0.2, 0.4, m)
+        goal = rng.normal(size=2)
+        visible = (rng.random(n) < 0.6) if hide else None
+        theta = float(rng.uniform(-np.pi, np.pi))
+        args = (pos, vel, radii, goal, 1.0, theta, visible)
+        obs = robot_observation("dict", 6, *args)
+        rows, mask = _reference_crowd_rows(6, pos[1:], vel[1:], radii[1:], visible)
+        robot = self_row(pos[0], vel[0], radii[0], goal, 1.0, theta)
+        assert obs["humans"].tobytes() == rows.tobytes()
+        assert obs["mask"].tobytes() == mask.tobytes()
+        assert obs["robot"].tobytes() == robot.tobytes()
+        flat = robot_observation("flat", 6, *args)
+        want = flatten({"robot": robot, "humans": rows, "mask": mask})
+        assert flat.dtype == np.float32 and flat.shape == (9 + 6 * 6,)
+        assert flat.tobytes() == want.tobytes()
+
+
+def test_metrics_dict_equals_asdict():
+    m = EpisodeMetrics(
+        True, False, False, 7.5, 8.25, 0.97, 0.0, 0.31, 1, 1, 0.12, 0.0, float("inf"), None,
+        0.2, 1.1, 0, None, None,
+    )  # fmt: skip
+    assert m.as_dict() == dataclasses.asdict(m)
+    assert list(m.as_dict()) == [f.name for f in dataclasses.fields(EpisodeMetrics)]
+
+
+def _reference_advance(progress, cfg, before, after, radius, collision, d_min, time_s):
+    """RouteProgress.advance as written before the fast path (StepEvents, step_reward)."""
+    b, a = before.tolist(), after.tolist()
+    seg_len = progress.segment_length + math.hypot(a[0] - b[0], a[1] - b[1])
+    g = progress.route_goals[progress.goal_index].tolist()
+    reached = math.hypot(a[0] - g[0], a[1] - g[1]) < radius
+    ratio, goal_index = 1.0, progress.goal_index
+    if reached:
+        s = progress.segment_start.tolist()
+        straight = math.hypot(a[0] - s[0], a[1] - s[1])
+        ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
+        goal_index += 1
+        seg_len = 0.0
+    ev = StepEvents(collision, reached, d_min, ratio, cfg.discomfort_dist_m, cfg.world.time_step_s)
+    reward, terms = step_reward(cfg.reward, ev)
+    if cfg.progress_reward:
+        goal = progress.route_goals[progress.goal_index].tolist()
+        gain = cfg.progress_reward * (
+            math.hypot(b[0] - goal[0], b[1] - goal[1]) - math.hypot(a[0] - goal[0], a[1] - goal[1])
+        )
+        terms["progress"] = gain
+        reward += gain
+    return goal_index, seg_len, reached, reward, terms
+
+
+@pytest.mark.parametrize(("reward", "shaping"), [("paper", 0.0), ("crowdnav", 0.0), ("paper", 0.3)])
+def test_route_progress_equals_the_reference(reward, shaping):
+    """A random walk along a 3-goal route (goals reached, collisions, discomfort): every
+    step's goal index, segment length, reward and terms equal the reference formulation."""
+    cfg = EnvConfig(reward=reward, progress_reward=shaping)
+    rng = np.random.default_rng(3)
+    goals = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0]])
+    progress = RouteProgress(np.zeros(2), goals, 100.0)
+    pos = np.zeros(2)
+    reached_any = 0
+    for k in range(400):
+        target = progress.goal()
+        step = np.clip(target - pos, -0.2, 0.2) + rng.normal(scale=0.05, size=2)
+        after = pos + step
+        collision = bool(rng.random() < 0.05)
+        d_min = float(rng.uniform(-0.1, 0.5))
+        want = _reference_advance(progress, cfg, pos, after, 0.3, collision, d_min, 0.25 * k)
+        got = progress.advance(cfg, pos, after, 0.3, collision, d_min, 0.25 * k)
+        assert (got.goal_index, got.reached_goal) == (want[0], want[2])
+        assert got.segment_length.hex() == want[1].hex()
+        assert got.reward.hex() == want[3].hex()
+        assert list(got.reward_terms) == list(want[4])
+        assert [v.hex() for v in got.reward_terms.values()] == [v.hex() for v in want[4].values()]
+        reached_any += got.reached_goal
+        if got.terminated:
+            progress = RouteProgress(np.zeros(2), goals, 100.0)
+            pos = np.zeros(2)
+            continue
+        progress.commit(got, after)
+        pos = after
+    assert reached_any >= 3  # the walk did reach goals (the ratio branch ran)
