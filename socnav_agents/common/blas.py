@@ -46,3 +46,11 @@ class one_blas_thread:  # noqa: N801  (used like a function: ``with one_blas_thr
     def __exit__(self, *exc: object) -> None:
         for lib, threads in self._restore:
             lib.set_num_threads(threads)
+
+
+def rescan_blas_libraries() -> None:
+    """Forget the BLAS libraries found so far: the next :func:`one_blas_thread` block looks
+    again. For code that loads another BLAS into the process (numba's first compiled call
+    loads SciPy's OpenBLAS), so that it runs with one thread too."""
+    global _BLAS
+    _BLAS = None

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
-from socnav_agents.common.blas import one_blas_thread
+from socnav_agents.common.blas import one_blas_thread, rescan_blas_libraries
 from socnav_agents.common.optim import OPTIMIZERS as OPTIMIZERS  # re-exported (sarl.py)
 from socnav_agents.common.optim import check_optimizer, make_optimizer
 from socnav_agents.common.preprocessing import parse_observation
@@ -145,11 +145,12 @@ class ValueNetwork(nn.Module):
         attention = layers["attention"]
         a_w, a_b = attention[0]
         hidden = (e @ a_w[:d]).reshape(b, n, -1)
-        hidden += (e_m @ a_w[d:] + a_b)[:, None]
         if len(attention) > 1:
-            np.maximum(hidden, 0.0, out=hidden)
+            _jit().add_rows_relu(hidden, e_m @ a_w[d:] + a_b)
             hidden = _dense(hidden.reshape(b * n, -1), attention[1:-1], relu_last=True)
             hidden = hidden @ attention[-1][0]
+        else:
+            hidden += (e_m @ a_w[d:] + a_b)[:, None]
         scores = np.where(mask, hidden.reshape(b, n), -np.inf)
         top = np.max(scores, axis=1, keepdims=True)
         top[~np.isfinite(top)] = 0.0
@@ -162,13 +163,32 @@ class ValueNetwork(nn.Module):
 
 
 def _dense(h: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], relu_last: bool):
-    """Linear layers with ReLU between them (and after the last one if ``relu_last``)."""
+    """Linear layers with ReLU between them (and after the last one if ``relu_last``); the
+    bias and ReLU of a hidden layer in one compiled pass (:mod:`socnav_agents.sarl.dense_jit`:
+    the same float32 operations as ``h += b; np.maximum(h, 0, out=h)``, bit for bit)."""
+    last = len(layers) - 1
     for i, (w, bias) in enumerate(layers):
         h = h @ w
-        h += bias
-        if i < len(layers) - 1 or relu_last:
-            np.maximum(h, 0.0, out=h)
+        if i < last or relu_last:
+            _jit().bias_relu(h, bias)
+        else:
+            h += bias
     return h
+
+
+_DENSE_JIT: list[Any] = []
+
+
+def _jit() -> Any:
+    """:mod:`socnav_agents.sarl.dense_jit`, imported (with numba) on the first forward; its
+    kernels' first calls load SciPy's BLAS too, so :func:`one_blas_thread` looks again."""
+    if not _DENSE_JIT:
+        from socnav_agents.sarl import dense_jit
+
+        dense_jit.warm_up()
+        rescan_blas_libraries()
+        _DENSE_JIT.append(dense_jit)
+    return _DENSE_JIT[0]
 
 
 def drop_padded_slots(humans: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -193,6 +213,7 @@ class ObservationMismatchError(ValueError):
 #: float32: both are the same float64 state rounded to float32, so any real difference is a
 #: different state (another episode or step), not rounding.
 STATE_TOLERANCE = 1e-4
+_TOLERANCE_F32 = np.float32(STATE_TOLERANCE)
 #: With sensor noise of σ, a shown human's row may be this many σ off the world's as well
 #: (P(|N(0, σ²)| > 8σ) ≈ 1e-15: no real observation is refused).
 NOISE_SIGMAS = 8.0
@@ -248,8 +269,13 @@ def check_observations(batch: dict[str, np.ndarray], states: list[dict[str, Any]
             continue
         where = f"observation {i}" if len(states) > 1 else "the observation"
         robot = np.asarray(batch["robot"][i, 0:4], dtype=np.float32)
+        env_robot = state["robot"]
         problem = None
-        if not np.allclose(robot, state["robot"], rtol=0.0, atol=STATE_TOLERANCE):
+        # |a - b| <= float32(tol) everywhere implies np.allclose(a, b, 0, tol) (finite b, and
+        # float32(tol) <= tol): the common case costs one subtraction; any other goes to
+        # allclose, which decides.
+        near = (np.abs(robot - env_robot) <= _TOLERANCE_F32).all()
+        if not (near or np.allclose(robot, env_robot, rtol=0.0, atol=STATE_TOLERANCE)):
             problem = (
                 f"{where} has the robot at ({robot[0]:.3f}, {robot[1]:.3f}) m moving "
                 f"({robot[2]:.3f}, {robot[3]:.3f}) m/s, the env at ({state['robot'][0]:.3f}, "
@@ -257,9 +283,9 @@ def check_observations(batch: dict[str, np.ndarray], states: list[dict[str, Any]
                 f"{state['robot'][3]:.3f}) m/s"
             )
         else:
-            mask = np.asarray(batch["mask"][i]).astype(bool)
+            mask = np.asarray(batch["mask"][i]).astype(bool, copy=False)
             shown = np.asarray(state["shown"], dtype=bool)
-            if mask.shape != shown.shape or not np.array_equal(mask, shown):
+            if mask.shape != shown.shape or not (mask == shown).all():
                 problem = (
                     f"{where} holds humans in the slots {np.flatnonzero(mask).tolist()} of "
                     f"{mask.size}, the env's observation in {np.flatnonzero(shown).tolist()} "

@@ -1,0 +1,168 @@
+"""The lookahead's speed rewrites compute exactly what the plain NumPy code computed.
+
+Each rewrite is checked against the code it replaced, written out here, bit for bit (or, for
+a check that only decides, on the same decisions), on hand-built edge cases and random inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from socnav_agents.sarl import dense_jit
+from socnav_agents.sarl.value_policy import (
+    STATE_TOLERANCE,
+    ObservationMismatchError,
+    ValueNetwork,
+    check_observations,
+)
+from socnav_envs.observations import JOINT_DIM, SELF_DIM
+
+
+def _two_pass(h: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    out = h.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        out += bias
+    np.maximum(out, 0.0, out=out)
+    return out
+
+
+EDGE_VALUES = np.array(
+    [0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 1e-45, -1e-45, 3e38, -3e38], np.float32
+)
+
+
+def test_bias_relu_is_numpys_add_then_maximum_bit_for_bit():
+    # Every edge value against every edge bias: signed zeros (-0 + -0 = -0 -> +0), NaN kept,
+    # infinities, subnormals, overflow to inf.
+    h = np.repeat(EDGE_VALUES[:, None], len(EDGE_VALUES), axis=1)
+    bias = EDGE_VALUES.copy()
+    got = h.copy()
+    dense_jit.bias_relu(got, bias)
+    assert got.tobytes() == _two_pass(h, bias).tobytes()
+    assert np.signbit(got[1, 1]) == np.False_  # -0.0 + -0.0 -> +0.0, as np.maximum gives
+    assert np.isnan(got[4, 0]) and got[5, 6] != got[5, 6]  # NaN stays; inf + -inf is NaN
+    rng = np.random.default_rng(3)
+    for rows, k in [(560, 200), (80, 150), (1, 1), (13, 7)]:
+        h = rng.normal(size=(rows, k)).astype(np.float32)
+        bias = rng.normal(size=k).astype(np.float32)
+        got = h.copy()
+        dense_jit.bias_relu(got, bias)
+        assert got.tobytes() == _two_pass(h, bias).tobytes()
+
+
+def test_add_rows_relu_is_numpys_broadcast_add_then_maximum():
+    rng = np.random.default_rng(4)
+    h = rng.normal(size=(6, 5, 11)).astype(np.float32)
+    h[0, :, :] = EDGE_VALUES
+    row = rng.normal(size=(6, 11)).astype(np.float32)
+    row[1] = EDGE_VALUES
+    want = h.copy()
+    want += row[:, None]
+    np.maximum(want, 0.0, out=want)
+    got = h.copy()
+    dense_jit.add_rows_relu(got, row)
+    assert got.tobytes() == want.tobytes()
+
+
+def _reference_forward(net: ValueNetwork, states: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """numpy_forward as it was before its element-wise steps were compiled."""
+
+    def dense(h, layers, relu_last):
+        for i, (w, bias) in enumerate(layers):
+            h = h @ w
+            h += bias
+            if i < len(layers) - 1 or relu_last:
+                np.maximum(h, 0.0, out=h)
+        return h
+
+    layers = net._numpy_layers()
+    b, n, _ = states.shape
+    e = dense(states.reshape(b * n, JOINT_DIM), layers["mlp1"], relu_last=True)
+    *mlp2_hidden, (w2, b2) = layers["mlp2"]
+    g = dense(e, mlp2_hidden, relu_last=True)
+    d = e.shape[-1]
+    maskf = mask.astype(np.float32)
+    count = np.maximum(maskf.sum(1, keepdims=True), 1.0)
+    e_m = np.matmul(maskf[:, None, :], e.reshape(b, n, d))[:, 0] / count
+    attention = layers["attention"]
+    a_w, a_b = attention[0]
+    hidden = (e @ a_w[:d]).reshape(b, n, -1)
+    hidden += (e_m @ a_w[d:] + a_b)[:, None]
+    if len(attention) > 1:
+        np.maximum(hidden, 0.0, out=hidden)
+        hidden = dense(hidden.reshape(b * n, -1), attention[1:-1], relu_last=True)
+        hidden = hidden @ attention[-1][0]
+    scores = np.where(mask, hidden.reshape(b, n), -np.inf)
+    top = np.max(scores, axis=1, keepdims=True)
+    top[~np.isfinite(top)] = 0.0
+    ex = np.exp(scores - top)
+    weights = (ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)).astype(np.float32)
+    pooled = np.matmul(weights[:, None, :], g.reshape(b, n, -1))[:, 0]
+    c = pooled @ w2 + b2 * mask.any(axis=1, keepdims=True)
+    z = np.concatenate([states[:, 0, :SELF_DIM], c], axis=1)
+    return dense(z, layers["mlp3"], relu_last=False)[:, 0]
+
+
+@pytest.mark.parametrize(
+    "net_arch",
+    [{}, {"mlp2_dims": (50,), "attention_dims": (1,)}, {"attention_dims": (64, 32, 16, 1)}],
+)
+def test_numpy_forward_is_the_two_pass_forward_bit_for_bit(net_arch):
+    torch.manual_seed(1)
+    net = ValueNetwork(**net_arch)
+    rng = np.random.default_rng(5)
+    for b, n in [(80, 7), (160, 10), (3, 1), (81, 4)]:
+        states = rng.normal(size=(b, n, JOINT_DIM)).astype(np.float32)
+        mask = rng.random((b, n)) < 0.7
+        mask[0] = False  # a row with no human at all
+        got = net.numpy_forward(states, mask)
+        assert got.dtype == np.float32
+        assert got.tobytes() == _reference_forward(net, states, mask).tobytes()
+
+
+def _state(robot):
+    return {
+        "robot": np.asarray(robot, np.float32),
+        "humans": np.zeros((2, 4), np.float32),
+        "shown": np.zeros(2, bool),
+    }
+
+
+def _batch(robot):
+    return {
+        "robot": np.array([[*robot, 0.3, 5.0, 5.0, 1.0, 0.0]], np.float64),
+        "humans": np.zeros((1, 2, 5)),
+        "mask": np.zeros((1, 2), bool),
+    }
+
+
+def _allclose_decides(obs_robot, env_robot) -> bool:
+    obs32 = np.asarray(obs_robot, np.float64).astype(np.float32)
+    return bool(np.allclose(obs32, _state(env_robot)["robot"], rtol=0.0, atol=STATE_TOLERANCE))
+
+
+_TOL32 = np.float32(STATE_TOLERANCE)
+
+
+@pytest.mark.parametrize(
+    ("env_x", "accepted"),
+    [
+        (0.0, True),
+        (9e-5, True),
+        (float(_TOL32), True),  # exactly the float32 tolerance away
+        (float(np.nextafter(_TOL32, np.float32(1.0))), False),  # one float32 step beyond it
+        (np.inf, False),
+        (np.nan, False),
+    ],
+)
+def test_the_robot_check_decides_as_allclose(env_x, accepted):
+    obs = [0.0, 2.0, 0.5, -0.5]
+    env = [env_x, 2.0, 0.5, -0.5]
+    assert _allclose_decides(obs, env) == accepted
+    if accepted:
+        check_observations(_batch(obs), [_state(env)])
+    else:
+        with pytest.raises(ObservationMismatchError, match="has the robot at"):
+            check_observations(_batch(obs), [_state(env)])
