@@ -311,6 +311,17 @@ def _free_flight(
     return full, exact, lowest, min_h, min_r, moved
 
 
+#: :mod:`socnav_envs.core.worlds_jit` once a compiled step has imported it (it imports numba).
+_JIT: list = [None]
+
+
+def _load_jit():
+    from socnav_envs.core import worlds_jit
+
+    _JIT[0] = worlds_jit
+    return worlds_jit
+
+
 def simulate_group(
     worlds: Sequence[World],
     robot_velocities: np.ndarray,
@@ -339,7 +350,7 @@ def simulate_group(
     else:
         pos = np.array([w.positions for w in worlds])
         offset = np.array([w._gap_offset for w in worlds])
-    from socnav_envs.core import worlds_jit  # imports numba
+    worlds_jit = _JIT[0] or _load_jit()
 
     G, m = pos.shape[:2]
     v = np.empty((G, m, 2))

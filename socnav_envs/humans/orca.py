@@ -182,7 +182,8 @@ class OrcaPolicy(HumanPolicy):
 
 
 #: The last batch's packed constant arrays (:class:`_BatchPack`), reused while its simulators
-#: are the same objects in the same order.
+#: are the same objects in the same order, and updated in place when some worlds' simulators
+#: are new ones of the same shape (the vector env's worlds that started a new episode).
 _LAST_PACK: list = [None]
 
 
@@ -218,6 +219,44 @@ class _BatchPack:
         self.params = sims[0].params
         self.max_neighbors = sims[0].max_neighbors
 
+    def replace(self, slots: list[int], sims: tuple, policies: Sequence[OrcaPolicy]) -> bool:
+        """Put new simulators (a world's next episode) in the ``slots`` of this pack, in place:
+        their constant arrays copied into their world's rows, their k-d tree order made a view
+        of the pack's. Only where each new simulator has the shape of the one it replaces
+        (agents, humans, targets, obstacle vertices and nodes); returns False, changing nothing,
+        otherwise (the caller builds a new pack)."""
+        o = self.obstacles
+        for w in slots:
+            old, new = self.sims[w], sims[w]
+            a = new.obstacle_arrays
+            if (
+                old.num_agents != new.num_agents
+                or old.num_humans != new.num_humans
+                or self.target_start[w + 1] - self.target_start[w] != len(policies[w].indices)
+                or o.vertex_start[w + 1] - o.vertex_start[w] != len(a.vertices)
+                or o.node_start[w + 1] - o.node_start[w] != len(a.tree)
+            ):
+                return False
+        for w in slots:
+            old, new = self.sims[w], sims[w]
+            a0, a1 = self.agent_start[w], self.agent_start[w + 1]
+            old.order = old.order.copy()  # (the replaced simulator keeps its own order)
+            self.radii[a0:a1] = new.radii
+            self.max_speeds[a0:a1] = new.max_speeds
+            self.order[a0:a1] = new.order
+            new.order = self.order[a0:a1]
+            self.targets[self.target_start[w] : self.target_start[w + 1]] = policies[w].indices
+            self.driven[self.human_start[w] : self.human_start[w + 1]] = new.driven
+            a = new.obstacle_arrays
+            if len(a.vertices) or len(a.tree):
+                v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
+                o.vertices[v0:v1] = a.vertices
+                o.links[v0:v1] = a.links
+                o.tree[o.node_start[w] : o.node_start[w + 1]] = a.tree
+            o.roots[w] = a.root
+        self.sims = sims
+        return True
+
 
 _NO_VERTICES = np.zeros((0, 4), dtype=np.float32)
 _NO_LINKS = np.zeros((0, 3), dtype=np.int64)
@@ -230,12 +269,12 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
 
     sims = tuple(p.sim for p in policies)
     pack = _LAST_PACK[0]
-    if (
-        pack is None
-        or len(pack.sims) != len(sims)
-        or any(a is not b for a, b in zip(pack.sims, sims))
-    ):
+    if pack is None or len(pack.sims) != len(sims):
         pack = _LAST_PACK[0] = _BatchPack(sims, policies)
+    else:
+        changed = [w for w, (a, b) in enumerate(zip(pack.sims, sims)) if a is not b]
+        if changed and not pack.replace(changed, sims, policies):
+            pack = _LAST_PACK[0] = _BatchPack(sims, policies)
     agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
     agent_vel: list[np.ndarray] = []
     for sim, state in zip(sims, states):

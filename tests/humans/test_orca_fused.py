@@ -331,3 +331,42 @@ def test_episode_crowd_state_follows_context_phases_and_resets():
     speeds = {s for _, s, _ in seen}
     assert {1.5} < speeds and (False in {v for *_, v in seen}), seen
     assert len({n for n, *_ in seen}) == 2, seen
+
+
+def test_batch_pack_updates_replaced_worlds_in_place():
+    """The vector env's worlds start new episodes at different steps: a batch whose policies
+    are partly new ones (of the same crowd shape: updated in place; of another shape: a new
+    pack) still gives each policy the velocities it gives alone, step after step, and a
+    replaced policy keeps its own k-d tree order."""
+    from socnav_envs.humans import orca
+
+    def make(seed: int, n: int, obstacles):
+        state = _state(n=n, seed=seed, obstacles=obstacles)
+        idx = np.arange(n) if seed % 2 else np.arange(0, n, 2)
+        pair = [OrcaPolicy(OrcaConfig(backend="numba")) for _ in range(2)]
+        for p in pair:
+            p.reset(state, idx, np.random.default_rng(0))
+        return pair  # (batched, alone)
+
+    shapes = [(5, WALL), (7, ()), (5, ()), (9, WALL)]
+    worlds = [make(k, n, obs) for k, (n, obs) in enumerate(shapes)]
+    pack_ids = []
+    for step in range(6):
+        if step == 2:  # same shapes: updated in place
+            old = worlds[1][0].sim
+            kept_order = old.order.copy()
+            worlds[1] = make(11, 7, ())
+            worlds[3] = make(13, 9, WALL)
+        if step == 4:  # another crowd size: a new pack
+            worlds[2] = make(15, 6, ())
+        states = [
+            _state(n=b.sim.num_humans, seed=100 * step + k, obstacles=shapes[k][1])
+            for k, (b, _) in enumerate(worlds)
+        ]
+        got = OrcaPolicy.batch([b for b, _ in worlds], states)
+        pack_ids.append(id(orca._LAST_PACK[0]))
+        for (_, alone), state, rows in zip(worlds, states, got):
+            assert rows.tobytes() == alone.velocities(state).tobytes()
+        if step >= 2:
+            assert old.order.tobytes() == kept_order.tobytes()
+    assert pack_ids[0] == pack_ids[3] and pack_ids[4] != pack_ids[3]
