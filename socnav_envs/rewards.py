@@ -114,7 +114,7 @@ def scalar_step_reward(
     discomfort_dist_m: float,
     time_step_s: float,
 ) -> tuple[float, dict[str, float]]:
-    """:func:`step_reward` of one step's events given as plain Python values (the env step's
+    """:func:`step_reward` of one step's events given as scalars (the env step's
     hot path: no :class:`StepEvents`, no array checks).
 
     For the built-in rewards (``REWARDS[name]`` is :func:`paper_reward` or
@@ -126,22 +126,23 @@ def scalar_step_reward(
     Args:
         name: the reward's name in :data:`REWARDS`.
         collision, reached_goal: Python bools.
-        min_distance_m, segment_ratio, discomfort_dist_m, time_step_s: Python floats
-            (the fields of :class:`StepEvents`).
+        min_distance_m, segment_ratio, discomfort_dist_m, time_step_s: floats (the fields
+            of :class:`StepEvents`; the terms come back as Python floats, as from
+            :func:`step_reward`).
     """
     fn = REWARDS.get(name)
     if fn is paper_reward:
         goal = reached_goal and not collision
         c = COLLISION_PENALTY if collision else 0.0
-        g = segment_ratio if goal else 0.0
+        g = float(segment_ratio) if goal else 0.0
         near = min_distance_m < discomfort_dist_m and not collision and not goal
-        d = -0.1 + min_distance_m / 2.0 if near else 0.0
+        d = float(-0.1 + min_distance_m / 2.0) if near else 0.0
     elif fn is crowdnav_reward:
         goal = reached_goal and not collision
         c = COLLISION_PENALTY if collision else 0.0
         g = 1.0 if goal else 0.0
         near = min_distance_m < discomfort_dist_m and not collision and not goal
-        d = (min_distance_m - discomfort_dist_m) * 0.5 * time_step_s if near else 0.0
+        d = float((min_distance_m - discomfort_dist_m) * 0.5 * time_step_s) if near else 0.0
     else:
         return step_reward(
             name,

@@ -106,3 +106,15 @@ def test_scalar_fast_path_uses_a_registered_reward(monkeypatch):
     assert scalar_step_reward("paper", True, False, 0.5, 1.0, 0.2, 0.25)[0] == -1.0
     with pytest.raises(ValueError, match="allowed"):
         scalar_step_reward("nope", False, False, 0.5, 1.0, 0.2, 0.25)
+
+
+@pytest.mark.parametrize("name", ["paper", "crowdnav"])
+def test_scalar_fast_path_terms_are_python_floats_for_numpy_scalars(name):
+    """NumPy scalars in (as a caller of RouteProgress.advance may pass): the same values, and
+    the terms come back as Python floats, as step_reward gives them."""
+    d, q = np.float64(0.05), np.float64(0.75)
+    for c, r in [(False, False), (False, True), (True, False)]:
+        got, terms = scalar_step_reward(name, c, r, d, q, 0.2, 0.25)
+        want, want_terms = step_reward(name, StepEvents(c, r, d, q, 0.2, 0.25))
+        assert got == want and terms == want_terms
+        assert all(type(v) is float for v in terms.values()) and type(got) is float
