@@ -474,8 +474,14 @@ class CrowdMotionModel:
         return self._predict(track, robot, humans, fh, fr, mask)
 
     def _orca_predictions(self, track: _Track, robot, humans, mask) -> np.ndarray:
-        """(K, N, 2) each ORCA candidate's velocities: one RVO2 update of the observed crowd."""
-        from socnav_envs.humans import orca_kernel  # imports numba
+        """(K, N, 2) each ORCA candidate's velocities: one RVO2 update of the observed crowd.
+
+        Calls the compiled update unchecked (:func:`socnav_envs.humans.orca_jit.
+        orca_velocities`, what the checked :func:`~socnav_envs.humans.orca_kernel.
+        orca_velocities` runs after its argument checks), with the arrays built here: float32
+        rows of the finite observation, a fresh ``arange`` order per call, the empty obstacle
+        set."""
+        from socnav_envs.humans import orca_jit, orca_kernel  # imports numba
 
         cfg = self.config
         v = humans[:, 2:4]
@@ -500,11 +506,14 @@ class CrowdMotionModel:
         no_obstacles = _NO_OBSTACLES[0]
         if no_obstacles is None:
             no_obstacles = _NO_OBSTACLES[0] = orca_kernel.build_obstacles(())
+        radii32 = radii.astype(np.float32)
+        max_neighbors = int(cfg.orca_max_neighbors)
+        o = no_obstacles
         for k, (_, horizon, rule) in enumerate(self._orca_cands):
-            new = orca_kernel.orca_velocities(
-                pos, vel, prefs[rule], radii.astype(np.float32), max_speeds,
-                np.arange(h + 1, dtype=np.int64), targets, self._orca_params[horizon],
-                cfg.orca_max_neighbors, no_obstacles,
+            new = orca_jit.orca_velocities(
+                pos, vel, prefs[rule], radii32, max_speeds, np.arange(h + 1, dtype=np.int64),
+                targets, self._orca_params[horizon], max_neighbors, o.vertices, o.links, o.tree,
+                o.root,
             ).astype(np.float64)  # fmt: skip
             finite = np.isfinite(new).all(-1)  # RVO2 gives NaN for agents on the same spot
             out[k, idx] = np.where(finite[:, None], new, v[idx])

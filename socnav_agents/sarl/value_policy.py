@@ -528,6 +528,13 @@ class SarlPolicy(BasePolicy):
         """
         return self._lookahead(parse_observation(obs)[0], env)
 
+    def lookahead_batch(self, batch: dict[str, np.ndarray], env: Any = None) -> Lookahead:
+        """:meth:`lookahead` of a batch that
+        :func:`~socnav_agents.common.preprocessing.parse_observation` already checked (the
+        ``batch`` it returns), for a caller that parsed the observation itself (SOCSARL's
+        ``predict``): the same result, without checking the observation twice."""
+        return self._lookahead(batch, env)
+
     def _lookahead(self, batch: dict[str, np.ndarray], env: Any = None) -> Lookahead:
         robot = batch["robot"]
         humans = batch["humans"]

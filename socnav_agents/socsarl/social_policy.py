@@ -263,6 +263,10 @@ class SocialNavigationPolicy(ObservationPredictor):
             )
         self.base = base
         self._lookahead, self._policy = self._resolve_base(base)
+        # A SarlPolicy base looks ahead on the batch predict has already checked.
+        self._lookahead_batch = (
+            getattr(self._policy, "lookahead_batch", None) if self._lookahead is not None else None
+        )
         base_dt = getattr(self._policy, "time_step_s", None)
         if base_dt is not None and abs(float(base_dt) - float(time_step_s)) > 1e-9:
             raise ValueError(
@@ -381,6 +385,9 @@ class SocialNavigationPolicy(ObservationPredictor):
 
     def _values(self, obs: Any, batch: dict[str, np.ndarray], env: Any):
         """(actions (A,), q (B, A), velocities (B, A, 2)) of the base."""
+        if self._lookahead_batch is not None:
+            la = self._lookahead_batch(batch, self._base_env(env))
+            return la.actions, np.array(la.q_values, dtype=np.float64), la.velocities
         if self._lookahead is not None:
             la = self._lookahead(obs, self._base_env(env))
             return la.actions, np.array(la.q_values, dtype=np.float64), la.velocities
