@@ -3,15 +3,18 @@
 The lookahead reuses the env's own code, so the two cannot drift apart: candidate velocities
 from :class:`~socnav_envs.core.kinematics.RobotKinematics`, the minimum edge distance over the
 step from :func:`~socnav_envs.core.metrics.min_distance_over_step`, the reward from
-:func:`~socnav_envs.rewards.step_rewards` (the env's reward type) and the joint state from
-:func:`~socnav_envs.observations.joint_state`. All B x A candidates of a batch of B observations
-go through the value network in one forward pass of shape (B·A, N, 13).
+:func:`~socnav_envs.rewards.step_rewards` (the env's reward type) and the joint state of
+:func:`~socnav_envs.observations.joint_state` (for all candidates at once by
+:func:`~socnav_agents.sarl.joint_jit.candidate_joint_states`, the same bits). All B x A
+candidates of a batch of B observations go through the value network in one forward pass of
+shape (B·A, N, 13).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -27,7 +30,7 @@ from socnav_agents.common.preprocessing import parse_observation
 from socnav_envs.core.kinematics import RobotKinematics
 from socnav_envs.core.metrics import min_distance_over_step
 from socnav_envs.core.progress import goal_reached
-from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state, robot_rows
+from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state
 from socnav_envs.rewards import REWARDS, StepEvents, step_rewards
 
 SGD_MOMENTUM = 0.9
@@ -180,14 +183,23 @@ _DENSE_JIT: list[Any] = []
 
 
 def _jit() -> Any:
-    """:mod:`socnav_agents.sarl.dense_jit`, imported (with numba) on the first forward; its
-    kernels' first calls load SciPy's BLAS too, so :func:`one_blas_thread` looks again."""
+    """The lookahead's compiled steps (:mod:`~socnav_agents.sarl.dense_jit`'s kernels and
+    :func:`~socnav_agents.sarl.joint_jit.candidate_joint_states`), imported with numba on
+    first use (``import socnav_agents`` does not import numba); their first calls load SciPy's
+    BLAS too, so :func:`one_blas_thread` looks again."""
     if not _DENSE_JIT:
-        from socnav_agents.sarl import dense_jit
+        from socnav_agents.sarl import dense_jit, joint_jit
 
         dense_jit.warm_up()
+        joint_jit.warm_up()
         rescan_blas_libraries()
-        _DENSE_JIT.append(dense_jit)
+        _DENSE_JIT.append(
+            SimpleNamespace(
+                bias_relu=dense_jit.bias_relu,
+                add_rows_relu=dense_jit.add_rows_relu,
+                candidate_joint_states=joint_jit.candidate_joint_states,
+            )
+        )
     return _DENSE_JIT[0]
 
 
@@ -583,15 +595,14 @@ class SarlPolicy(BasePolicy):
             time_step_s=dt,
         )
         rewards = step_rewards(self.reward, events)
-        nxt_robot = robot_rows(next_pos, vel, heading, robot[:, None])
         nxt_humans = humans[..., :5].copy()
         nxt_humans[..., 0:2] = hpos + hvel * dt
         nxt_humans[..., 2:4] = hvel
-        nxt = {
-            "robot": nxt_robot.reshape(b * a, 9),
-            "humans": np.broadcast_to(nxt_humans[:, None], (b, a, n, 5)).reshape(b * a, n, 5),
-            "mask": np.broadcast_to(mask[:, None], (b, a, n)).reshape(b * a, n),
-        }
+        # joint_state of the B·A next states (robot rows robot_rows(next_pos, vel, heading,
+        # robot), each observation's humans repeated over its candidates), bit for bit.
+        nxt = _jit().candidate_joint_states(
+            robot, next_pos, vel, heading, nxt_humans, mask, self.holonomic
+        )
         terminal = collision | reached
         return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
 
@@ -621,7 +632,7 @@ class SarlPolicy(BasePolicy):
     def _finish(self, batch, nxt, rewards, terminal, vel, next_pos) -> Lookahead:
         b = batch["robot"].shape[0]
         a = self.num_actions
-        states, mask = joint_state(nxt, holonomic=self.holonomic)
+        states, mask = nxt
         if self.inference == "numpy":
             with one_blas_thread():
                 values = self.value_net.numpy_forward(states, mask)

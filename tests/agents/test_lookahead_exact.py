@@ -11,13 +11,14 @@ import pytest
 import torch
 
 from socnav_agents.sarl import dense_jit
+from socnav_agents.sarl.joint_jit import candidate_joint_states
 from socnav_agents.sarl.value_policy import (
     STATE_TOLERANCE,
     ObservationMismatchError,
     ValueNetwork,
     check_observations,
 )
-from socnav_envs.observations import JOINT_DIM, SELF_DIM
+from socnav_envs.observations import JOINT_DIM, SELF_DIM, joint_state, robot_rows
 
 
 def _two_pass(h: np.ndarray, bias: np.ndarray) -> np.ndarray:
@@ -166,3 +167,54 @@ def test_the_robot_check_decides_as_allclose(env_x, accepted):
     else:
         with pytest.raises(ObservationMismatchError, match="has the robot at"):
             check_observations(_batch(obs), [_state(env)])
+
+
+def _stacked_joint_state(robot, next_pos, vel, heading, humans, mask, holonomic):
+    """What the lookahead computed before: the B x A robot rows stacked, each observation's
+    humans and mask repeated over its candidates, then joint_state."""
+    b, a = heading.shape
+    n = humans.shape[1]
+    nxt = {
+        "robot": robot_rows(next_pos, vel, heading, robot[:, None]).reshape(b * a, 9),
+        "humans": np.broadcast_to(humans[:, None], (b, a, n, 5)).reshape(b * a, n, 5),
+        "mask": np.broadcast_to(mask[:, None], (b, a, n)).reshape(b * a, n),
+    }
+    return joint_state(nxt, holonomic=holonomic)
+
+
+def test_candidate_joint_states_are_joint_state_of_the_stacked_rows_bit_for_bit():
+    rng = np.random.default_rng(6)
+    for trial in range(60):
+        b, n, a = int(rng.integers(1, 4)), int(rng.integers(1, 11)), 80
+        robot = rng.normal(size=(b, 9)) * rng.choice([1.0, 10.0, 100.0])
+        robot[:, 4] = np.abs(robot[:, 4])
+        table = rng.normal(size=(a, 2))
+        # A batch's candidate velocities are the action table broadcast (stride 0), as
+        # SarlPolicy.candidate_velocities hands them out, or stacked per robot (unicycle).
+        vel = np.broadcast_to(table, (b, a, 2)) if trial % 2 else rng.normal(size=(b, a, 2))
+        heading = rng.normal(size=(b, a)) * 3.0
+        next_pos = robot[:, None, 0:2] + vel * 0.25
+        next_pos[0, 0] = robot[0, 5:7]  # a candidate that lands on the goal: d_g = 0
+        humans = rng.normal(size=(b, n, 5)) * rng.choice([1.0, 10.0])
+        humans[..., 2:4][rng.random((b, n)) < 0.2] = -0.0
+        mask = rng.random((b, n)) < 0.75
+        for holonomic in (True, False):
+            got = candidate_joint_states(robot, next_pos, vel, heading, humans, mask, holonomic)
+            want = _stacked_joint_state(robot, next_pos, vel, heading, humans, mask, holonomic)
+            assert got[0].shape == want[0].shape == (b * a, n, JOINT_DIM)
+            assert got[0].tobytes() == want[0].tobytes()
+            np.testing.assert_array_equal(got[1], want[1])
+    # Hand-checked: a robot at the origin heading for (0, 2) (the rotated frame's x axis is
+    # the world's y axis), one human at (1, 1) moving (0, 1) and a padded slot.
+    robot = np.array([[0.0, 0.0, 0.0, 1.0, 0.3, 0.0, 2.0, 1.0, 0.0]])
+    humans = np.array([[[1.0, 1.0, 0.0, 1.0, 0.2], [5.0, 5.0, 1.0, 1.0, 0.4]]])
+    vel = np.array([[[0.0, 1.0]]])
+    got, mask = candidate_joint_states(
+        robot, np.zeros((1, 1, 2)), vel, np.zeros((1, 1)), humans, np.array([[True, False]]), True
+    )
+    np.testing.assert_allclose(
+        got[0, 0], [2, 1, 0, 0.3, 1, 0, 1, -1, 1, 0, 0.2, np.sqrt(2), 0.5], atol=1e-7
+    )
+    np.testing.assert_array_equal(got[0, 1, 6:], 0.0)
+    np.testing.assert_array_equal(got[0, 1, :6], got[0, 0, :6])
+    np.testing.assert_array_equal(mask, [[True, False]])
