@@ -112,7 +112,7 @@ class OrcaPolicy(HumanPolicy):
             )
         idx = self.indices
         if isinstance(sim, _KernelSim):
-            return sim.velocities(state, idx, agent_pos, agent_vel)[0]
+            return sim.velocities(state, agent_pos, agent_vel)[0]
         pref = _preferred_velocities(state, idx)
         set_position, set_velocity = sim.set_agent_position, sim.set_agent_velocity
         set_pref = sim.set_agent_pref_velocity
@@ -138,7 +138,7 @@ class OrcaPolicy(HumanPolicy):
             agent_pos, agent_vel, _ = state.visible_agents()
             if state.num_humans + len(agent_pos) != self._num_agents:
                 self.velocities(state)  # (raises the size error)
-            return sim.velocities(state, self.indices, agent_pos, agent_vel)
+            return sim.velocities(state, agent_pos, agent_vel)
         return super().checked_velocities(state)
 
     @staticmethod
@@ -181,22 +181,33 @@ class OrcaPolicy(HumanPolicy):
         return result
 
 
-#: The last batch's packed constant arrays (:class:`_BatchPack`), reused while its simulators
-#: are the same objects in the same order, and updated in place when some worlds' simulators
-#: are new ones of the same shape (the vector env's worlds that started a new episode).
+#: The packed constant arrays of the last batch's simulators (:class:`_BatchPack`), kept from
+#: call to call: a batch of simulators that it holds steps them in place; a new simulator takes
+#: the place of one of the same shape that this batch does not step (the vector env's world
+#: that started a new episode), or the batch gets a new pack.
 _LAST_PACK: list = [None]
 
 
+def _shape(sim: _KernelSim, policy: OrcaPolicy) -> tuple:
+    """What must match for a simulator to take another's place in a pack."""
+    o = sim.obstacle_arrays
+    return (sim.num_agents, sim.num_humans, len(policy.indices), len(o.vertices), len(o.tree))
+
+
 class _BatchPack:
-    """The constant arrays of a batch of kernel simulators, concatenated world after world: radii,
-    speed limits, targets, which humans the policies drive, the obstacles and the offsets of each
-    world's humans and agents. Each simulator's k-d tree order becomes a view into the batch's
-    ``order``, so that the kernel's in-place permutation is the simulator's own."""
+    """The constant arrays of W kernel simulators (its worlds), concatenated world after world:
+    radii, speed limits, targets, which humans the policies drive, the obstacles and the
+    offsets of each world's humans, agents and targets. Each simulator's k-d tree order is a view
+    into the pack's ``order``, so that the kernel's in-place permutation is the simulator's
+    own."""
 
     def __init__(self, sims: tuple, policies: Sequence[OrcaPolicy]) -> None:
         from socnav_envs.humans import orca_kernel
 
-        self.sims = sims
+        self.sims = list(sims)
+        #: id of each simulator held (held, so no other object can have its id) -> its world.
+        self.slot_of = {id(sim): w for w, sim in enumerate(sims)}
+        self.shapes = [_shape(sim, p) for sim, p in zip(sims, policies)]
         cat = np.concatenate
         self.agent_start = np.cumsum([0, *(sim.num_agents for sim in sims)], dtype=np.int64)
         self.human_start = np.cumsum([0, *(sim.num_humans for sim in sims)], dtype=np.int64)
@@ -207,7 +218,6 @@ class _BatchPack:
             sim.order = self.order[a0:a1]
         self.targets = cat([p.indices for p in policies]).astype(np.int64)
         self.target_start = np.cumsum([0, *(len(p.indices) for p in policies)], dtype=np.int64)
-        self.bounds = self.target_start.tolist()
         if any(sim.obstacle_arrays.root >= 0 for sim in sims):
             self.obstacles = orca_kernel.pack_obstacles(sim.obstacle_arrays for sim in sims)
         else:  # no world has obstacles
@@ -219,43 +229,53 @@ class _BatchPack:
         self.params = sims[0].params
         self.max_neighbors = sims[0].max_neighbors
 
-    def replace(self, slots: list[int], sims: tuple, policies: Sequence[OrcaPolicy]) -> bool:
-        """Put new simulators (a world's next episode) in the ``slots`` of this pack, in place:
-        their constant arrays copied into their world's rows, their k-d tree order made a view
-        of the pack's. Only where each new simulator has the shape of the one it replaces
-        (agents, humans, targets, obstacle vertices and nodes); returns False, changing nothing,
-        otherwise (the caller builds a new pack)."""
-        o = self.obstacles
-        for w in slots:
-            old, new = self.sims[w], sims[w]
-            a = new.obstacle_arrays
-            if (
-                old.num_agents != new.num_agents
-                or old.num_humans != new.num_humans
-                or self.target_start[w + 1] - self.target_start[w] != len(policies[w].indices)
-                or o.vertex_start[w + 1] - o.vertex_start[w] != len(a.vertices)
-                or o.node_start[w + 1] - o.node_start[w] != len(a.tree)
-            ):
-                return False
-        for w in slots:
-            old, new = self.sims[w], sims[w]
-            a0, a1 = self.agent_start[w], self.agent_start[w + 1]
-            old.order = old.order.copy()  # (the replaced simulator keeps its own order)
-            self.radii[a0:a1] = new.radii
-            self.max_speeds[a0:a1] = new.max_speeds
-            self.order[a0:a1] = new.order
-            new.order = self.order[a0:a1]
-            self.targets[self.target_start[w] : self.target_start[w + 1]] = policies[w].indices
-            self.driven[self.human_start[w] : self.human_start[w + 1]] = new.driven
-            a = new.obstacle_arrays
-            if len(a.vertices) or len(a.tree):
-                v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
-                o.vertices[v0:v1] = a.vertices
-                o.links[v0:v1] = a.links
-                o.tree[o.node_start[w] : o.node_start[w + 1]] = a.tree
-            o.roots[w] = a.root
-        self.sims = sims
-        return True
+    def worlds_of(self, sims: tuple, policies: Sequence[OrcaPolicy]) -> list[int] | None:
+        """The world of each of ``sims`` in this pack, a new simulator put in place of one of
+        the same shape that ``sims`` does not hold (:meth:`replace`); None, changing nothing,
+        when a new one finds no such place (the caller builds a new pack)."""
+        slot_of = self.slot_of
+        found = [slot_of.get(id(sim), -1) for sim in sims]
+        missing = [i for i, w in enumerate(found) if w < 0]
+        if not missing:
+            return found
+        taken = set(found)
+        free = [w for w in range(len(self.sims)) if w not in taken]
+        moves = []
+        for i in missing:
+            shape = _shape(sims[i], policies[i])
+            w = next((w for w in free if self.shapes[w] == shape), None)
+            if w is None:
+                return None
+            free.remove(w)
+            moves.append((w, i))
+        for w, i in moves:
+            self.replace(w, sims[i], policies[i])
+            found[i] = w
+        return found
+
+    def replace(self, w: int, new: _KernelSim, policy: OrcaPolicy) -> None:
+        """Put simulator ``new`` (of the shape of world ``w``'s) in world ``w``'s place: its
+        constant arrays copied into the world's rows, its k-d tree order made a view of the
+        pack's; the simulator it replaces keeps a copy of its own order."""
+        old = self.sims[w]
+        a0, a1 = self.agent_start[w], self.agent_start[w + 1]
+        old.order = old.order.copy()
+        del self.slot_of[id(old)]
+        self.radii[a0:a1] = new.radii
+        self.max_speeds[a0:a1] = new.max_speeds
+        self.order[a0:a1] = new.order
+        new.order = self.order[a0:a1]
+        self.targets[self.target_start[w] : self.target_start[w + 1]] = policy.indices
+        self.driven[self.human_start[w] : self.human_start[w + 1]] = new.driven
+        o, a = self.obstacles, new.obstacle_arrays
+        if len(a.vertices) or len(a.tree):
+            v0, v1 = o.vertex_start[w], o.vertex_start[w + 1]
+            o.vertices[v0:v1] = a.vertices
+            o.links[v0:v1] = a.links
+            o.tree[o.node_start[w] : o.node_start[w + 1]] = a.tree
+        o.roots[w] = a.root
+        self.sims[w] = new
+        self.slot_of[id(new)] = w
 
 
 _NO_VERTICES = np.zeros((0, 4), dtype=np.float32)
@@ -268,13 +288,6 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
     from socnav_envs.humans import orca_jit
 
     sims = tuple(p.sim for p in policies)
-    pack = _LAST_PACK[0]
-    if pack is None or len(pack.sims) != len(sims):
-        pack = _LAST_PACK[0] = _BatchPack(sims, policies)
-    else:
-        changed = [w for w, (a, b) in enumerate(zip(pack.sims, sims)) if a is not b]
-        if changed and not pack.replace(changed, sims, policies):
-            pack = _LAST_PACK[0] = _BatchPack(sims, policies)
     agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
     agent_vel: list[np.ndarray] = []
     for sim, state in zip(sims, states):
@@ -290,19 +303,29 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
             raise ValueError(
                 f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
             )
+    pack = _LAST_PACK[0]
+    worlds = None if pack is None else pack.worlds_of(sims, policies)
+    if worlds is None:
+        pack = _LAST_PACK[0] = _BatchPack(sims, policies)
+        worlds = list(range(len(sims)))
     cat = np.concatenate
     o = pack.obstacles
     out, _ = orca_jit.crowd_velocities_batch(
         cat([s.positions for s in states]), cat([s.velocities for s in states]),
-        cat([s.goals for s in states]), cat([s.v_pref for s in states]), pack.driven,
-        pack.human_start, cat(agent_pos) if agent_pos else _NO_AGENTS,
-        cat(agent_vel) if agent_vel else _NO_AGENTS, float(states[0].time_step_s), pack.radii,
-        pack.max_speeds, pack.order, pack.agent_start, pack.targets, pack.target_start,
-        pack.params, pack.max_neighbors, o.vertices, o.links, o.tree, o.roots, o.vertex_start,
-        o.node_start,
+        cat([s.goals for s in states]), cat([s.v_pref for s in states]),
+        cat(agent_pos) if agent_pos else _NO_AGENTS, cat(agent_vel) if agent_vel else _NO_AGENTS,
+        float(states[0].time_step_s), np.array(worlds, dtype=np.int64), pack.driven,
+        pack.human_start, pack.radii, pack.max_speeds, pack.order, pack.agent_start,
+        pack.targets, pack.target_start, pack.params, pack.max_neighbors, o.vertices, o.links,
+        o.tree, o.roots, o.vertex_start, o.node_start,
     )  # fmt: skip
-    bounds = pack.bounds
-    return [out[t0:t1] for t0, t1 in zip(bounds[:-1], bounds[1:])]
+    result = []
+    t0 = 0
+    for p in policies:
+        t1 = t0 + len(p.indices)
+        result.append(out[t0:t1])
+        t0 = t1
+    return result
 
 
 def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:
@@ -353,13 +376,14 @@ class _KernelSim:
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
-        # The offsets of a batch of this one world.
-        self._starts = (
-            np.array([0, n], dtype=np.int64),
-            np.array([0, self.num_agents], dtype=np.int64),
-            np.array([0, len(indices)], dtype=np.int64),
-        )
+        # This world as a pack of one (its own arrays; the order is the simulator's).
+        self._one = (
+            np.zeros(1, dtype=np.int64), self.driven, np.array([0, n], dtype=np.int64),
+            self.radii, self.max_speeds,
+        )  # fmt: skip
         self._packed = (
+            np.array([0, self.num_agents], dtype=np.int64), indices.astype(np.int64),
+            np.array([0, len(indices)], dtype=np.int64), self.params, self.max_neighbors,
             obstacles.vertices, obstacles.links, obstacles.tree,
             np.array([obstacles.root], dtype=np.int64),
             np.array([0, len(obstacles.vertices)], dtype=np.int64),
@@ -367,14 +391,11 @@ class _KernelSim:
         )  # fmt: skip
 
     def velocities(
-        self, state: CrowdState, idx: np.ndarray, agent_pos: np.ndarray, agent_vel: np.ndarray
+        self, state: CrowdState, agent_pos: np.ndarray, agent_vel: np.ndarray
     ) -> tuple[np.ndarray, bool]:
-        """The new velocities (len(idx), 2) of the humans ``idx`` (those of ``driven``) and
-        whether they are all finite."""
-        human_start, agent_start, target_start = self._starts
+        """The new velocities (k, 2) of the k humans its policy drives (``indices``, those of
+        ``driven``) and whether they are all finite."""
         return self._kernel(
-            state.positions, state.velocities, state.goals, state.v_pref, self.driven,
-            human_start, agent_pos, agent_vel, float(state.time_step_s), self.radii,
-            self.max_speeds, self.order, agent_start, idx, target_start, self.params,
-            self.max_neighbors, *self._packed,
+            state.positions, state.velocities, state.goals, state.v_pref, agent_pos, agent_vel,
+            float(state.time_step_s), *self._one, self.order, *self._packed,
         )  # fmt: skip

@@ -691,54 +691,73 @@ def goal_velocities(positions, goals, v_pref, dt):
 
 @njit(cache=True, error_model="numpy")
 def crowd_velocities_batch(
-    positions, velocities, goals, v_pref, driven, human_start, agent_pos, agent_vel, dt, radii,
-    max_speeds, order, agent_start, targets, target_start, params, max_neighbors, verts, links,
-    tree, roots, vertex_start, node_start,
+    positions, velocities, goals, v_pref, agent_pos, agent_vel, dt, worlds, driven, human_start,
+    radii, max_speeds, order, agent_start, targets, target_start, params, max_neighbors, verts,
+    links, tree, roots, vertex_start, node_start,
 ):  # fmt: skip
-    """The ORCA step of B crowds from their crowd states' float64 arrays, in one call: what the
-    ORCA policy computed with ``goal_velocity``, the float32 rounding and
+    """The ORCA step of some crowds of a pack from their crowd states' float64 arrays, in one
+    call: what the ORCA policy computed with ``goal_velocity``, the float32 rounding and
     :func:`orca_velocities_batch` one after the other (the same bytes), unchecked.
 
-    World ``w``'s humans are rows ``human_start[w]:human_start[w + 1]`` of ``positions``,
-    ``velocities``, ``goals``, ``v_pref`` and ``driven`` (whether the ORCA policy drives the
-    human: its preferred velocity is then its goal velocity, :func:`goal_velocity` with step
-    ``dt``, else its velocity); its other visible agents (preferred velocity: their velocity) are
-    rows ``agent_start[w] - human_start[w]`` on of ``agent_pos`` / ``agent_vel``, and its RVO2
-    agents the rows ``agent_start[w]:agent_start[w + 1]`` of ``radii``, ``max_speeds`` and
-    ``order`` (its humans first, then its agents); targets, parameters and obstacles as in
-    :func:`orca_velocities_batch`.
+    The pack (every array from ``driven`` on) holds W worlds' constant arrays as
+    :func:`orca_velocities_batch` takes them: world ``w``'s RVO2 agents are the rows
+    ``agent_start[w]:agent_start[w + 1]`` of ``radii``, ``max_speeds`` and ``order`` (its humans
+    first, then its other visible agents), its humans the rows ``human_start[w]:human_start[w +
+    1]`` of ``driven`` (whether the ORCA policy drives the human: its preferred velocity is then
+    its goal velocity, :func:`goal_velocity` with step ``dt``, else its velocity); targets,
+    parameters and obstacles as there. ``worlds`` (S,) names the worlds to step, in the order
+    of the moving arrays: ``positions``, ``velocities``, ``goals`` and ``v_pref`` hold their
+    humans one world after the other, ``agent_pos`` / ``agent_vel`` their other agents (whose
+    preferred velocity is their velocity).
 
     Returns:
-        ((len(targets), 2) float64 new velocities, world after world; whether all are finite).
+        ((sum of the stepped worlds' targets, 2) float64 new velocities, world after world in
+        the order of ``worlds``; whether all are finite).
     """
-    total = agent_start[agent_start.shape[0] - 1]
-    pos = np.empty((total, 2), dtype=np.float32)
-    vel = np.empty((total, 2), dtype=np.float32)
-    pv = np.empty((total, 2), dtype=np.float32)
+    k = 0
+    cap = 0
+    for s in range(worlds.shape[0]):
+        w = worlds[s]
+        k += target_start[w + 1] - target_start[w]
+        cap = max(cap, agent_start[w + 1] - agent_start[w])
+    pos = np.empty((cap, 2), dtype=np.float32)
+    vel = np.empty((cap, 2), dtype=np.float32)
+    pv = np.empty((cap, 2), dtype=np.float32)
+    out = np.empty((k, 2), dtype=np.float32)
     inv_dt = 1.0 / dt
-    for w in range(agent_start.shape[0] - 1):
-        a0 = agent_start[w]
-        h0, h1 = human_start[w], human_start[w + 1]
-        for i in range(h0, h1):
-            r = a0 + i - h0
-            px, py = positions[i, 0], positions[i, 1]
-            vx, vy = velocities[i, 0], velocities[i, 1]
-            pos[r, 0], pos[r, 1] = np.float32(px), np.float32(py)
-            vel[r, 0], vel[r, 1] = np.float32(vx), np.float32(vy)
-            if driven[i]:
-                vx, vy = goal_velocity(px, py, goals[i, 0], goals[i, 1], v_pref[i], inv_dt)
-            pv[r, 0], pv[r, 1] = np.float32(vx), np.float32(vy)
-        j0 = a0 - h0
-        for r in range(a0 + h1 - h0, agent_start[w + 1]):
-            j = j0 + r - a0 - (h1 - h0)
+    h = 0  # the stepped world's first row in the moving arrays: humans, agents, results
+    j = 0
+    q = 0
+    for s in range(worlds.shape[0]):
+        w = worlds[s]
+        a0, a1 = agent_start[w], agent_start[w + 1]
+        d0 = human_start[w]
+        n = human_start[w + 1] - d0
+        for i in range(n):
+            px, py = positions[h + i, 0], positions[h + i, 1]
+            vx, vy = velocities[h + i, 0], velocities[h + i, 1]
+            pos[i, 0], pos[i, 1] = np.float32(px), np.float32(py)
+            vel[i, 0], vel[i, 1] = np.float32(vx), np.float32(vy)
+            if driven[d0 + i]:
+                vx, vy = goal_velocity(
+                    px, py, goals[h + i, 0], goals[h + i, 1], v_pref[h + i], inv_dt
+                )
+            pv[i, 0], pv[i, 1] = np.float32(vx), np.float32(vy)
+        h += n
+        for r in range(n, a1 - a0):
             pos[r, 0], pos[r, 1] = np.float32(agent_pos[j, 0]), np.float32(agent_pos[j, 1])
             vel[r, 0], vel[r, 1] = np.float32(agent_vel[j, 0]), np.float32(agent_vel[j, 1])
             pv[r, 0], pv[r, 1] = vel[r, 0], vel[r, 1]
-    out = orca_velocities_batch(
-        pos, vel, pv, radii, max_speeds, order, agent_start, targets, target_start, params,
-        max_neighbors, verts, links, tree, roots, vertex_start, node_start,
-    )  # fmt: skip
-    k = targets.shape[0]
+            j += 1
+        t0, t1 = target_start[w], target_start[w + 1]
+        m = a1 - a0
+        _world_velocities(
+            pos[:m], vel[:m], pv[:m], radii[a0:a1], max_speeds[a0:a1], order[a0:a1],
+            targets[t0:t1], params, max_neighbors, verts[vertex_start[w] : vertex_start[w + 1]],
+            links[vertex_start[w] : vertex_start[w + 1]],
+            tree[node_start[w] : node_start[w + 1]], roots[w], out[q : q + t1 - t0],
+        )  # fmt: skip
+        q += t1 - t0
     result = np.empty((k, 2), dtype=np.float64)
     finite = True
     for q in range(k):

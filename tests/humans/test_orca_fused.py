@@ -86,9 +86,10 @@ def _world(rng, n: int, m: int, obstacles, driven_share: float, density: float):
     }
 
 
-def _old_path(worlds, targets, orders, params, dt):
+def _old_path(worlds, targets, order, params, dt):
     """What the ORCA policy computed before: NumPy goal velocities, ``np.where`` for the
-    humans it does not drive, float32 by ``astype``, then the checked batch kernel."""
+    humans it does not drive, float32 by ``astype``, then the checked batch kernel (``order``:
+    the pack's, permuted in place)."""
     pos, vel, pref = [], [], []
     for w in worlds:
         gv = goal_velocity(w["positions"], w["goals"], w["v_pref"], dt)
@@ -102,25 +103,29 @@ def _old_path(worlds, targets, orders, params, dt):
     out = orca_kernel.orca_velocities_batch(
         np.concatenate(pos).astype(f32), np.concatenate(vel).astype(f32),
         np.concatenate(pref).astype(f32), np.concatenate([w["radii"] for w in worlds]),
-        np.concatenate([w["max_speeds"] for w in worlds]), np.concatenate(orders),
-        agent_start, np.concatenate(targets), target_start, params, 10,
+        np.concatenate([w["max_speeds"] for w in worlds]), order, agent_start,
+        np.concatenate(targets), target_start, params, 10,
         orca_kernel.pack_obstacles(w["obstacles"] for w in worlds),
     )  # fmt: skip
     return out.astype(np.float64)
 
 
-def _fused(worlds, targets, orders, params, dt):
+def _fused(worlds, targets, order, params, dt, picked=None):
+    """The fused kernel on the pack of ``worlds`` (``order``: the pack's, permuted in place),
+    stepping the worlds ``picked`` (default all, in order)."""
     cat = np.concatenate
     packed = orca_kernel.pack_obstacles(w["obstacles"] for w in worlds)
     sizes = [len(w["positions"]) + len(w["agent_pos"]) for w in worlds]
+    picked = list(range(len(worlds))) if picked is None else picked
     return orca_jit.crowd_velocities_batch(
-        cat([w["positions"] for w in worlds]), cat([w["velocities"] for w in worlds]),
-        cat([w["goals"] for w in worlds]), cat([w["v_pref"] for w in worlds]),
-        cat([w["driven"] for w in worlds]),
+        cat([worlds[k]["positions"] for k in picked]),
+        cat([worlds[k]["velocities"] for k in picked]),
+        cat([worlds[k]["goals"] for k in picked]), cat([worlds[k]["v_pref"] for k in picked]),
+        cat([worlds[k]["agent_pos"] for k in picked]).reshape(-1, 2),
+        cat([worlds[k]["agent_vel"] for k in picked]).reshape(-1, 2), dt,
+        np.array(picked, dtype=np.int64), cat([w["driven"] for w in worlds]),
         np.cumsum([0] + [len(w["positions"]) for w in worlds], dtype=np.int64),
-        cat([w["agent_pos"] for w in worlds]).reshape(-1, 2),
-        cat([w["agent_vel"] for w in worlds]).reshape(-1, 2), dt,
-        cat([w["radii"] for w in worlds]), cat([w["max_speeds"] for w in worlds]), cat(orders),
+        cat([w["radii"] for w in worlds]), cat([w["max_speeds"] for w in worlds]), order,
         np.cumsum([0] + sizes, dtype=np.int64), cat(targets),
         np.cumsum([0] + [len(t) for t in targets], dtype=np.int64), params, 10,
         packed.vertices, packed.links, packed.tree, packed.roots, packed.vertex_start,
@@ -131,8 +136,9 @@ def _fused(worlds, targets, orders, params, dt):
 @pytest.mark.parametrize("density", [0.3, 1.0, 2.5])
 def test_fused_kernel_equals_the_old_path(density):
     """Worlds of different sizes, with and without walls and other agents, ORCA driving all or
-    some of the humans, over several steps (the k-d tree order carried): the same bytes as
-    NumPy goal velocities + float32 + ``orca_velocities_batch``, one world or many at once."""
+    some of the humans, over several steps (the k-d tree order carried in place by both): the
+    same bytes as NumPy goal velocities + float32 + ``orca_velocities_batch``; each world alone
+    (B = 1), and any subset of the pack's worlds in any order, give the same rows."""
     rng = np.random.default_rng(int(density * 10))
     dt = 0.25
     params = np.array([10.0, 5.0, 5.0, dt], dtype=np.float32)
@@ -145,25 +151,28 @@ def test_fused_kernel_equals_the_old_path(density):
         np.flatnonzero(np.concatenate([w["driven"], np.zeros(len(w["agent_pos"]), bool)]))
         for w in worlds
     ]
-    old_orders = [np.arange(len(w["radii"]), dtype=np.int64) for w in worlds]
-    new_orders = [o.copy() for o in old_orders]
+    sizes = [len(w["radii"]) for w in worlds]
+    starts = np.cumsum([0] + sizes)
+    old_order = np.concatenate([np.arange(m, dtype=np.int64) for m in sizes])
+    new_order = old_order.copy()
     compared = 0
     for _ in range(4):
-        # The kernel permutes the order it is given in place (the concatenation is a copy).
-        orders_in = np.concatenate(old_orders)
-        expected = _old_path(worlds, targets, np.split(orders_in, np.cumsum(
-            [len(o) for o in old_orders])[:-1]), params, dt)  # fmt: skip
-        got, finite = _fused(worlds, targets, new_orders, params, dt)
+        expected = _old_path(worlds, targets, old_order, params, dt)
+        before = new_order.copy()
+        got, finite = _fused(worlds, targets, new_order, params, dt)
         assert finite and got.dtype == np.float64
         assert got.tobytes() == expected.tobytes()
+        assert new_order.tobytes() == old_order.tobytes()  # the same permutation carried
         compared += len(got)
-        ones = []
-        start = 0
-        for w, t, o in zip(worlds, targets, new_orders):  # each world alone (B = 1)
-            alone, ok = _fused([w], [t], [o], params, dt)
-            assert ok and alone.tobytes() == expected[start : start + len(t)].tobytes()
-            start += len(t)
-            ones.append(alone)
+        rows = []
+        for k, (w, t) in enumerate(zip(worlds, targets)):  # each world alone (B = 1)
+            alone, ok = _fused([w], [t], before[starts[k] : starts[k + 1]].copy(), params, dt)
+            assert ok
+            rows.append(alone)
+        assert np.concatenate(rows).tobytes() == expected.tobytes()
+        picked = [int(k) for k in rng.permutation(len(worlds))[:5]]
+        some, ok = _fused(worlds, targets, before.copy(), params, dt, picked)
+        assert ok and some.tobytes() == np.concatenate([rows[k] for k in picked]).tobytes()
         for w in worlds:  # the crowds move on
             w["positions"] = w["positions"] + w["velocities"] * dt
     assert compared > 200
@@ -184,10 +193,11 @@ def test_fused_kernel_hand_cases_and_finite_flag():
     def call(pos, vel, driven, targets):
         n = len(pos)
         return orca_jit.crowd_velocities_batch(
-            pos, vel, goals[:n], v_pref[:n], driven, np.array([0, n]), none, none, 0.25,
-            np.full(n, 0.3, dtype=f32), v_pref[:n].astype(f32), np.arange(n), np.array([0, n]),
-            targets, np.array([0, len(targets)]), params, 10, np.zeros((0, 4), f32), empty_i,
-            empty_i, np.array([-1]), np.array([0, 0]), np.array([0, 0]),
+            pos, vel, goals[:n], v_pref[:n], none, none, 0.25, np.array([0]), driven,
+            np.array([0, n]), np.full(n, 0.3, dtype=f32), v_pref[:n].astype(f32), np.arange(n),
+            np.array([0, n]), targets, np.array([0, len(targets)]), params, 10,
+            np.zeros((0, 4), f32), empty_i, empty_i, np.array([-1]), np.array([0, 0]),
+            np.array([0, 0]),
         )  # fmt: skip
 
     out, finite = call(positions, velocities, np.array([True, False]), np.array([0, 1]))
@@ -334,10 +344,11 @@ def test_episode_crowd_state_follows_context_phases_and_resets():
 
 
 def test_batch_pack_updates_replaced_worlds_in_place():
-    """The vector env's worlds start new episodes at different steps: a batch whose policies
-    are partly new ones (of the same crowd shape: updated in place; of another shape: a new
-    pack) still gives each policy the velocities it gives alone, step after step, and a
-    replaced policy keeps its own k-d tree order."""
+    """The vector env's worlds start new episodes at different steps, and a world that resets
+    is not stepped: a batch of some of the pack's policies, in any order, or partly of new ones
+    (of the same crowd shape: put in the place of one not stepped; of another shape: a new pack)
+    still gives each policy the velocities it gives alone, step after step, and a replaced
+    policy keeps its own k-d tree order."""
     from socnav_envs.humans import orca
 
     def make(seed: int, n: int, obstacles):
@@ -363,10 +374,11 @@ def test_batch_pack_updates_replaced_worlds_in_place():
             _state(n=b.sim.num_humans, seed=100 * step + k, obstacles=shapes[k][1])
             for k, (b, _) in enumerate(worlds)
         ]
-        got = OrcaPolicy.batch([b for b, _ in worlds], states)
+        active = [3, 0, 2] if step in (1, 3) else [0, 1, 2, 3]  # (a world resetting: not stepped)
+        got = OrcaPolicy.batch([worlds[k][0] for k in active], [states[k] for k in active])
         pack_ids.append(id(orca._LAST_PACK[0]))
-        for (_, alone), state, rows in zip(worlds, states, got):
-            assert rows.tobytes() == alone.velocities(state).tobytes()
+        for k, rows in zip(active, got):
+            assert rows.tobytes() == worlds[k][1].velocities(states[k]).tobytes()
         if step >= 2:
             assert old.order.tobytes() == kept_order.tobytes()
     assert pack_ids[0] == pack_ids[3] and pack_ids[4] != pack_ids[3]
