@@ -496,26 +496,22 @@ class Episode:
         T = R + L
         before = w.positions
         radii = w.radii
-        crowd_radii = radii[T:]
-        # Walk-back applies to the scripted humans; learnable ones follow their own routes.
-        starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
-            self.human_starts, self.human_goals
-        )  # fmt: skip
+        replay = self.replay
         time_s = self.time_s + cfg.world.time_step_s
         progress = self.progress
         agent_radii = radii[:T].tolist()
         result = []
         for k, outcome in enumerate(outcomes):
             present = None
-            if self.replay is not None:  # the crowd where the recording puts it
-                outcome, present = self.replay.settle(outcome, R, radii)
+            if replay is not None:  # the crowd where the recording puts it
+                outcome, present = replay.settle(outcome, R, radii)
             pos = outcome.positions
             # (the agents' entries as Python scalars in one call each: the same values as
             # float() / bool() of each element, min() of the two distances as before)
-            collided = outcome.collided[:T].tolist()
-            d_human = outcome.min_human_distance[:T].tolist()
-            d_robot = outcome.min_robot_distance[:T].tolist()
-            agents = [
+            collided = outcome.collided.tolist()
+            d_human = outcome.min_human_distance.tolist()
+            d_robot = outcome.min_robot_distance.tolist()
+            agents = tuple(
                 progress[b].advance(
                     cfg, before[b], pos[b], agent_radii[b], collided[b],
                     min(d_human[b], d_robot[b]), time_s,
@@ -523,22 +519,29 @@ class Episode:
                 if live is None or live[b]
                 else None
                 for b in range(T)
-            ]
+            ) if T > 1 or live is not None else (  # (one robot, as ever: no generator)
+                progress[0].advance(
+                    cfg, before[0], pos[0], agent_radii[0], collided[0],
+                    min(d_human[0], d_robot[0]), time_s,
+                ),
+            )  # fmt: skip
             done = None if walked is None else walked[k]
             if done is not None:
                 new_starts, new_goals = done
             else:
+                # Walk-back applies to the scripted humans; learnable ones follow their routes.
+                starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
+                    self.human_starts, self.human_goals
+                )  # fmt: skip
                 new_starts, new_goals = walk_back(
-                    cfg.humans_return and self.replay is None, pos[T:], starts, goals, crowd_radii
+                    cfg.humans_return and replay is None, pos[T:], starts, goals, radii[T:]
                 )
-            if self.replay is not None:
-                new_goals = self.replay.next_goals()
+            if replay is not None:
+                new_goals = replay.next_goals()
             if L:
                 new_starts = np.concatenate([self.human_starts[:L], new_starts])
                 new_goals = np.concatenate([self.human_goals[:L], new_goals])
-            result.append(
-                Transition(outcome, new_starts, new_goals, tuple(agents), time_s, present)
-            )
+            result.append(Transition(outcome, new_starts, new_goals, agents, time_s, present))
         return result
 
     def commit(self, transition: Transition) -> None:
