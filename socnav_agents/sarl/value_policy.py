@@ -309,6 +309,10 @@ def check_observations(batch: dict[str, np.ndarray], states: list[dict[str, Any]
                 off = np.abs(rows - state["humans"][mask])
                 tol_p = STATE_TOLERANCE + NOISE_SIGMAS * sigma_p
                 tol_v = STATE_TOLERANCE + NOISE_SIGMAS * sigma_v
+                # Every |difference| within the smaller tolerance, in off's dtype (as NumPy
+                # compares an array with a Python float), passes both comparisons below.
+                if off.size == 0 or off.max() <= off.dtype.type(min(tol_p, tol_v)):
+                    continue
                 bad = (off[:, 0:2] > tol_p).any(axis=1) | (off[:, 2:4] > tol_v).any(axis=1)
                 if bad.any():
                     k = int(np.flatnonzero(mask)[np.argmax(bad)])

@@ -218,3 +218,30 @@ def test_candidate_joint_states_are_joint_state_of_the_stacked_rows_bit_for_bit(
     np.testing.assert_array_equal(got[0, 1, 6:], 0.0)
     np.testing.assert_array_equal(got[0, 1, :6], got[0, 0, :6])
     np.testing.assert_array_equal(mask, [[True, False]])
+
+
+@pytest.mark.parametrize(
+    ("noise", "offset", "accepted"),
+    [
+        (0.0, 0.0, True),
+        (0.0, float(_TOL32), True),  # exactly the float32 tolerance
+        (0.0, float(np.nextafter(_TOL32, np.float32(1.0))), False),
+        (0.01, 0.05, True),  # within 8 sigma of the sensor noise
+        (0.01, 0.2, False),
+    ],
+)
+def test_the_human_check_accepts_exactly_within_the_tolerance(noise, offset, accepted):
+    batch = _batch([0.0, 0.0, 0.0, 0.0])
+    batch["humans"][0, 0] = [offset, 1.0, 0.0, 0.0, 0.3]  # px off by ``offset``
+    batch["mask"][0, 0] = True
+    state = _state([0.0, 0.0, 0.0, 0.0])
+    state["humans"][0] = [0.0, 1.0, 0.0, 0.0]
+    state["shown"][0] = True
+    state["noise"] = (noise, noise)
+    tol = STATE_TOLERANCE + 8.0 * noise
+    assert (np.abs(np.float32(offset)) <= tol) == accepted  # the rule, in float32
+    if accepted:
+        check_observations(batch, [state])
+    else:
+        with pytest.raises(ObservationMismatchError, match="has human slot 0"):
+            check_observations(batch, [state])
