@@ -204,6 +204,16 @@ class RobotKinematics:
     ) -> tuple[np.ndarray, np.ndarray]:
         """World-frame velocities (B, 2) and new headings (B,) for valid actions
         (``single``: exactly one action, see :meth:`validate`)."""
+        if (
+            self.kinematics == "holonomic"
+            and self.action_type == "discrete"
+            and (type(actions) is int or type(actions) is np.int64)
+            and 0 <= actions < self.num_discrete_actions
+        ):  # one valid discrete action (a step's): the table's rows, copied
+            return (
+                self._table[actions : actions + 1].copy(),
+                self._table_headings[actions : actions + 1].copy(),
+            )
         arr = self.validate(actions, single=single)
         if self.action_type == "discrete":
             entries = self._table[arr]
