@@ -142,9 +142,18 @@ def robot_observation(
     v_pref: float,
     theta: float,
     visible: np.ndarray | None = None,
+    compiled: bool = False,
 ):
     """The single-robot observation (``layout`` ``"dict"`` or ``"flat"``) of a state whose
-    body 0 is the robot and bodies 1.. the humans (``visible``: see :func:`crowd_rows`)."""
+    body 0 is the robot and bodies 1.. the humans (``visible``: see :func:`crowd_rows`).
+
+    ``compiled``: the entries written in one compiled call
+    (:func:`socnav_envs.observations_jit.fill_observation`, imports numba) instead of a dozen
+    NumPy calls; the same arrays, byte for byte (tested)."""
+    if compiled and len(positions) - 1 <= num_slots:
+        return _compiled_observation(
+            layout, num_slots, positions, velocities, radii, goal, v_pref, theta, visible
+        )
     if layout == "dict":
         robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
         humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
@@ -171,6 +180,43 @@ def robot_observation(
     mask[n:] = 0.0
     if visible is not None:
         _hide(rows, mask, visible)
+    return flat
+
+
+#: :mod:`socnav_envs.observations_jit` once a compiled observation has imported it (numba).
+_OBS_JIT: list = [None]
+_NO_VISIBLE = np.zeros(0, dtype=bool)
+
+
+def _compiled_observation(
+    layout: str,
+    num_slots: int,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    goal: np.ndarray,
+    v_pref: float,
+    theta: float,
+    visible: np.ndarray | None,
+):
+    """:func:`robot_observation` through the compiled writer (at most ``num_slots`` humans)."""
+    jit = _OBS_JIT[0]
+    if jit is None:
+        from socnav_envs import observations_jit as jit  # imports numba
+
+        _OBS_JIT[0] = jit
+    shown = _NO_VISIBLE if visible is None else np.asarray(visible, dtype=bool)
+    args = (positions, velocities, radii, goal, float(v_pref), float(theta), shown)
+    if layout == "dict":
+        robot = np.empty(ROBOT_DIM, dtype=np.float32)
+        humans = np.empty((num_slots, HUMAN_DIM), dtype=np.float32)
+        mask = np.empty(num_slots, dtype=np.int8)
+        jit.fill_observation(*args, visible is not None, robot, humans, mask)
+        return {"robot": robot, "humans": humans, "mask": mask}
+    flat = np.empty(flat_size(num_slots), dtype=np.float32)
+    end = ROBOT_DIM + num_slots * HUMAN_DIM
+    rows = flat[ROBOT_DIM:end].reshape(num_slots, HUMAN_DIM)
+    jit.fill_observation(*args, visible is not None, flat[:ROBOT_DIM], rows, flat[end:])
     return flat
 
 

@@ -137,14 +137,34 @@ def walk_back(
     starts: np.ndarray,
     goals: np.ndarray,
     radii: np.ndarray,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Humans within one radius of their goal swap start and goal (when ``enabled``).
 
     Returns the input arrays themselves when nobody turns, new arrays otherwise.
+    ``compiled``: the arrival test in one compiled call
+    (:func:`socnav_envs.core.walk_back_jit.arrived`, imports numba) instead of
+    :func:`arrived_humans`' NumPy calls; the same mask bit for bit (tested).
     """
     if not enabled or len(positions) == 0:
         return starts, goals
+    if compiled:
+        arrived = np.empty(len(positions), dtype=bool)
+        if not (_WALK_JIT[0] or _load_walk_jit()).arrived(positions, goals, radii, arrived):
+            return starts, goals
+        return turn_back(arrived, starts, goals)
     return turn_back(arrived_humans(positions, goals, radii), starts, goals)
+
+
+#: :mod:`socnav_envs.core.walk_back_jit` once a compiled walk-back has imported it (numba).
+_WALK_JIT: list = [None]
+
+
+def _load_walk_jit():
+    from socnav_envs.core import walk_back_jit  # imports numba
+
+    _WALK_JIT[0] = walk_back_jit
+    return walk_back_jit
 
 
 def arrived_humans(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -534,8 +554,9 @@ class Episode:
                     self.human_starts, self.human_goals
                 )  # fmt: skip
                 new_starts, new_goals = walk_back(
-                    cfg.humans_return and replay is None, pos[T:], starts, goals, radii[T:]
-                )
+                    cfg.humans_return and replay is None, pos[T:], starts, goals, radii[T:],
+                    compiled=w.compiled,
+                )  # fmt: skip
             if replay is not None:
                 new_goals = replay.next_goals()
             if L:

@@ -238,7 +238,14 @@ class SocNavEnv(RenderMixin, gym.Env):
         """Observation of a state and the humans it shows ((n,) bool); the arguments are
         :meth:`_view`'s."""
         view, visible = self._view(positions, velocities, goal_index, theta, step, present)
-        return robot_observation(self.config.observation, self.num_slots, *view), visible
+        return self._build_observation(view), visible
+
+    def _build_observation(self, view: ObservationView):
+        """The observation of a view (:func:`~socnav_envs.observations.robot_observation`;
+        compiled when the world's step is, the same bytes)."""
+        return robot_observation(
+            self.config.observation, self.num_slots, *view, compiled=self.world.compiled
+        )
 
     def _view(
         self,
@@ -296,7 +303,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         """The observation after transition ``tr`` (ending control step ``step``) and the
         humans it shows; changes nothing."""
         view, visible = self._candidate_view(tr, step)
-        return robot_observation(self.config.observation, self.num_slots, *view), visible
+        return self._build_observation(view), visible
 
     def _candidate_view(self, tr: Transition, step: int) -> tuple[ObservationView, np.ndarray]:
         """:meth:`_candidate_observation`'s inputs (the view) instead of the observation."""
@@ -354,7 +361,7 @@ class SocNavEnv(RenderMixin, gym.Env):
         self.last_reward = robot.reward
         obs, self.visible_humans = self._candidate_view(transition, self.episode.steps)
         if observe:
-            obs = robot_observation(self.config.observation, self.num_slots, *obs)
+            obs = self._build_observation(obs)
         info = self._step_info(robot)
         if robot.terminated or robot.truncated:
             self._needs_reset = True

@@ -75,6 +75,14 @@ def test_observations_equal_the_reference_bytes(n, hide):
         want = flatten({"robot": robot, "humans": rows, "mask": mask})
         assert flat.dtype == np.float32 and flat.shape == (9 + 6 * 6,)
         assert flat.tobytes() == want.tobytes()
+        # the compiled writer (observations_jit): the same arrays, byte for byte
+        jit = robot_observation("dict", 6, *args, compiled=True)
+        assert list(jit) == ["robot", "humans", "mask"]
+        for key in obs:
+            assert jit[key].dtype == obs[key].dtype and jit[key].shape == obs[key].shape
+            assert jit[key].tobytes() == obs[key].tobytes()
+        jit_flat = robot_observation("flat", 6, *args, compiled=True)
+        assert jit_flat.dtype == np.float32 and jit_flat.tobytes() == want.tobytes()
 
 
 def test_metrics_dict_equals_asdict():
@@ -142,3 +150,53 @@ def test_route_progress_equals_the_reference(reward, shaping):
         progress.commit(got, after)
         pos = after
     assert reached_any >= 3  # the walk did reach goals (the ratio branch ran)
+
+
+def test_compiled_walk_back_equals_numpy():
+    """The compiled arrival test (walk_back_jit.arrived) gives arrived_humans' mask bit for bit
+    on random crowds, many of them placed within a few ulp of the arrival radius (where a
+    plain sqrt(x*x + y*y) would disagree), and walk_back the same turned crowd."""
+    from socnav_envs.core.episode import arrived_humans, walk_back
+    from socnav_envs.core.walk_back_jit import arrived
+
+    rng = np.random.default_rng(7)
+    total = boundary = 0
+    for _ in range(300):
+        n = int(rng.integers(1, 15))
+        goals = rng.normal(scale=4.0, size=(n, 2))
+        radii = rng.uniform(0.2, 0.4, n)
+        angle = rng.uniform(0, 2 * np.pi, n)
+        # on the radius up to a few ulp either way, or anywhere nearby
+        dist = radii * (1.0 + rng.integers(-4, 5, n) * np.finfo(float).eps)
+        far = rng.random(n) < 0.3
+        dist[far] = rng.uniform(0.0, 1.0, far.sum())
+        pos = goals + dist[:, None] * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        want = arrived_humans(pos, goals, radii)
+        got = np.empty(n, dtype=bool)
+        count = arrived(pos, goals, radii, got)
+        assert got.tolist() == want.tolist() and count == want.sum()
+        total += n
+        boundary += int(np.count_nonzero(want & ~far))
+        starts = rng.normal(size=(n, 2))
+        a = walk_back(True, pos, starts, goals, radii)
+        b = walk_back(True, pos, starts, goals, radii, compiled=True)
+        assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes()
+    assert total > 1000 and 0 < boundary < total  # both sides of the radius were hit
+
+
+def test_compiled_observation_hand_built_and_too_many_humans():
+    """Known entries (a hidden human zeroed, a padded slot), and a crowd larger than the slots
+    is refused on the compiled path as on the NumPy one."""
+    pos = np.array([[0.0, -4.0], [1.0, 2.0], [-3.0, 0.5]])
+    vel = np.array([[0.5, 0.5], [0.1, -0.2], [0.0, 1.0]])
+    radii = np.array([0.3, 0.3, 0.25])
+    obs = robot_observation(
+        "dict", 3, pos, vel, radii, np.array([0.0, 4.0]), 1.0, 0.25, np.array([False, True]),
+        compiled=True,
+    )  # fmt: skip
+    want_robot = np.array([0.0, -4.0, 0.5, 0.5, 0.3, 0.0, 4.0, 1.0, 0.25], dtype=np.float32)
+    assert obs["robot"].tobytes() == want_robot.tobytes()
+    assert obs["humans"].tolist() == [[0.0] * 5, [-3.0, 0.5, 0.0, 1.0, 0.25], [0.0] * 5]
+    assert obs["mask"].tolist() == [0, 1, 0]
+    with pytest.raises(ValueError):
+        robot_observation("dict", 1, pos, vel, radii, np.zeros(2), 1.0, 0.0, compiled=True)
