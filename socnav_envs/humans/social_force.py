@@ -316,12 +316,17 @@ class SocialForcePolicy(HumanPolicy):
         """
         result: list = [None] * len(policies)
         groups: dict[tuple, list[int]] = {}
+        by_config: dict[int, list[int]] = {}  # (a config object's group: hashed once a call)
         for i, (policy, state) in enumerate(zip(policies, states, strict=True)):
             n = state.num_humans
             if policy.indices.size == 0:
                 continue
-            if policy.config.backend == "numba":
-                groups.setdefault(("numba", policy.config), []).append(i)
+            cfg = policy.config
+            if cfg.backend == "numba":
+                members = by_config.get(id(cfg))
+                if members is None:
+                    members = by_config[id(cfg)] = groups.setdefault(("numba", cfg), [])
+                members.append(i)
             elif len(policy.indices) == n:
                 groups.setdefault(("numpy", n), []).append(i)
         for (backend, _), members in groups.items():
