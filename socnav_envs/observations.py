@@ -188,6 +188,16 @@ _OBS_JIT: list = [None]
 _NO_VISIBLE = np.zeros(0, dtype=bool)
 
 
+def _load_obs_jit():
+    """:mod:`socnav_envs.observations_jit` (imported on first use: it imports numba)."""
+    jit = _OBS_JIT[0]
+    if jit is None:
+        from socnav_envs import observations_jit as jit
+
+        _OBS_JIT[0] = jit
+    return jit
+
+
 def _compiled_observation(
     layout: str,
     num_slots: int,
@@ -200,11 +210,7 @@ def _compiled_observation(
     visible: np.ndarray | None,
 ):
     """:func:`robot_observation` through the compiled writer (at most ``num_slots`` humans)."""
-    jit = _OBS_JIT[0]
-    if jit is None:
-        from socnav_envs import observations_jit as jit  # imports numba
-
-        _OBS_JIT[0] = jit
+    jit = _load_obs_jit()
     shown = _NO_VISIBLE if visible is None else np.asarray(visible, dtype=bool)
     args = (positions, velocities, radii, goal, float(v_pref), float(theta), shown)
     if layout == "dict":
@@ -256,14 +262,17 @@ def stack_robot_observations(layout: str, num_slots: int, views: Sequence[Observ
     for m, members in groups.items():
         group = [views[e] for e in members]
         whole = len(members) == E  # (the common case: one crowd size, no fancy indexing)
-        pos = np.array([v.positions for v in group])
-        vel = np.array([v.velocities for v in group])
-        radii = np.array([v.radii for v in group])
+        G = len(group)
+        # (np.concatenate of the rows then a reshape: np.array's stack at a third of its cost)
+        pos = np.concatenate([v.positions for v in group]).reshape(G, m, 2)
+        vel = np.concatenate([v.velocities for v in group]).reshape(G, m, 2)
+        radii = np.concatenate([v.radii for v in group]).reshape(G, m)
+        goals = np.concatenate([v.goal for v in group]).reshape(G, 2)
         rows = np.empty((len(group), ROBOT_DIM))
         rows[:, 0:2] = pos[:, 0]
         rows[:, 2:4] = vel[:, 0]
         rows[:, 4] = radii[:, 0]
-        rows[:, 5:7] = [v.goal for v in group]
+        rows[:, 5:7] = goals
         rows[:, 7] = [v.v_pref for v in group]
         rows[:, 8] = [v.theta for v in group]
         n = m - 1

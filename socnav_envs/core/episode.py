@@ -679,17 +679,21 @@ def _walk_back_episodes(
             continue  # (walk_back returns the crowd itself: transitions does it)
         eps = [episodes[e] for e in members]
         L = [ep.num_learnable for ep in eps]
+        G = len(eps)
         tracked = {ep.num_tracked for ep in eps}
-        if len(tracked) == 1:  # (the common case: the whole bodies stacked, then one slice)
+        # (the stacks by np.concatenate and a reshape: the same arrays as np.array of the list,
+        # at a third of its cost; the common case stacks the whole bodies, then one slice)
+        if len(tracked) == 1:
             (T,) = tracked
-            pos = np.array([outcomes[e].positions for e in members])[:, T:]
-            radii = np.array([ep.world.radii for ep in eps])[:, T:]
+            m = T + n
+            pos = np.concatenate([outcomes[e].positions for e in members]).reshape(G, m, 2)[:, T:]
+            radii = np.concatenate([ep.world.radii for ep in eps]).reshape(G, m)[:, T:]
         else:
             pos = np.array([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
             radii = np.array([ep.world.radii[ep.num_tracked :] for ep in eps])
         # (the arrays transitions walks back: the crowd's own with no learnable humans)
         goals = [ep.human_goals[k:] if k else ep.human_goals for ep, k in zip(eps, L)]
-        arrived = arrived_humans(pos, np.array(goals), radii)
+        arrived = arrived_humans(pos, np.concatenate(goals).reshape(G, n, 2), radii)
         turned = arrived.any(axis=1).tolist()
         for g, (e, ep, k) in enumerate(zip(members, eps, L)):
             starts = ep.human_starts[k:] if k else ep.human_starts
@@ -705,7 +709,9 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
     all its ``"numba"`` policies; social force: one per group of alike crowds, or one kernel
     call for all its ``"numba"`` policies) gets every one of its policies of these episodes at
     once, mixed crowds included; ``None`` entries, and the policies of other models, compute
-    their own. Replayed crowds and episodes whose cache is filled are left alone.
+    their own. A class whose ``checked_batch`` also says whether its rows are finite (ORCA's
+    compiled call) spares their second check. Replayed crowds and episodes whose cache is
+    filled are left alone.
     """
     pending = [ep for ep in episodes if ep._human_velocities is None and ep.replay is None]
     if len(pending) < 2:
@@ -714,36 +720,58 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
     jobs: dict[type, list[tuple[int, int]]] = {}
     for e, ep in enumerate(pending):
         for k, policy in enumerate(ep._policies):
-            if hasattr(type(policy), "batch"):
-                jobs.setdefault(type(policy), []).append((e, k))
-    found: dict[tuple[int, int], np.ndarray] = {}
+            kind = type(policy)
+            members = jobs.get(kind)
+            if members is None:
+                if not hasattr(kind, "batch"):
+                    continue
+                members = jobs[kind] = []
+            members.append((e, k))
+    #: per episode, {policy slot: (rows, known finite)} of the batched computations
+    found: list[dict[int, tuple[np.ndarray, bool]] | None] = [None] * len(pending)
     for kind, members in jobs.items():
         if len(members) < 2:
             continue
         policies = [pending[e]._policies[k] for e, k in members]
-        rows = kind.batch(policies, [states[e] for e, _ in members])
-        for member, vel in zip(members, rows, strict=True):
+        member_states = [states[e] for e, _ in members]
+        checked = getattr(kind, "checked_batch", None)
+        if checked is not None:
+            rows, known = checked(policies, member_states)
+            if not known:  # (before any cache is filled, as the check below)
+                raise FloatingPointError("a human policy returned a non-finite velocity")
+        else:
+            rows, known = kind.batch(policies, member_states), False
+        for (e, k), vel in zip(members, rows, strict=True):
             if vel is not None:
-                found[member] = vel
-    if not found:
+                if found[e] is None:
+                    found[e] = {}
+                found[e][k] = (vel, known)
+    if not any(found):
         return
     filled = []
+    unchecked = []
     for e, (ep, state) in enumerate(zip(pending, states)):
         policies = ep._policies
+        mine = found[e] or {}
         n = state.num_humans
         if len(policies) == 1 and len(policies[0].indices) == n:  # as desired_velocities
-            vel = found.get((e, 0))
+            vel, known = mine.get(0, (None, False))
             if vel is None:
                 vel = policies[0].velocities(state)
             if not (type(vel) is np.ndarray and vel.dtype == np.float64 and vel.shape == (n, 2)):
                 vel = np.asarray(vel, dtype=np.float64).reshape(n, 2)
+            if not known:
+                unchecked.append(vel)
         else:
             vel = np.zeros((n, 2))
             for k, policy in enumerate(policies):
-                rows = found.get((e, k))
-                vel[policy.indices] = policy.velocities(state) if rows is None else rows
+                rows, known = mine.get(k, (None, False))
+                if rows is None:
+                    rows = policy.velocities(state)
+                vel[policy.indices] = rows
+            unchecked.append(vel)
         filled.append(vel)
-    if not all_finite(*filled):  # (one check for all: an error leaves every cache unfilled)
+    if unchecked and not all_finite(*unchecked):  # (an error leaves every cache unfilled)
         raise FloatingPointError("a human policy returned a non-finite velocity")
     for ep, vel in zip(pending, filled):
         ep._human_velocities = vel

@@ -371,9 +371,11 @@ def test_stack_robot_observations_equals_one_at_a_time():
         view(5, np.array([False] * 5)), view(3),
     ]  # fmt: skip
     for layout in ("dict", "flat"):
-        batch = stack_robot_observations(layout, 6, views)
         one = stack_observations([robot_observation(layout, 6, *v) for v in views], layout)
-        assert_same(batch, one, layout)
+        assert_same(stack_robot_observations(layout, 6, views), one, layout)
+        same = [views[0], views[5], views[2]]  # one crowd size: the whole-batch path
+        rows = stack_observations([robot_observation(layout, 6, *v) for v in same], layout)
+        assert_same(stack_robot_observations(layout, 6, same), rows, layout)
     obs = stack_robot_observations("dict", 6, views)
     # (view 2 hides its human 1: a zero row, masked; view 3 has no humans)
     assert obs["mask"].tolist()[2:4] == [[1, 0, 1, 0, 0, 0], [0] * 6]
