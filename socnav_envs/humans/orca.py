@@ -159,7 +159,16 @@ class OrcaPolicy(HumanPolicy):
             RuntimeError: a policy that was never reset.
             ValueError: a crowd that changed size since its policy's reset.
         """
+        return OrcaPolicy.checked_batch(policies, states)[0]
+
+    @staticmethod
+    def checked_batch(
+        policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]
+    ) -> tuple[list, bool]:
+        """:meth:`batch`, and whether every velocity it returns (the entries that are not
+        ``None``) is finite, as the compiled calls tell (no second pass over the rows)."""
         result: list = [None] * len(policies)
+        finite = True
         groups: dict[tuple, list[int]] = {}
         for i, (policy, state) in enumerate(zip(policies, states, strict=True)):
             if policy.config.backend != "numba":
@@ -173,12 +182,15 @@ class OrcaPolicy(HumanPolicy):
             dt = states[members[0]].time_step_s
             if len(members) == 1 or any(states[i].time_step_s != dt for i in members):
                 for i in members:  # (a state whose step is not its simulator's: one by one)
-                    result[i] = policies[i].velocities(states[i])
+                    result[i], ok = policies[i].checked_velocities(states[i])
+                    finite = finite and ok
                 continue
             ps = [policies[i] for i in members]
-            for i, rows in zip(members, _kernel_batch(ps, [states[i] for i in members])):
-                result[i] = rows
-        return result
+            rows, ok = _kernel_batch(ps, [states[i] for i in members])
+            finite = finite and ok
+            for i, vel in zip(members, rows):
+                result[i] = vel
+        return result, finite
 
 
 #: The packed constant arrays of the last batch's simulators (:class:`_BatchPack`), kept from
@@ -283,22 +295,34 @@ _NO_LINKS = np.zeros((0, 3), dtype=np.int64)
 _NO_AGENTS = np.zeros((0, 2))
 
 
-def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
-    """:meth:`OrcaPolicy.batch` for numba policies of one parameter set and time step."""
+def _kernel_batch(
+    policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]
+) -> tuple[list, bool]:
+    """:meth:`OrcaPolicy.checked_batch` for numba policies of one parameter set and time
+    step."""
     from socnav_envs.humans import orca_jit
 
     sims = tuple(p.sim for p in policies)
-    agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
-    agent_vel: list[np.ndarray] = []
-    for sim, state in zip(sims, states):
-        size = state.num_humans + len(state.extra_agents_radii)
-        if state.robot_visible:
-            agent_pos.append(state.robot_position[None])
-            agent_vel.append(state.robot_velocity[None])
-            size += 1
-        if len(state.extra_agents_radii):
-            agent_pos.append(state.extra_agents_positions)
-            agent_vel.append(state.extra_agents_velocities)
+    # The visible agents, as CrowdState.visible_agents: the robot (when visible), then the
+    # other agents; one stack of the robots when every crowd sees its robot and nobody else.
+    if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
+        agent_pos = np.array([s.robot_position for s in states]).reshape(-1, 2)
+        agent_vel = np.array([s.robot_velocity for s in states]).reshape(-1, 2)
+        extra = [1] * len(states)
+    else:
+        pos_parts, vel_parts, extra = [], [], []
+        for s in states:
+            if s.robot_visible:
+                pos_parts.append(s.robot_position[None])
+                vel_parts.append(s.robot_velocity[None])
+            if len(s.extra_agents_radii):
+                pos_parts.append(s.extra_agents_positions)
+                vel_parts.append(s.extra_agents_velocities)
+            extra.append(int(s.robot_visible) + len(s.extra_agents_radii))
+        agent_pos = np.concatenate(pos_parts).reshape(-1, 2) if pos_parts else _NO_AGENTS
+        agent_vel = np.concatenate(vel_parts).reshape(-1, 2) if vel_parts else _NO_AGENTS
+    for sim, state, m in zip(sims, states, extra):
+        size = state.positions.shape[0] + m
         if size != sim.num_agents:
             raise ValueError(
                 f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
@@ -310,10 +334,9 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
         worlds = list(range(len(sims)))
     cat = np.concatenate
     o = pack.obstacles
-    out, _ = orca_jit.crowd_velocities_batch(
+    out, finite = orca_jit.crowd_velocities_batch(
         cat([s.positions for s in states]), cat([s.velocities for s in states]),
-        cat([s.goals for s in states]), cat([s.v_pref for s in states]),
-        cat(agent_pos) if agent_pos else _NO_AGENTS, cat(agent_vel) if agent_vel else _NO_AGENTS,
+        cat([s.goals for s in states]), cat([s.v_pref for s in states]), agent_pos, agent_vel,
         float(states[0].time_step_s), np.array(worlds, dtype=np.int64), pack.driven,
         pack.human_start, pack.radii, pack.max_speeds, pack.order, pack.agent_start,
         pack.targets, pack.target_start, pack.params, pack.max_neighbors, o.vertices, o.links,
@@ -325,7 +348,7 @@ def _kernel_batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) 
         t1 = t0 + len(p.indices)
         result.append(out[t0:t1])
         t0 = t1
-    return result
+    return result, finite
 
 
 def _preferred_velocities(state: CrowdState, idx: np.ndarray) -> np.ndarray:

@@ -382,3 +382,37 @@ def test_batch_pack_updates_replaced_worlds_in_place():
         if step >= 2:
             assert old.order.tobytes() == kept_order.tobytes()
     assert pack_ids[0] == pack_ids[3] and pack_ids[4] != pack_ids[3]
+
+
+@pytest.mark.parametrize("mixed", [False, True])
+def test_unchecked_batched_rows_are_still_checked(monkeypatch, mixed):
+    """A model whose batch does not say whether its rows are finite (social force) still has
+    them checked: a NaN stops the vector step and fills no episode's cache, alone or in a crowd
+    mixed with ORCA (whose rows the kernel's flag vouches for)."""
+    from socnav_envs.core.config import EnvConfig
+    from socnav_envs.core.episode import Episode, simulate_episodes
+    from socnav_envs.humans.social_force import SocialForcePolicy
+
+    policy = {"orca": 0.5, "social_force": 0.5} if mixed else "social_force"
+    values = {"num_humans": 6, "human_policy": policy}
+    if mixed:  # (the NumPy model batches whole crowds only; its numba backend any share)
+        values["social_force"] = {"backend": "numba"}
+    cfg = EnvConfig.from_dict(values)
+    episodes = [Episode(cfg) for _ in range(3)]
+    for k, ep in enumerate(episodes):
+        ep.reset(np.random.default_rng(k))
+    real = SocialForcePolicy.batch
+
+    def poisoned(policies, states):
+        rows = real(policies, states)
+        assert rows[1] is not None
+        rows[1] = np.array(rows[1], dtype=np.float64)
+        rows[1][0, 1] = np.nan
+        return rows
+
+    monkeypatch.setattr(SocialForcePolicy, "batch", staticmethod(poisoned))
+    with pytest.raises(FloatingPointError, match="non-finite velocity"):
+        simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))
+    assert all(ep._human_velocities is None for ep in episodes)
+    monkeypatch.undo()
+    assert len(simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))) == 3

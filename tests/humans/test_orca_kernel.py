@@ -619,15 +619,14 @@ def test_batched_non_finite_velocity_raises_and_fills_no_cache(monkeypatch):
     episodes = [Episode(cfg) for _ in range(3)]
     for k, ep in enumerate(episodes):
         ep.reset(np.random.default_rng(k))
-    real = OrcaPolicy.batch
+    real = orca_jit.crowd_velocities_batch
 
-    def poisoned(policies, states):
-        rows = real(policies, states)
-        rows[1] = rows[1].copy()
-        rows[1][2, 0] = np.nan
-        return rows
+    def poisoned(*args):  # (the second world's third human: NaN, and the kernel's flag says so)
+        out, _ = real(*args)
+        out[4 + 2, 0] = np.nan
+        return out, bool(np.isfinite(out).all())
 
-    monkeypatch.setattr(OrcaPolicy, "batch", staticmethod(poisoned))
+    monkeypatch.setattr(orca_jit, "crowd_velocities_batch", poisoned)
     with pytest.raises(FloatingPointError, match="non-finite velocity"):
         simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))
     assert all(ep._human_velocities is None for ep in episodes)
