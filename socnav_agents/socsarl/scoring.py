@@ -109,8 +109,10 @@ class NumpySocialScorer:
             for t in range(length):
                 gi = gates_in[:, t]
                 gh = h @ w_hh + b_hh
-                r = _sigmoid(gi[:, :hidden] + gh[:, :hidden])
-                z = _sigmoid(gi[:, hidden : 2 * hidden] + gh[:, hidden : 2 * hidden])
+                # The reset and update gates in one sigmoid over their 2·hidden columns (the
+                # same element-wise float32 operations as one sigmoid each).
+                rz = _sigmoid(gi[:, : 2 * hidden] + gh[:, : 2 * hidden])
+                r, z = rz[:, :hidden], rz[:, hidden:]
                 n = np.tanh(gi[:, 2 * hidden :] + r * gh[:, 2 * hidden :])
                 h = (1.0 - z) * n + z * h
                 outputs[:, t] = h

@@ -245,3 +245,48 @@ def test_the_human_check_accepts_exactly_within_the_tolerance(noise, offset, acc
     else:
         with pytest.raises(ObservationMismatchError, match="has human slot 0"):
             check_observations(batch, [state])
+
+
+def test_social_scorer_gru_is_the_gate_by_gate_gru_bit_for_bit():
+    """S's NumPy GRU computes the reset and update gates in one sigmoid; the GRU as it was
+    (one sigmoid per gate) gives the same bits, from zero and from given hidden states."""
+    from socnav_agents.social.network import SocialModule, SocialModuleConfig
+    from socnav_agents.socsarl.scoring import NumpySocialScorer, _sigmoid
+
+    torch.manual_seed(2)
+    scorer = NumpySocialScorer(SocialModule(SocialModuleConfig(num_layers=2)).eval())
+    scorer._refresh()
+
+    def gate_by_gate(seq, h0):
+        b, length, _ = seq.shape
+        finals = []
+        for layer, (w_ih, w_hh, b_ih, b_hh) in enumerate(scorer._gru_weights):
+            hidden = w_hh.shape[0]
+            gates_in = (seq.reshape(b * length, -1) @ w_ih + b_ih).reshape(b, length, -1)
+            h = (
+                np.zeros((b, hidden), dtype=np.float32)
+                if h0 is None
+                else np.broadcast_to(h0[layer], (b, hidden))
+            )
+            outputs = np.empty((b, length, hidden), dtype=np.float32)
+            for t in range(length):
+                gi = gates_in[:, t]
+                gh = h @ w_hh + b_hh
+                r = _sigmoid(gi[:, :hidden] + gh[:, :hidden])
+                z = _sigmoid(gi[:, hidden : 2 * hidden] + gh[:, hidden : 2 * hidden])
+                n = np.tanh(gi[:, 2 * hidden :] + r * gh[:, 2 * hidden :])
+                h = (1.0 - z) * n + z * h
+                outputs[:, t] = h
+            finals.append(h)
+            seq = outputs
+        return seq, finals
+
+    rng = np.random.default_rng(7)
+    for b in (1, 7, 80):
+        seq = (rng.normal(size=(b, 16, 4)) * 3.0).astype(np.float32)
+        h0 = [rng.normal(size=(1, 16)).astype(np.float32) for _ in range(2)]
+        for start in (None, h0):
+            got_seq, got = scorer._run_gru(seq, start)
+            want_seq, want = gate_by_gate(seq, start)
+            assert got_seq.tobytes() == want_seq.tobytes()
+            assert all(g.tobytes() == w.tobytes() for g, w in zip(got, want))
