@@ -22,9 +22,14 @@ def fill_observation(
     """Write the observation of a state whose body 0 is the robot and bodies 1.. the humans.
 
     Args:
-        positions, velocities: (m, 2) float64; radii: (m,) float64; goal: (2,) float64;
-            v_pref, theta: floats.
+        positions: (m, 2) float64 body positions.
+        velocities: (m, 2) float64 body velocities.
+        radii: (m,) float64 body radii.
+        goal: (2,) float64 the robot's goal.
+        v_pref: the robot's preferred speed.
+        theta: the robot's heading.
         visible: (m - 1,) bool, the humans shown (read only when ``use_visible``).
+        use_visible: whether ``visible`` applies (else every human is shown).
         robot: (9,) out, px, py, vx, vy, radius, gx, gy, v_pref, theta.
         humans: (num_slots, 5) out, px, py, vx, vy, radius per slot (zeros when not shown).
         mask: (num_slots,) out, 1 for a shown human, else 0 (int8, or float32 for the flat

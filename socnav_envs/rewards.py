@@ -123,12 +123,17 @@ def scalar_step_reward(
     equals ``step_reward(name, StepEvents(...))`` bit for bit (tested); any other entry of
     :data:`REWARDS` goes through :func:`step_reward`.
 
+    The events are :class:`StepEvents`' fields as scalars (bools and floats); the terms come
+    back as Python floats, as from :func:`step_reward`.
+
     Args:
         name: the reward's name in :data:`REWARDS`.
-        collision, reached_goal: Python bools.
-        min_distance_m, segment_ratio, discomfort_dist_m, time_step_s: floats (the fields
-            of :class:`StepEvents`; the terms come back as Python floats, as from
-            :func:`step_reward`).
+        collision: contact with a human, robot or obstacle.
+        reached_goal: the robot reached its current goal.
+        min_distance_m: minimum edge-to-edge distance over the step.
+        segment_ratio: d_plan / d_real of the segment just completed.
+        discomfort_dist_m: d_c.
+        time_step_s: Δt.
     """
     fn = REWARDS.get(name)
     if fn is paper_reward:
