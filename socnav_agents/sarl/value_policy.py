@@ -604,11 +604,11 @@ class SarlPolicy(BasePolicy):
         nxt_humans[..., 2:4] = hvel
         # joint_state of the B·A next states (robot rows robot_rows(next_pos, vel, heading,
         # robot), each observation's humans repeated over its candidates), bit for bit.
-        nxt = _jit().candidate_joint_states(
+        joint = _jit().candidate_joint_states(
             robot, next_pos, vel, heading, nxt_humans, mask, self.holonomic
         )
         terminal = collision | reached
-        return self._finish(batch, nxt, rewards, terminal, vel, next_pos)
+        return self._finish(batch, joint, rewards, terminal, vel, next_pos)
 
     def _human_step_velocities(self, env: Any, batch: dict[str, np.ndarray]) -> np.ndarray:
         """(B, N, 2) velocities of the observations' human slots for the coming step, from
@@ -633,10 +633,10 @@ class SarlPolicy(BasePolicy):
             )
         return out
 
-    def _finish(self, batch, nxt, rewards, terminal, vel, next_pos) -> Lookahead:
+    def _finish(self, batch, joint, rewards, terminal, vel, next_pos) -> Lookahead:
         b = batch["robot"].shape[0]
         a = self.num_actions
-        states, mask = nxt
+        states, mask = joint
         if self.inference == "numpy":
             with one_blas_thread():
                 values = self.value_net.numpy_forward(states, mask)
