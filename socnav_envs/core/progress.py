@@ -182,7 +182,8 @@ class RouteProgress:
             collision=self.collided,
             timeout=(not success) and (not self.collided) and self.ended,
             time_s=self.time_s,
-            robot_path=np.array(self.path),
+            # (np.concatenate and a reshape: the same array as np.array of the list, cheaper)
+            robot_path=np.concatenate(self.path).reshape(-1, 2),
             route_start=self.route_start,
             reach_points=np.array(self.reach_points).reshape(-1, 2),
             num_goals=self.num_goals,

@@ -200,3 +200,28 @@ def test_compiled_observation_hand_built_and_too_many_humans():
     assert obs["mask"].tolist() == [0, 1, 0]
     with pytest.raises(ValueError):
         robot_observation("dict", 1, pos, vel, radii, np.zeros(2), 1.0, 0.0, compiled=True)
+
+
+@pytest.mark.parametrize("kwargs", [{"num_humans": 4}, {"num_humans": 0}])
+def test_record_arrays_equal_numpy_stacks(kwargs):
+    """CrowdRecord.arrays and the metrics' path stack give np.array's stacks: same dtype,
+    shape, C order and bytes (crowds with and without humans)."""
+    from socnav_envs.envs.socnav_env import SocNavEnv
+
+    env = SocNavEnv(**kwargs)
+    env.reset(seed=3)
+    for _ in range(6):
+        env.step(1)
+    rec = env.episode.record
+    for states in (1, 4, len(rec)):
+        got = rec.arrays(states)
+        want = (
+            np.array(rec.positions[:states]),
+            np.array(rec.velocities[:states]),
+            np.array(rec.present[:states]).reshape(states, -1),
+        )
+        for a, b in zip(got, want):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.flags.c_contiguous
+            assert a.tobytes() == b.tobytes()
+    path = env.progress.path
+    assert np.concatenate(path).reshape(-1, 2).tobytes() == np.array(path).tobytes()
