@@ -158,7 +158,7 @@ class ValueNetwork(nn.Module):
         top = np.max(scores, axis=1, keepdims=True)
         top[~np.isfinite(top)] = 0.0
         ex = np.exp(scores - top)
-        weights = (ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)).astype(np.float32)
+        weights = (ex / np.maximum(ex.sum(1, keepdims=True), 1e-30)).astype(np.float32, copy=False)
         pooled = np.matmul(weights[:, None, :], g.reshape(b, n, -1))[:, 0]
         c = pooled @ w2 + b2 * mask.any(axis=1, keepdims=True)
         z = np.concatenate([states[:, 0, :SELF_DIM], c], axis=1)
