@@ -251,9 +251,12 @@ class SocialForcePolicy(HumanPolicy):
     name = "social_force"
 
     def __init__(self, config: SocialForceConfig | None = None) -> None:
-        self.config = SocialForceConfig() if config is None else config
-        if not isinstance(self.config, SocialForceConfig):
+        config = SocialForceConfig() if config is None else config
+        if not isinstance(config, SocialForceConfig):
             raise TypeError(f"config={config!r} must be a SocialForceConfig")
+        #: (an equal config shared by the policies that have one: :meth:`batch` groups them by
+        #: identity, without comparing their fields every step)
+        self.config = _shared_config(config)
         self.indices = np.zeros(0, dtype=np.int64)
 
     def velocities(self, state: CrowdState) -> np.ndarray:
@@ -716,6 +719,17 @@ def _kernel_crowd(policy: SocialForcePolicy, state: CrowdState) -> np.ndarray:
     return out
 
 
+#: One instance per distinct config value (:func:`_shared_config`).
+_CONFIGS: dict[SocialForceConfig, SocialForceConfig] = {}
+
+
+def _shared_config(config: SocialForceConfig) -> SocialForceConfig:
+    """The instance of this config's value that the policies share (equal in every field)."""
+    if len(_CONFIGS) >= 64:  # (a sweep over many configs: start again)
+        _CONFIGS.clear()
+    return _CONFIGS.setdefault(config, config)
+
+
 def _kernel_batch(
     policies: Sequence[SocialForcePolicy], states: Sequence[CrowdState]
 ) -> list[np.ndarray]:
@@ -724,21 +738,29 @@ def _kernel_batch(
     in one call of the compiled kernel."""
     from socnav_envs.humans import social_force_jit  # imports numba
 
-    agent_pos: list[np.ndarray] = []  # the visible agents, as CrowdState.visible_agents
-    agent_vel: list[np.ndarray] = []
-    agent_count = [0]
-    for s in states:
-        if s.robot_visible:
-            agent_pos.append(s.robot_position[None])
-            agent_vel.append(s.robot_velocity[None])
-        agent_pos.append(s.extra_agents_positions)
-        agent_vel.append(s.extra_agents_velocities)
-        agent_count.append(int(s.robot_visible) + len(s.extra_agents_radii))
+    # The visible agents, as CrowdState.visible_agents; one stack of the robots when every
+    # crowd sees its robot and nobody else.
+    if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
+        agent_pos = np.array([s.robot_position for s in states]).reshape(-1, 2)
+        agent_vel = np.array([s.robot_velocity for s in states]).reshape(-1, 2)
+        agent_count = [0, *([1] * len(states))]
+    else:
+        pos_parts, vel_parts, agent_count = [], [], [0]
+        for s in states:
+            if s.robot_visible:
+                pos_parts.append(s.robot_position[None])
+                vel_parts.append(s.robot_velocity[None])
+            pos_parts.append(s.extra_agents_positions)
+            vel_parts.append(s.extra_agents_velocities)
+            agent_count.append(int(s.robot_visible) + len(s.extra_agents_radii))
+        agent_pos = np.concatenate(pos_parts).reshape(-1, 2)
+        agent_vel = np.concatenate(vel_parts).reshape(-1, 2)
     points = [_points(p, s.obstacles) for p, s in zip(policies, states)]
     idx = [p.indices for p in policies]
     counts = np.cumsum
     grouped = np.array([s.group_ids.size > 0 for s in states])
-    total = sum(s.num_humans for s in states)
+    sizes = [len(s.positions) for s in states]
+    total = sum(sizes)
     if grouped.all():
         ids = np.concatenate([s.group_ids for s in states]).astype(np.int64, copy=False)
     elif not grouped.any():  # never read
@@ -755,9 +777,9 @@ def _kernel_batch(
         np.concatenate([s.radii for s in states]),
         ids,
         grouped,
-        counts([0, *(s.num_humans for s in states)], dtype=np.int64),
-        np.concatenate(agent_pos).reshape(-1, 2),
-        np.concatenate(agent_vel).reshape(-1, 2),
+        counts([0, *sizes], dtype=np.int64),
+        agent_pos,
+        agent_vel,
         counts(agent_count, dtype=np.int64),
         np.concatenate(points),
         counts([0, *map(len, points)], dtype=np.int64),

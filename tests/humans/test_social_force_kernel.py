@@ -183,6 +183,30 @@ def test_batch_of_crowds_equals_one_at_a_time():
         assert rows.tobytes() == policy.velocities(state).tobytes()
 
 
+def test_equal_configs_are_shared_and_batch_in_one_call(monkeypatch):
+    """Policies built from equal configs share one config object (grouped by identity, no field
+    comparison a step); a different config is its own kernel call; every block is the policy's
+    own result."""
+    a = _policy("numba", np.arange(3))
+    b = _policy("numba", np.arange(4))
+    c = _policy("numba", np.arange(3), relaxation_time_s=0.7)
+    assert a.config is b.config and a.config == SocialForceConfig(backend="numba")
+    assert c.config is not a.config and c.config.relaxation_time_s == 0.7
+    rng = np.random.default_rng(4)
+    states = [_random_state(rng, n, t) for t, n in ((1, 3), (3, 4), (5, 3), (7, 4))]
+    d = _policy("numba", np.arange(4), relaxation_time_s=0.7)
+    calls = []
+    real = social_force_jit.batch_kernel
+    monkeypatch.setattr(
+        social_force_jit, "batch_kernel", lambda *args: (calls.append(1), real(*args))[1]
+    )
+    out = SocialForcePolicy.batch([a, b, c, d], states)
+    assert len(calls) == 2  # {a, b} and {c, d}
+    monkeypatch.undo()
+    for rows, policy, state in zip(out, (a, b, c, d), states, strict=True):
+        assert rows.tobytes() == policy.velocities(state).tobytes()
+
+
 def test_episode_batch_equals_each_episode_alone():
     """simulate_episodes over episodes of mixed crowds (social force, ORCA, linear) with the
     numba backends: the transitions of each episode stepped alone, bit for bit."""
