@@ -87,6 +87,23 @@ class Scenario(ABC):
     @abstractmethod
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
 
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        """One draw of a human's start and goal as plain floats ``(sx, sy, gx, gy)``: exactly
+        :meth:`_sample_start` then :meth:`_sample_goal` (the same generator calls in the same
+        order, the same values). Scenarios override it with the same arithmetic on Python
+        floats (no NumPy array per draw); the rejection loop of :meth:`sample_humans` calls it
+        once per try."""
+        start = self._sample_start(rng)
+        goal = self._sample_goal(start, rng)
+        return float(start[0]), float(start[1]), float(goal[0]), float(goal[1])
+
+    def _feasibility(self):
+        """The pair check of :meth:`sample_humans`: ``None`` where the scenario keeps the
+        default (everything feasible: nothing to call), else its :meth:`_feasible`."""
+        if type(self)._feasible is Scenario._feasible:
+            return None
+        return self._feasible
+
     def sample_humans(
         self,
         num_humans: int,
@@ -98,24 +115,30 @@ class Scenario(ABC):
 
         A start must keep ``r_sum + discomfort_dist`` from every other start and from the
         ``avoid_starts`` (the robots' starts); likewise goals among goals and ``avoid_goals``;
-        and the pair must pass :meth:`_feasible`.
+        and the pair must pass :meth:`_feasible`. Each try draws one :meth:`_sample_pair`;
+        the distances are ``math.dist`` of plain floats (a NaN distance rejects, as
+        ``d >= min_gap`` fails).
         """
         min_gap = 2 * max(self.human_radius_m, self.robot_radius_m) + self.discomfort_dist_m
         # Plain-float points for the distance checks (math.dist: no numpy call per pair).
         start_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_starts, (-1, 2))]
         goal_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_goals, (-1, 2))]
         n_fixed_s, n_fixed_g = len(start_xy), len(goal_xy)
+        draw, feasible, dist = self._sample_pair, self._feasibility(), math.dist
         for i in range(num_humans):
             for _ in range(MAX_SAMPLE_TRIES):
-                start = self._sample_start(rng)
-                goal = self._sample_goal(start, rng)
-                s_xy, g_xy = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
-                if (
-                    all(math.dist(s_xy, s) >= min_gap for s in start_xy)
-                    and all(math.dist(g_xy, g) >= min_gap for g in goal_xy)
-                    and self._feasible(start, goal)
-                ):
-                    break
+                sx, sy, gx, gy = draw(rng)
+                s_xy, g_xy = (sx, sy), (gx, gy)
+                for s in start_xy:
+                    if not dist(s_xy, s) >= min_gap:
+                        break
+                else:
+                    for g in goal_xy:
+                        if not dist(g_xy, g) >= min_gap:
+                            break
+                    else:
+                        if feasible is None or feasible(np.array(s_xy), np.array(g_xy)):
+                            break
             else:
                 raise RuntimeError(
                     f"{self.name}: could not place human {i} of {num_humans} without overlap "

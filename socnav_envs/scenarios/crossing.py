@@ -33,6 +33,15 @@ class CircleCrossingScenario(Scenario):
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return -start
 
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        # _sample_start and _sample_goal on Python floats: the same draws, the same operations.
+        angle = rng.random() * 2.0 * math.pi
+        nx, ny = rng.random(2).tolist()
+        r, w = self.circle_radius_m, self.start_noise_m
+        sx = r * math.cos(angle) + (nx - 0.5) * w
+        sy = r * math.sin(angle) + (ny - 0.5) * w
+        return sx, sy, -sx, -sy
+
 
 class SquareCrossingScenario(Scenario):
     """Humans start in one half of a square (left or right) and head for a point in the other.
@@ -57,6 +66,16 @@ class SquareCrossingScenario(Scenario):
         sign = -1.0 if start[0] > 0 else 1.0
         w = self.square_width_m
         return np.array([rng.random() * w * 0.5 * sign, (rng.random() - 0.5) * w])
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        # _sample_start and _sample_goal on Python floats: the same draws, the same operations.
+        w = self.square_width_m
+        sign = -1.0 if rng.random() > 0.5 else 1.0
+        sx = rng.random() * w * 0.5 * sign
+        sy = (rng.random() - 0.5) * w
+        sign = -1.0 if sx > 0 else 1.0
+        gx = rng.random() * w * 0.5 * sign
+        return sx, sy, gx, (rng.random() - 0.5) * w
 
 
 def center_route() -> np.ndarray:
@@ -100,3 +119,6 @@ class LongMultiGoalScenario(Scenario):
 
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return self.crowd._sample_goal(start, rng)
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        return self.crowd._sample_pair(rng)

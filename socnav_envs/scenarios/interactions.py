@@ -146,6 +146,11 @@ class FrontalApproachScenario(InteractionScenario):
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return start + np.array([0.0, -self.TRAVEL_M])
 
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        sx = rng.uniform(-self.LATERAL_M, self.LATERAL_M)
+        sy = rng.uniform(*self.START_Y_M)
+        return sx, sy, sx + 0.0, sy + -self.TRAVEL_M
+
 
 class OvertakingScenario(InteractionScenario):
     """Slower humans ahead walk the robot's way; the robot must overtake them.
@@ -172,6 +177,11 @@ class OvertakingScenario(InteractionScenario):
 
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return start + np.array([0.0, self.TRAVEL_M])
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        sx = rng.uniform(-self.LATERAL_M, self.LATERAL_M)
+        sy = rng.uniform(*self.START_Y_M)
+        return sx, sy, sx + 0.0, sy + self.TRAVEL_M
 
     def human_speeds(self, num_humans: int, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(*self.SPEED_MPS, size=num_humans)
@@ -202,6 +212,12 @@ class IntersectionScenario(InteractionScenario):
 
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return start + np.array([-math.copysign(self.TRAVEL_M, start[0]), 0.0])
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        side = -1.0 if rng.random() < 0.5 else 1.0
+        sx = side * rng.uniform(*self.START_X_M)
+        sy = rng.uniform(-self.LATERAL_M, self.LATERAL_M)
+        return sx, sy, sx + -math.copysign(self.TRAVEL_M, sx), sy + 0.0
 
 
 class NarrowCorridorScenario(InteractionScenario):
@@ -239,6 +255,12 @@ class NarrowCorridorScenario(InteractionScenario):
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         direction = -1.0 if rng.random() < 0.5 else 1.0
         return start + np.array([0.0, direction * self.TRAVEL_M])
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        sx = rng.uniform(-self.LATERAL_M, self.LATERAL_M)
+        sy = rng.uniform(*self.START_Y_M)
+        direction = -1.0 if rng.random() < 0.5 else 1.0
+        return sx, sy, sx + 0.0, sy + direction * self.TRAVEL_M
 
 
 class DoorwayScenario(InteractionScenario):
@@ -401,6 +423,12 @@ class ParallelTrafficScenario(InteractionScenario):
     def _sample_goal(self, start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         # Lanes left of the robot walk its way (+y), lanes right of it towards it (−y).
         return start + np.array([0.0, self.TRAVEL_M if start[0] < 0 else -self.TRAVEL_M])
+
+    def _sample_pair(self, rng: np.random.Generator) -> tuple[float, float, float, float]:
+        lane = self.LANES_X_M[int(rng.integers(len(self.LANES_X_M)))]
+        sx = lane + rng.uniform(-self.LANE_JITTER_M, self.LANE_JITTER_M)
+        sy = rng.uniform(*self.START_Y_M)
+        return sx, sy, sx + 0.0, sy + (self.TRAVEL_M if sx < 0 else -self.TRAVEL_M)
 
 
 #: Every interaction scenario class, by registry name.
