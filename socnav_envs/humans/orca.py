@@ -244,12 +244,15 @@ class _BatchPack:
     def worlds_of(self, sims: tuple, policies: Sequence[OrcaPolicy]) -> list[int] | None:
         """The world of each of ``sims`` in this pack, a new simulator put in place of one of
         the same shape that ``sims`` does not hold (:meth:`replace`); None, changing nothing,
-        when a new one finds no such place (the caller builds a new pack)."""
+        when a new one finds no such place or most of ``sims`` are new (another batch's
+        simulators, e.g. a second vector env's: the caller builds a new pack)."""
         slot_of = self.slot_of
         found = [slot_of.get(id(sim), -1) for sim in sims]
         missing = [i for i, w in enumerate(found) if w < 0]
         if not missing:
             return found
+        if 2 * len(missing) > len(sims):  # (mostly new simulators: a new pack is as cheap)
+            return None
         taken = set(found)
         free = [w for w in range(len(self.sims)) if w not in taken]
         moves = []

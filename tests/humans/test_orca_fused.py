@@ -351,25 +351,26 @@ def test_batch_pack_updates_replaced_worlds_in_place():
     policy keeps its own k-d tree order."""
     from socnav_envs.humans import orca
 
-    def make(seed: int, n: int, obstacles):
-        state = _state(n=n, seed=seed, obstacles=obstacles)
+    def make(seed: int, n: int, obstacles):  # (each world its own radii and speed limits)
+        state = _state(n=n, seed=seed, obstacles=obstacles, radii=np.full(n, 0.2 + seed / 100),
+                       v_pref=np.full(n, 0.5 + seed / 40))  # fmt: skip
         idx = np.arange(n) if seed % 2 else np.arange(0, n, 2)
         pair = [OrcaPolicy(OrcaConfig(backend="numba")) for _ in range(2)]
         for p in pair:
             p.reset(state, idx, np.random.default_rng(0))
         return pair  # (batched, alone)
 
-    shapes = [(5, WALL), (7, ()), (5, ()), (9, WALL)]
+    shapes = [(12, WALL), (14, ()), (12, ()), (16, WALL)]  # (> 10 agents: the order moves)
     worlds = [make(k, n, obs) for k, (n, obs) in enumerate(shapes)]
     pack_ids = []
     for step in range(6):
         if step == 2:  # same shapes: updated in place
             old = worlds[1][0].sim
             kept_order = old.order.copy()
-            worlds[1] = make(11, 7, ())
-            worlds[3] = make(13, 9, WALL)
+            worlds[1] = make(11, 14, ())
+            worlds[3] = make(13, 16, WALL)
         if step == 4:  # another crowd size: a new pack
-            worlds[2] = make(15, 6, ())
+            worlds[2] = make(15, 13, ())
         states = [
             _state(n=b.sim.num_humans, seed=100 * step + k, obstacles=shapes[k][1])
             for k, (b, _) in enumerate(worlds)
@@ -381,6 +382,7 @@ def test_batch_pack_updates_replaced_worlds_in_place():
             assert rows.tobytes() == worlds[k][1].velocities(states[k]).tobytes()
         if step >= 2:
             assert old.order.tobytes() == kept_order.tobytes()
+            assert not np.array_equal(kept_order, np.arange(len(kept_order)))
     assert pack_ids[0] == pack_ids[3] and pack_ids[4] != pack_ids[3]
 
 
@@ -416,3 +418,29 @@ def test_unchecked_batched_rows_are_still_checked(monkeypatch, mixed):
     assert all(ep._human_velocities is None for ep in episodes)
     monkeypatch.undo()
     assert len(simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))) == 3
+
+
+def test_two_batches_in_alternation_each_get_their_own_velocities():
+    """Two vector envs in one process step their ORCA crowds in turn: each batch (mostly new
+    simulators to the pack the other left) gets its policies' own velocities every step (each
+    world its own speed limits, so a world's constants in another's place would show)."""
+    batches = []
+    for offset in (0, 50):
+        pairs = []
+        for k in range(6):
+            state = _state(n=5, seed=offset + k, v_pref=np.full(5, 0.6 + 0.1 * k + offset / 100))
+            pair = [OrcaPolicy(OrcaConfig(backend="numba")) for _ in range(2)]
+            for p in pair:
+                p.reset(state, np.arange(5), np.random.default_rng(0))
+            pairs.append(pair)
+        batches.append((offset, pairs))
+    for step in range(4):
+        for offset, pairs in batches:
+            states = [
+                _state(n=5, seed=1000 * step + offset + k,
+                       v_pref=np.full(5, 0.6 + 0.1 * k + offset / 100))
+                for k in range(len(pairs))
+            ]  # fmt: skip
+            got = OrcaPolicy.batch([b for b, _ in pairs], states)
+            for (_, alone), state, rows in zip(pairs, states, got):
+                assert rows.tobytes() == alone.velocities(state).tobytes()
