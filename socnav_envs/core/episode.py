@@ -235,6 +235,8 @@ class Episode:
             cfg.world, static_obstacles(cfg, self.scenario), compiled=cfg.orca.backend == "numba"
         )
         self.progress: list[RouteProgress] = []
+        #: (routes, starts, first goals, headings) of :meth:`_route_arrays`.
+        self._routes_cache: tuple | None = None
         #: The replayed crowd of a replay scenario's episode (``socnav_envs.replay``), else None.
         self.replay = None
 
@@ -298,8 +300,7 @@ class Episode:
             if L:
                 raise ValueError("a replayed crowd has no learnable humans")
             self.routes = [self.replay.robot_route]
-        starts = np.array([s for s, _ in self.routes])
-        first_goals = np.array([g[0] for _, g in self.routes])
+        starts, first_goals, headings = self._route_arrays()
         #: Group of each human (humans of one group walk together; -1: walks alone).
         self.human_group_ids = np.full(num_humans, -1, dtype=np.int64)
         if cfg.groups is None:
@@ -316,15 +317,19 @@ class Episode:
         self.human_present = (
             np.ones(num_humans, dtype=bool) if self.replay is None else self.replay.present
         )
-        headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in self.routes]
-        human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
+        if L:
+            human_headings = np.arctan2(*(self.human_goals[:L] - self.human_starts[:L]).T[::-1])
+            tracked = np.vstack([starts, self.human_starts[:L]])
+            headings = np.concatenate([headings, human_headings])
+        else:  # (vstack's and concatenate's arrays with no learnable rows: float64 copies)
+            tracked, headings = starts.astype(np.float64), np.array(headings, dtype=np.float64)
+        wc = cfg.world
         self.world.reset(
-            np.vstack([starts, self.human_starts[:L]]),
-            np.concatenate([headings, human_headings]),
+            tracked,
+            headings,
             self.human_starts[L:],
-            robot_radii=np.concatenate(
-                [np.full(R, cfg.world.robot_radius_m), np.full(L, cfg.world.human_radius_m)]
-            ),
+            # (np.concatenate of the two np.full: the same values and dtype)
+            robot_radii=np.array([wc.robot_radius_m] * R + [wc.human_radius_m] * L),
             kinematic_humans=None if self.replay is None else self.replay.kinematic,
         )
         if isinstance(cfg.human_policy, tuple):
@@ -346,6 +351,20 @@ class Episode:
         )
         w = self.world
         self.record = CrowdRecord(w.positions, w.velocities, self.human_present, self.human_goals)
+
+    def _route_arrays(self) -> tuple[np.ndarray, np.ndarray, list[float]]:
+        """The robots' starts (R, 2), first goals (R, 2) and initial headings (rad, towards
+        the first goal) of ``self.routes``, computed once per routes list (the scenario's
+        fixed routes: once per env; a replay's: at each reset). Read-only: the callers copy."""
+        cached = self._routes_cache
+        if cached is None or cached[0] is not self.routes:
+            routes = self.routes
+            starts = np.array([s for s, _ in routes])
+            first_goals = np.array([g[0] for _, g in routes])
+            headings = [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in routes]
+            starts.flags.writeable = first_goals.flags.writeable = False
+            self._routes_cache = cached = (routes, starts, first_goals, headings)
+        return cached[1], cached[2], cached[3]
 
     # ------------------------------------------------------------------------------ crowd
     def _enter_context(self, goal_index: int) -> None:
@@ -580,32 +599,40 @@ class Episode:
             )
         out = transition.outcome
         R = self.num_robots
+        positions = out.positions
         self.world.commit(out)
         self.human_starts, self.human_goals = transition.human_starts, transition.human_goals
+        replay = self.replay
+        # Without a replay the trail's row is a plain copy of the positions that nothing
+        # changes afterwards: the agents' paths and the record keep it (views, no copies).
+        row = positions.copy() if replay is None else None
         for b, step in enumerate(transition.agents):
             if step is None:
                 continue
             progress = self.progress[b]
-            progress.commit(step, out.positions[b])
+            if row is None:
+                progress.commit(step, positions[b])
+            else:
+                progress.commit(step, row[b], kept=True)
             if b >= R:  # the crowd sees a learnable human's current goal
                 self.human_goals[b - R] = progress.goal()
-        if self.replay is not None:  # pedestrians enter, leave, may switch to reacting
-            robots = out.positions[:0] if self.robots_absent else out.positions[:R]
-            if self.replay.commit(robots, out.positions[R:], transition.human_present):
+        if replay is not None:  # pedestrians enter, leave, may switch to reacting
+            robots = positions[:0] if self.robots_absent else positions[:R]
+            if replay.commit(robots, positions[R:], transition.human_present):
                 self._replay_policies()
-            entered = np.flatnonzero(self.replay.present & ~self.human_present)
-            for row in self.trail:  # a slot's new pedestrian starts a trail of its own
-                row[R + entered] = np.nan
-            self.human_present = self.replay.present
+            entered = np.flatnonzero(replay.present & ~self.human_present)
+            for trail_row in self.trail:  # a slot's new pedestrian starts a trail of its own
+                trail_row[R + entered] = np.nan
+            self.human_present = replay.present
         self.time_s = transition.time_s
         self.steps += 1
         self._human_velocities = None
-        row = self._trail_row(out.positions)
-        self.trail.append(row)
-        if self.replay is None:  # the trail's row is a plain copy, the presence mask fixed
+        if replay is None:  # the row and the fixed presence mask kept, the velocities copied
+            self.trail.append(row)
             self.record.append(row, out.velocities, self.human_present, kept=(True, True))
         else:  # (a replay marks absent humans NaN in the trail and changes who is present)
-            self.record.append(out.positions, out.velocities, self.human_present)
+            self.trail.append(self._trail_row(positions))
+            self.record.append(positions, out.velocities, self.human_present)
         robot = transition.agents[0]
         if robot is not None and robot.reached_goal:
             if any(p.from_goal == robot.goal_index for p in self.config.context_shift):

@@ -142,16 +142,24 @@ class RouteProgress:
             terminated, truncated, time_s,
         )  # fmt: skip
 
-    def commit(self, step: AgentStep, position: np.ndarray) -> None:
-        """Apply ``step``; ``position`` is the agent's centre at its end."""
+    def commit(self, step: AgentStep, position: np.ndarray, kept: bool = False) -> None:
+        """Apply ``step``; ``position`` is the agent's centre at its end.
+
+        Args:
+            step: the :meth:`advance` result to apply.
+            position: (2,) the agent's centre after the step; copied into the path unless
+                ``kept``: the caller hands over an array that nothing changes any more (the
+                episode's trail row: its path entries are views of it).
+        """
+        path = self.path
         if step.reached_goal:
             self.reach_points.append(position.copy())
-            self.reach_steps.append(len(self.path))
+            self.reach_steps.append(len(path))
         self.goal_index = step.goal_index
         self.segment_start, self.segment_length = step.segment_start, step.segment_length
         self.time_s = step.time_s
         self.collided = step.collision
-        self.path.append(position.copy())
+        path.append(position if kept else position.copy())
         self.step_min_distances.append(step.min_distance)
         self.ended = step.terminated or step.truncated
 

@@ -154,3 +154,45 @@ def test_no_room_still_raises():
 
     with pytest.raises(RuntimeError, match="could not place human 0 of 1"):
         Stuck().sample_humans(1, np.random.default_rng(0), np.zeros((1, 2)), np.zeros((0, 2)))
+
+
+# ------------------------------------------------------------------------- Episode.reset/commit
+def test_route_arrays_once_per_routes_and_read_only():
+    from socnav_envs.core.episode import Episode
+
+    ep = Episode(EnvConfig(num_humans=4), num_robots=3)
+    ep.reset(np.random.default_rng(0))
+    starts, first_goals, headings = ep._route_arrays()
+    ep.reset(np.random.default_rng(1))
+    again = ep._route_arrays()
+    assert again[0] is starts and again[1] is first_goals and again[2] is headings
+    assert not starts.flags.writeable and not first_goals.flags.writeable
+    want = np.array([s for s, _ in ep.routes])
+    assert starts.tobytes() == want.tobytes()
+    assert first_goals.tobytes() == np.array([g[0] for _, g in ep.routes]).tobytes()
+    # Robot 0 heads up the y axis; the world got float64 copies of the starts and headings.
+    assert headings[0] == math.pi / 2 and len(headings) == 3
+    w = ep.world
+    assert w.positions[:3].tobytes() == want.tobytes()
+    assert w.robot_headings.dtype == np.float64
+    assert w.robot_headings.tolist() == [float(np.arctan2(*(g[0] - s)[::-1])) for s, g in ep.routes]
+    assert not np.shares_memory(w.positions, starts)
+    ep.routes = [(s.copy(), g.copy()) for s, g in ep.routes]  # a new routes list: new arrays
+    assert ep._route_arrays()[0] is not starts
+
+
+def test_paths_are_views_of_the_trail_rows():
+    import gymnasium as gym
+
+    env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=3)
+    env.reset(seed=2)
+    ep = env.unwrapped.episode
+    for k in range(5):
+        env.step(k % 80)
+    path = ep.progress[0].path
+    assert len(path) == len(ep.record) == 6
+    for k in range(1, 6):  # each step's entry: row 0 of the record's (= trail's) row, no copy
+        assert path[k].base is ep.record.positions[k]
+        assert path[k].tolist() == ep.record.positions[k][0].tolist()
+    assert path[0].base is None  # (the start: the route's copy)
+    assert list(ep.trail)[-1] is ep.record.positions[-1]
