@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 
@@ -12,6 +13,20 @@ ROBOT_START = np.array([0.0, -4.0])
 ROBOT_GOAL = np.array([0.0, 4.0])
 #: Give up after this many rejected samples for one human (a crowd that cannot fit).
 MAX_SAMPLE_TRIES = 10_000
+
+
+@functools.cache
+def _pair_is_own(cls: type) -> bool:
+    """Whether ``cls._sample_pair`` is the default (it calls the two draws) or defined where
+    (or below where) ``_sample_start`` and ``_sample_goal`` are: then it stands for them."""
+
+    def owner(name: str) -> type:
+        return next(k for k in cls.__mro__ if name in vars(k))
+
+    pair = owner("_sample_pair")
+    return pair is Scenario or all(
+        issubclass(pair, owner(name)) for name in ("_sample_start", "_sample_goal")
+    )
 
 
 class Scenario(ABC):
@@ -97,6 +112,15 @@ class Scenario(ABC):
         goal = self._sample_goal(start, rng)
         return float(start[0]), float(start[1]), float(goal[0]), float(goal[1])
 
+    def _pair_draw(self):
+        """The draw of :meth:`sample_humans`: :meth:`_sample_pair` where the class that defines
+        it also defines (or inherits from the definers of) ``_sample_start`` and
+        ``_sample_goal``; else (a subclass that replaced one of them but kept an inherited fast
+        pair) the formulation by the two methods themselves."""
+        if _pair_is_own(type(self)):
+            return self._sample_pair
+        return lambda rng: Scenario._sample_pair(self, rng)
+
     def _feasibility(self):
         """The pair check of :meth:`sample_humans`: ``None`` where the scenario keeps the
         default (everything feasible: nothing to call), else its :meth:`_feasible`."""
@@ -124,7 +148,7 @@ class Scenario(ABC):
         start_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_starts, (-1, 2))]
         goal_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_goals, (-1, 2))]
         n_fixed_s, n_fixed_g = len(start_xy), len(goal_xy)
-        draw, feasible, dist = self._sample_pair, self._feasibility(), math.dist
+        draw, feasible, dist = self._pair_draw(), self._feasibility(), math.dist
         for i in range(num_humans):
             for _ in range(MAX_SAMPLE_TRIES):
                 sx, sy, gx, gy = draw(rng)

@@ -196,3 +196,24 @@ def test_paths_are_views_of_the_trail_rows():
         assert path[k].tolist() == ep.record.positions[k][0].tolist()
     assert path[0].base is None  # (the start: the route's copy)
     assert list(ep.trail)[-1] is ep.record.positions[-1]
+
+
+def test_a_subclass_that_replaces_a_draw_is_not_shadowed_by_the_inherited_pair():
+    from socnav_envs.scenarios.crossing import CircleCrossingScenario
+
+    class Fixed(CircleCrossingScenario):
+        def _sample_start(self, rng):
+            return np.array([rng.uniform(-9.0, 9.0), 7.0])
+
+    kw = {"human_radius_m": 0.3, "robot_radius_m": 0.3, "discomfort_dist_m": 0.2}
+    scenario = Fixed(circle_radius_m=4.0, start_noise_m=0.5, **kw)
+    starts, goals = scenario.sample_humans(4, np.random.default_rng(3), np.zeros((0, 2)),
+                                           np.zeros((0, 2)))  # fmt: skip
+    assert (starts[:, 1] == 7.0).all() and (goals == -starts).all()
+    want = reference_sample_humans(scenario, 4, np.random.default_rng(3), np.zeros((0, 2)),
+                                   np.zeros((0, 2)))  # fmt: skip
+    assert starts.tobytes() == want[0].tobytes() and goals.tobytes() == want[1].tobytes()
+    # The built-in classes use their own pairs (the long route's through its crowd's).
+    for name, extra in FAMILIES:
+        sc = make_scenario(EnvConfig(scenario=name, **extra))
+        assert sc._pair_draw().__name__ == "_sample_pair"
