@@ -66,6 +66,40 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndar
     )
 
 
+#: Where a plain-float route-to-wall distance lies within this (m) of the clearance, the
+#: decision is left to the NumPy distance (:func:`segment_distance`); farther off, both give
+#: the same answer (they differ by rounding, ~1e-15 m at the arenas' sizes).
+CLEARANCE_MARGIN_M = 1e-9
+
+
+def _point_segment_distance_xy(px, py, ax, ay, bx, by) -> float:
+    """:func:`point_segment_distance` on plain floats (the same formula; the dot products and
+    the norm may round differently in the last bit)."""
+    abx, aby = bx - ax, by - ay
+    denom = abx * abx + aby * aby
+    t = 0.0 if denom == 0.0 else min(1.0, max(0.0, ((px - ax) * abx + (py - ay) * aby) / denom))
+    return math.hypot(ax + t * abx - px, ay + t * aby - py)
+
+
+def _segment_distance_xy(p0, p1, q0, q1) -> float:
+    """:func:`segment_distance` on ``(x, y)`` tuples of floats: the same crossing test (the
+    cross products with the same float operations), the endpoint distances in plain floats."""
+
+    def cross(o, a, b) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    d1, d2 = cross(q0, q1, p0), cross(q0, q1, p1)
+    d3, d4 = cross(p0, p1, q0), cross(p0, p1, q1)
+    if d1 * d2 < 0 and d3 * d4 < 0:
+        return 0.0
+    return min(
+        _point_segment_distance_xy(*p0, *q0, *q1),
+        _point_segment_distance_xy(*p1, *q0, *q1),
+        _point_segment_distance_xy(*q0, *p0, *p1),
+        _point_segment_distance_xy(*q1, *p0, *p1),
+    )
+
+
 def _walls(*polylines: tuple[tuple[float, float], ...]) -> tuple[np.ndarray, ...]:
     """Wall segments (2, 2) of open polylines (the world closes a polygon of k > 2 vertices,
     so a bent wall is given as its segments)."""
@@ -114,11 +148,26 @@ class InteractionScenario(Scenario):
         """Distance (m) from the segment ``p``–``q`` to the nearest wall (inf without walls)."""
         return min((segment_distance(p, q, a, b) for a, b in self.walls), default=math.inf)
 
+    def route_clear(self, p: np.ndarray, q: np.ndarray, clear: float) -> bool:
+        """``route_wall_distance(p, q) >= clear``, decided from plain floats unless their
+        distance lies within ``CLEARANCE_MARGIN_M`` of ``clear`` (then by the NumPy one): the
+        same answer at a fraction of the cost (the rejection loop asks it on every try)."""
+        walls = self.__dict__.get("_wall_xy")
+        if walls is None:
+            walls = [(tuple(a), tuple(b)) for a, b in (w.tolist() for w in self.walls)]
+            self._wall_xy = walls
+        p_xy, q_xy = tuple(p.tolist()), tuple(q.tolist())
+        near = min((_segment_distance_xy(p_xy, q_xy, a, b) for a, b in walls), default=math.inf)
+        if near >= clear + CLEARANCE_MARGIN_M:
+            return True
+        if near <= clear - CLEARANCE_MARGIN_M:
+            return False
+        return self.route_wall_distance(p, q) >= clear
+
     def _feasible(self, start: np.ndarray, goal: np.ndarray) -> bool:
         if not self.walls:
             return True
-        clear = self.human_radius_m + WALL_CLEARANCE_M
-        return self.route_wall_distance(start, goal) >= clear
+        return self.route_clear(start, goal, self.human_radius_m + WALL_CLEARANCE_M)
 
 
 class FrontalApproachScenario(InteractionScenario):
@@ -379,10 +428,7 @@ class BlindCornerScenario(InteractionScenario):
         # Both legs (start -> corner, corner -> goal) clear of the walls.
         corner = np.array([0.0, self.CORNER_Y_M])
         clear = self.human_radius_m + WALL_CLEARANCE_M
-        return (
-            self.route_wall_distance(start, corner) >= clear
-            and self.route_wall_distance(corner, goal) >= clear
-        )
+        return self.route_clear(start, corner, clear) and self.route_clear(corner, goal, clear)
 
     def human_targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """The corner's middle for a human still in the other arm than its goal's."""

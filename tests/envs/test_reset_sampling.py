@@ -12,6 +12,12 @@ import pytest
 from socnav_envs.core.config import EnvConfig
 from socnav_envs.scenarios import SCENARIO_DEFAULTS, SCENARIOS, make_scenario
 from socnav_envs.scenarios.base import MAX_SAMPLE_TRIES, Scenario
+from socnav_envs.scenarios.interactions import (
+    INTERACTION_SCENARIOS,
+    WALL_CLEARANCE_M,
+    BlindCornerScenario,
+    InteractionScenario,
+)
 
 #: Every registered family but the replay (its crowd comes from a recording, not a sampler),
 #: with the config that builds it (the long routes through both crowds).
@@ -45,7 +51,7 @@ def reference_sample_humans(scenario, num_humans, rng, avoid_starts, avoid_goals
             if (
                 all(math.dist(s_xy, s) >= min_gap for s in start_xy)
                 and all(math.dist(g_xy, g) >= min_gap for g in goal_xy)
-                and sc._feasible(start, goal)
+                and reference_feasible(sc, start, goal)
             ):
                 break
         else:
@@ -56,6 +62,20 @@ def reference_sample_humans(scenario, num_humans, rng, avoid_starts, avoid_goals
         np.array(start_xy[n_fixed_s:], dtype=np.float64).reshape(-1, 2),
         np.array(goal_xy[n_fixed_g:], dtype=np.float64).reshape(-1, 2),
     )
+
+
+def reference_feasible(sc, start, goal) -> bool:
+    """The scenarios' ``_feasible`` as it was (NumPy distances for the walled ones)."""
+    if not isinstance(sc, InteractionScenario) or not sc.walls:
+        return sc._feasible(start, goal)
+    clear = sc.human_radius_m + WALL_CLEARANCE_M
+    if isinstance(sc, BlindCornerScenario):
+        corner = np.array([0.0, sc.CORNER_Y_M])
+        return (
+            sc.route_wall_distance(start, corner) >= clear
+            and sc.route_wall_distance(corner, goal) >= clear
+        )
+    return sc.route_wall_distance(start, goal) >= clear
 
 
 def _bits(values) -> bytes:
@@ -217,3 +237,47 @@ def test_a_subclass_that_replaces_a_draw_is_not_shadowed_by_the_inherited_pair()
     for name, extra in FAMILIES:
         sc = make_scenario(EnvConfig(scenario=name, **extra))
         assert sc._pair_draw().__name__ == "_sample_pair"
+
+
+WALLED = [name for name, cls in INTERACTION_SCENARIOS.items() if cls.walls]
+
+
+@pytest.mark.parametrize("name", WALLED)
+def test_route_clear_is_the_numpy_decision(name, monkeypatch):
+    scenario = make_scenario(EnvConfig(scenario=name))
+    clear = scenario.human_radius_m + WALL_CLEARANCE_M
+    rng = np.random.default_rng(5)
+    half = scenario.arena_half_size_m + 1.0
+    pairs = [tuple(rng.uniform(-half, half, (2, 2))) for _ in range(3000)]
+    # Routes that end within a few ulp of the clearance from a wall (along the wall's normal
+    # through its middle, and on its end points' far side): the decision is left to NumPy.
+    for a, b in scenario.walls:
+        mid, d = (a + b) / 2, b - a
+        normal = np.array([-d[1], d[0]]) / np.hypot(*d)
+        for k in range(-6, 7):
+            for gap in (np.nextafter(clear, np.inf * k) if k else clear,
+                        clear + k * 1e-12, clear + k * 1e-10):  # fmt: skip
+                p = mid + gap * normal
+                pairs.append((p, p + 3.0 * d / np.hypot(*d)))
+                pairs.append((b + gap * d / np.hypot(*d), b + (gap + 2.0) * d / np.hypot(*d)))
+    calls = []
+    original = type(scenario).route_wall_distance
+    monkeypatch.setattr(type(scenario), "route_wall_distance",
+                        lambda self, p, q: calls.append(1) or original(self, p, q))  # fmt: skip
+    for p, q in pairs:
+        want = original(scenario, p, q) >= clear
+        assert scenario.route_clear(p, q, clear) == want
+    fallbacks = len(calls)
+    assert 0 < fallbacks < len(pairs) // 10  # the boundary cases only
+
+
+def test_route_clear_by_hand():
+    scenario = make_scenario(EnvConfig(scenario="narrow_corridor"))  # walls x = +-1.1
+    clear = 0.4
+    # A route along x = 0.7 is 0.4 m from the right wall (exactly, in floats: 1.1 - 0.7).
+    assert (1.1 - 0.7) >= clear and scenario.route_clear(
+        np.array([0.7, -2.0]), np.array([0.7, 2.0]), clear
+    ) == (scenario.route_wall_distance(np.array([0.7, -2.0]), np.array([0.7, 2.0])) >= clear)
+    assert scenario.route_clear(np.array([0.0, -2.0]), np.array([0.0, 2.0]), clear)
+    assert not scenario.route_clear(np.array([0.9, -2.0]), np.array([0.0, 2.0]), clear)
+    assert not scenario.route_clear(np.array([-2.0, 0.0]), np.array([2.0, 0.0]), clear)  # crosses
