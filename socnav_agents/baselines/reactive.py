@@ -8,6 +8,10 @@ action of the env's own action space:
   :func:`socnav_envs.core.kinematics.disc_to_square`;
 * ``action_type="discrete"``: the discrete action whose velocity is nearest (Euclidean) to the
   desired one, among :meth:`RobotKinematics.all_discrete_velocities` of the current heading.
+
+A batch of observations is computed row by row (:meth:`RobotPolicy.desired_velocities`), except
+ORCA's on the ``"numba"`` backend (the default), which computes every row's RVO2 step in one
+compiled call, and the discrete holonomic actions, chosen for every row at once (one table).
 """
 
 from __future__ import annotations
@@ -82,16 +86,31 @@ class RobotPolicy(ObservationPredictor):
         omega = float(np.clip(turn / self.time_step_s, -w_max, w_max))
         return np.array([speed, omega], dtype=np.float32)
 
+    def desired_velocities(self, batch: dict[str, np.ndarray]) -> np.ndarray:
+        """World-frame velocities (B, 2) of a checked batch (``robot`` (B, 9), ``humans``
+        (B, N, 5), bool ``mask`` (B, N)): :meth:`desired_velocity` of each row."""
+        rows = zip(batch["robot"], batch["humans"], batch["mask"])
+        return np.array([self.desired_velocity(r, h, m) for r, h, m in rows], dtype=np.float64)
+
+    def velocities_to_actions(self, velocities: np.ndarray, headings: np.ndarray) -> np.ndarray:
+        """:meth:`velocity_to_action` of each row (velocities (B, 2), headings (B,)); discrete
+        holonomic actions (whose table does not depend on the heading) for all rows at once:
+        the same squared distances ``(vx - ax)**2 + (vy - ay)**2`` to each action's velocity
+        and the same first-nearest choice as one row at a time."""
+        if self.config.action_type == "discrete" and self._discrete.kinematics == "holonomic":
+            table, _ = self._discrete.all_discrete_velocities(0.0)
+            distance = np.sum((table[None, :, :] - velocities[:, None, :]) ** 2, axis=2)
+            return np.argmin(distance, axis=1)
+        actions = [self.velocity_to_action(v, float(h)) for v, h in zip(velocities, headings)]
+        return np.array(actions)
+
     def _predict_batch(self, observation, batch, episode_start, deterministic, env) -> np.ndarray:
         """One action per row of the checked batch (SB3's ``predict``, batched in, batched out,
         from :class:`~socnav_agents.common.predictor.ObservationPredictor`); ``episode_start``,
         ``deterministic`` and ``env`` are accepted for the built-ins' common signature and
         ignored (observation-only, deterministic)."""
-        actions = []
-        for robot, humans, mask in zip(batch["robot"], batch["humans"], batch["mask"]):
-            vel = self.desired_velocity(robot, humans, mask)
-            actions.append(self.velocity_to_action(vel, float(robot[8])))
-        return np.array(actions)
+        velocities = self.desired_velocities(batch)
+        return self.velocities_to_actions(velocities, batch["robot"][:, 8])
 
 
 class GoalSeekingPolicy(RobotPolicy):
@@ -106,12 +125,16 @@ class GoalSeekingPolicy(RobotPolicy):
 class ORCAPolicy(RobotPolicy):
     """The robot driven by ORCA, as CrowdNav's ``orca`` robot policy.
 
-    Each call builds one RVO2 simulator holding the robot (preferred velocity straight to its
-    goal at v_pref) and the observed humans (preferred velocity = observed velocity), with the
-    human ORCA model's parameters and radius padding
+    Each observation is one new RVO2 simulator holding the robot (preferred velocity straight to
+    its goal at v_pref) and the observed humans (preferred velocity = observed velocity), with
+    the human ORCA model's parameters and radius padding
     (:data:`socnav_envs.humans.orca.RADIUS_PAD_M`) and the env's static obstacles (its config's
-    and its scenario's walls, :func:`~socnav_envs.scenarios.static_obstacles`), and returns the
-    robot's new velocity.
+    and its scenario's walls, :func:`~socnav_envs.scenarios.static_obstacles`); its step gives
+    the robot's new velocity. ``orca.backend`` picks how: ``"numba"`` (the default) steps every
+    observation of a batch in one call of the compiled RVO2 port
+    (:func:`socnav_envs.humans.orca_kernel.orca_velocities_batch`, bit-identical to ``pyrvo``),
+    ``"pyrvo"`` builds a ``pyrvo`` simulator per observation (:meth:`desired_velocity`, the
+    reference); both give the same velocities, bit for bit.
 
     Args:
         env: as :class:`RobotPolicy`.
@@ -131,6 +154,55 @@ class ORCAPolicy(RobotPolicy):
         self.orca = orca or self.config.orca
         self.safety_space_m = float(safety_space_m)
         self._obstacles = static_obstacles(self.config)
+        self._kernel: tuple | None = None  # (params, obstacles, {B: packed obstacles})
+
+    def desired_velocities(self, batch: dict[str, np.ndarray]) -> np.ndarray:
+        """The robot's new velocity (B, 2) for each row of a checked batch: with the ``"numba"``
+        backend one call of the compiled RVO2 step over B simulators (world b: the robot, then
+        row b's observed humans in slot order, each agent's float64 inputs computed as
+        :meth:`desired_velocity` computes them and rounded to RVO2's float32), else
+        :meth:`desired_velocity` of each row."""
+        if self.orca.backend != "numba":
+            return super().desired_velocities(batch)
+        from socnav_envs.humans import orca_kernel  # imports numba (on first use only)
+
+        if self._kernel is None:
+            o = self.orca
+            params = [o.neighbor_dist_m, o.time_horizon_s, o.time_horizon_obst_s, self.time_step_s]
+            obstacles = orca_kernel.build_obstacles(self._obstacles)
+            self._kernel = (np.array(params, dtype=np.float32), obstacles, {})
+        params, obstacles, packs = self._kernel
+        robot, humans, mask = batch["robot"], batch["humans"], batch["mask"]
+        b = len(robot)
+        seen = humans[mask]  # every row's observed humans, row after row, in slot order
+        agent_start = np.zeros(b + 1, dtype=np.int64)
+        np.cumsum(np.count_nonzero(mask, axis=1) + 1, out=agent_start[1:])
+        robot_rows = agent_start[:-1]
+        human_rows = np.ones(agent_start[-1], dtype=bool)
+        human_rows[robot_rows] = False
+        pos = np.empty((agent_start[-1], 2), dtype=np.float32)
+        vel = np.empty_like(pos)
+        pref = np.empty_like(pos)
+        radii = np.empty(agent_start[-1], dtype=np.float32)
+        max_speeds = np.empty_like(radii)
+        pos[robot_rows], pos[human_rows] = robot[:, 0:2], seen[:, 0:2]
+        vel[robot_rows], vel[human_rows] = robot[:, 2:4], seen[:, 2:4]
+        goal = goal_velocity(robot[:, 0:2], robot[:, 5:7], robot[:, 7], self.time_step_s)
+        pref[robot_rows], pref[human_rows] = goal, seen[:, 2:4]
+        radii[robot_rows] = (robot[:, 4] + self.safety_space_m) + RADIUS_PAD_M
+        radii[human_rows] = seen[:, 4] + RADIUS_PAD_M
+        max_speeds[robot_rows] = robot[:, 7]
+        max_speeds[human_rows] = np.maximum(np.hypot(seen[:, 2], seen[:, 3]), 1.0)
+        # A new simulator per row: RVO2's k-d tree order starts as the agents' own order.
+        order = np.arange(agent_start[-1], dtype=np.int64)
+        order -= np.repeat(robot_rows, np.diff(agent_start))
+        if b not in packs:
+            packs[b] = orca_kernel.pack_obstacles([obstacles] * b)
+        out = orca_kernel.orca_velocities_batch(
+            pos, vel, pref, radii, max_speeds, order, agent_start, np.zeros(b, dtype=np.int64),
+            np.arange(b + 1, dtype=np.int64), params, self.orca.max_neighbors, packs[b],
+        )  # fmt: skip
+        return out.astype(np.float64)
 
     def desired_velocity(self, robot, humans, mask):
         o = self.orca
