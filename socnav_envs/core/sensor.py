@@ -56,6 +56,21 @@ FULL_FOV_RAD = 2.0 * math.pi
 #: The largest noise σ (m, m/s) a sensor takes.
 MAX_NOISE = 10.0
 _NO_SEGMENTS = np.zeros((0, 2, 2))
+#: NumPy's PCG64 (the generator ``np.random.default_rng`` and gymnasium's seeding give): its LCG
+#: multiplier, and the output of one step (numpy/random/src/pcg64: XSL-RR of the 128-bit state).
+_PCG64_MULT = 0x2360ED051FC65DA44385DF649FCCF645
+_MASK_128, _MASK_64 = (1 << 128) - 1, (1 << 64) - 1
+
+
+def _pcg64_next_raw(bit_generator: np.random.PCG64) -> int:
+    """The next ``random_raw()`` of a PCG64 without advancing it: the state's next LCG step
+    and its XSL-RR output in Python integers (what a copy's ``random_raw()`` returns, at a
+    twentieth of ``copy.deepcopy``'s cost)."""
+    state = bit_generator.state["state"]
+    s = (state["state"] * _PCG64_MULT + state["inc"]) & _MASK_128
+    hi = s >> 64
+    x, r = hi ^ (s & _MASK_64), hi >> 58
+    return ((x >> r) | (x << (64 - r))) & _MASK_64
 
 
 def _check_number(name: str, value, low: float, high: float, *, low_open: bool = False) -> None:
@@ -209,7 +224,10 @@ class Sensor:
     def episode_seed(rng: np.random.Generator) -> int:
         """This episode's sensor seed: the next 64 random bits of ``rng``'s stream, read from
         a copy (``rng`` itself does not advance). Call it after the episode's reset."""
-        return int(copy.deepcopy(rng.bit_generator).random_raw())
+        bit_generator = rng.bit_generator
+        if type(bit_generator) is np.random.PCG64:
+            return _pcg64_next_raw(bit_generator)
+        return int(copy.deepcopy(bit_generator).random_raw())
 
     def geometric(
         self,

@@ -166,6 +166,37 @@ def test_episode_seed_does_not_advance_the_generator():
     assert rng.integers(1 << 62) == twin.integers(1 << 62)
 
 
+
+def test_episode_seed_is_a_copys_next_raw_draw():
+    # The PCG64 step in Python integers == random_raw() of a deep copy, over many states
+    # (fresh seeds, advanced streams, buffered 32-bit halves, jumped streams, states whose
+    # rotation is 0 and 63); another bit generator still goes through the copy.
+    import copy
+
+    def by_copy(rng):
+        return int(copy.deepcopy(rng.bit_generator).random_raw())
+
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        g = np.random.default_rng(k * 7919 + 1)
+        g.random(k % 13)
+        if k % 3 == 0:
+            g.integers(0, 2**31, dtype=np.uint32)  # leaves a buffered uint32 half
+        if k % 50 == 0:
+            g = np.random.Generator(g.bit_generator.jumped())
+        assert Sensor.episode_seed(g) == by_copy(g)
+    rotations = set()
+    while len(rotations) < 2:  # states whose next output rotates by 0 and by 63
+        g = np.random.default_rng(int(rng.integers(1 << 62)))
+        st = g.bit_generator.state["state"]
+        nxt = (st["state"] * 0x2360ED051FC65DA44385DF649FCCF645 + st["inc"]) % (1 << 128)
+        if (nxt >> 122) in (0, 63):
+            rotations.add(nxt >> 122)
+            assert Sensor.episode_seed(g) == by_copy(g)
+    other = np.random.Generator(np.random.MT19937(4))
+    assert Sensor.episode_seed(other) == by_copy(other)
+    assert other.integers(1 << 62) == np.random.Generator(np.random.MT19937(4)).integers(1 << 62)
+
 # ---------------------------------------------------------------------------------- config
 @pytest.mark.parametrize(
     "values, message",
