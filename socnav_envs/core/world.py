@@ -297,18 +297,23 @@ def _free_flight(
     left out unless ``exact_all``)."""
     from socnav_envs.core import worlds_jit  # imports numba
 
-    G, m = pos.shape[:2]
-    full = np.empty((G, m, m))
-    exact = np.empty(G, dtype=bool)
-    lowest = np.empty(G)
-    min_h = np.empty((G, R))
-    min_r = np.empty((G, R))
-    moved = np.empty((G, m, 2))
-    worlds_jit.free_flight(
-        pos, v, offset, float(dt), R, float(margin), exact_all, full, exact, lowest, min_h,
-        min_r, moved,
-    )  # fmt: skip
-    return full, exact, lowest, min_h, min_r, moved
+    out = _flight_buffers(*pos.shape[:2], R)
+    worlds_jit.free_flight(pos, v, offset, float(dt), R, float(margin), exact_all, *out)
+    return out
+
+
+def _flight_buffers(G: int, m: int, R: int) -> tuple[np.ndarray, ...]:
+    """The free-flight kernels' outputs for G worlds of m bodies and R robots: the pair gaps
+    (G, m, m), whether each world's are exact (G,), their minima (G,), the robots' nearest-human
+    and nearest-robot gaps (G, R) each, the moved positions (G, m, 2)."""
+    return (
+        np.empty((G, m, m)),
+        np.empty(G, dtype=bool),
+        np.empty(G),
+        np.empty((G, R)),
+        np.empty((G, R)),
+        np.empty((G, m, 2)),
+    )
 
 
 #: :mod:`socnav_envs.core.worlds_jit` once a compiled step has imported it (it imports numba).
@@ -354,16 +359,8 @@ def simulate_group(
 
     G, m = pos.shape[:2]
     v = np.empty((G, m, 2))
-    full = np.empty((G, m, m))
-    exact = np.empty(G, dtype=bool)
-    lowest = np.empty(G)
-    min_h = np.empty((G, R))
-    min_r = np.empty((G, R))
-    moved = np.empty((G, m, 2))
-    if not worlds_jit.free_flight_step(
-        pos, rv, hv, offset, float(dt), R, float(margin), v, full, exact, lowest, min_h, min_r,
-        moved,
-    ):  # fmt: skip
+    full, exact, lowest, min_h, min_r, moved = out = _flight_buffers(G, m, R)
+    if not worlds_jit.free_flight_step(pos, rv, hv, offset, float(dt), R, float(margin), v, *out):
         raise ValueError("desired velocities must be finite (got NaN or inf)")
     lowest = lowest.tolist()
     min_h = min_h if n else None
