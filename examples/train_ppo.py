@@ -195,7 +195,9 @@ def collect(
     """
     from socnav_agents.baselines import ORCAPolicy
 
-    # The expert reads the env's own observations: step the adapter and view them here.
+    # The expert reads the env's own observations: step the adapter and view them here. It
+    # takes the env's ORCA config (the Numba backend): each step labels all worlds in one
+    # compiled call, the same labels as a pyrvo simulator per world.
     raw = make_vec_env(ENV_ID, args.n_envs, seed=seed, **env_kwargs(args.progress_reward))
     expert = ORCAPolicy(env=raw, safety_space_m=args.expert_safety_m)
     obs = raw.reset()
