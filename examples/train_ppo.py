@@ -289,21 +289,32 @@ def imitate(model: PPO, args: argparse.Namespace) -> dict:
 def validate(model: PPO, episodes: int, batch: int = 50) -> dict[str, float]:
     """Success, collision, timeout and mean success time of the deterministic policy on the
     validation seeds ``VALIDATION_SEED + k``, k < ``episodes`` (the benchmark's reward and
-    metrics, no shaping), ``batch`` episodes at a time on the vector env: world j of a batch
-    starting at k0 plays seed ``VALIDATION_SEED + k0 + j`` once, as ``env.reset(seed=...)``."""
+    metrics, no shaping), ``batch`` episodes at a time: env j of a batch starting at k0 plays
+    seed ``VALIDATION_SEED + k0 + j`` once, as ``env.reset(seed=...)``.
+
+    Only the envs whose episode runs are stepped (a vector env steps the ended ones on: half
+    of its world-steps here), but the views and the policy see the whole batch at every step,
+    stacked as a vector env stacks it (an ended episode's row keeps its last observation, its
+    action unused): every row is computed in a batch of the same shape as before, so the
+    episodes and the actions are the vector env's."""
     outcomes: list[dict] = []
     for k0 in range(0, episodes, batch):
         n = min(batch, episodes - k0)
-        vec = TrainingView(make_vec_env(ENV_ID, n, seed=VALIDATION_SEED + k0, **CROWD), None)
-        obs = vec.reset()
+        envs = [gym.make(ENV_ID, **CROWD) for _ in range(n)]
+        rows = [env.reset(seed=VALIDATION_SEED + k0 + j)[0] for j, env in enumerate(envs)]
         metrics: list[dict | None] = [None] * n
-        while any(m is None for m in metrics):
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, dones, infos = vec.step(action)
-            for i in np.flatnonzero(dones).tolist():
-                if metrics[i] is None:
-                    metrics[i] = infos[i]["metrics"]
-        vec.close()
+        running = list(range(n))
+        while running:
+            obs = {key: np.stack([row[key] for row in rows]) for key in rows[0]}
+            goal, _ = model.predict(robot_centric(obs), deterministic=True)
+            world = to_world_action(np.asarray(goal, dtype=np.int64), goal_bearing(obs))
+            for j in running:
+                rows[j], _, terminated, truncated, info = envs[j].step(int(world[j]))
+                if terminated or truncated:
+                    metrics[j] = info["metrics"]
+            running = [j for j in running if metrics[j] is None]
+        for env in envs:
+            env.close()
         outcomes.extend(metrics)
     times = [m["time_s"] for m in outcomes if m["success"]]
     return {
