@@ -136,6 +136,47 @@ def test_batched_validation_equals_one_env_at_a_time(script, tmp_path):
         assert np.isnan(batched["time_s"])
 
 
+def _vector_validation(script, model, episodes: int, batch: int) -> dict[str, float]:
+    """The previous validate(): every world of a vector env stepped until the batch's last
+    episode ends (an ended world plays on), each world's first episode scored."""
+    outcomes = []
+    for k0 in range(0, episodes, batch):
+        n = min(batch, episodes - k0)
+        seed = script.VALIDATION_SEED + k0
+        vec = script.TrainingView(make_vec_env(script.ENV_ID, n, seed=seed, **script.CROWD), None)
+        obs = vec.reset()
+        metrics = [None] * n
+        while any(m is None for m in metrics):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, dones, infos = vec.step(action)
+            for i in np.flatnonzero(dones).tolist():
+                if metrics[i] is None:
+                    metrics[i] = infos[i]["metrics"]
+        vec.close()
+        outcomes.extend(metrics)
+    times = [m["time_s"] for m in outcomes if m["success"]]
+    return {
+        "success": float(np.mean([m["success"] for m in outcomes])),
+        "collision": float(np.mean([m["collision"] for m in outcomes])),
+        "timeout": float(np.mean([m["timeout"] for m in outcomes])),
+        "time_s": float(np.mean(times)) if times else float("nan"),
+    }
+
+
+def test_validation_stepping_only_running_envs_equals_the_vector_env(script, tmp_path):
+    # A briefly cloned policy (episodes of different lengths: some end while others run),
+    # 7 episodes in batches of 4 and 3: the same metrics, exactly, as the vector-env loop.
+    args = tiny_args(script, tmp_path, "--imitation-episodes", "6", "--dagger-rounds", "0")
+    torch.manual_seed(0)
+    model = script.build_model(script.make_training_env(args, 3, seed=0), args)
+    script.fit(model, script.collect(args, 6, script.DEMONSTRATION_SEED), 2, 0)
+    fast = script.validate(model, 7, batch=4)
+    slow = _vector_validation(script, model, 7, batch=4)
+    assert fast.keys() == slow.keys()
+    for key in fast:
+        assert fast[key] == slow[key] or (np.isnan(fast[key]) and np.isnan(slow[key])), key
+
+
 def test_tiny_run_collects_the_steps_asked_for_and_exports(script, tmp_path):
     """3 worlds x 32 steps per rollout, 192 steps asked: two rollouts (192 env steps), a
     validation after the warm start, one mid-way and the final one; the export loads."""
