@@ -166,7 +166,6 @@ def test_episode_seed_does_not_advance_the_generator():
     assert rng.integers(1 << 62) == twin.integers(1 << 62)
 
 
-
 def test_episode_seed_is_a_copys_next_raw_draw():
     # The PCG64 step in Python integers == random_raw() of a deep copy, over many states
     # (fresh seeds, advanced streams, buffered 32-bit halves, jumped streams, states whose
@@ -196,6 +195,7 @@ def test_episode_seed_is_a_copys_next_raw_draw():
     other = np.random.Generator(np.random.MT19937(4))
     assert Sensor.episode_seed(other) == by_copy(other)
     assert other.integers(1 << 62) == np.random.Generator(np.random.MT19937(4)).integers(1 << 62)
+
 
 # ---------------------------------------------------------------------------------- config
 @pytest.mark.parametrize(
