@@ -398,7 +398,7 @@ class _KernelSim:
         self.time_step_s = float(state.time_step_s)
         #: Simulators of one key batch together (parameters and the goal velocities' step).
         self.batch_key = (self.params.tobytes(), self.max_neighbors, self.time_step_s)
-        obstacles = orca_kernel.build_obstacles(state.obstacles if state.obstacles else ())
+        obstacles = orca_kernel.cached_obstacles(state.obstacles if state.obstacles else ())
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
         self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)

@@ -66,6 +66,7 @@ __all__ = [
     "ObstacleArrays",
     "PackedObstacles",
     "build_obstacles",
+    "cached_obstacles",
     "orca_velocities",
     "orca_velocities_batch",
     "pack_obstacles",
@@ -245,6 +246,32 @@ class PackedObstacles:
     roots: np.ndarray
     vertex_start: np.ndarray
     node_start: np.ndarray
+
+
+#: :func:`cached_obstacles`' results by their polygons' bytes (a scenario's walls are a few
+#: sets at most; the oldest entry goes once there are more than this many).
+OBSTACLE_CACHE_SIZE = 64
+_OBSTACLE_CACHE: dict[tuple, ObstacleArrays] = {}
+
+
+def cached_obstacles(polygons) -> ObstacleArrays:
+    """:func:`build_obstacles` of ``polygons``, computed once per distinct set of vertices.
+
+    The key is every polygon's float64 vertex bytes and shape in order, so equal walls share one
+    :class:`ObstacleArrays` (its arrays are only read by the kernels) and other walls get their
+    own; the result is the very object :func:`build_obstacles` returned for the first of them.
+    An ORCA crowd builds its obstacles at every reset: the walls of a scenario are the same
+    from episode to episode.
+    """
+    arrays = [np.ascontiguousarray(poly, dtype=np.float64) for poly in polygons]
+    key = tuple((a.shape, a.tobytes()) for a in arrays)
+    found = _OBSTACLE_CACHE.get(key)
+    if found is None:
+        found = build_obstacles(arrays)
+        if len(_OBSTACLE_CACHE) >= OBSTACLE_CACHE_SIZE:
+            del _OBSTACLE_CACHE[next(iter(_OBSTACLE_CACHE))]
+        _OBSTACLE_CACHE[key] = found
+    return found
 
 
 def pack_obstacles(worlds) -> PackedObstacles:

@@ -633,3 +633,41 @@ def test_batched_non_finite_velocity_raises_and_fills_no_cache(monkeypatch):
     monkeypatch.undo()
     out = simulate_episodes(episodes, np.zeros((3, 1, 2)), np.zeros((3, 1)))
     assert len(out) == 3
+
+
+def test_cached_obstacles_are_build_obstacles_once_per_set_of_walls():
+    from socnav_envs.humans import orca_kernel
+
+    walls = [np.array([[-2.0, 1.0], [2.0, 1.0]]), np.array([[0.5, -1.0], [0.5, -3.0], [1.5, -2.0]])]
+    first = orca_kernel.cached_obstacles(walls)
+    fresh = orca_kernel.build_obstacles(walls)
+    for got, want in zip(
+        (first.vertices, first.links, first.tree), (fresh.vertices, fresh.links, fresh.tree)
+    ):
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+    assert first.root == fresh.root
+    # Equal vertices (other arrays, float32 or lists) share the entry; other walls do not.
+    assert orca_kernel.cached_obstacles([w.copy() for w in walls]) is first
+    assert orca_kernel.cached_obstacles([w.astype(np.float32) for w in walls]) is first
+    assert orca_kernel.cached_obstacles([w.tolist() for w in walls]) is first
+    moved = [walls[0] + np.array([0.0, 1e-12]), walls[1]]
+    other = orca_kernel.cached_obstacles(moved)
+    assert other is not first
+    assert other.vertices.tobytes() == orca_kernel.build_obstacles(moved).vertices.tobytes()
+    assert orca_kernel.cached_obstacles(walls[::-1]) is not first  # order matters (RVO2's ids)
+    assert orca_kernel.cached_obstacles(()).root == -1
+
+
+def test_cached_obstacles_forgets_the_oldest_beyond_its_size():
+    from socnav_envs.humans import orca_kernel
+
+    def wall(k):
+        return [np.array([[1000.0 + k, 0.0], [1000.0 + k, 1.0]])]
+
+    oldest = orca_kernel.cached_obstacles(wall(0))
+    for k in range(1, orca_kernel.OBSTACLE_CACHE_SIZE):
+        orca_kernel.cached_obstacles(wall(k))
+    assert orca_kernel.cached_obstacles(wall(0)) is oldest  # still held: SIZE entries
+    newest = orca_kernel.cached_obstacles(wall(orca_kernel.OBSTACLE_CACHE_SIZE))
+    assert orca_kernel.cached_obstacles(wall(0)) is not oldest  # the oldest went
+    assert orca_kernel.cached_obstacles(wall(orca_kernel.OBSTACLE_CACHE_SIZE)) is newest
