@@ -63,13 +63,14 @@ def record_states(num_humans: int, count: int) -> list:
     """``count`` crowd states that ORCA policies of seeded random-action episodes were given,
     with the indices they drove, grouped per policy: ``[(first state, indices, [states])]``."""
     calls: dict[int, list] = {}
-    original = OrcaPolicy.velocities
+    # (the episode asks a policy through checked_velocities, which both backends answer)
+    original = OrcaPolicy.checked_velocities
 
     def recording(self, state):
         calls.setdefault(id(self), [self.indices.copy(), []])[1].append(state)
         return original(self, state)
 
-    OrcaPolicy.velocities = recording
+    OrcaPolicy.checked_velocities = recording
     try:
         env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=num_humans)
         seed, total = 0, 0
@@ -84,7 +85,7 @@ def record_states(num_humans: int, count: int) -> list:
             seed += 1
         env.close()
     finally:
-        OrcaPolicy.velocities = original
+        OrcaPolicy.checked_velocities = original
     return [(states[0], idx, states) for idx, states in calls.values()]
 
 
@@ -124,7 +125,8 @@ def kernel_us(episodes: list) -> float:
         for pos, vel, pref in prepared:
             orca_jit.orca_velocities(
                 pos, vel, pref, sim.radii, sim.max_speeds, sim.order, idx, sim.params,
-                sim.max_neighbors, *sim.obstacles,
+                sim.max_neighbors, sim.obstacle_arrays.vertices, sim.obstacle_arrays.links,
+                sim.obstacle_arrays.tree, sim.obstacle_arrays.root,
             )  # fmt: skip
         total += clock() - t0
         calls += len(prepared)
@@ -163,8 +165,7 @@ def batch_us(episodes: list, worlds: int = BATCH_WORLDS, calls: int = 20) -> flo
     radii = np.concatenate([sim.radii for sim in sims])
     max_speeds = np.concatenate([sim.max_speeds for sim in sims])
     order = np.concatenate([sim.order for sim in sims])
-    obstacles = [orca_kernel.ObstacleArrays(*sim.obstacles) for sim in sims]
-    packed = orca_kernel.pack_obstacles(obstacles)
+    packed = orca_kernel.pack_obstacles([sim.obstacle_arrays for sim in sims])
     f32 = np.float32
     dt = picked[0][1].time_step_s
 

@@ -401,7 +401,6 @@ class _KernelSim:
         obstacles = orca_kernel.cached_obstacles(state.obstacles if state.obstacles else ())
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
-        self.obstacles = (obstacles.vertices, obstacles.links, obstacles.tree, obstacles.root)
         # This world as a pack of one (its own arrays; the order is the simulator's).
         self._one = (
             np.zeros(1, dtype=np.int64), self.driven, np.array([0, n], dtype=np.int64),
