@@ -151,36 +151,24 @@ def robot_observation(
     (:func:`socnav_envs.observations_jit.fill_observation`, imports numba) instead of a dozen
     NumPy calls; the same arrays, byte for byte (tested)."""
     if compiled and len(positions) - 1 <= num_slots:
-        return _compiled_observation(
-            layout, num_slots, positions, velocities, radii, goal, v_pref, theta, visible
-        )
-    if layout == "dict":
-        robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
-        humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
-        return {"robot": robot, "humans": humans, "mask": mask}
-    # "flat": the entries written straight into one float32 vector, each the same float32 cast
-    # of the same float64 value as ``flatten`` of the dict gives (the mask's 0/1 as 0.0/1.0)
-    n = len(positions) - 1
-    flat = np.empty(flat_size(num_slots), dtype=np.float32)
-    flat[:ROBOT_DIM] = [
-        *positions[0].tolist(),
-        *velocities[0].tolist(),
-        radii[0],
-        *goal.tolist(),
-        v_pref,
-        theta,
-    ]
-    end = ROBOT_DIM + num_slots * HUMAN_DIM
-    rows = flat[ROBOT_DIM:end].reshape(num_slots, HUMAN_DIM)
-    _fill_crowd(rows, n, positions[1:], velocities[1:], radii[1:])
-    if n < num_slots:
-        rows[n:] = 0.0
-    mask = flat[end:]
-    mask[:n] = 1.0
-    mask[n:] = 0.0
-    if visible is not None:
-        _hide(rows, mask, visible)
-    return flat
+        jit = _OBS_JIT[0] or _load_obs_jit()
+        shown = _NO_VISIBLE if visible is None else np.asarray(visible, dtype=bool)
+        args = (positions, velocities, radii, goal, float(v_pref), float(theta), shown)
+        if layout == "dict":
+            robot = np.empty(ROBOT_DIM, dtype=np.float32)
+            humans = np.empty((num_slots, HUMAN_DIM), dtype=np.float32)
+            mask = np.empty(num_slots, dtype=np.int8)
+            jit.fill_observation(*args, visible is not None, robot, humans, mask)
+            return {"robot": robot, "humans": humans, "mask": mask}
+        flat = np.empty(flat_size(num_slots), dtype=np.float32)
+        end = ROBOT_DIM + num_slots * HUMAN_DIM
+        rows = flat[ROBOT_DIM:end].reshape(num_slots, HUMAN_DIM)
+        jit.fill_observation(*args, visible is not None, flat[:ROBOT_DIM], rows, flat[end:])
+        return flat
+    robot = self_row(positions[0], velocities[0], radii[0], goal, v_pref, theta)
+    humans, mask = crowd_rows(num_slots, positions[1:], velocities[1:], radii[1:], visible)
+    obs = {"robot": robot, "humans": humans, "mask": mask}
+    return obs if layout == "dict" else flatten(obs)
 
 
 #: :mod:`socnav_envs.observations_jit` once a compiled observation has imported it (numba).
@@ -189,41 +177,11 @@ _NO_VISIBLE = np.zeros(0, dtype=bool)
 
 
 def _load_obs_jit():
-    """:mod:`socnav_envs.observations_jit` (imported on first use: it imports numba)."""
-    jit = _OBS_JIT[0]
-    if jit is None:
-        from socnav_envs import observations_jit as jit
+    """:mod:`socnav_envs.observations_jit`, imported on first use (it imports numba)."""
+    from socnav_envs import observations_jit
 
-        _OBS_JIT[0] = jit
-    return jit
-
-
-def _compiled_observation(
-    layout: str,
-    num_slots: int,
-    positions: np.ndarray,
-    velocities: np.ndarray,
-    radii: np.ndarray,
-    goal: np.ndarray,
-    v_pref: float,
-    theta: float,
-    visible: np.ndarray | None,
-):
-    """:func:`robot_observation` through the compiled writer (at most ``num_slots`` humans)."""
-    jit = _load_obs_jit()
-    shown = _NO_VISIBLE if visible is None else np.asarray(visible, dtype=bool)
-    args = (positions, velocities, radii, goal, float(v_pref), float(theta), shown)
-    if layout == "dict":
-        robot = np.empty(ROBOT_DIM, dtype=np.float32)
-        humans = np.empty((num_slots, HUMAN_DIM), dtype=np.float32)
-        mask = np.empty(num_slots, dtype=np.int8)
-        jit.fill_observation(*args, visible is not None, robot, humans, mask)
-        return {"robot": robot, "humans": humans, "mask": mask}
-    flat = np.empty(flat_size(num_slots), dtype=np.float32)
-    end = ROBOT_DIM + num_slots * HUMAN_DIM
-    rows = flat[ROBOT_DIM:end].reshape(num_slots, HUMAN_DIM)
-    jit.fill_observation(*args, visible is not None, flat[:ROBOT_DIM], rows, flat[end:])
-    return flat
+    _OBS_JIT[0] = observations_jit
+    return observations_jit
 
 
 class ObservationView(NamedTuple):
