@@ -550,20 +550,22 @@ class Episode:
             collided = outcome.collided.tolist()
             d_human = outcome.min_human_distance.tolist()
             d_robot = outcome.min_robot_distance.tolist()
-            agents = tuple(
-                progress[b].advance(
-                    cfg, before[b], pos[b], agent_radii[b], collided[b],
-                    min(d_human[b], d_robot[b]), time_s,
-                )  # fmt: skip
-                if live is None or live[b]
-                else None
-                for b in range(T)
-            ) if T > 1 or live is not None else (  # (one robot, as ever: no generator)
-                progress[0].advance(
-                    cfg, before[0], pos[0], agent_radii[0], collided[0],
-                    min(d_human[0], d_robot[0]), time_s,
-                ),
-            )  # fmt: skip
+            steps = []
+            for b in range(T):
+                steps.append(
+                    progress[b].advance(
+                        cfg,
+                        before[b],
+                        pos[b],
+                        agent_radii[b],
+                        collided[b],
+                        min(d_human[b], d_robot[b]),
+                        time_s,
+                    )
+                    if live is None or live[b]
+                    else None
+                )
+            agents = tuple(steps)
             done = None if walked is None else walked[k]
             if done is not None:
                 new_starts, new_goals = done

@@ -9,8 +9,9 @@ reproducible and the env's side-effect-free ``peek`` possible.
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -139,14 +140,11 @@ class CrowdState:
         )
 
 
-#: The fields of :meth:`CrowdState.constant_parts` (those :meth:`CrowdState.assemble` does not
-#: take).
-_CONSTANT_FIELDS = frozenset(
-    {
-        "radii", "v_pref", "robot_radius", "robot_visible", "obstacles", "time_step_s",
-        "extra_agents_radii", "group_ids",
-    }
-)  # fmt: skip
+#: The fields of :meth:`CrowdState.constant_parts`: every field but the moving ones that
+#: :meth:`CrowdState.assemble` takes (so a new field must be given to ``constant_parts``).
+_CONSTANT_FIELDS = frozenset(f.name for f in fields(CrowdState)) - frozenset(
+    inspect.signature(CrowdState.assemble).parameters
+)
 
 
 class HumanPolicy(ABC):
