@@ -63,14 +63,17 @@ def record_states(num_humans: int, count: int) -> list:
     """``count`` crowd states that ORCA policies of seeded random-action episodes were given,
     with the indices they drove, grouped per policy: ``[(first state, indices, [states])]``."""
     calls: dict[int, list] = {}
-    # (the episode asks a policy through checked_velocities, which both backends answer)
+    # (the episode asks a policy through checked_velocities, which both backends answer,
+    # once the policy declines the world's arrays: checked_crowd_velocities gives None)
     original = OrcaPolicy.checked_velocities
+    arrays = OrcaPolicy.checked_crowd_velocities
 
     def recording(self, state):
         calls.setdefault(id(self), [self.indices.copy(), []])[1].append(state)
         return original(self, state)
 
     OrcaPolicy.checked_velocities = recording
+    OrcaPolicy.checked_crowd_velocities = lambda self, crowd: None
     try:
         env = gym.make("socnav_envs:CircleCrossing-v0", num_humans=num_humans)
         seed, total = 0, 0
@@ -86,6 +89,7 @@ def record_states(num_humans: int, count: int) -> list:
         env.close()
     finally:
         OrcaPolicy.checked_velocities = original
+        OrcaPolicy.checked_crowd_velocities = arrays
     return [(states[0], idx, states) for idx, states in calls.values()]
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import copy
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -38,12 +38,13 @@ from socnav_envs.core.world import StepOutcome, World
 from socnav_envs.core.worlds import simulate_worlds
 from socnav_envs.humans import (
     HUMAN_POLICIES,
+    CrowdArrays,
     CrowdState,
     HumanPolicy,
     assign_policies,
     check_policy_name,
 )
-from socnav_envs.scenarios import make_scenario, static_obstacles
+from socnav_envs.scenarios import Scenario, make_scenario, static_obstacles
 from socnav_envs.scenarios.groups import sample_grouped_humans
 
 #: Body positions kept for the renderer's motion trails (the last this many steps).
@@ -114,18 +115,44 @@ def build_policies(
     return policies
 
 
-def desired_velocities(policies: Sequence[HumanPolicy], state: CrowdState) -> np.ndarray:
-    """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero."""
-    n = state.num_humans
-    if len(policies) == 1 and len(policies[0].indices) == n:  # one model drives everyone
-        vel, finite = policies[0].checked_velocities(state)
-    else:
-        vel = np.zeros((n, 2))
-        finite = True
-        for policy in policies:
-            rows, ok = policy.checked_velocities(state)
-            vel[policy.indices] = rows
-            finite = finite and ok
+def desired_velocities(
+    policies: Sequence[HumanPolicy],
+    state: CrowdState | Callable[[], CrowdState],
+    crowd: CrowdArrays | None = None,
+    found: dict[int, tuple[np.ndarray, bool]] | None = None,
+) -> np.ndarray:
+    """Desired velocities (n, 2) of the crowd; rows no policy drives stay zero.
+
+    Args:
+        policies: the crowd's policies.
+        state: the :class:`~socnav_envs.humans.CrowdState`, or a function that builds it
+            (called once, only if a policy needs the state).
+        crowd: the same crowd as the world's arrays: each policy is offered them first
+            (:meth:`~socnav_envs.humans.HumanPolicy.checked_crowd_velocities`; ORCA's
+            ``numba`` backend computes from them, no state built).
+        found: ``{policy slot: (rows, finite)}`` already computed (a batch over episodes).
+
+    Raises:
+        FloatingPointError: a policy returned a non-finite velocity.
+    """
+    n = crowd.num_humans if crowd is not None else state.num_humans
+    whole = len(policies) == 1 and len(policies[0].indices) == n  # one model drives everyone
+    vel = None if whole else np.zeros((n, 2))
+    finite = True
+    for k, policy in enumerate(policies):
+        rows = found.get(k) if found else None
+        if rows is None and crowd is not None:
+            rows = policy.checked_crowd_velocities(crowd)
+        if rows is None:
+            if not isinstance(state, CrowdState):
+                state = state()
+            rows = policy.checked_velocities(state)
+        got, ok = rows
+        finite = finite and ok
+        if whole:
+            vel = got
+        else:
+            vel[policy.indices] = got
     if not finite:
         raise FloatingPointError("a human policy returned a non-finite velocity")
     return vel
@@ -480,6 +507,21 @@ class Episode:
             vel[1:R] if others else _NO_XY,
         )
 
+    def crowd_arrays(self) -> CrowdArrays:
+        """What the human policies see now (:meth:`crowd_state`) as the world's arrays, for the
+        models that read only those (:class:`~socnav_envs.humans.CrowdArrays`: every body,
+        the humans from row R on, the robots as the agents when they are visible)."""
+        w = self.world
+        R = self.num_robots
+        pos = w.positions
+        goals = self.human_goals
+        if type(self.scenario).human_targets is not Scenario.human_targets:  # (else: goals)
+            goals = self.scenario.human_targets(pos[R:], goals)
+        return CrowdArrays(
+            pos, w.velocities, R, R if self.robot_visible else 0, goals, self._human_v_pref,
+            self.config.world.time_step_s,
+        )  # fmt: skip
+
     def human_velocities(self) -> np.ndarray:
         """Desired velocities (n, 2) of every human for the coming step (zero rows for learnable
         humans; cached until the state changes)."""
@@ -487,7 +529,9 @@ class Episode:
             if self.replay is not None:
                 self._human_velocities = self.replay.velocities(self.crowd_state())
             else:
-                self._human_velocities = desired_velocities(self._policies, self.crowd_state())
+                self._human_velocities = desired_velocities(
+                    self._policies, self.crowd_state, self.crowd_arrays()
+                )
         return self._human_velocities
 
     # ------------------------------------------------------------------------------ step
@@ -734,73 +778,62 @@ def _batch_human_velocities(episodes: Sequence[Episode]) -> None:
     """Fill the desired-velocity cache of the episodes' crowds, each human model's share of all
     crowds in as few computations as it offers (bit for bit what each episode computes alone).
 
-    A policy class with a ``batch(policies, states)`` static method (ORCA: one kernel call for
-    all its ``"numba"`` policies; social force: one per group of alike crowds, or one kernel
-    call for all its ``"numba"`` policies) gets every one of its policies of these episodes at
-    once, mixed crowds included; ``None`` entries, and the policies of other models, compute
-    their own. A class whose ``checked_batch`` also says whether its rows are finite (ORCA's
-    compiled call) spares their second check. Replayed crowds and episodes whose cache is
-    filled are left alone.
+    A policy class with a ``checked_crowd_batch(policies, crowds)`` static method (ORCA: one
+    kernel call for all its ``"numba"`` policies, reading the worlds' arrays in place) gets
+    every one of its policies of these episodes at once from the episodes'
+    :meth:`Episode.crowd_arrays`, mixed crowds included; a class with ``batch(policies,
+    states)`` (social force: one call per group of alike crowds, or one kernel call for all
+    its ``"numba"`` policies) the same from their crowd states, which are built only for the
+    episodes that have such a policy. ``None`` entries, and the policies of other models,
+    compute their own (:func:`desired_velocities`). The rows a batch returns without saying
+    that they are finite are checked. Replayed crowds and episodes whose cache is filled are
+    left alone.
     """
     pending = [ep for ep in episodes if ep._human_velocities is None and ep.replay is None]
     if len(pending) < 2:
         return
-    states = [ep.crowd_state() for ep in pending]
+    crowds = [ep.crowd_arrays() for ep in pending]
     jobs: dict[type, list[tuple[int, int]]] = {}
     for e, ep in enumerate(pending):
         for k, policy in enumerate(ep._policies):
             kind = type(policy)
             members = jobs.get(kind)
             if members is None:
-                if not hasattr(kind, "batch"):
+                if not hasattr(kind, "checked_crowd_batch") and not hasattr(kind, "batch"):
                     continue
                 members = jobs[kind] = []
             members.append((e, k))
-    #: per episode, {policy slot: (rows, known finite)} of the batched computations
+    states: list[CrowdState | None] = [None] * len(pending)
+    #: per episode, {policy slot: (rows, finite)} of the batched computations
     found: list[dict[int, tuple[np.ndarray, bool]] | None] = [None] * len(pending)
     for kind, members in jobs.items():
         if len(members) < 2:
             continue
         policies = [pending[e]._policies[k] for e, k in members]
-        member_states = [states[e] for e, _ in members]
-        checked = getattr(kind, "checked_batch", None)
-        if checked is not None:
-            rows, known = checked(policies, member_states)
-            if not known:  # (before any cache is filled, as the check below)
-                raise FloatingPointError("a human policy returned a non-finite velocity")
+        crowd_batch = getattr(kind, "checked_crowd_batch", None)
+        if crowd_batch is not None:
+            rows, finite = crowd_batch(policies, [crowds[e] for e, _ in members])
         else:
-            rows, known = kind.batch(policies, member_states), False
+            for e, _ in members:
+                if states[e] is None:
+                    states[e] = pending[e].crowd_state()
+            rows = [
+                None if vel is None else np.asarray(vel, dtype=np.float64).reshape(-1, 2)
+                for vel in kind.batch(policies, [states[e] for e, _ in members])
+            ]
+            finite = all_finite(*(vel for vel in rows if vel is not None))
+        if not finite:  # (before any cache is filled)
+            raise FloatingPointError("a human policy returned a non-finite velocity")
         for (e, k), vel in zip(members, rows, strict=True):
             if vel is not None:
                 if found[e] is None:
                     found[e] = {}
-                found[e][k] = (vel, known)
+                found[e][k] = (vel, True)
     if not any(found):
         return
-    filled = []
-    unchecked = []
-    for e, (ep, state) in enumerate(zip(pending, states)):
-        policies = ep._policies
-        mine = found[e] or {}
-        n = state.num_humans
-        if len(policies) == 1 and len(policies[0].indices) == n:  # as desired_velocities
-            vel, known = mine.get(0, (None, False))
-            if vel is None:
-                vel = policies[0].velocities(state)
-            if not (type(vel) is np.ndarray and vel.dtype == np.float64 and vel.shape == (n, 2)):
-                vel = np.asarray(vel, dtype=np.float64).reshape(n, 2)
-            if not known:
-                unchecked.append(vel)
-        else:
-            vel = np.zeros((n, 2))
-            for k, policy in enumerate(policies):
-                rows, known = mine.get(k, (None, False))
-                if rows is None:
-                    rows = policy.velocities(state)
-                vel[policy.indices] = rows
-            unchecked.append(vel)
-        filled.append(vel)
-    if unchecked and not all_finite(*unchecked):  # (an error leaves every cache unfilled)
-        raise FloatingPointError("a human policy returned a non-finite velocity")
+    filled = [
+        desired_velocities(ep._policies, states[e] or ep.crowd_state, crowd, found[e])
+        for e, (ep, crowd) in enumerate(zip(pending, crowds))
+    ]  # (an error leaves every cache unfilled)
     for ep, vel in zip(pending, filled):
         ep._human_velocities = vel

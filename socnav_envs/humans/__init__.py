@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from socnav_envs.core.config import EnvConfig
-from socnav_envs.humans.base import CrowdState, HumanPolicy
+from socnav_envs.humans.base import CrowdArrays, CrowdState, HumanPolicy
 from socnav_envs.humans.orca import OrcaPolicy
 from socnav_envs.humans.simple import LinearPolicy, StaticPolicy
 
@@ -68,6 +68,7 @@ def assign_policies(spec, num_humans: int, rng: np.random.Generator) -> list[str
 
 __all__ = [
     "HUMAN_POLICIES",
+    "CrowdArrays",
     "CrowdState",
     "HumanPolicy",
     "LinearPolicy",

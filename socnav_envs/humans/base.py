@@ -12,6 +12,7 @@ from __future__ import annotations
 import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -147,6 +148,37 @@ _CONSTANT_FIELDS = frozenset(f.name for f in fields(CrowdState)) - frozenset(
 )
 
 
+class CrowdArrays(NamedTuple):
+    """A crowd's moving inputs as the world holds them, for the models that read only arrays
+    (:meth:`HumanPolicy.checked_crowd_velocities`; ORCA's ``numba`` backend): no
+    :class:`CrowdState` is built. The humans are the bodies from ``first_human`` on, the
+    agents they perceive (what :meth:`CrowdState.visible_agents` gives: the robot, then the
+    other robots) the first ``num_agents`` bodies.
+
+    Attributes:
+        positions: (m, 2) every body's centre, robots first (the world's array).
+        velocities: (m, 2) every body's velocity at the start of the step.
+        first_human: the first human's body row (the robots before it).
+        num_agents: how many bodies from row 0 the humans perceive (0 when the robots are
+            hidden).
+        targets: (n, 2) where each human heads now (``CrowdState.goals``).
+        v_pref: (n,) preferred (maximum) human speeds.
+        time_step_s: control step length.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    first_human: int
+    num_agents: int
+    targets: np.ndarray
+    v_pref: np.ndarray
+    time_step_s: float
+
+    @property
+    def num_humans(self) -> int:
+        return int(self.positions.shape[0]) - self.first_human
+
+
 class HumanPolicy(ABC):
     """A motion model for a subset of the crowd.
 
@@ -176,3 +208,11 @@ class HumanPolicy(ABC):
         already knows the answer overrides this to spare the second pass."""
         vel = np.asarray(self.velocities(state), dtype=np.float64).reshape(len(self.indices), 2)
         return vel, all_finite(vel)
+
+    def checked_crowd_velocities(self, crowd: CrowdArrays) -> tuple[np.ndarray, bool] | None:
+        """:meth:`checked_velocities` of the state that ``crowd`` describes, computed from its
+        arrays, or ``None`` (the default) when the model needs the :class:`CrowdState`: the
+        caller then builds it and calls :meth:`checked_velocities`. A model that reads only
+        positions, velocities, targets and speeds overrides this (the same values as from the
+        state, bit for bit)."""
+        return None

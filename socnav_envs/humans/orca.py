@@ -18,12 +18,13 @@ reference) builds an RVO2 simulator as described above.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import pyrvo
 
 from socnav_envs.core.config import OrcaConfig
-from socnav_envs.humans.base import CrowdState, HumanPolicy
+from socnav_envs.humans.base import CrowdArrays, CrowdState, HumanPolicy
 from socnav_envs.humans.simple import goal_velocity
 
 #: Added to each agent's radius, as in CrowdNav, so ORCA keeps a sliver of clearance.
@@ -141,6 +142,20 @@ class OrcaPolicy(HumanPolicy):
             return sim.velocities(state, agent_pos, agent_vel)
         return super().checked_velocities(state)
 
+    def checked_crowd_velocities(self, crowd: CrowdArrays) -> tuple[np.ndarray, bool] | None:
+        """With the ``"numba"`` backend: :meth:`checked_velocities` from the world's arrays
+        (the same compiled call, reading the humans and the agents from the bodies in place).
+        ``None`` (the state is needed) for ``"pyrvo"`` and a simulator not built yet.
+
+        Raises:
+            ValueError: a crowd that changed size since the reset.
+        """
+        sim = self.sim
+        if not isinstance(sim, _KernelSim) or not hasattr(self, "indices"):
+            return None
+        _check_size(crowd.num_humans + crowd.num_agents, sim)
+        return sim.crowd_velocities(crowd)
+
     @staticmethod
     def batch(policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]) -> list:
         """The new velocities of many ORCA policies, policy ``i`` on its own crowd ``states[i]``
@@ -186,7 +201,43 @@ class OrcaPolicy(HumanPolicy):
                     finite = finite and ok
                 continue
             ps = [policies[i] for i in members]
-            rows, ok = _kernel_batch(ps, [states[i] for i in members])
+            rows, ok = _kernel_batch(ps, _state_inputs([states[i] for i in members]))
+            finite = finite and ok
+            for i, vel in zip(members, rows):
+                result[i] = vel
+        return result, finite
+
+    @staticmethod
+    def checked_crowd_batch(
+        policies: Sequence[OrcaPolicy], crowds: Sequence[CrowdArrays]
+    ) -> tuple[list, bool]:
+        """:meth:`checked_batch` from the worlds' arrays, policy ``i`` on crowd ``crowds[i]``
+        (one per episode): the rows of :meth:`checked_crowd_velocities` bit for bit, the
+        ``"numba"`` policies that share their parameters and time step in ONE compiled call
+        that reads every world's bodies in place (stacked once: no crowd state, no gather of
+        humans and agents). ``None`` entries: ``"pyrvo"`` policies and simulators not built
+        yet (the caller computes them from the state).
+
+        Raises:
+            ValueError: a crowd that changed size since its policy's reset.
+        """
+        result: list = [None] * len(policies)
+        finite = True
+        groups: dict[tuple, list[int]] = {}
+        for i, policy in enumerate(policies):
+            sim = policy.sim
+            if isinstance(sim, _KernelSim) and hasattr(policy, "indices"):
+                groups.setdefault(sim.batch_key, []).append(i)
+        for members in groups.values():
+            dt = crowds[members[0]].time_step_s
+            if len(members) == 1 or any(crowds[i].time_step_s != dt for i in members):
+                for i in members:  # (a crowd whose step is not its simulator's: one by one)
+                    result[i], ok = policies[i].checked_crowd_velocities(crowds[i])
+                    finite = finite and ok
+                continue
+            rows, ok = _kernel_batch(
+                [policies[i] for i in members], _crowd_inputs([crowds[i] for i in members])
+            )
             finite = finite and ok
             for i, vel in zip(members, rows):
                 result[i] = vel
@@ -298,16 +349,33 @@ _NO_LINKS = np.zeros((0, 3), dtype=np.int64)
 _NO_AGENTS = np.zeros((0, 2))
 
 
-def _kernel_batch(
-    policies: Sequence[OrcaPolicy], states: Sequence[CrowdState]
-) -> tuple[list, bool]:
-    """:meth:`OrcaPolicy.checked_batch` for numba policies of one parameter set and time
-    step."""
-    from socnav_envs.humans import orca_jit
+class _MovingInputs(NamedTuple):
+    """The moving arrays of :func:`~socnav_envs.humans.orca_jit.crowd_velocities_batch` for S
+    worlds (see there), the step, and each world's agent count (humans and visible agents) for
+    the size check."""
 
-    sims = tuple(p.sim for p in policies)
-    # The visible agents, as CrowdState.visible_agents: the robot (when visible), then the
-    # other agents; one stack of the robots when every crowd sees its robot and nobody else.
+    positions: np.ndarray
+    velocities: np.ndarray
+    goals: np.ndarray
+    v_pref: np.ndarray
+    agent_pos: np.ndarray
+    agent_vel: np.ndarray
+    human_rows: np.ndarray
+    agent_rows: np.ndarray
+    time_step_s: float
+    sizes: list
+
+
+def _starts(counts) -> np.ndarray:
+    """Each entry's first row when entries of these row counts lie one after the other."""
+    return np.cumsum([0, *counts], dtype=np.int64)[:-1]
+
+
+def _state_inputs(states: Sequence[CrowdState]) -> _MovingInputs:
+    """The kernel's moving arrays from crowd states: their humans one world after the other,
+    and their visible agents as :meth:`CrowdState.visible_agents` (the robot when visible,
+    then the other agents; one stack of the robots when every crowd sees its robot and nobody
+    else)."""
     if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
         agent_pos = np.array([s.robot_position for s in states]).reshape(-1, 2)
         agent_vel = np.array([s.robot_velocity for s in states]).reshape(-1, 2)
@@ -324,23 +392,57 @@ def _kernel_batch(
             extra.append(int(s.robot_visible) + len(s.extra_agents_radii))
         agent_pos = np.concatenate(pos_parts).reshape(-1, 2) if pos_parts else _NO_AGENTS
         agent_vel = np.concatenate(vel_parts).reshape(-1, 2) if vel_parts else _NO_AGENTS
-    for sim, state, m in zip(sims, states, extra):
-        size = state.positions.shape[0] + m
-        if size != sim.num_agents:
-            raise ValueError(
-                f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
-            )
+    cat = np.concatenate
+    humans = [s.positions.shape[0] for s in states]
+    return _MovingInputs(
+        cat([s.positions for s in states]), cat([s.velocities for s in states]),
+        cat([s.goals for s in states]), cat([s.v_pref for s in states]), agent_pos, agent_vel,
+        _starts(humans), _starts(extra), float(states[0].time_step_s),
+        [n + a for n, a in zip(humans, extra)],
+    )  # fmt: skip
+
+
+def _crowd_inputs(crowds: Sequence[CrowdArrays]) -> _MovingInputs:
+    """The kernel's moving arrays from the worlds' arrays: every world's bodies stacked once,
+    read in place by the kernel for both the humans and the agents (rows offset by the
+    robots)."""
+    positions, velocities, first, agents, targets, v_pref, dt = zip(*crowds)
+    bodies = np.concatenate(positions)
+    motion = np.concatenate(velocities)
+    sizes = list(map(len, positions))
+    starts = _starts(sizes)
+    return _MovingInputs(
+        bodies, motion, np.concatenate(targets), np.concatenate(v_pref), bodies, motion,
+        starts + np.array(first, dtype=np.int64), starts, float(dt[0]),
+        [m - f + a for m, f, a in zip(sizes, first, agents)],
+    )  # fmt: skip
+
+
+def _check_size(size: int, sim: _KernelSim) -> None:
+    """A crowd of ``size`` agents (humans and visible agents) is the simulator's, or
+    ``ValueError``."""
+    if size != sim.num_agents:
+        raise ValueError(
+            f"crowd changed size since reset: {size} agents, expected {sim.num_agents}"
+        )
+
+
+def _kernel_batch(policies: Sequence[OrcaPolicy], inputs: _MovingInputs) -> tuple[list, bool]:
+    """:meth:`OrcaPolicy.checked_batch` / :meth:`OrcaPolicy.checked_crowd_batch` for numba
+    policies of one parameter set and time step, on their crowds' moving arrays."""
+    from socnav_envs.humans import orca_jit
+
+    sims = tuple(p.sim for p in policies)
+    for sim, size in zip(sims, inputs.sizes):
+        _check_size(size, sim)
     pack = _LAST_PACK[0]
     worlds = None if pack is None else pack.worlds_of(sims, policies)
     if worlds is None:
         pack = _LAST_PACK[0] = _BatchPack(sims, policies)
         worlds = list(range(len(sims)))
-    cat = np.concatenate
     o = pack.obstacles
     out, finite = orca_jit.crowd_velocities_batch(
-        cat([s.positions for s in states]), cat([s.velocities for s in states]),
-        cat([s.goals for s in states]), cat([s.v_pref for s in states]), agent_pos, agent_vel,
-        float(states[0].time_step_s), np.array(worlds, dtype=np.int64), pack.driven,
+        *inputs[:8], inputs.time_step_s, np.array(worlds, dtype=np.int64), pack.driven,
         pack.human_start, pack.radii, pack.max_speeds, pack.order, pack.agent_start,
         pack.targets, pack.target_start, pack.params, pack.max_neighbors, o.vertices, o.links,
         o.tree, o.roots, o.vertex_start, o.node_start,
@@ -402,9 +504,12 @@ class _KernelSim:
         #: The :class:`~socnav_envs.humans.orca_kernel.ObstacleArrays` (for a batch's pack).
         self.obstacle_arrays = obstacles
         # This world as a pack of one (its own arrays; the order is the simulator's).
+        self._world = np.zeros(1, dtype=np.int64)  # (world 0; also row 0 of a state's arrays)
+        #: [first human's body row] of the last :meth:`crowd_velocities` (kept: it is fixed).
+        self._human_rows: np.ndarray | None = None
         self._one = (
-            np.zeros(1, dtype=np.int64), self.driven, np.array([0, n], dtype=np.int64),
-            self.radii, self.max_speeds,
+            self._world, self.driven, np.array([0, n], dtype=np.int64), self.radii,
+            self.max_speeds,
         )  # fmt: skip
         self._packed = (
             np.array([0, self.num_agents], dtype=np.int64), indices.astype(np.int64),
@@ -420,7 +525,21 @@ class _KernelSim:
     ) -> tuple[np.ndarray, bool]:
         """The new velocities (k, 2) of the k humans its policy drives (``indices``, those of
         ``driven``) and whether they are all finite."""
+        first = self._world
         return self._kernel(
             state.positions, state.velocities, state.goals, state.v_pref, agent_pos, agent_vel,
-            float(state.time_step_s), *self._one, self.order, *self._packed,
+            first, first, float(state.time_step_s), *self._one, self.order, *self._packed,
+        )  # fmt: skip
+
+    def crowd_velocities(self, crowd: CrowdArrays) -> tuple[np.ndarray, bool]:
+        """:meth:`velocities` from the world's arrays (:class:`~socnav_envs.humans.base.
+        CrowdArrays`): the same call, reading the humans and agents from the bodies."""
+        first = crowd.first_human
+        rows = self._human_rows
+        if rows is None or rows[0] != first:
+            self._human_rows = rows = np.array([first], dtype=np.int64)
+        bodies, motion = crowd.positions, crowd.velocities
+        return self._kernel(
+            bodies, motion, crowd.targets, crowd.v_pref, bodies, motion, rows, self._world,
+            float(crowd.time_step_s), *self._one, self.order, *self._packed,
         )  # fmt: skip

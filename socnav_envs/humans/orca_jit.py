@@ -691,9 +691,9 @@ def goal_velocities(positions, goals, v_pref, dt):
 
 @njit(cache=True, error_model="numpy")
 def crowd_velocities_batch(
-    positions, velocities, goals, v_pref, agent_pos, agent_vel, dt, worlds, driven, human_start,
-    radii, max_speeds, order, agent_start, targets, target_start, params, max_neighbors, verts,
-    links, tree, roots, vertex_start, node_start,
+    positions, velocities, goals, v_pref, agent_pos, agent_vel, human_rows, agent_rows, dt,
+    worlds, driven, human_start, radii, max_speeds, order, agent_start, targets, target_start,
+    params, max_neighbors, verts, links, tree, roots, vertex_start, node_start,
 ):  # fmt: skip
     """The ORCA step of some crowds of a pack from their crowd states' float64 arrays, in one
     call: what the ORCA policy computed with ``goal_velocity``, the float32 rounding and
@@ -706,9 +706,11 @@ def crowd_velocities_batch(
     1]`` of ``driven`` (whether the ORCA policy drives the human: its preferred velocity is then
     its goal velocity, :func:`goal_velocity` with step ``dt``, else its velocity); targets,
     parameters and obstacles as there. ``worlds`` (S,) names the worlds to step, in the order
-    of the moving arrays: ``positions``, ``velocities``, ``goals`` and ``v_pref`` hold their
-    humans one world after the other, ``agent_pos`` / ``agent_vel`` their other agents (whose
-    preferred velocity is their velocity).
+    of the moving arrays: ``goals`` and ``v_pref`` hold their humans one world after the other;
+    the humans of stepped world ``s`` are the rows from ``human_rows[s]`` on of ``positions`` /
+    ``velocities``, its other agents (whose preferred velocity is their velocity) the rows from
+    ``agent_rows[s]`` on of ``agent_pos`` / ``agent_vel`` (the crowd states' arrays one after the
+    other, or every world's bodies, robots first, passed as both: no gather in Python).
 
     Returns:
         ((sum of the stepped worlds' targets, 2) float64 new velocities, world after world in
@@ -725,17 +727,17 @@ def crowd_velocities_batch(
     pv = np.empty((cap, 2), dtype=np.float32)
     out = np.empty((k, 2), dtype=np.float32)
     inv_dt = 1.0 / dt
-    h = 0  # the stepped world's first row in the moving arrays: humans, agents, results
-    j = 0
+    h = 0  # the stepped world's first row in the goals and speeds, and in the results
     q = 0
     for s in range(worlds.shape[0]):
         w = worlds[s]
         a0, a1 = agent_start[w], agent_start[w + 1]
         d0 = human_start[w]
         n = human_start[w + 1] - d0
+        p0 = human_rows[s]
         for i in range(n):
-            px, py = positions[h + i, 0], positions[h + i, 1]
-            vx, vy = velocities[h + i, 0], velocities[h + i, 1]
+            px, py = positions[p0 + i, 0], positions[p0 + i, 1]
+            vx, vy = velocities[p0 + i, 0], velocities[p0 + i, 1]
             pos[i, 0], pos[i, 1] = np.float32(px), np.float32(py)
             vel[i, 0], vel[i, 1] = np.float32(vx), np.float32(vy)
             if driven[d0 + i]:
@@ -744,6 +746,7 @@ def crowd_velocities_batch(
                 )
             pv[i, 0], pv[i, 1] = np.float32(vx), np.float32(vy)
         h += n
+        j = agent_rows[s]
         for r in range(n, a1 - a0):
             pos[r, 0], pos[r, 1] = np.float32(agent_pos[j, 0]), np.float32(agent_pos[j, 1])
             vel[r, 0], vel[r, 1] = np.float32(agent_vel[j, 0]), np.float32(agent_vel[j, 1])

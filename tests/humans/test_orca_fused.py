@@ -117,12 +117,16 @@ def _fused(worlds, targets, order, params, dt, picked=None):
     packed = orca_kernel.pack_obstacles(w["obstacles"] for w in worlds)
     sizes = [len(w["positions"]) + len(w["agent_pos"]) for w in worlds]
     picked = list(range(len(worlds))) if picked is None else picked
+    humans = [len(worlds[k]["positions"]) for k in picked]
+    agents = [len(worlds[k]["agent_pos"]) for k in picked]
     return orca_jit.crowd_velocities_batch(
         cat([worlds[k]["positions"] for k in picked]),
         cat([worlds[k]["velocities"] for k in picked]),
         cat([worlds[k]["goals"] for k in picked]), cat([worlds[k]["v_pref"] for k in picked]),
         cat([worlds[k]["agent_pos"] for k in picked]).reshape(-1, 2),
-        cat([worlds[k]["agent_vel"] for k in picked]).reshape(-1, 2), dt,
+        cat([worlds[k]["agent_vel"] for k in picked]).reshape(-1, 2),
+        np.cumsum([0] + humans[:-1], dtype=np.int64), np.cumsum([0] + agents[:-1], dtype=np.int64),
+        dt,
         np.array(picked, dtype=np.int64), cat([w["driven"] for w in worlds]),
         np.cumsum([0] + [len(w["positions"]) for w in worlds], dtype=np.int64),
         cat([w["radii"] for w in worlds]), cat([w["max_speeds"] for w in worlds]), order,
@@ -193,7 +197,8 @@ def test_fused_kernel_hand_cases_and_finite_flag():
     def call(pos, vel, driven, targets):
         n = len(pos)
         return orca_jit.crowd_velocities_batch(
-            pos, vel, goals[:n], v_pref[:n], none, none, 0.25, np.array([0]), driven,
+            pos, vel, goals[:n], v_pref[:n], none, none, np.array([0]), np.array([0]), 0.25,
+            np.array([0]), driven,
             np.array([0, n]), np.full(n, 0.3, dtype=f32), v_pref[:n].astype(f32), np.arange(n),
             np.array([0, n]), targets, np.array([0, len(targets)]), params, 10,
             np.zeros((0, 4), f32), empty_i, empty_i, np.array([-1]), np.array([0, 0]),

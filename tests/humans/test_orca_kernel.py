@@ -356,6 +356,8 @@ def _record(monkeypatch, run) -> list[list[tuple[CrowdState, np.ndarray]]]:
 
     monkeypatch.setattr(OrcaPolicy, "velocities", recording)
     monkeypatch.setattr(OrcaPolicy, "checked_velocities", checked)
+    # (the episode offers the world's arrays first: declined, so every call sees a state)
+    monkeypatch.setattr(OrcaPolicy, "checked_crowd_velocities", lambda self, crowd: None)
     run()
     monkeypatch.undo()
     return [sequence for _, sequence in calls.values()]
