@@ -7,6 +7,7 @@ at construction time, naming the bad key or value and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 from collections.abc import Mapping, Sequence
@@ -369,9 +370,9 @@ class EnvConfig:
         object.__setattr__(self, "groups", group_config(self.groups))
         check_groups(self)
 
-    @property
+    @functools.cached_property
     def num_humans_range(self) -> tuple[int, int]:
-        """Inclusive (low, high) number of humans."""
+        """Inclusive (low, high) number of humans (computed once: every reset asks)."""
         n = self.num_humans
         if isinstance(n, bool):
             raise ConfigError(f"num_humans={n!r} must be an int or a (low, high) pair")

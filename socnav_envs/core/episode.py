@@ -107,8 +107,12 @@ def build_policies(
     someone else, e.g. learnable humans).
     """
     policies = []
-    for name in dict.fromkeys(names):
-        idx = np.array([offset + i for i, n in enumerate(names) if n == name])
+    distinct = dict.fromkeys(names)
+    for name in distinct:
+        if len(distinct) == 1:  # (one model drives everyone: the same int64 indices)
+            idx = np.arange(offset, offset + len(names))
+        else:
+            idx = np.array([offset + i for i, n in enumerate(names) if n == name])
         policy = HUMAN_POLICIES[name](cfg)
         policy.reset(state, idx, rng)
         policies.append(policy)
@@ -264,6 +268,8 @@ class Episode:
         self.progress: list[RouteProgress] = []
         #: (routes, starts, first goals, headings) of :meth:`_route_arrays`.
         self._routes_cache: tuple | None = None
+        #: (world radii, tracked agents, their radii as floats, the crowd's) of _split_radii.
+        self._radii_parts: tuple | None = None
         #: The replayed crowd of a replay scenario's episode (``socnav_envs.replay``), else None.
         self.replay = None
 
@@ -373,11 +379,15 @@ class Episode:
         self._enter_context(0)
         self.time_s = 0.0
         self.steps = 0
-        self.trail: deque[np.ndarray] = deque(
-            [self._trail_row(self.world.positions)], maxlen=TRAIL_LENGTH
-        )
         w = self.world
-        self.record = CrowdRecord(w.positions, w.velocities, self.human_present, self.human_goals)
+        row = self._trail_row(w.positions)
+        self.trail: deque[np.ndarray] = deque([row], maxlen=TRAIL_LENGTH)
+        # Without a replay the record keeps the trail's row and the fixed presence mask, as
+        # commit does (nothing changes them).
+        fixed = self.replay is None
+        self.record = CrowdRecord(
+            row, w.velocities, self.human_present, self.human_goals, kept=(fixed, fixed)
+        )
 
     def _route_arrays(self) -> tuple[np.ndarray, np.ndarray, list[float]]:
         """The robots' starts (R, 2), first goals (R, 2) and initial headings (rad, towards
@@ -577,18 +587,25 @@ class Episode:
         w = self.world
         R, L = self.num_robots, self.num_learnable
         T = R + L
-        before = w.positions
         radii = w.radii
         replay = self.replay
         time_s = self.time_s + cfg.world.time_step_s
         progress = self.progress
-        agent_radii = radii[:T].tolist()
+        agent_radii, crowd_radii = self._split_radii(radii, T)
+        # (the agents' centres as Python floats, one tolist for all of them: advance's inputs)
+        before = w.positions[:T].tolist()
+        # Walk-back applies to the scripted humans; learnable ones follow their routes.
+        turn = cfg.humans_return and replay is None
+        starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
+            self.human_starts, self.human_goals
+        )  # fmt: skip
         result = []
         for k, outcome in enumerate(outcomes):
             present = None
             if replay is not None:  # the crowd where the recording puts it
                 outcome, present = replay.settle(outcome, R, radii)
             pos = outcome.positions
+            after = pos[:T].tolist()
             # (the agents' entries as Python scalars in one call each: the same values as
             # float() / bool() of each element, min() of the two distances as before)
             collided = outcome.collided.tolist()
@@ -598,37 +615,35 @@ class Episode:
             for b in range(T):
                 steps.append(
                     progress[b].advance(
-                        cfg,
-                        before[b],
-                        pos[b],
-                        agent_radii[b],
-                        collided[b],
-                        min(d_human[b], d_robot[b]),
-                        time_s,
-                    )
+                        cfg, before[b], after[b], agent_radii[b], collided[b],
+                        min(d_human[b], d_robot[b]), time_s,
+                    )  # fmt: skip
                     if live is None or live[b]
                     else None
                 )
-            agents = tuple(steps)
             done = None if walked is None else walked[k]
             if done is not None:
                 new_starts, new_goals = done
             else:
-                # Walk-back applies to the scripted humans; learnable ones follow their routes.
-                starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
-                    self.human_starts, self.human_goals
-                )  # fmt: skip
                 new_starts, new_goals = walk_back(
-                    cfg.humans_return and replay is None, pos[T:], starts, goals, radii[T:],
-                    compiled=w.compiled,
-                )  # fmt: skip
+                    turn, pos[T:], starts, goals, crowd_radii, compiled=w.compiled
+                )
             if replay is not None:
                 new_goals = replay.next_goals()
             if L:
                 new_starts = np.concatenate([self.human_starts[:L], new_starts])
                 new_goals = np.concatenate([self.human_goals[:L], new_goals])
-            result.append(Transition(outcome, new_starts, new_goals, agents, time_s, present))
+            result.append(Transition(outcome, new_starts, new_goals, tuple(steps), time_s, present))
         return result
+
+    def _split_radii(self, radii: np.ndarray, T: int) -> tuple[list[float], np.ndarray]:
+        """The tracked agents' radii as Python floats and the scripted crowd's (n,) array, of
+        the world's ``radii`` (kept while the world holds the same array: a new episode's
+        world makes a new one)."""
+        cached = self._radii_parts
+        if cached is None or cached[0] is not radii or cached[1] != T:
+            cached = self._radii_parts = (radii, T, radii[:T].tolist(), radii[T:])
+        return cached[2], cached[3]
 
     def commit(self, transition: Transition) -> None:
         """Apply one transition of :meth:`simulate` (then the crowd context may switch).
@@ -637,22 +652,22 @@ class Episode:
             ValueError: the transition does not start from the current state (it ends at
                 another time than one step from now: stale, or already committed).
         """
-        if transition.time_s != self.time_s + self.config.world.time_step_s:
+        out, human_starts, human_goals, agents, time_s, present = transition
+        if time_s != self.time_s + self.config.world.time_step_s:
             raise ValueError(
-                f"transition ending at t={transition.time_s!r} s is not one of the current "
+                f"transition ending at t={time_s!r} s is not one of the current "
                 f"state (t={self.time_s!r} s): commit a transition simulated from the current "
                 "state, once"
             )
-        out = transition.outcome
         R = self.num_robots
         positions = out.positions
         self.world.commit(out)
-        self.human_starts, self.human_goals = transition.human_starts, transition.human_goals
+        self.human_starts, self.human_goals = human_starts, human_goals
         replay = self.replay
         # Without a replay the trail's row is a plain copy of the positions that nothing
         # changes afterwards: the agents' paths and the record keep it (views, no copies).
         row = positions.copy() if replay is None else None
-        for b, step in enumerate(transition.agents):
+        for b, step in enumerate(agents):
             if step is None:
                 continue
             progress = self.progress[b]
@@ -664,13 +679,13 @@ class Episode:
                 self.human_goals[b - R] = progress.goal()
         if replay is not None:  # pedestrians enter, leave, may switch to reacting
             robots = positions[:0] if self.robots_absent else positions[:R]
-            if replay.commit(robots, positions[R:], transition.human_present):
+            if replay.commit(robots, positions[R:], present):
                 self._replay_policies()
             entered = np.flatnonzero(replay.present & ~self.human_present)
             for trail_row in self.trail:  # a slot's new pedestrian starts a trail of its own
                 trail_row[R + entered] = np.nan
             self.human_present = replay.present
-        self.time_s = transition.time_s
+        self.time_s = time_s
         self.steps += 1
         self._human_velocities = None
         if replay is None:  # the row and the fixed presence mask kept, the velocities copied
@@ -679,7 +694,7 @@ class Episode:
         else:  # (a replay marks absent humans NaN in the trail and changes who is present)
             self.trail.append(self._trail_row(positions))
             self.record.append(positions, out.velocities, self.human_present)
-        robot = transition.agents[0]
+        robot = agents[0]
         if robot is not None and robot.reached_goal:
             if any(p.from_goal == robot.goal_index for p in self.config.context_shift):
                 if self._replay_args is not None:
@@ -700,8 +715,14 @@ class Episode:
     def metrics(self, agent: int = 0) -> dict:
         """Episode metrics of tracked agent ``agent`` so far (complete once it has left)."""
         progress = self.progress[agent]
-        crowd = agent_crowd_metrics(self, agent, len(progress.path) - 1)
-        return progress.metrics(self.config, crowd)
+        steps = len(progress.path) - 1
+        # The record's stacks serve both: the crowd metrics and the agent's track (its path's
+        # values, row for row: the same arrays the path keeps or copies).
+        stacks = self.record.arrays(steps + 1)
+        crowd = agent_crowd_metrics(self, agent, steps, stacks)
+        # (the robot-free replay of the counterfactual parks its robots in its record)
+        path = None if self.robots_absent else stacks[0][:, agent]
+        return progress.metrics(self.config, crowd, path=path)
 
 
 def simulate_episodes(

@@ -57,7 +57,19 @@ def path_length(positions: np.ndarray) -> float:
     """Length of a polyline (T, 2)."""
     if len(positions) < 2:
         return 0.0
-    return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
+    return _track_length(np.diff(positions, axis=0))
+
+
+def _track_length(steps: np.ndarray) -> float:
+    """Sum of the lengths of the steps (K, 2) of a polyline: ``np.linalg.norm(steps, axis=1)``
+    (the square root of each row's sum of squares, its very ufuncs) summed by ``np.sum``."""
+    return float(np.sum(np.sqrt(np.add.reduce(steps * steps, axis=1))))
+
+
+def _mean(values: np.ndarray) -> float:
+    """``np.mean`` of a non-empty 1-D float64 array: its ``np.sum`` over its length (the
+    same float64 division), without ``np.mean``'s dispatch."""
+    return float(np.sum(values)) / len(values)
 
 
 def route_length(start: np.ndarray, goals: np.ndarray) -> float:
@@ -68,11 +80,16 @@ def route_length(start: np.ndarray, goals: np.ndarray) -> float:
 def mean_jerk(positions: np.ndarray, dt: float) -> float | None:
     """Mean magnitude (m/s³) of the third finite difference of a track sampled every ``dt``:
     ``mean_k |p_k − 3p_{k−1} + 3p_{k−2} − p_{k−3}| / dt³``; ``None`` below 4 samples."""
-    p = np.asarray(positions, dtype=np.float64)
-    if len(p) < 4:
+    return _mean_jerk(np.diff(np.asarray(positions, dtype=np.float64), axis=0), dt)
+
+
+def _mean_jerk(steps: np.ndarray, dt: float) -> float | None:
+    """:func:`mean_jerk` of the track whose steps (first differences, (K, 2)) are ``steps``:
+    ``np.diff(p, n=3)`` is ``np.diff`` of them twice more."""
+    if len(steps) < 3:
         return None
-    j = np.diff(p, n=3, axis=0) / dt**3
-    return float(np.mean(np.hypot(j[:, 0], j[:, 1])))
+    j = np.diff(steps, n=2, axis=0) / dt**3
+    return _mean(np.hypot(j[:, 0], j[:, 1]))
 
 
 def path_irregularity(positions: np.ndarray, goals: np.ndarray) -> float | None:
@@ -86,14 +103,19 @@ def path_irregularity(positions: np.ndarray, goals: np.ndarray) -> float | None:
         goals: (K, 2) the goal the agent heads for during each step.
     """
     p = np.asarray(positions, dtype=np.float64)
-    step = np.diff(p, axis=0)
+    return _irregularity(p, np.diff(p, axis=0), goals)
+
+
+def _irregularity(p: np.ndarray, step: np.ndarray, goals: np.ndarray) -> float | None:
+    """:func:`path_irregularity` of the float64 track ``p`` whose steps are ``step``."""
     to_goal = np.asarray(goals, dtype=np.float64) - p[:-1]
     ok = (np.hypot(step[:, 0], step[:, 1]) > 0) & (np.hypot(to_goal[:, 0], to_goal[:, 1]) > 0)
-    if not ok.any():
+    kept = np.count_nonzero(ok)
+    if not kept:
         return None
-    s, g = step[ok], to_goal[ok]
+    s, g = (step, to_goal) if kept == len(ok) else (step[ok], to_goal[ok])
     angle = np.arctan2(s[:, 0] * g[:, 1] - s[:, 1] * g[:, 0], np.einsum("ij,ij->i", s, g))
-    return float(np.mean(np.abs(angle)))
+    return _mean(np.abs(angle))
 
 
 @dataclass(frozen=True)
@@ -192,14 +214,19 @@ def episode_metrics(
     ``crowd`` the metrics relative to the humans
     (:func:`~socnav_envs.core.social_metrics.crowd_metrics`).
     """
-    travelled = path_length(robot_path)
+    # (the track's steps once, for its length, jerk and irregularity alike)
+    path = np.asarray(robot_path, dtype=np.float64)
+    steps = np.diff(path, axis=0)
+    travelled = _track_length(steps)
     ratio = None
     if success and travelled > 0:
         # d_plan runs straight through the points where each goal was reached (a goal counts
         # as reached within one robot radius), so d_plan <= d_real by the triangle inequality.
         ratio = min(1.0, route_length(route_start, reach_points) / travelled)  # drop rounding
     dists = np.asarray(step_min_distances, dtype=np.float64)
-    discomfort = float(np.mean(dists < discomfort_dist_m)) if dists.size else 0.0
+    # (np.mean of the boolean array: float64(count) / size)
+    uneasy = int(np.count_nonzero(dists < discomfort_dist_m))
+    discomfort = uneasy / dists.size if dists.size else 0.0
     return EpisodeMetrics(
         success=bool(success),
         collision=bool(collision),
@@ -214,8 +241,8 @@ def episode_metrics(
         personal_space_cost=float(crowd.personal_space_cost),
         intrusion_frequency=float(crowd.intrusion_frequency),
         min_time_to_collision_s=float(crowd.min_time_to_collision_s),
-        mean_jerk_mps3=mean_jerk(robot_path, time_step_s),
-        path_irregularity_rad=path_irregularity(robot_path, step_goals),
+        mean_jerk_mps3=_mean_jerk(steps, time_step_s),
+        path_irregularity_rad=_irregularity(path, steps, step_goals),
         mean_speed_mps=travelled / time_s if time_s > 0 else 0.0,
         group_intrusions=int(crowd.group_intrusions),
         human_delay_s=crowd.human_delay_s,

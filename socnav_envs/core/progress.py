@@ -65,6 +65,8 @@ class RouteProgress:
         self.route_goals = goals
         #: The goals as Python ``(x, y)`` pairs (the step's distances, without NumPy calls).
         self._goal_xy: list[tuple[float, float]] = [tuple(g) for g in goals.tolist()]
+        #: The goals' rows (views of ``goals``), the last repeated for :meth:`goal` past it.
+        self._goal_rows: tuple[np.ndarray, ...] = tuple(goals)
         self.time_limit_s = time_limit_s
         self.goal_index = 0
         self.segment_start = start.copy()
@@ -84,14 +86,15 @@ class RouteProgress:
 
     def goal(self, goal_index: int | None = None) -> np.ndarray:
         """The current goal (the last one once all are reached)."""
+        rows = self._goal_rows
         index = self.goal_index if goal_index is None else goal_index
-        return self.route_goals[min(index, self.num_goals - 1)]
+        return rows[index] if index < len(rows) else rows[-1]
 
     def advance(
         self,
         cfg: EnvConfig,
-        before: np.ndarray,
-        after: np.ndarray,
+        before: Sequence[float],
+        after: Sequence[float],
         radius_m: float,
         collision: bool,
         min_distance_m: float,
@@ -101,16 +104,17 @@ class RouteProgress:
 
         Args:
             cfg: reward name, comfortable distance and Δt.
-            before: (2,) agent centre at the start of the step.
-            after: (2,) agent centre at the end of the step.
+            before: the agent's centre at the start of the step, ``(x, y)`` floats (a list
+                row of ``positions.tolist()``; a (2,) array gives the same step).
+            after: the agent's centre at the end of the step, likewise.
             radius_m: a goal counts as reached within one agent radius.
             collision: the agent touched anything during the step.
             min_distance_m: minimum edge-to-edge distance to any other body over the step.
             time_s: episode time at the end of the step.
         """
-        b, a = before.tolist(), after.tolist()
-        ax, ay = a
-        seg_len = self.segment_length + math.hypot(ax - b[0], ay - b[1])
+        bx, by = before
+        ax, ay = after
+        seg_len = self.segment_length + math.hypot(ax - bx, ay - by)
         goal_index = self.goal_index
         goals = self._goal_xy
         gx, gy = goals[goal_index]
@@ -124,7 +128,8 @@ class RouteProgress:
             # (1.0000000000000002 on a straight path).
             ratio = min(1.0, straight / seg_len) if seg_len > 0 else 1.0
             goal_index += 1
-            seg_start, seg_len = after.copy(), 0.0
+            # (a new float64 array of the same two values: after.copy() of the array row)
+            seg_start, seg_len = np.array([ax, ay], dtype=np.float64), 0.0
         # (plain Python floats: rewards.scalar_step_reward, the same bytes as step_reward)
         reward, terms = scalar_step_reward(
             cfg.reward, collision, reached, min_distance_m, ratio, cfg.discomfort_dist_m,
@@ -132,7 +137,7 @@ class RouteProgress:
         )  # fmt: skip
         if cfg.progress_reward:
             goal = goals[self.goal_index]
-            progress = cfg.progress_reward * (_distance(b, goal) - _distance(a, goal))
+            progress = cfg.progress_reward * (_distance(before, goal) - _distance(after, goal))
             terms["progress"] = progress
             reward += progress
         terminated = collision or goal_index >= len(goals)
@@ -152,16 +157,18 @@ class RouteProgress:
                 episode's trail row: its path entries are views of it).
         """
         path = self.path
-        if step.reached_goal:
+        # (one unpacking of the step's fields: cheaper than eight attribute reads)
+        goal_index, seg_start, seg_len, reached, collision, d_min, _, _, term, trunc, t = step
+        if reached:
             self.reach_points.append(position.copy())
             self.reach_steps.append(len(path))
-        self.goal_index = step.goal_index
-        self.segment_start, self.segment_length = step.segment_start, step.segment_length
-        self.time_s = step.time_s
-        self.collided = step.collision
+        self.goal_index = goal_index
+        self.segment_start, self.segment_length = seg_start, seg_len
+        self.time_s = t
+        self.collided = collision
         path.append(position if kept else position.copy())
-        self.step_min_distances.append(step.min_distance)
-        self.ended = step.terminated or step.truncated
+        self.step_min_distances.append(d_min)
+        self.ended = term or trunc
 
     @staticmethod
     def info(step: AgentStep) -> dict[str, Any]:
@@ -177,21 +184,33 @@ class RouteProgress:
 
     def step_goals(self) -> np.ndarray:
         """(K, 2) the goal the agent headed for during each of its K committed steps."""
-        steps = np.arange(1, len(self.path))
-        index = np.searchsorted(np.array(self.reach_steps, dtype=np.int64), steps, side="left")
-        return self.route_goals[np.minimum(index, self.num_goals - 1)].reshape(-1, 2)
+        # Goal g during the steps after the one that reached goal g - 1, up to the one that
+        # reached it (steps s..e are rows s-1..e-1); the last goal past the end.
+        goals = self.route_goals
+        out = np.empty((len(self.path) - 1, 2), dtype=goals.dtype)
+        last, start = self.num_goals - 1, 0
+        for g, end in enumerate([*self.reach_steps, len(out)]):
+            out[start:end] = goals[min(g, last)]
+            start = end
+        return out
 
-    def metrics(self, cfg: EnvConfig, crowd: CrowdMetrics) -> dict[str, Any]:
+    def metrics(
+        self, cfg: EnvConfig, crowd: CrowdMetrics, path: np.ndarray | None = None
+    ) -> dict[str, Any]:
         """Episode metrics so far (complete once the agent's episode has ended); ``crowd``:
-        the agent's metrics relative to the humans (``Episode.metrics`` computes them)."""
+        the agent's metrics relative to the humans (``Episode.metrics`` computes them);
+        ``path``: (K + 1, 2) the agent's track when the caller has it stacked (the episode's
+        record: the values of :attr:`path`), else stacked from :attr:`path`."""
         success = self.goal_index >= self.num_goals and not self.collided
+        if path is None:
+            # (np.concatenate and a reshape: the same array as np.array of the list, cheaper)
+            path = np.concatenate(self.path).reshape(-1, 2)
         return episode_metrics(
             success=success,
             collision=self.collided,
             timeout=(not success) and (not self.collided) and self.ended,
             time_s=self.time_s,
-            # (np.concatenate and a reshape: the same array as np.array of the list, cheaper)
-            robot_path=np.concatenate(self.path).reshape(-1, 2),
+            robot_path=path,
             route_start=self.route_start,
             reach_points=np.array(self.reach_points).reshape(-1, 2),
             num_goals=self.num_goals,

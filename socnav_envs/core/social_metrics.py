@@ -31,6 +31,10 @@ REAR_RATIO = 0.5
 SIDE_RATIO = 2.0 / 3.0
 #: Below this speed a human is standing: its heading stays the last one it walked with.
 STANDING_SPEED_MPS = 1e-3
+#: A state runs the exact group-hull test only where the robot's disc comes this close (m) to
+#: the bounding box of a group's present members (:func:`group_intrusions`): far above the
+#: rounding of either distance (~1e-13 m at arena scales), far below any gap that matters.
+GROUP_BOX_MARGIN_M = 1e-6
 #: Where the counterfactual replay parks the robots (far from any scene; at rest, unseen).
 PARKED_ROBOT_XY_M = (1.0e6, 1.0e6)
 
@@ -44,6 +48,10 @@ class CrowdRecord:
         velocities: (m, 2) body velocities at reset.
         present: (n,) which crowd humans are in the scene at reset.
         first_goals: (n,) crowd humans' goals at reset (their first goals).
+        kept: as in :meth:`append`, for ``positions`` / ``present``: a ``present`` kept here
+            is the episode's fixed presence mask, which every entry then shares as long as
+            :meth:`append` is handed that same mask, kept (:meth:`arrays` then fills its
+            rows in instead of stacking the entries).
     """
 
     def __init__(
@@ -52,11 +60,15 @@ class CrowdRecord:
         velocities: np.ndarray,
         present: np.ndarray,
         first_goals: np.ndarray,
+        kept: tuple[bool, bool] = (False, False),
     ) -> None:
-        self.positions = [positions.copy()]
+        self.positions = [positions if kept[0] else positions.copy()]
         self.velocities = [velocities.copy()]
-        self.present = [present.copy()]
-        self.first_starts = positions[len(positions) - len(present) :].copy()
+        self.present = [present if kept[1] else present.copy()]
+        #: The presence mask every entry is (``None``: the entries may differ).
+        self._fixed_present = present if kept[1] else None
+        # (a view of entry 0, which nothing changes: the crowd's rows at reset)
+        self.first_starts = self.positions[0][len(positions) - len(present) :]
         self.first_goals = first_goals.copy()
 
     def append(
@@ -72,7 +84,12 @@ class CrowdRecord:
         the hot path then saves two copies per step."""
         self.positions.append(positions if kept[0] else positions.copy())
         self.velocities.append(velocities.copy())
-        self.present.append(present if kept[1] else present.copy())
+        if not kept[1]:
+            present = present.copy()
+            self._fixed_present = None
+        elif present is not self._fixed_present:
+            self._fixed_present = None
+        self.present.append(present)
 
     def __len__(self) -> int:
         return len(self.positions)
@@ -86,18 +103,28 @@ class CrowdRecord:
                 np.array(self.present[:states]).reshape(states, -1),
             )
         # (np.concatenate of the entries and a reshape: np.array's stack, the same C-ordered
-        # array, at a third of its cost)
+        # array, at a third of its cost; while every entry is the one fixed mask, the presence
+        # is that mask's rows filled in, no stack)
         m, n = len(self.positions[0]), len(self.present[0])
+        fixed = self._fixed_present
+        if fixed is None:
+            present = np.concatenate(self.present[:states]).reshape(states, n)
+        else:
+            present = np.empty((states, n), dtype=fixed.dtype)
+            present[...] = fixed
         return (
             np.concatenate(self.positions[:states]).reshape(states, m, 2),
             np.concatenate(self.velocities[:states]).reshape(states, m, 2),
-            np.concatenate(self.present[:states]).reshape(states, n),
+            present,
         )
 
 
 # ---------------------------------------------------------------------------------- proxemics
 def human_headings(
-    velocities: np.ndarray, initial: np.ndarray, standing_mps: float = STANDING_SPEED_MPS
+    velocities: np.ndarray,
+    initial: np.ndarray,
+    standing_mps: float = STANDING_SPEED_MPS,
+    speed: np.ndarray | None = None,
 ) -> np.ndarray:
     """Each human's heading (rad) at each state: the direction of its velocity while it walks
     (speed ≥ ``standing_mps``), else the last heading it walked with, else ``initial``.
@@ -105,19 +132,29 @@ def human_headings(
     Args:
         velocities: (K, n, 2) velocities per state.
         initial: (n,) headings before the first state (the direction to the first goal).
+        speed: (K, n) the speeds ``np.hypot`` of the velocities, when the caller has them.
     """
     K, n = velocities.shape[:2]
-    speed = np.hypot(velocities[..., 0], velocities[..., 1])
+    vx, vy = velocities[..., 0], velocities[..., 1]
+    if speed is None:
+        speed = np.hypot(vx, vy)
+    walked = np.arctan2(vy, vx)
     moving = speed >= standing_mps
-    walked = np.arctan2(velocities[..., 1], velocities[..., 0])
-    # Forward fill: the index of the last walking state at or before each state (-1: none).
-    last = np.where(moving, np.arange(K)[:, None], -1)
-    last = np.maximum.accumulate(last, axis=0) if K else last
-    headings = np.broadcast_to(np.asarray(initial, dtype=np.float64), (K, n)).copy()
-    has = last >= 0
-    cols = np.broadcast_to(np.arange(n), (K, n))
-    headings[has] = walked[last[has], cols[has]]
-    return headings
+    initial = np.asarray(initial, dtype=np.float64)
+    if K and moving[1:].all():  # (an episode's record: everyone walks after the reset state)
+        headings = walked.astype(np.float64, copy=False)
+        headings[0] = np.where(moving[0], walked[0], initial)
+        return headings
+    # Forward fill over the flat (K·n) headings: each entry reads the entry of the last walking
+    # state at or before it (index k·n + i), else -n + i, which in the table below is the
+    # initial heading appended after the K·n walked ones.
+    last = np.where(moving, (np.arange(K) * n)[:, None], -n)
+    if K:
+        np.maximum.accumulate(last, axis=0, out=last)
+    last += np.arange(n)
+    if initial.shape != (n,):
+        initial = np.broadcast_to(initial, (n,))
+    return np.concatenate([walked.reshape(-1), initial])[last]
 
 
 def personal_space_cost(relative: np.ndarray, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
@@ -158,9 +195,10 @@ def time_to_collision(
     a = np.einsum("...i,...i->...", u, u)
     b = np.einsum("...i,...i->...", d, u)
     disc = b * b - a * c
-    course = (b < 0) & (disc >= 0) & (a > 0)
+    moving = a > 0
+    course = (b < 0) & (disc >= 0) & moving
     root = np.sqrt(np.maximum(disc, 0.0))
-    t = np.where(course, (-b - root) / np.where(a > 0, a, 1.0), np.inf)
+    t = np.where(course, (-b - root) / np.where(moving, a, 1.0), np.inf)
     return np.where(c <= 0, 0.0, t)
 
 
@@ -213,6 +251,11 @@ def group_intrusions(
     segment joining them) while it did not at the previous state, summed over groups (a robot
     that starts inside one counts once).
 
+    The hull lies in the bounding box of those centres, so only the states at which the disc
+    reaches the box (within :data:`GROUP_BOX_MARGIN_M`, far above rounding) run the hull test
+    (:func:`convex_hull`, :func:`hull_distance`); at every other state the robot is outside.
+    The boxes of every group at every state are one computation.
+
     Args:
         robot: (K, 2) robot centre per state.
         robot_radius: its radius (m).
@@ -220,20 +263,36 @@ def group_intrusions(
         present: (K, n) which humans are in the scene.
         group_ids: (n,) group of each human (-1: walks alone).
     """
-    count = 0
     ids = np.asarray(group_ids)
-    for g in np.unique(ids[ids >= 0]).tolist():
-        members = np.flatnonzero(ids == g)
-        if len(members) < 2:
-            continue
-        inside_before = False
-        for k in range(len(robot)):
-            here = members[present[k, members]]
-            inside = len(here) >= 2 and (
-                hull_distance(robot[k], convex_hull(humans[k, here])) <= robot_radius
-            )
-            count += inside and not inside_before
-            inside_before = inside
+    if not len(ids) or ids.max() < 0:  # nobody walks in a group
+        return 0
+    groups = [np.flatnonzero(ids == g) for g in np.unique(ids[ids >= 0]).tolist()]
+    groups = [members for members in groups if len(members) >= 2]
+    if not groups or not len(robot):
+        return 0
+    # (G, S) member slots of the groups, padded; (K, G, S) which are present, at which centres
+    size = max(len(members) for members in groups)
+    slots = np.zeros((len(groups), size), dtype=np.intp)
+    used = np.zeros((len(groups), size), dtype=bool)
+    for j, members in enumerate(groups):
+        slots[j, : len(members)], used[j, : len(members)] = members, True
+    here = present[:, slots] & used
+    centres = humans[:, slots]
+    low = np.where(here[..., None], centres, np.inf).min(axis=2)  # (K, G, 2) box corners
+    high = np.where(here[..., None], centres, -np.inf).max(axis=2)
+    point = robot[:, None]
+    gap = np.maximum(np.maximum(low - point, point - high), 0.0)
+    near = (np.count_nonzero(here, axis=2) >= 2) & (
+        np.hypot(gap[..., 0], gap[..., 1]) <= robot_radius + GROUP_BOX_MARGIN_M
+    )
+    count = 0
+    for j, members in enumerate(groups):
+        inside = np.zeros(len(robot), dtype=bool)
+        for k in np.flatnonzero(near[:, j]).tolist():
+            hull = convex_hull(humans[k, members[present[k, members]]])
+            inside[k] = hull_distance(robot[k], hull) <= robot_radius
+        # entries: inside now and not at the previous state (before state 0: outside)
+        count += int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
     return count
 
 
@@ -281,18 +340,24 @@ def crowd_metrics(
     inter = group_intrusions(robot_positions, robot_radius, human_positions, present, group_ids)
     if K == 0 or human_positions.shape[1] == 0:
         return CrowdMetrics(0.0, 0.0, float("inf"), inter)
-    headings = human_headings(human_velocities, initial_headings)[1:]
+    speeds = np.hypot(human_velocities[..., 0], human_velocities[..., 1])
+    headings = human_headings(human_velocities, initial_headings, speed=speeds)[1:]
     hp, hv, mask = human_positions[1:], human_velocities[1:], present[1:]
+    # (with every human present at every state the masks below change nothing: skipped)
+    everyone = bool(mask.all())
     rel = robot_positions[1:, None] - hp  # (K, n, 2), the robot seen from each human
-    speed = np.hypot(hv[..., 0], hv[..., 1])
-    cost = np.where(mask, personal_space_cost(rel, headings, speed), 0.0).max(axis=1)
-    gap = np.hypot(rel[..., 0], rel[..., 1]) - (robot_radius + human_radii)
-    intruded = (mask & (gap < INTRUSION_DISTANCE_M)).any(axis=1)
-    ttc = time_to_collision(-rel, hv - robot_velocities[1:, None], robot_radius + human_radii)
-    ttc = np.where(mask, ttc, np.inf)
+    cost = personal_space_cost(rel, headings, speeds[1:])
+    cost = (cost if everyone else np.where(mask, cost, 0.0)).max(axis=1)
+    radius_sum = robot_radius + human_radii
+    near = np.hypot(rel[..., 0], rel[..., 1]) - radius_sum < INTRUSION_DISTANCE_M
+    intruded = (near if everyone else mask & near).any(axis=1)
+    ttc = time_to_collision(-rel, hv - robot_velocities[1:, None], radius_sum)
+    if not everyone:
+        ttc = np.where(mask, ttc, np.inf)
     return CrowdMetrics(
         personal_space_cost=float(cost.mean()),
-        intrusion_frequency=float(intruded.mean()),
+        # (the count over K: np.mean's value of the boolean array, float64(count) / K)
+        intrusion_frequency=int(np.count_nonzero(intruded)) / K,
         min_time_to_collision_s=float(ttc.min()),
         group_intrusions=inter,
     )
@@ -428,29 +493,43 @@ def human_costs(episode: Any, steps: int) -> tuple[float, float]:
     return counterfactual_costs(costs[0][:2], costs[1][:2], counted)
 
 
-def agent_crowd_metrics(episode: Any, agent: int, steps: int) -> CrowdMetrics:
+def agent_crowd_metrics(
+    episode: Any,
+    agent: int,
+    steps: int,
+    stacks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> CrowdMetrics:
     """:class:`CrowdMetrics` of tracked agent ``agent`` over its ``steps`` committed steps of
     an :class:`~socnav_envs.core.episode.Episode` (from its :class:`CrowdRecord`). The humans
     are the crowd (learnable humans included, the agent itself excluded); the counterfactual
     fields are set when the config's ``counterfactual_metrics`` is on and the episode has no
-    learnable humans (whose actions a replay cannot re-ask), ``None`` otherwise."""
+    learnable humans (whose actions a replay cannot re-ask), ``None`` otherwise.
+
+    ``stacks``: the record's ``arrays(steps + 1)`` when the caller has them
+    (``Episode.metrics``, which reads the agent's track from them too).
+    """
     R = episode.num_robots
-    pos, vel, present = episode.record.arrays(steps + 1)
-    n = pos.shape[1] - R
-    keep = np.array([R + i != agent for i in range(n)], dtype=bool)
     rec = episode.record
+    pos, vel, present = rec.arrays(steps + 1) if stacks is None else stacks
     d = rec.first_goals - rec.first_starts
     initial = np.where(np.hypot(d[:, 0], d[:, 1]) > 0, np.arctan2(d[:, 1], d[:, 0]), 0.0)
+    radii = episode.world.radii
+    humans, human_vel, human_radii = pos[:, R:], vel[:, R:], radii[R:]
+    ids = np.asarray(episode.human_group_ids)
+    if agent >= R:  # a learnable human: the crowd without it (views of the rest otherwise)
+        keep = np.arange(len(human_radii)) != agent - R
+        humans, human_vel, human_radii = humans[:, keep], human_vel[:, keep], human_radii[keep]
+        present, ids, initial = present[:, keep], ids[keep], initial[keep]
     metrics = crowd_metrics(
         pos[:, agent],
         vel[:, agent],
-        float(episode.world.radii[agent]),
-        pos[:, R:][:, keep],
-        vel[:, R:][:, keep],
-        episode.world.radii[R:][keep],
-        present[:, keep],
-        np.asarray(episode.human_group_ids)[keep],
-        initial[keep],
+        float(radii[agent]),
+        humans,
+        human_vel,
+        human_radii,
+        present,
+        ids,
+        initial,
     )
     if not episode.config.counterfactual_metrics or episode.num_learnable:
         return metrics

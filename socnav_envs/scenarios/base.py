@@ -145,8 +145,9 @@ class Scenario(ABC):
         """
         min_gap = 2 * max(self.human_radius_m, self.robot_radius_m) + self.discomfort_dist_m
         # Plain-float points for the distance checks (math.dist: no numpy call per pair).
-        start_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_starts, (-1, 2))]
-        goal_xy = [(float(x), float(y)) for x, y in np.reshape(avoid_goals, (-1, 2))]
+        # (tolist: the float() of each element, in one call)
+        start_xy = [(x, y) for x, y in np.reshape(avoid_starts, (-1, 2)).tolist()]
+        goal_xy = [(x, y) for x, y in np.reshape(avoid_goals, (-1, 2)).tolist()]
         n_fixed_s, n_fixed_g = len(start_xy), len(goal_xy)
         draw, feasible, dist = self._pair_draw(), self._feasibility(), math.dist
         for i in range(num_humans):
