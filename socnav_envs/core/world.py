@@ -74,6 +74,7 @@ class World:
         self.velocities = np.zeros((0, 2))
         self.radii = np.zeros(0)
         self.robot_headings = np.zeros(0)
+        self.shape_key = (0, 0, config.time_step_s, config.contact_margin_m)
 
     # ----------------------------------------------------------------------------- set-up
     def reset(
@@ -103,7 +104,16 @@ class World:
         self.velocities = np.zeros_like(self.positions)
         self.radii = np.concatenate([robot_radii, human_radii]).astype(np.float64)
         self.robot_headings = np.asarray(robot_headings, dtype=np.float64).reshape(-1).copy()
+        #: What worlds stepped in one compiled call share: (bodies, robots, step, margin).
+        self.shape_key = (
+            len(self.radii), self.num_robots, self.config.time_step_s,
+            self.config.contact_margin_m,
+        )  # fmt: skip
         self.contacts.reset(self.radii, self.num_robots)
+        m = len(self.radii)
+        #: The one-world free-flight outputs that no outcome keeps (:func:`simulate_group`):
+        #: the pair gaps, whether they are exact, their minimum.
+        self._flight_scratch = (np.empty((1, m, m)), np.empty(1, dtype=bool), np.empty(1))
         self._radius_sums = self.contacts.radius_sums
         # Added to centre distances: edge gaps, with +inf on the diagonal (no self pairs).
         self._gap_offset = -self._radius_sums
@@ -178,26 +188,27 @@ class World:
         Returns:
             One :class:`StepOutcome` per candidate.
         """
-        dt = self.config.time_step_s
-        rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, self.num_robots, 2)
-        hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
-        batch = rv.shape[0]
-        if batch == 1 and self.compiled:
+        R = self.num_robots
+        rv = np.asarray(robot_velocities, dtype=np.float64).reshape(-1, R, 2)
+        if len(rv) == 1 and self.compiled:
             # One candidate (a step): the compiled pair check and free flight of the vector
             # env's worlds (the same float64 operations as the NumPy ones below; the kernel
             # also checks that the velocities are finite).
+            hv = np.asarray(human_velocities, dtype=np.float64).reshape(1, -1, 2)
             if robot_headings is None:
                 headings = self.robot_headings[None]
             else:
                 headings = np.asarray(robot_headings, dtype=np.float64).reshape(1, -1)
-            return simulate_group([self], rv, hv[None], headings)
+            return simulate_group([self], rv, hv, headings)
+        dt = self.config.time_step_s
+        hv = np.asarray(human_velocities, dtype=np.float64).reshape(self.num_humans, 2)
+        batch = rv.shape[0]
         if not all_finite(rv, hv):
             raise ValueError("desired velocities must be finite (got NaN or inf)")
         if robot_headings is None:
             headings = np.broadcast_to(self.robot_headings, (batch, self.num_robots)).copy()
         else:
             headings = np.asarray(robot_headings, dtype=np.float64).reshape(batch, -1)
-        R = self.num_robots
         pos = self.positions
         radii = self.radii
         margin = self.config.contact_margin_m
@@ -337,6 +348,9 @@ def simulate_group(
     their pair checks and free flight in one compiled call, a world with a possible contact
     its own pymunk step (imports numba). ``World.simulate`` of one command is this with G = 1.
 
+    A free-flight outcome's arrays are rows of the group's arrays (positions, velocities,
+    headings and distances: one allocation each for the group, no copy per world).
+
     Args:
         worlds: G worlds of one shape.
         robot_velocities: (G, R, 2) float64 desired robot velocities.
@@ -346,28 +360,35 @@ def simulate_group(
     Raises:
         ValueError: a desired velocity that is not finite (checked in the compiled call).
     """
-    rv, hv, headings = robot_velocities, human_velocities, robot_headings
+    rv, hv = robot_velocities, human_velocities
     first = worlds[0]
     R, n = first.num_robots, first.num_humans
     dt, margin = first.config.time_step_s, first.config.contact_margin_m
-    if len(worlds) == 1:  # (views, no copies)
+    G = len(worlds)
+    m = R + n
+    if G == 1:  # (views, no copies; the outputs read only here are the world's own)
         pos, offset = first.positions[None], first._gap_offset[None]
+        full, exact, lowest = first._flight_scratch
     else:
-        pos = np.array([w.positions for w in worlds])
-        offset = np.array([w._gap_offset for w in worlds])
+        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
+        pos = np.concatenate([w.positions for w in worlds]).reshape(G, m, 2)
+        offset = np.concatenate([w._gap_offset for w in worlds]).reshape(G, m, m)
+        full, exact, lowest = np.empty((G, m, m)), np.empty(G, dtype=bool), np.empty(G)
     worlds_jit = _JIT[0] or _load_jit()
-
-    G, m = pos.shape[:2]
     v = np.empty((G, m, 2))
-    full, exact, lowest, min_h, min_r, moved = out = _flight_buffers(G, m, R)
-    if not worlds_jit.free_flight_step(pos, rv, hv, offset, float(dt), R, float(margin), v, *out):
+    min_h, min_r, moved = np.empty((G, R)), np.empty((G, R)), np.empty((G, m, 2))
+    if not worlds_jit.free_flight_step(
+        pos, rv, hv, offset, float(dt), R, float(margin), v, full, exact, lowest, min_h, min_r,
+        moved,
+    ):  # fmt: skip
         raise ValueError("desired velocities must be finite (got NaN or inf)")
-    lowest = lowest.tolist()
+    headings = robot_headings.copy()  # (the outcomes' rows: one copy for the group)
     min_h = min_h if n else None
     min_r = min_r if R > 1 else None
     outcomes = []
-    for g, w in enumerate(worlds):
-        if lowest[g] < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
+    for g, low in enumerate(lowest.tolist()):
+        w = worlds[g]
+        if low < margin or (w._segments and w._near_wall(pos[g], v[g], w.radii)):
             gaps = full[g]
             if not exact[g]:  # the contact step reads every pair's exact gap
                 gaps = _free_flight(
@@ -375,16 +396,11 @@ def simulate_group(
                 )[0][0]
             outcomes.append(w._physics_step(v[g], headings[g], gaps))
             continue
+        no_distance, no_contact = w._no_distance, w._no_contact
         outcomes.append(
-            StepOutcome(
-                positions=moved[g],
-                velocities=v[g],
-                robot_headings=headings[g].copy(),
-                min_human_distance=w._no_distance if min_h is None else min_h[g],
-                min_robot_distance=w._no_distance if min_r is None else min_r[g],
-                collided=w._no_contact,
-                collided_with_robot=w._no_contact,
-                physics=False,
-            )
+            StepOutcome(  # (positional: a third of the keyword call's cost)
+                moved[g], v[g], headings[g], no_distance if min_h is None else min_h[g],
+                no_distance if min_r is None else min_r[g], no_contact, no_contact, False,
+            )  # fmt: skip
         )
     return outcomes

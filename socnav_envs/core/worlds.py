@@ -59,17 +59,36 @@ def simulate_worlds(
     """
     groups: dict[tuple, list[int]] = {}
     for e, w in enumerate(worlds):
-        key = (len(w.radii), w.num_robots, w.config.time_step_s, w.config.contact_margin_m)
-        groups.setdefault(key, []).append(e)
+        groups.setdefault(w.shape_key, []).append(e)
+    rv_all = np.asarray(robot_velocities, dtype=np.float64)
+    headings_all = np.asarray(robot_headings, dtype=np.float64)
+    if len(groups) == 1:  # (every world of one shape: no gather, no scatter)
+        ((m, R, _dt, _margin),) = groups
+        return simulate_group(
+            worlds, rv_all.reshape(-1, R, 2), _stacked(human_velocities, m - R),
+            headings_all.reshape(len(worlds), -1),
+        )  # fmt: skip
     outcomes: list[StepOutcome | None] = [None] * len(worlds)
     for (m, R, _dt, _margin), members in groups.items():
-        G, n = len(members), m - R
-        rv = np.asarray(robot_velocities, dtype=np.float64)[members].reshape(G, R, 2)
-        # (np.array of a list of equal-shape arrays: np.stack's array at a third of its cost
-        # for many small ones; it refuses unequal shapes as np.stack does)
-        hv = np.array([np.asarray(human_velocities[e], dtype=np.float64) for e in members])
-        headings = np.asarray(robot_headings, dtype=np.float64)[members].reshape(G, -1)
-        group = simulate_group([worlds[e] for e in members], rv, hv.reshape(G, n, 2), headings)
+        G = len(members)
+        group = simulate_group(
+            [worlds[e] for e in members], rv_all[members].reshape(G, R, 2),
+            _stacked([human_velocities[e] for e in members], m - R),
+            headings_all[members].reshape(G, -1),
+        )  # fmt: skip
         for e, outcome in zip(members, group):
             outcomes[e] = outcome
     return outcomes
+
+
+def _stacked(rows: Sequence[np.ndarray], n: int) -> np.ndarray:
+    """The (G, n, 2) float64 stack of G worlds' (n, 2) human velocities (``np.concatenate``
+    and a reshape: the array ``np.stack`` gives, at a fraction of its cost for many small
+    ones), or ``ValueError`` naming a row of another shape."""
+    stack = np.concatenate(rows, dtype=np.float64)
+    if stack.shape != (len(rows) * n, 2) or any(len(r) != n for r in rows):
+        shapes = sorted({np.shape(r) for r in rows})
+        raise ValueError(
+            f"human_velocities of shapes {shapes} are not valid: expected ({n}, 2) per world"
+        )
+    return stack.reshape(len(rows), n, 2)

@@ -136,6 +136,48 @@ def test_one_world_step_equals_numpy(num_robots, values):
         assert physics > 0
 
 
+def test_worlds_of_several_shapes_equal_the_numpy_step():
+    """Worlds of three shapes (crowd sizes, robots) interleaved in one ``simulate_worlds``
+    call: one group each, every outcome in its world's place and the bytes of the NumPy
+    one-command step; the outcomes' arrays are each world's own (rows of the group's arrays,
+    not shared between worlds)."""
+    rng = np.random.default_rng(21)
+    worlds = []
+    for k in range(12):
+        worlds += _worlds(rng, 1, 1 + k % 2, num_humans=(4, 7, 7)[k % 3])
+    physics = 0
+    for _ in range(6):
+        rv = rng.normal(size=(len(worlds), 2, 2))  # (a 1-robot world reads its first row)
+        rv = [r[: w.num_robots] for r, w in zip(rv, worlds)]
+        hv = [rng.normal(size=(w.num_humans, 2)) for w in worlds]
+        heads = [rng.normal(size=w.num_robots) for w in worlds]
+        refs = [_numpy_step(w, r, h, hd) for w, r, h, hd in zip(worlds, rv, hv, heads)]
+        outs = []
+        for R in (1, 2):  # (simulate_worlds takes (E, R, 2) commands: one call per robot count)
+            idx = [e for e, w in enumerate(worlds) if w.num_robots == R]
+            got = simulate_worlds(
+                [worlds[e] for e in idx], np.array([rv[e] for e in idx]), [hv[e] for e in idx],
+                np.array([heads[e] for e in idx]),
+            )  # fmt: skip
+            outs += list(zip(idx, got))
+        for e, out in outs:
+            assert pickle.dumps(out) == pickle.dumps(refs[e])
+            physics += out.physics
+        positions = [out.positions for _, out in outs]
+        assert len({id(p) for p in positions}) == len(positions)
+        for e, out in outs:
+            worlds[e].commit(out)
+    assert physics > 0
+
+
+def test_simulate_worlds_names_a_crowd_of_another_size():
+    rng = np.random.default_rng(5)
+    worlds = _worlds(rng, 3, 1)
+    hv = [np.zeros((8, 2)), np.zeros((9, 2)), np.zeros((7, 2))]  # (the sizes sum right)
+    with pytest.raises(ValueError, match=r"shapes \[\(7, 2\), \(8, 2\), \(9, 2\)\] .* \(8, 2\)"):
+        simulate_worlds(worlds, np.zeros((3, 1, 2)), hv, np.zeros((3, 1)))
+
+
 def test_free_flight_step_hand_case():
     """One robot and two humans: the step's velocities are the commands side by side, the
     robot's nearest-human gap is known by hand, and a NaN command is flagged."""
