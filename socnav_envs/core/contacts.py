@@ -108,6 +108,13 @@ def _c_entry_points() -> tuple | None:
 _C_ENTRY_POINTS = _c_entry_points()
 
 
+def _jit():
+    """:mod:`socnav_envs.core.worlds_jit` (imports numba: only for a compiled solver)."""
+    from socnav_envs.core import worlds_jit
+
+    return worlds_jit
+
+
 class StepOutcome(NamedTuple):
     """The result of integrating one control step (not yet committed to the world).
 
@@ -158,6 +165,10 @@ class ContactSolver:
     Args:
         config: the world's physical parameters (time step, margins, sub-step bounds).
         segments: the static obstacles as wall segments, ``(a, b)`` pairs of (2,) end points.
+        compiled: the plan of a world without walls and the robots' sub-step distances in
+            compiled calls (:func:`~socnav_envs.core.worlds_jit.contact_plan`,
+            :func:`~socnav_envs.core.worlds_jit.substep_gaps`: the same float64 operations,
+            the same bytes; imports numba at the first contact step) instead of NumPy.
 
     Attributes:
         integrations: pymunk integrations run (each in its own fresh space), over the
@@ -173,11 +184,18 @@ class ContactSolver:
             (tested).
         num_robots, radii, radius_sums, kinematic: the episode's discs (robots first), their
             pairwise radius sums and kinematic flags (:meth:`reset`, :meth:`set_kinematic`).
+        compiled: as the argument (the world keeps it equal to its own flag).
     """
 
-    def __init__(self, config: WorldConfig, segments: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    def __init__(
+        self,
+        config: WorldConfig,
+        segments: list[tuple[np.ndarray, np.ndarray]],
+        compiled: bool = False,
+    ) -> None:
         self.config = config
         self.segments = segments
+        self.compiled = bool(compiled)
         self.num_robots = 0
         self.radii = np.zeros(0)
         self.radius_sums = np.zeros((0, 0))
@@ -341,6 +359,15 @@ class ContactSolver:
         """
         cfg = self.config
         pos, dt, margin = positions[first:], cfg.time_step_s, cfg.contact_margin_m
+        if self.compiled and not first and not self.segments:
+            # (the same operations in one compiled call: worlds_jit.contact_plan)
+            active = np.empty(len(pos), dtype=bool)
+            touching = np.empty(len(pos), dtype=bool)
+            max_rate, push = _jit().contact_plan(
+                pos, vel, touch_gap, self.radius_sums, self._substep_bound, dt, margin, active,
+                touching,
+            )  # fmt: skip
+            return ContactPlan(max(1, math.ceil(max_rate * dt)), active, touching, push)
         radii, radius_sums = self.radii[first:], self.radius_sums[first:, first:]
         touch = touch_gap < margin
         dv = vel[:, None] - vel[None]
@@ -491,17 +518,21 @@ class ContactSolver:
         num_humans = len(self.radii) - R
         h = self.config.time_step_s / substeps
         # Exact minimum distances within each sub-step (constant velocity over a sub-step).
-        seg_vel = tracks[:, 1:] - tracks[:, :-1]  # (np.diff's subtraction)
-        seg_vel /= h
-        d = min_distance_over_step(
-            tracks[:, :-1, :R, None],
-            seg_vel[:, :, :R, None],
-            tracks[:, :-1, None],
-            seg_vel[:, :, None],
-            h,
-        )
-        min_all = d.min(axis=1) - self.radius_sums[:R]  # (B, R, m)
-        min_all[:, np.arange(R), np.arange(R)] = np.inf
+        if self.compiled:  # (the same operations in one call: worlds_jit.substep_gaps)
+            min_all = np.empty((len(tracks), R, len(self.radii)))
+            _jit().substep_gaps(tracks, h, self.radius_sums, R, min_all)
+        else:
+            seg_vel = tracks[:, 1:] - tracks[:, :-1]  # (np.diff's subtraction)
+            seg_vel /= h
+            d = min_distance_over_step(
+                tracks[:, :-1, :R, None],
+                seg_vel[:, :, :R, None],
+                tracks[:, :-1, None],
+                seg_vel[:, :, None],
+                h,
+            )
+            min_all = d.min(axis=1) - self.radius_sums[:R]  # (B, R, m)
+            min_all[:, np.arange(R), np.arange(R)] = np.inf
         touched = np.zeros(R, dtype=bool)
         by_robot = np.zeros(R, dtype=bool)
         for ia, ib in self._contacts:

@@ -48,7 +48,8 @@ class World:
         obstacles: static polygons, each a (k, 2) vertex array (k == 2 is a wall segment).
         compiled: whether a one-command step (the single env's) runs the compiled pair check
             and free flight of the vector env (:func:`simulate_group`,
-            imports numba on the first step) or the NumPy one; the same bytes either way.
+            imports numba on the first step) or the NumPy one, and whether the contact solver
+            plans and measures in compiled calls; the same bytes either way.
             The episode turns it off with ``orca={"backend": "pyrvo"}``, the configuration
             that imports no numba.
 
@@ -61,20 +62,30 @@ class World:
         self, config: WorldConfig, obstacles: tuple[np.ndarray, ...] = (), compiled: bool = True
     ) -> None:
         self.config = config
-        self.compiled = bool(compiled)
         self.obstacles = tuple(np.asarray(o, dtype=np.float64) for o in obstacles)
         self._segments = [
             (poly[i], poly[(i + 1) % len(poly)])
             for poly in self.obstacles
             for i in range(len(poly) if len(poly) > 2 else 1)
         ]
-        self.contacts = ContactSolver(config, self._segments)
+        self.contacts = ContactSolver(config, self._segments, compiled)
+        self.compiled = compiled
         self.num_robots = 0
         self.positions = np.zeros((0, 2))
         self.velocities = np.zeros((0, 2))
         self.radii = np.zeros(0)
         self.robot_headings = np.zeros(0)
         self.shape_key = (0, 0, config.time_step_s, config.contact_margin_m)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the step runs the compiled kernels (the constructor's ``compiled``; the
+        contact solver follows it)."""
+        return self._compiled
+
+    @compiled.setter
+    def compiled(self, value: bool) -> None:
+        self._compiled = self.contacts.compiled = bool(value)
 
     # ----------------------------------------------------------------------------- set-up
     def reset(

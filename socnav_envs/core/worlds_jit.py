@@ -156,3 +156,100 @@ def free_flight_step(pos, robot_vel, human_vel, offset, dt, num_robots, margin, 
                     finite = False
     free_flight(pos, vel, offset, dt, R, margin, False, full, exact, lowest, min_h, min_r, moved)
     return finite
+
+
+@njit(cache=True, error_model="numpy")
+def _max(a, b):
+    """``np.maximum``: NaN wins."""
+    if a != a or a > b:
+        return a
+    if b != b:
+        return b
+    return b if b > a else a
+
+
+@njit(cache=True, error_model="numpy")
+def contact_plan(pos, vel, touch_gap, radius_sums, bound, dt, margin, active, touching):
+    """:meth:`~socnav_envs.core.contacts.ContactSolver.plan` of a world without walls (all
+    its m bodies), the same float64 operations: ``closing = hypot(v_i - v_j)``; the largest
+    ``closing / bound`` over the pairs below ``margin`` (``initial=0``); a body is touching
+    when one of its pairs is; then every body within ``closing * dt + push + margin`` of a
+    touching one is active too, ``push`` the largest touching speed ``hypot(v) * dt``.
+
+    Args:
+        pos, vel: (m, 2) positions and desired velocities.
+        touch_gap: (m, m) free-flight edge gaps (+inf on the diagonal).
+        radius_sums: (m, m) the pairs' radius sums; bound: (m, m) their sub-step travel.
+        dt, margin: the step and the contact margin.
+        active, touching: (m,) bool out.
+
+    Returns:
+        (the largest closing rate over the sub-step bound, push).
+    """
+    m = pos.shape[0]
+    max_rate = 0.0
+    for i in range(m):
+        touch = False
+        for j in range(m):
+            if touch_gap[i, j] < margin:
+                touch = True
+                rate = math.hypot(vel[i, 0] - vel[j, 0], vel[i, 1] - vel[j, 1]) / bound[i, j]
+                max_rate = _max(max_rate, rate)
+        active[i] = touch
+        touching[i] = touch
+    fastest = 0.0
+    found = False
+    for i in range(m):
+        if touching[i]:
+            speed = math.hypot(vel[i, 0], vel[i, 1])
+            fastest = _max(fastest, speed) if found else speed
+            found = True
+    if not found:
+        return max_rate, 0.0
+    push = fastest * dt
+    for i in range(m):
+        for k in range(m):
+            if not touching[k]:
+                continue
+            gap = math.hypot(pos[i, 0] - pos[k, 0], pos[i, 1] - pos[k, 1]) - radius_sums[i, k]
+            closing = math.hypot(vel[i, 0] - vel[k, 0], vel[i, 1] - vel[k, 1])
+            if gap < closing * dt + push + margin:
+                active[i] = True
+                break
+    return max_rate, push
+
+
+@njit(cache=True, error_model="numpy")
+def substep_gaps(tracks, h, radius_sums, num_robots, out):
+    """The robots' smallest edge gaps over a contact step's sub-steps, as
+    :meth:`~socnav_envs.core.contacts.ContactSolver` computes them with NumPy: per sub-step
+    the velocity ``(p[s + 1] - p[s]) / h`` and the exact closest approach of each robot to
+    every body (:func:`_gap`, ``hypot``), their minimum over the sub-steps (NaN wins) minus the
+    radius sum, +inf for a robot and itself.
+
+    Args:
+        tracks: (B, S + 1, m, 2) positions at the sub-step bounds (robots first).
+        h: the sub-step.
+        radius_sums: (m, m).
+        num_robots: R.
+        out: (B, R, m) out.
+    """
+    B, m = tracks.shape[0], tracks.shape[2]
+    S = tracks.shape[1] - 1
+    seg = np.empty((S, m, 2))
+    for b in range(B):
+        track = tracks[b]
+        for s in range(S):
+            for i in range(m):
+                seg[s, i, 0] = (track[s + 1, i, 0] - track[s, i, 0]) / h
+                seg[s, i, 1] = (track[s + 1, i, 1] - track[s, i, 1]) / h
+        for r in range(num_robots):
+            for j in range(m):
+                if j == r:
+                    out[b, r, j] = np.inf
+                    continue
+                low = np.inf
+                for s in range(S):
+                    x, y = _gap(track, seg, s, r, j, h)
+                    low = _min(low, math.hypot(x, y))
+                out[b, r, j] = low - radius_sums[r, j]

@@ -151,9 +151,11 @@ class OrcaPolicy(HumanPolicy):
             ValueError: a crowd that changed size since the reset.
         """
         sim = self.sim
-        if not isinstance(sim, _KernelSim) or not hasattr(self, "indices"):
+        if not isinstance(sim, _KernelSim):  # (a simulator is built at the reset, or later)
             return None
-        _check_size(crowd.num_humans + crowd.num_agents, sim)
+        size = crowd.positions.shape[0] - crowd.first_human + crowd.num_agents
+        if size != sim.num_agents:
+            _check_size(size, sim)
         return sim.crowd_velocities(crowd)
 
     @staticmethod
@@ -226,7 +228,7 @@ class OrcaPolicy(HumanPolicy):
         groups: dict[tuple, list[int]] = {}
         for i, policy in enumerate(policies):
             sim = policy.sim
-            if isinstance(sim, _KernelSim) and hasattr(policy, "indices"):
+            if isinstance(sim, _KernelSim):  # (built at the reset, or later)
                 groups.setdefault(sim.batch_key, []).append(i)
         for members in groups.values():
             dt = crowds[members[0]].time_step_s

@@ -97,3 +97,63 @@ def test_the_direct_sub_step_loop_equals_the_public_pymunk_calls():
         assert a.physics == b.physics
         for x, y in zip(a[:-1], b[:-1]):
             assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+
+def _dense_world(rng: np.random.Generator, num_robots: int, n: int, kinematic: bool) -> World:
+    world = World(WorldConfig(), ())
+    spread = rng.uniform(0.6, 2.0)
+    pos = rng.normal(size=(num_robots + n, 2)) * spread
+    world.reset(pos[:num_robots], rng.normal(size=num_robots), pos[num_robots:])
+    if kinematic:
+        world.set_kinematic_humans(rng.random(n) < 0.4)
+    return world
+
+
+def test_compiled_plan_and_sub_step_gaps_equal_numpy():
+    """Random crowds from packed to loose, 1 and 3 robots, kinematic humans: the compiled plan
+    (sub-steps, active and touching bodies, push) and the contact step's outcome (the robots'
+    sub-step gaps, contacts) are the NumPy solver's, byte for byte; so are a lookahead's
+    shared crowd integrations (``World.simulate`` of several candidates)."""
+    import pickle
+
+    rng = np.random.default_rng(8)
+    planned = stepped = shared = 0
+    for trial in range(60):
+        R = 1 if trial % 2 else 3
+        world = _dense_world(rng, R, int(rng.integers(2, 12)), kinematic=trial % 3 == 0)
+        vel = rng.normal(size=(len(world.radii), 2))
+        pos = world.positions
+        gap = min_distance_over_step(pos[:, None], vel[:, None], pos[None], vel[None], 0.25)
+        gap += world._gap_offset
+        plans = []
+        for compiled in (True, False):
+            world.compiled = compiled
+            plans.append(world.contacts.plan(pos, vel, gap))
+        (a, b) = plans
+        assert a.substeps == b.substeps and a.push == b.push
+        assert a.active.tolist() == b.active.tolist()
+        assert a.touching.tolist() == b.touching.tolist()
+        planned += bool(a.touching.any())
+        outs = []
+        for compiled in (True, False):
+            world.compiled = compiled
+            outs.append(pickle.dumps(world.contacts.step(pos, vel, world.robot_headings, gap)))
+        assert outs[0] == outs[1]
+        stepped += 1
+        cands = rng.normal(size=(4, R, 2))
+        hv = vel[R:]
+        batch = []
+        for compiled in (True, False):
+            world.compiled = compiled
+            before = world.contacts.shared_candidates
+            batch.append(pickle.dumps(world.simulate(cands, hv)))
+            shared += world.contacts.shared_candidates - before
+        assert batch[0] == batch[1]
+    assert planned > 20 and stepped == 60 and shared > 0
+
+
+def test_a_world_built_uncompiled_plans_with_numpy():
+    world = World(WorldConfig(), (), compiled=False)
+    assert not world.contacts.compiled
+    world.compiled = True
+    assert world.contacts.compiled and world.compiled
