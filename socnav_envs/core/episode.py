@@ -169,21 +169,27 @@ def walk_back(
     goals: np.ndarray,
     radii: np.ndarray,
     compiled: bool = False,
+    scratch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Humans within one radius of their goal swap start and goal (when ``enabled``).
 
     Returns the input arrays themselves when nobody turns, new arrays otherwise.
-    ``compiled``: the arrival test in one compiled call
-    (:func:`socnav_envs.core.walk_back_jit.arrived`, imports numba) instead of
-    :func:`arrived_humans`' NumPy calls; the same mask bit for bit (tested).
+    ``compiled``: the arrival test and the swap in compiled calls
+    (:func:`socnav_envs.core.walk_back_jit.arrived` and ``swap``, imports numba) instead of
+    :func:`arrived_humans`' and :func:`turn_back`'s NumPy calls; the same mask and arrays bit
+    for bit (tested). ``scratch``: an (n,) bool array the compiled test may write its mask into
+    (the caller's buffer, read by nothing else; default a new one).
     """
     if not enabled or len(positions) == 0:
         return starts, goals
     if compiled:
-        arrived = np.empty(len(positions), dtype=bool)
-        if not (_WALK_JIT[0] or _load_walk_jit()).arrived(positions, goals, radii, arrived):
+        jit = _WALK_JIT[0] or _load_walk_jit()
+        arrived = np.empty(len(positions), dtype=bool) if scratch is None else scratch
+        if not jit.arrived(positions, goals, radii, arrived):
             return starts, goals
-        return turn_back(arrived, starts, goals)
+        new_starts, new_goals = starts.copy(), goals.copy()
+        jit.swap(arrived, new_starts, new_goals)
+        return new_starts, new_goals
     return turn_back(arrived_humans(positions, goals, radii), starts, goals)
 
 
@@ -591,9 +597,8 @@ class Episode:
         replay = self.replay
         time_s = self.time_s + cfg.world.time_step_s
         progress = self.progress
-        agent_radii, crowd_radii = self._split_radii(radii, T)
-        # (the agents' centres as Python floats, one tolist for all of them: advance's inputs)
-        before = w.positions[:T].tolist()
+        agent_radii, crowd_radii, scratch = self._split_radii(radii, T)
+        before = w.positions
         # Walk-back applies to the scripted humans; learnable ones follow their routes.
         turn = cfg.humans_return and replay is None
         starts, goals = (self.human_starts[L:], self.human_goals[L:]) if L else (
@@ -605,7 +610,6 @@ class Episode:
             if replay is not None:  # the crowd where the recording puts it
                 outcome, present = replay.settle(outcome, R, radii)
             pos = outcome.positions
-            after = pos[:T].tolist()
             # (the agents' entries as Python scalars in one call each: the same values as
             # float() / bool() of each element, min() of the two distances as before)
             collided = outcome.collided.tolist()
@@ -615,7 +619,7 @@ class Episode:
             for b in range(T):
                 steps.append(
                     progress[b].advance(
-                        cfg, before[b], after[b], agent_radii[b], collided[b],
+                        cfg, before[b].tolist(), pos[b].tolist(), agent_radii[b], collided[b],
                         min(d_human[b], d_robot[b]), time_s,
                     )  # fmt: skip
                     if live is None or live[b]
@@ -626,7 +630,7 @@ class Episode:
                 new_starts, new_goals = done
             else:
                 new_starts, new_goals = walk_back(
-                    turn, pos[T:], starts, goals, crowd_radii, compiled=w.compiled
+                    turn, pos[T:], starts, goals, crowd_radii, w.compiled, scratch
                 )
             if replay is not None:
                 new_goals = replay.next_goals()
@@ -636,14 +640,18 @@ class Episode:
             result.append(Transition(outcome, new_starts, new_goals, tuple(steps), time_s, present))
         return result
 
-    def _split_radii(self, radii: np.ndarray, T: int) -> tuple[list[float], np.ndarray]:
-        """The tracked agents' radii as Python floats and the scripted crowd's (n,) array, of
-        the world's ``radii`` (kept while the world holds the same array: a new episode's
-        world makes a new one)."""
+    def _split_radii(
+        self, radii: np.ndarray, T: int
+    ) -> tuple[list[float], np.ndarray, np.ndarray]:
+        """The tracked agents' radii as Python floats, the scripted crowd's (n,) array and an
+        (n,) bool buffer for the walk-back's mask, of the world's ``radii`` (kept while the
+        world holds the same array: a new episode's world makes a new one)."""
         cached = self._radii_parts
         if cached is None or cached[0] is not radii or cached[1] != T:
-            cached = self._radii_parts = (radii, T, radii[:T].tolist(), radii[T:])
-        return cached[2], cached[3]
+            crowd = radii[T:]
+            cached = (radii, T, radii[:T].tolist(), crowd, np.empty(len(crowd), dtype=bool))
+            self._radii_parts = cached
+        return cached[2], cached[3], cached[4]
 
     def commit(self, transition: Transition) -> None:
         """Apply one transition of :meth:`simulate` (then the crowd context may switch).
@@ -766,7 +774,7 @@ def _walk_back_episodes(
     result: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(episodes)
     groups: dict[int, list[int]] = {}
     for e, ep in enumerate(episodes):
-        if ep.replay is None and ep.config.humans_return:
+        if ep.replay is None and ep.config.humans_return and not ep.world.compiled:
             groups.setdefault(ep.num_humans - ep.num_learnable, []).append(e)
     for n, members in groups.items():
         if n == 0:

@@ -1,4 +1,4 @@
-"""The walk-back arrival test of one crowd in one compiled call (Numba, ``@njit(cache=True,
+"""The walk-back of one crowd in compiled calls (Numba, ``@njit(cache=True,
 error_model="numpy")``, no ``fastmath``).
 
 :func:`~socnav_envs.core.episode.arrived_humans` computes ``np.hypot(*(positions - goals).T) <
@@ -6,8 +6,11 @@ radii`` with four NumPy calls; :func:`arrived` computes the same test element by
 the same float64 operations: the IEEE subtraction, then the C library's ``hypot`` (Numba's
 ``math.hypot`` is the C library's, the one ``np.hypot`` calls:
 ``tests/humans/test_orca_fused.py``), then the comparison. So the mask is the same, bit for bit,
-and does not depend on the CPU's SIMD level. Importing this module imports ``numba``; the
-episode imports it only when its world runs compiled (the ``numba`` ORCA backend, the default).
+and does not depend on the CPU's SIMD level. :func:`swap` then exchanges the arrived humans'
+start and goal rows in place (copies of the values, as
+:func:`~socnav_envs.core.episode.turn_back`'s fancy indexing writes them). Importing this
+module imports ``numba``; the episode imports it only when its world runs compiled (the
+``numba`` ORCA backend, the default).
 """
 
 from __future__ import annotations
@@ -30,3 +33,15 @@ def arrived(positions, goals, radii, out):
         out[i] = hit
         count += hit
     return count
+
+
+@njit(cache=True, error_model="numpy")
+def swap(arrived, starts, goals):
+    """``starts[i], goals[i] = goals[i], starts[i]`` in place for every ``arrived[i]`` (starts,
+    goals (n, 2) float64, arrived (n,) bool)."""
+    for i in range(arrived.shape[0]):
+        if arrived[i]:
+            for k in range(2):
+                s = starts[i, k]
+                starts[i, k] = goals[i, k]
+                goals[i, k] = s

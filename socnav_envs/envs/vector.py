@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -254,14 +255,15 @@ class SocNavVectorEnv(VectorEnv):
             transitions = simulate_episodes(
                 [env.episode for env in envs], vel[:, None, :], new_headings[:, None]
             )
-            world_infos = []
-            for i, env, tr in zip(idx, envs, transitions):
-                # Each world commits its transition exactly as its single env's step does;
-                # the observations of all worlds are then built at once (_batch_obs).
-                obs[i], rewards[i], terminated[i], truncated[i], info = env.commit_step(
-                    tr, observe=False
-                )
-                world_infos.append(info)
+            # Each world commits its transition exactly as its single env's step does; the
+            # observations of all worlds are then built at once (_batch_obs), the rewards and
+            # flags written in one assignment each (the same float64 and bool values).
+            views, world_rewards, ends, cuts, world_infos = zip(
+                *[env.commit_step(tr, observe=False) for env, tr in zip(envs, transitions)]
+            )
+            rewards[stepped], terminated[stepped], truncated[stepped] = world_rewards, ends, cuts
+            for i, view in zip(idx, views):
+                obs[i] = view
             self._infos = dict(zip(idx, world_infos))
             self._add_step_infos(infos, stepped, world_infos)
             for i, env, info in zip(idx, envs, world_infos):
@@ -272,7 +274,9 @@ class SocNavVectorEnv(VectorEnv):
             infos = self._add_info(infos, info, i)
         return self._batch_obs(obs), rewards, terminated, truncated, infos
 
-    def _add_step_infos(self, infos: dict, stepped: np.ndarray, world_infos: list[dict]) -> None:
+    def _add_step_infos(
+        self, infos: dict, stepped: np.ndarray, world_infos: Sequence[dict]
+    ) -> None:
         """The per-step keys of the stepped worlds' infos, batched (the ``_add_info`` layout,
         built at once for all worlds)."""
         n = self.num_envs
@@ -280,18 +284,19 @@ class SocNavVectorEnv(VectorEnv):
         mask[stepped] = True
         for key, dtype in _STEP_KEYS:
             values = np.zeros(n, dtype=dtype)
-            values[stepped] = [info[key] for info in world_infos]
+            values[stepped] = list(map(itemgetter(key), world_infos))
             infos[key], infos[f"_{key}"] = values, mask.copy()
         terms: dict[str, Any] = {}
-        for term in world_infos[0]["rewards"]:
+        world_terms = list(map(itemgetter("rewards"), world_infos))
+        for term in world_terms[0]:
             values = np.zeros(n)
-            values[stepped] = [info["rewards"][term] for info in world_infos]
+            values[stepped] = list(map(itemgetter(term), world_terms))
             terms[term], terms[f"_{term}"] = values, mask.copy()
         infos["rewards"], infos["_rewards"] = terms, mask.copy()
         for key in ("context_phase", "num_visible"):  # (context_shift=, sensor=)
             if key in world_infos[0]:
                 values = np.zeros(n, dtype=np.int64)
-                values[stepped] = [info[key] for info in world_infos]
+                values[stepped] = list(map(itemgetter(key), world_infos))
                 infos[key], infos[f"_{key}"] = values, mask.copy()
 
     def _end_world(self, infos: dict, i: int, env: SocNavEnv, final: dict[str, Any]) -> None:

@@ -137,6 +137,15 @@ def test_route_progress_equals_the_reference(reward, shaping):
         d_min = float(rng.uniform(-0.1, 0.5))
         want = _reference_advance(progress, cfg, pos, after, 0.3, collision, d_min, 0.25 * k)
         got = progress.advance(cfg, pos, after, 0.3, collision, d_min, 0.25 * k)
+        # the centres as Python floats (the episode's call): the very same step
+        floats = progress.advance(
+            cfg, pos.tolist(), after.tolist(), 0.3, collision, d_min, 0.25 * k
+        )
+        assert floats.segment_start.dtype == got.segment_start.dtype == np.float64
+        assert floats.segment_start.tobytes() == got.segment_start.tobytes()
+        assert floats._replace(segment_start=None) == got._replace(segment_start=None)
+        if got.reached_goal:  # the new segment starts where the agent is
+            assert got.segment_start.tobytes() == after.tobytes()
         assert (got.goal_index, got.reached_goal) == (want[0], want[2])
         assert got.segment_length.hex() == want[1].hex()
         assert got.reward.hex() == want[3].hex()
@@ -160,7 +169,7 @@ def test_compiled_walk_back_equals_numpy():
     from socnav_envs.core.walk_back_jit import arrived
 
     rng = np.random.default_rng(7)
-    total = boundary = 0
+    total = boundary = turned = 0
     for _ in range(300):
         n = int(rng.integers(1, 15))
         goals = rng.normal(scale=4.0, size=(n, 2))
@@ -180,8 +189,28 @@ def test_compiled_walk_back_equals_numpy():
         starts = rng.normal(size=(n, 2))
         a = walk_back(True, pos, starts, goals, radii)
         b = walk_back(True, pos, starts, goals, radii, compiled=True)
-        assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes()
+        scratch = np.ones(n, dtype=bool)  # (a stale mask in the buffer changes nothing)
+        c = walk_back(True, pos, starts, goals, radii, True, scratch)
+        for got in (b, c):
+            assert a[0].tobytes() == got[0].tobytes() and a[1].tobytes() == got[1].tobytes()
+            # nobody turned: the inputs themselves; else new arrays, the inputs untouched
+            assert (got[0] is starts) == (not want.any()) == (got[1] is goals)
+        assert scratch.tolist() == want.tolist()
+        turned += int(want.any())
     assert total > 1000 and 0 < boundary < total  # both sides of the radius were hit
+    assert 0 < turned < 300
+
+
+def test_compiled_swap_hand_built():
+    """walk_back_jit.swap exchanges exactly the arrived rows, in place."""
+    from socnav_envs.core.walk_back_jit import swap
+
+    starts = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]])
+    goals = np.array([[-0.0, -1.0], [-2.0, -3.0], [-4.0, -5.0]])
+    swap(np.array([True, False, True]), starts, goals)
+    assert starts.tolist() == [[-0.0, -1.0], [2.0, 3.0], [-4.0, -5.0]]
+    assert goals.tolist() == [[0.0, 1.0], [-2.0, -3.0], [4.0, 5.0]]
+    assert np.signbit(starts[0, 0])  # the values themselves, signed zero included
 
 
 def test_compiled_observation_hand_built_and_too_many_humans():
