@@ -64,6 +64,8 @@ CROWD = {"num_humans": (5, 10), "human_policy": {"orca": 0.5, "social_force": 0.
 VALIDATION_SEED = 2_000_000
 DEMONSTRATION_SEED = 500_000
 DAGGER_SEED = 600_000
+#: Rows per forward when a fit scores its agreement (less memory traffic than all at once).
+AGREEMENT_CHUNK = 4096
 
 
 def cpu_s() -> float:
@@ -244,10 +246,11 @@ def collect(
 def fit(model: PPO, data: tuple, epochs: int, seed: int) -> float:
     """Behaviour cloning of the actor (cross-entropy on the expert's labels) and regression of
     the critic on the returns, ``epochs`` passes in minibatches of 256; returns the share of
-    samples whose most likely action is the expert's."""
+    samples whose most likely action is the expert's. (Adam's multi-tensor form: one call for
+    all tensors, the same arithmetic as its per-tensor loop, bit for bit.)"""
     obs, actions, returns = data
     policy = model.policy
-    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3, foreach=True)
     x, a, g = torch.from_numpy(obs), torch.from_numpy(actions), torch.from_numpy(returns)
     generator = torch.Generator().manual_seed(seed)
     policy.set_training_mode(True)
@@ -259,8 +262,16 @@ def fit(model: PPO, data: tuple, epochs: int, seed: int) -> float:
             loss.backward()
             optimizer.step()
     policy.set_training_mode(False)
-    with torch.no_grad():
-        chosen = policy.get_distribution(x).distribution.probs.argmax(dim=1)
+    # The agreement in chunks of rows (less memory traffic than one forward of all samples).
+    # The chunks start at multiples of AGREEMENT_CHUNK and the short tail joins the last full
+    # chunk, so every row sits where it sat in the one batch modulo the GEMM kernels' row
+    # blocks, and no chunk is small (MKL's results per row depend on both): the same logits.
+    cuts = list(range(AGREEMENT_CHUNK, len(x), AGREEMENT_CHUNK))
+    if cuts and len(x) % AGREEMENT_CHUNK:
+        cuts.pop()
+    with torch.inference_mode():
+        probs = (policy.get_distribution(c).distribution.probs for c in x.tensor_split(cuts))
+        chosen = torch.cat([p.argmax(dim=1) for p in probs])
     return float((chosen == a).float().mean())
 
 
@@ -426,7 +437,8 @@ def plot_curve(curve: list[dict], path: Path, title: str) -> None:
 
 def build_model(venv: VecEnv, args: argparse.Namespace) -> PPO:
     """SB3 PPO on the deep set, with a learning rate decaying linearly to 0 over
-    ``--timesteps`` (``--lr-schedule constant``: fixed)."""
+    ``--timesteps`` (``--lr-schedule constant``: fixed). The optimizer is SB3's (Adam, eps
+    1e-5) in its multi-tensor form (the same updates bit for bit, fewer calls)."""
     lr = args.learning_rate
     schedule = (lambda progress: lr * progress) if args.lr_schedule == "linear" else lr
     return PPO(
@@ -444,6 +456,7 @@ def build_model(venv: VecEnv, args: argparse.Namespace) -> PPO:
             "features_extractor_class": DeepSetExtractor,
             "features_extractor_kwargs": {"hidden": args.hidden, "nearest": args.nearest},
             "net_arch": [128, 128],
+            "optimizer_kwargs": {"eps": 1e-5, "foreach": True},
         },
         seed=args.seed,
         device="cpu",

@@ -63,7 +63,10 @@ class DeepSetExtractor(BaseFeaturesExtractor):
         count = mask.sum(dim=1, keepdim=True)
         mean = emb.sum(dim=1) / count.clamp(min=1.0)
         # ReLU embeddings are >= 0, so masked-out zeros never exceed a real human's maximum.
-        peak = emb.max(dim=1).values
+        # Without autograd (acting, validation) amax gives max's values without the indices
+        # that only max's backward needs (~10x cheaper); the same bits, since no embedding is
+        # ever -0.0 (ReLU of an addmm whose bias is never -0.0, times a 0/1 mask).
+        peak = emb.max(dim=1).values if emb.requires_grad else emb.amax(dim=1)
         if not self.nearest:
             return th.cat([mean, peak, own], dim=-1)
         # Distance column (index 5 of the human entries); padding sorts last and is zeroed.

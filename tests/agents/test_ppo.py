@@ -105,6 +105,33 @@ def test_deep_set_is_permutation_invariant_and_ignores_padding():
         DeepSetExtractor(gym.spaces.Box(-1, 1, (10,)), hidden=8)
 
 
+def test_deep_set_pools_the_same_bits_with_and_without_autograd():
+    """Acting (no autograd) pools with amax, training with max (whose indices its backward
+    needs): the same features bit for bit, ties included (a duplicated human, humans whose
+    embedding units are all zero, padded slots, no human at all)."""
+    env = RobotCentric(gym.make("socnav_envs:CircleCrossing-v0", num_humans=(5, 10)))
+    th.manual_seed(0)
+    ext = DeepSetExtractor(env.observation_space, hidden=32, nearest=3)
+    rows = [env.reset(seed=s)[0] for s in range(40)]
+    n = 10
+    dup = rows[0].copy()  # slot 1 a copy of slot 0: equal positive embeddings, tied maxima
+    dup[6 + 7 : 6 + 14], dup[6 + 7 * n + 1] = dup[6 : 6 + 7], 1.0
+    empty = rows[1].copy()
+    empty[6:] = 0.0  # no human: every slot padded, every pooled unit a tie of zeros
+    x = th.from_numpy(np.stack([*rows, dup, empty]))
+    assert x[:, 6 + 7 * n :].sum(dim=1).min() == 0 and (x[:, 6 + 7 * n :] == 0).any()
+    with th.no_grad():
+        acting = ext(x)
+    training = ext(x)
+    assert training.requires_grad and not acting.requires_grad
+    assert acting.numpy().tobytes() == training.detach().numpy().tobytes()
+    humans = x[:, 6 : 6 + 7 * n].reshape(-1, n, 7)
+    emb = ext.embed(th.cat([x[:, None, :6].expand(-1, n, -1), humans], -1))
+    emb = emb * x[:, 6 + 7 * n :, None]  # the pooled embeddings, as forward computes them
+    assert (emb == 0).all(dim=1).any() and not th.signbit(emb[emb == 0]).any()
+    assert th.equal(acting[:, 32:64], emb.max(dim=1).values)
+
+
 def test_save_load_round_trip_acts_like_the_model_in_any_layout(tmp_path):
     train = RobotCentric(gym.make("socnav_envs:CircleCrossing-v0"))
     model = _model(train)

@@ -203,6 +203,69 @@ def test_tiny_run_collects_the_steps_asked_for_and_exports(script, tmp_path):
     assert env.action_space.contains(policy.predict(obs)[0])
 
 
+def _weights(model) -> bytes:
+    return b"".join(t.numpy().tobytes() for t in model.policy.state_dict().values())
+
+
+def test_multi_tensor_adam_equals_the_per_tensor_loop(script, tmp_path, monkeypatch):
+    """The warm start's fit and PPO's updates use Adam's multi-tensor form (fewer calls): the
+    weights after a clone fit and two PPO updates are those of Adam's per-tensor loop."""
+    args = tiny_args(script, tmp_path, "--imitation-episodes", "4", "--dagger-rounds", "0")
+    data = script.collect(args, 4, script.DEMONSTRATION_SEED)
+
+    def train(per_tensor: bool):
+        torch.manual_seed(0)
+        model = script.build_model(script.make_training_env(args, 3, seed=0), args)
+        optimizer = model.policy.optimizer
+        assert optimizer.defaults["eps"] == 1e-5 and optimizer.defaults["foreach"] is True
+        if per_tensor:  # SB3's default optimizer: Adam, eps 1e-5, the per-tensor loop
+            model.policy.optimizer = torch.optim.Adam(
+                model.policy.parameters(), lr=optimizer.defaults["lr"], eps=1e-5, foreach=False
+            )
+            adam, made = torch.optim.Adam, []
+
+            def per_tensor_adam(params, **kw):  # fit's own optimizer
+                made.append(kw)
+                return adam(params, **{**kw, "foreach": False})
+
+            monkeypatch.setattr(torch.optim, "Adam", per_tensor_adam)
+        script.fit(model, data, 2, 0)
+        monkeypatch.undo()
+        if per_tensor:
+            assert made == [{"lr": 1e-3, "foreach": True}]
+        model.learn(2 * 3 * 32)
+        return _weights(model)
+
+    multi, loop = train(per_tensor=False), train(per_tensor=True)
+    assert multi == loop
+
+
+def test_fit_scores_its_agreement_in_chunks_as_in_one_batch(script, tmp_path, monkeypatch):
+    """fit scores its agreement in chunks of rows that start at multiples of AGREEMENT_CHUNK,
+    the short tail joined to the last full chunk: the same logits, bit for bit, as one forward
+    of all the samples, so the same agreement. (Chunks of 7 rows are not, on this machine:
+    MKL's per-row results depend on the row's place in its kernels' row blocks.)"""
+    args = tiny_args(script, tmp_path, "--imitation-episodes", "4", "--dagger-rounds", "0")
+    obs, actions, returns = script.collect(args, 4, script.DEMONSTRATION_SEED)
+    n = 5 * 64 + 13  # real observations, tiled to 5 chunks of 64 rows and a tail of 13
+    reps = -(-n // len(obs))
+    data = tuple(np.tile(v, (reps,) + (1,) * (v.ndim - 1))[:n] for v in (obs, actions, returns))
+    torch.manual_seed(0)
+    model = script.build_model(script.make_training_env(args, 3, seed=0), args)
+    monkeypatch.setattr(script, "AGREEMENT_CHUNK", 64)
+    scored, forward = [], model.policy.get_distribution
+    monkeypatch.setattr(model.policy, "get_distribution", lambda c: scored.append(c) or forward(c))
+    agreement = script.fit(model, data, 1, 0)
+    monkeypatch.undo()
+    assert [len(c) for c in scored] == [64, 64, 64, 64, 77]  # the tail of 13 joins the last 64
+    x, a = torch.from_numpy(data[0]), torch.from_numpy(data[1])
+    with torch.no_grad():
+        whole = model.policy.get_distribution(x).distribution
+        logits = torch.cat([model.policy.get_distribution(c).distribution.logits for c in scored])
+    assert logits.numpy().tobytes() == whole.logits.numpy().tobytes()
+    assert agreement == float((whole.probs.argmax(dim=1) == a).float().mean())
+
+
 @pytest.mark.parametrize(
     "flag, value, match",
     [
