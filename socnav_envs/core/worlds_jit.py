@@ -177,11 +177,15 @@ def contact_plan(pos, vel, touch_gap, radius_sums, bound, dt, margin, active, to
     touching one is active too, ``push`` the largest touching speed ``hypot(v) * dt``.
 
     Args:
-        pos, vel: (m, 2) positions and desired velocities.
+        pos: (m, 2) positions.
+        vel: (m, 2) desired velocities.
         touch_gap: (m, m) free-flight edge gaps (+inf on the diagonal).
-        radius_sums: (m, m) the pairs' radius sums; bound: (m, m) their sub-step travel.
-        dt, margin: the step and the contact margin.
-        active, touching: (m,) bool out.
+        radius_sums: (m, m) the pairs' radius sums.
+        bound: (m, m) the pairs' largest closing per sub-step.
+        dt: the step.
+        margin: the contact margin.
+        active: (m,) bool out: the bodies pymunk simulates.
+        touching: (m,) bool out: those that touch a body in free flight.
 
     Returns:
         (the largest closing rate over the sub-step bound, push).

@@ -17,7 +17,7 @@ reference) builds an RVO2 simulator as described above.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -184,8 +184,6 @@ class OrcaPolicy(HumanPolicy):
     ) -> tuple[list, bool]:
         """:meth:`batch`, and whether every velocity it returns (the entries that are not
         ``None``) is finite, as the compiled calls tell (no second pass over the rows)."""
-        result: list = [None] * len(policies)
-        finite = True
         groups: dict[tuple, list[int]] = {}
         for i, (policy, state) in enumerate(zip(policies, states, strict=True)):
             if policy.config.backend != "numba":
@@ -195,19 +193,9 @@ class OrcaPolicy(HumanPolicy):
             if policy.sim is None:
                 policy.sim = policy._build(state)
             groups.setdefault(policy.sim.batch_key, []).append(i)
-        for members in groups.values():
-            dt = states[members[0]].time_step_s
-            if len(members) == 1 or any(states[i].time_step_s != dt for i in members):
-                for i in members:  # (a state whose step is not its simulator's: one by one)
-                    result[i], ok = policies[i].checked_velocities(states[i])
-                    finite = finite and ok
-                continue
-            ps = [policies[i] for i in members]
-            rows, ok = _kernel_batch(ps, _state_inputs([states[i] for i in members]))
-            finite = finite and ok
-            for i, vel in zip(members, rows):
-                result[i] = vel
-        return result, finite
+        return _grouped_calls(
+            policies, states, groups, OrcaPolicy.checked_velocities, _state_inputs
+        )
 
     @staticmethod
     def checked_crowd_batch(
@@ -223,27 +211,14 @@ class OrcaPolicy(HumanPolicy):
         Raises:
             ValueError: a crowd that changed size since its policy's reset.
         """
-        result: list = [None] * len(policies)
-        finite = True
         groups: dict[tuple, list[int]] = {}
         for i, policy in enumerate(policies):
             sim = policy.sim
             if isinstance(sim, _KernelSim):  # (built at the reset, or later)
                 groups.setdefault(sim.batch_key, []).append(i)
-        for members in groups.values():
-            dt = crowds[members[0]].time_step_s
-            if len(members) == 1 or any(crowds[i].time_step_s != dt for i in members):
-                for i in members:  # (a crowd whose step is not its simulator's: one by one)
-                    result[i], ok = policies[i].checked_crowd_velocities(crowds[i])
-                    finite = finite and ok
-                continue
-            rows, ok = _kernel_batch(
-                [policies[i] for i in members], _crowd_inputs([crowds[i] for i in members])
-            )
-            finite = finite and ok
-            for i, vel in zip(members, rows):
-                result[i] = vel
-        return result, finite
+        return _grouped_calls(
+            policies, crowds, groups, OrcaPolicy.checked_crowd_velocities, _crowd_inputs
+        )
 
 
 #: The packed constant arrays of the last batch's simulators (:class:`_BatchPack`), kept from
@@ -379,8 +354,9 @@ def _state_inputs(states: Sequence[CrowdState]) -> _MovingInputs:
     then the other agents; one stack of the robots when every crowd sees its robot and nobody
     else)."""
     if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
-        agent_pos = np.array([s.robot_position for s in states]).reshape(-1, 2)
-        agent_vel = np.array([s.robot_velocity for s in states]).reshape(-1, 2)
+        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
+        agent_pos = np.concatenate([s.robot_position for s in states]).reshape(-1, 2)
+        agent_vel = np.concatenate([s.robot_velocity for s in states]).reshape(-1, 2)
         extra = [1] * len(states)
     else:
         pos_parts, vel_parts, extra = [], [], []
@@ -418,6 +394,35 @@ def _crowd_inputs(crowds: Sequence[CrowdArrays]) -> _MovingInputs:
         starts + np.array(first, dtype=np.int64), starts, float(dt[0]),
         [m - f + a for m, f, a in zip(sizes, first, agents)],
     )  # fmt: skip
+
+
+def _grouped_calls(
+    policies: Sequence[OrcaPolicy],
+    items: Sequence,
+    groups: dict[tuple, list[int]],
+    alone: Callable,
+    moving: Callable[[Sequence], _MovingInputs],
+) -> tuple[list, bool]:
+    """The rows of policy ``i`` on ``items[i]`` (its crowd state or arrays) and whether all are
+    finite: each group of policies of one parameter set in one kernel call on ``moving`` of
+    their items, one by one (``alone(policy, item)``) where the items' steps differ (a step
+    that is not a simulator's); ``None`` for the policies in no group."""
+    result: list = [None] * len(policies)
+    finite = True
+    for members in groups.values():
+        dt = items[members[0]].time_step_s
+        if len(members) == 1 or any(items[i].time_step_s != dt for i in members):
+            for i in members:
+                result[i], ok = alone(policies[i], items[i])
+                finite = finite and ok
+            continue
+        rows, ok = _kernel_batch(
+            [policies[i] for i in members], moving([items[i] for i in members])
+        )
+        finite = finite and ok
+        for i, vel in zip(members, rows):
+            result[i] = vel
+    return result, finite
 
 
 def _check_size(size: int, sim: _KernelSim) -> None:

@@ -741,8 +741,9 @@ def _kernel_batch(
     # The visible agents, as CrowdState.visible_agents; one stack of the robots when every
     # crowd sees its robot and nobody else.
     if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
-        agent_pos = np.array([s.robot_position for s in states]).reshape(-1, 2)
-        agent_vel = np.array([s.robot_velocity for s in states]).reshape(-1, 2)
+        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
+        agent_pos = np.concatenate([s.robot_position for s in states]).reshape(-1, 2)
+        agent_vel = np.concatenate([s.robot_velocity for s in states]).reshape(-1, 2)
         agent_count = [0, *([1] * len(states))]
     else:
         pos_parts, vel_parts, agent_count = [], [], [0]
