@@ -577,7 +577,6 @@ class Episode:
         self,
         outcomes: Sequence[StepOutcome],
         live: Sequence[bool] | None = None,
-        walked: Sequence[tuple[np.ndarray, np.ndarray] | None] | None = None,
     ) -> list[Transition]:
         """The transitions of world outcomes of the current state (the second half of
         :meth:`simulate`: route progress, reward, walk-back; nothing changes).
@@ -585,9 +584,6 @@ class Episode:
         Args:
             outcomes: the world's integration of each candidate step.
             live: as in :meth:`simulate`.
-            walked: per outcome, the scripted crowd's ``(starts, goals)`` after its walk-back
-                when the caller computed it (:func:`simulate_episodes`, for many episodes at
-                once), ``None`` to compute it here.
         """
         cfg = self.config
         w = self.world
@@ -605,7 +601,7 @@ class Episode:
             self.human_starts, self.human_goals
         )  # fmt: skip
         result = []
-        for k, outcome in enumerate(outcomes):
+        for outcome in outcomes:
             present = None
             if replay is not None:  # the crowd where the recording puts it
                 outcome, present = replay.settle(outcome, R, radii)
@@ -625,13 +621,9 @@ class Episode:
                     if live is None or live[b]
                     else None
                 )
-            done = None if walked is None else walked[k]
-            if done is not None:
-                new_starts, new_goals = done
-            else:
-                new_starts, new_goals = walk_back(
-                    turn, pos[T:], starts, goals, crowd_radii, w.compiled, scratch
-                )
+            new_starts, new_goals = walk_back(
+                turn, pos[T:], starts, goals, crowd_radii, w.compiled, scratch
+            )
             if replay is not None:
                 new_goals = replay.next_goals()
             if L:
@@ -744,8 +736,11 @@ def simulate_episodes(
     compiled call for every world; social force: one NumPy computation per group of alike
     crowds, or one compiled call with its ``"numba"`` backend; ``"pyrvo"``: one RVO2
     simulator per world), the worlds their pair checks and free flight
-    (:func:`~socnav_envs.core.worlds.simulate_worlds`), and the route progress is each
-    episode's own.
+    (:func:`~socnav_envs.core.worlds.simulate_worlds`), and the route progress, reward and
+    walk-back of the episodes of one shape together (their inputs in one stack, the arrivals
+    in one test; each agent's :meth:`~socnav_envs.core.progress.RouteProgress.advance` its
+    own); an episode with a replayed crowd or learnable humans computes its own
+    (:meth:`Episode.transitions`).
 
     Args:
         episodes: E episodes (any configs, any crowd sizes).
@@ -758,48 +753,84 @@ def simulate_episodes(
         hv = ep.human_velocities()
         crowd.append(hv[ep.num_learnable :] if ep.num_learnable else hv)
     outcomes = simulate_worlds([ep.world for ep in episodes], velocities, crowd, headings)
-    walked = _walk_back_episodes(episodes, outcomes)
-    return [
-        ep.transitions([out], walked=[done])[0] for ep, out, done in zip(episodes, outcomes, walked)
-    ]
+    result = _plain_transitions(episodes, outcomes)
+    for e, (ep, out) in enumerate(zip(episodes, outcomes)):
+        if result[e] is None:  # (a replayed crowd or learnable humans: the episode's own)
+            result[e] = ep.transitions([out])[0]
+    return result
 
 
-def _walk_back_episodes(
+def _plain_transitions(
     episodes: Sequence[Episode], outcomes: Sequence[StepOutcome]
-) -> list[tuple[np.ndarray, np.ndarray] | None]:
-    """Each episode's scripted crowd ``(starts, goals)`` after the walk-back of its outcome
-    (what :meth:`Episode.transitions` computes alone), the arrivals of all crowds of one size
-    in one computation (:func:`arrived_humans` over the stack); ``None`` for an episode that
-    computes its own (a replayed crowd, or ``humans_return`` off)."""
-    result: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(episodes)
-    groups: dict[int, list[int]] = {}
+) -> list[Transition | None]:
+    """Each episode's :meth:`Episode.transitions` of its outcome, bit for bit, computed for all
+    episodes of one shape at once where that is the same computation: the episodes without a
+    replayed crowd or learnable humans (``None`` for the others: they compute their own).
+
+    Per group of equal shape (bodies, robots, compiled world, ``humans_return``) the agents'
+    centres before and after, radii, contact flags and distances come out of one stack and one
+    ``tolist`` each instead of a few NumPy calls per world, and the walk-back's arrival test
+    runs once over all crowds (compiled: :func:`~socnav_envs.core.walk_back_jit.arrived` over
+    the crowds' rows one after another, else :func:`arrived_humans` over the stack: the same
+    element operations as each crowd alone); each agent's step is its own
+    :meth:`~socnav_envs.core.progress.RouteProgress.advance`, and only crowds where someone
+    arrived get new ``(starts, goals)`` arrays (the values of ``walk_back``'s swap).
+    """
+    result: list[Transition | None] = [None] * len(episodes)
+    groups: dict[tuple, list[int]] = {}
     for e, ep in enumerate(episodes):
-        if ep.replay is None and ep.config.humans_return and not ep.world.compiled:
-            groups.setdefault(ep.num_humans - ep.num_learnable, []).append(e)
-    for n, members in groups.items():
-        if n == 0:
-            continue  # (walk_back returns the crowd itself: transitions does it)
+        if ep.replay is None and not ep.num_learnable:
+            w = ep.world
+            key = (len(w.radii), ep.num_robots, w.compiled, ep.config.humans_return)
+            groups.setdefault(key, []).append(e)
+    for (m, T, compiled, turn), members in groups.items():
         eps = [episodes[e] for e in members]
-        L = [ep.num_learnable for ep in eps]
-        G = len(eps)
-        tracked = {ep.num_tracked for ep in eps}
-        # (the stacks by np.concatenate and a reshape: the same arrays as np.array of the list,
-        # at a third of its cost; the common case stacks the whole bodies, then one slice)
-        if len(tracked) == 1:
-            (T,) = tracked
-            m = T + n
-            pos = np.concatenate([outcomes[e].positions for e in members]).reshape(G, m, 2)[:, T:]
-            radii = np.concatenate([ep.world.radii for ep in eps]).reshape(G, m)[:, T:]
-        else:
-            pos = np.array([outcomes[e].positions[ep.num_tracked :] for e, ep in zip(members, eps)])
-            radii = np.array([ep.world.radii[ep.num_tracked :] for ep in eps])
-        # (the arrays transitions walks back: the crowd's own with no learnable humans)
-        goals = [ep.human_goals[k:] if k else ep.human_goals for ep, k in zip(eps, L)]
-        arrived = arrived_humans(pos, np.concatenate(goals).reshape(G, n, 2), radii)
-        turned = arrived.any(axis=1).tolist()
-        for g, (e, ep, k) in enumerate(zip(members, eps, L)):
-            starts = ep.human_starts[k:] if k else ep.human_starts
-            result[e] = turn_back(arrived[g], starts, goals[g]) if turned[g] else (starts, goals[g])
+        outs = [outcomes[e] for e in members]
+        G, n = len(members), m - T
+        # (np.concatenate of the rows and a reshape: the stack at a third of np.array's cost)
+        before = np.concatenate([ep.world.positions for ep in eps]).reshape(G, m, 2)
+        after = np.concatenate([out.positions for out in outs]).reshape(G, m, 2)
+        radii = np.concatenate([ep.world.radii for ep in eps]).reshape(G, m)
+        # (as Python scalars: the values of float() / bool() of each element)
+        collided = np.concatenate([out.collided for out in outs]).tolist()
+        d_human = np.concatenate([out.min_human_distance for out in outs]).tolist()
+        d_robot = np.concatenate([out.min_robot_distance for out in outs]).tolist()
+        agents_before, agents_after = before[:, :T].tolist(), after[:, :T].tolist()
+        agent_radii = radii[:, :T].tolist()
+        turned = None
+        if turn and n:
+            goals = np.concatenate([ep.human_goals for ep in eps]).reshape(G, n, 2)
+            if compiled:  # the G crowds' rows as one crowd of G * n humans
+                arrived = np.empty((G, n), dtype=bool)
+                jit = _WALK_JIT[0] or _load_walk_jit()
+                crowd_radii = radii[:, T:].reshape(G * n)
+                crowd = after[:, T:].reshape(G * n, 2)
+                if jit.arrived(crowd, goals.reshape(G * n, 2), crowd_radii, arrived.reshape(-1)):
+                    turned = arrived.any(axis=1).tolist()
+            else:
+                arrived = arrived_humans(after[:, T:], goals, radii[:, T:])
+                turned = arrived.any(axis=1).tolist()
+        for g, (e, ep, out) in enumerate(zip(members, eps, outs)):
+            cfg = ep.config
+            time_s = ep.time_s + cfg.world.time_step_s
+            progress = ep.progress
+            steps = []
+            for b in range(T):
+                k = g * T + b
+                steps.append(
+                    progress[b].advance(
+                        cfg, agents_before[g][b], agents_after[g][b], agent_radii[g][b],
+                        collided[k], min(d_human[k], d_robot[k]), time_s,
+                    )  # fmt: skip
+                )
+            starts, goals_now = ep.human_starts, ep.human_goals
+            if turned is not None and turned[g]:
+                if compiled:
+                    starts, goals_now = starts.copy(), goals_now.copy()
+                    jit.swap(arrived[g], starts, goals_now)
+                else:
+                    starts, goals_now = turn_back(arrived[g], starts, goals_now)
+            result[e] = Transition(out, starts, goals_now, tuple(steps), time_s)
     return result
 
 

@@ -254,3 +254,57 @@ def test_record_arrays_equal_numpy_stacks(kwargs):
             assert a.tobytes() == b.tobytes()
     path = env.progress.path
     assert np.concatenate(path).reshape(-1, 2).tobytes() == np.array(path).tobytes()
+
+
+def _transition_bytes(tr):
+    """Every value of a Transition as bytes (arrays) or reprs (floats, flags, terms)."""
+    out = [np.asarray(a).tobytes() for a in tr.outcome[:7]] + [tr.outcome.physics]
+    out += [tr.human_starts.tobytes(), tr.human_goals.tobytes(), tr.time_s.hex()]
+    out.append(None if tr.human_present is None else tr.human_present.tobytes())
+    for step in tr.agents:
+        fields = step._asdict()
+        fields["segment_start"] = step.segment_start.tobytes()
+        fields["reward_terms"] = [(k, v.hex()) for k, v in step.reward_terms.items()]
+        out.append([(k, v.hex() if isinstance(v, float) else v) for k, v in fields.items()])
+    return out
+
+
+def test_simulate_episodes_equals_each_episode_alone():
+    """The vector step's transitions (simulate_episodes: the plain episodes' progress and
+    walk-back computed together per shape) equal each episode's own simulate, bit for bit,
+    over a mix of shapes and paths: compiled and NumPy worlds, humans_return off, two robots,
+    a learnable human (its own transitions), crowds of 3 and 6, 60 committed steps with resets
+    and the walk-back turning crowds (the humans are sent at their goals)."""
+    from socnav_envs.core.episode import Episode, simulate_episodes
+
+    specs = [
+        ({"num_humans": 6}, {}),
+        ({"num_humans": 6}, {}),
+        ({"num_humans": 3}, {}),
+        ({"num_humans": 6, "orca": {"backend": "pyrvo"}}, {}),
+        ({"num_humans": 6, "orca": {"backend": "pyrvo"}}, {}),
+        ({"num_humans": 6, "humans_return": False}, {}),
+        ({"num_humans": 6, "human_policy": "linear"}, {"num_robots": 2}),
+        ({"num_humans": 4, "human_policy": "linear"}, {"max_learnable": 1}),
+    ]
+    rng = np.random.default_rng(11)
+    episodes = [Episode(EnvConfig.from_dict(c), **kw) for c, kw in specs]
+    for k, ep in enumerate(episodes):
+        ep.reset(np.random.default_rng(k))
+    turned = plain = 0
+    for _ in range(60):
+        # (one call per number of tracked agents: simulate_episodes takes (E, T, 2) commands)
+        for batch in (episodes[:6], episodes[6:]):
+            T = batch[0].num_tracked
+            v = rng.uniform(-1.0, 1.0, (len(batch), T, 2))
+            h = rng.uniform(-np.pi, np.pi, (len(batch), T))
+            together = simulate_episodes(batch, v, h)
+            for i, (ep, tr) in enumerate(zip(batch, together)):
+                alone = ep.simulate(v[i][None], h[i][None])[0]
+                assert _transition_bytes(tr) == _transition_bytes(alone)
+                turned += tr.human_starts is not ep.human_starts
+                plain += ep.num_learnable == 0
+                ep.commit(tr)
+                if any(s is not None and (s.terminated or s.truncated) for s in tr.agents):
+                    ep.reset(np.random.default_rng(int(rng.integers(1 << 30))))
+    assert turned > 5 and plain > 300  # crowds did turn back; the batched path ran
