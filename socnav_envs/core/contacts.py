@@ -24,7 +24,8 @@ and bit-identical to ``World.step``. The bodies and shapes themselves are kept f
 (the solver's pool) and re-added, as they carry nothing over: each space sets their position
 and velocity, pymunk clears forces after every step, and the solver's bias velocity that a
 body holds after its last sub-step is cleared by one more step of the bare bodies
-(:meth:`ContactSolver.release`).
+(:meth:`ContactSolver.release`). They go in and out by the C calls behind ``Space.add`` and
+``Space.remove`` (``ContactSolver.direct_calls``).
 
 Native memory stays flat over any number of steps (``benchmarks/soak.py``): the
 ``pymunk.batch`` buffers that carry states and forces are made once per solver and reused
@@ -108,6 +109,24 @@ def _c_entry_points() -> tuple | None:
 _C_ENTRY_POINTS = _c_entry_points()
 
 
+def _c_add_remove() -> tuple | None:
+    """pymunk's C calls behind ``Space.add`` and ``Space.remove`` of bodies and shapes
+    (``cpSpaceAddBody``, ``cpSpaceAddShape``, ``cpSpaceRemoveShape``, ``cpSpaceRemoveBody``:
+    what the Python methods call once they have checked the objects and recorded them in the
+    space's dictionaries), or ``None`` where this pymunk does not expose them."""
+    lib = getattr(pb, "lib", None)
+    try:
+        return (
+            lib.cpSpaceAddBody, lib.cpSpaceAddShape, lib.cpSpaceRemoveShape,
+            lib.cpSpaceRemoveBody,
+        )  # fmt: skip
+    except AttributeError:
+        return None
+
+
+_C_ADD_REMOVE = _c_add_remove()
+
+
 def _jit():
     """:mod:`socnav_envs.core.worlds_jit` (imports numba: only for a compiled solver)."""
     from socnav_envs.core import worlds_jit
@@ -179,9 +198,12 @@ class ContactSolver:
         direct_calls: the sub-step loop calls pymunk's C functions directly (the very calls
             that ``pymunk.batch.set_space_bodies``, ``Space.step`` and
             ``pymunk.batch.get_space_bodies`` make, without their Python layers, which took
-            about 60 % of the sub-step loop's time); ``True`` wherever this pymunk exposes
-            them. ``False`` takes the public functions; the results are the same, bit for bit
-            (tested).
+            about 60 % of the sub-step loop's time), and a space's pooled bodies and discs go
+            in and out by the C calls of ``Space.add`` / ``Space.remove`` (its Python checks
+            and bookkeeping were about 20 µs of a contact step; the solver's bodies are always
+            valid, and nothing reads the space's object dictionaries); ``True`` wherever this
+            pymunk exposes them. ``False`` takes the public functions; the results are the
+            same, bit for bit (tested).
         num_robots, radii, radius_sums, kinematic: the episode's discs (robots first), their
             pairwise radius sums and kinematic flags (:meth:`reset`, :meth:`set_kinematic`).
         compiled: as the argument (the world keeps it equal to its own flag).
@@ -205,7 +227,7 @@ class ContactSolver:
         self.integrations = 0
         self.substeps = 0
         self.shared_candidates = 0
-        self.direct_calls = _C_ENTRY_POINTS is not None
+        self.direct_calls = _C_ENTRY_POINTS is not None and _C_ADD_REMOVE is not None
         self._pool: list[tuple[pymunk.Body, pymunk.Circle] | None] = []
         self._buffers: tuple[pb.Buffer, pb.Buffer, pb.Buffer] | None = None
         self._records: tuple | None = None
@@ -309,11 +331,22 @@ class ContactSolver:
             space.add(wall)
         space.on_collision(ROBOT_TYPE, None, begin=self._on_robot_contact)
         objects = [part for i in idx.tolist() for part in self._body(i)]
-        space.add(*objects[0::2])
+        direct = _C_ADD_REMOVE if self.direct_calls else None
+        if direct is None:
+            space.add(*objects[0::2])
+        else:
+            c_space, add_body = space._space, direct[0]
+            for body in objects[0::2]:
+                add_body(c_space, body._body)
         state = self._batch_buffers()[0]
         state.set_float_buf(start)
         pb.set_space_bodies(space, _STATE, state)
-        space.add(*objects[1::2])
+        if direct is None:
+            space.add(*objects[1::2])
+        else:
+            add_shape = direct[1]
+            for shape in objects[1::2]:
+                add_shape(c_space, shape._shape)
         return space, objects
 
     def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
@@ -323,8 +356,7 @@ class ContactSolver:
         self._contacts.add((ia, ib))
         self._contacts.add((ib, ia))
 
-    @staticmethod
-    def release(space: pymunk.Space, objects: list) -> None:
+    def release(self, space: pymunk.Space, objects: list) -> None:
         """Free the bodies of a finished integration for the next one's space.
 
         After its last sub-step a body still holds the contact solver's bias velocity (its
@@ -333,9 +365,18 @@ class ContactSolver:
         step of the bare bodies clears it, and then the bodies go; the next space sets their
         position and velocity anew.
         """
-        space.remove(*objects[1::2])
-        space.step(1.0)
-        space.remove(*objects[0::2])
+        direct = _C_ADD_REMOVE if self.direct_calls else None
+        if direct is None:
+            space.remove(*objects[1::2])
+            space.step(1.0)
+            space.remove(*objects[0::2])
+        else:
+            c_space, remove_shape, remove_body = space._space, direct[2], direct[3]
+            for shape in objects[1::2]:
+                remove_shape(c_space, shape._shape)
+            space.step(1.0)
+            for body in objects[0::2]:
+                remove_body(c_space, body._body)
         _break_handler_cycles(space)
 
     # ----------------------------------------------------------------------------- planning
