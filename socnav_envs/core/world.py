@@ -380,6 +380,11 @@ def simulate_group(
     if G == 1:  # (views, no copies; the outputs read only here are the world's own)
         pos, offset = first.positions[None], first._gap_offset[None]
         full, exact, lowest = first._flight_scratch
+        if full.shape[1] != m or offset.shape[1] != m:  # (never written out of bounds)
+            raise ValueError(
+                f"the world holds {m} bodies but was reset with {full.shape[1]}: set its "
+                "bodies by reset(), not by assigning positions of another size"
+            )
     else:
         # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
         pos = np.concatenate([w.positions for w in worlds]).reshape(G, m, 2)

@@ -229,3 +229,22 @@ def test_non_finite_commands_raise_on_every_face(compiled):
             w.simulate(rb, h)
         with pytest.raises(ValueError, match="desired velocities must be finite"):
             simulate_worlds(worlds, np.zeros((3, 1, 2)), [h, h, hb], np.zeros((3, 1)))
+
+
+def test_one_world_step_refuses_bodies_of_another_size_than_the_reset():
+    """The compiled one-world step writes into buffers sized at the reset: a world whose
+    positions were replaced by more bodies is refused with a clear error (never written past
+    them); after a reset of that size it steps."""
+    from socnav_envs.core.config import WorldConfig
+    from socnav_envs.core.world import World
+
+    w = World(WorldConfig())
+    w.reset([[0.0, 0.0]], [0.0], [[1.0, 0.0], [3.0, 0.0]])
+    (out,) = w.simulate(np.zeros((1, 1, 2)), np.zeros((2, 2)))
+    assert out.positions.tolist() == [[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]
+    w.positions = np.zeros((4, 2))
+    with pytest.raises(ValueError, match="holds 4 bodies but was reset with 3"):
+        w.simulate(np.zeros((1, 1, 2)), np.zeros((3, 2)))
+    w.reset([[0.0, 0.0]], [0.0], [[1.0, 0.0], [3.0, 0.0], [5.0, 0.0]])
+    (out,) = w.simulate(np.zeros((1, 1, 2)), np.full((3, 2), 0.5))
+    assert out.positions[1:].tolist() == [[1.125, 0.125], [3.125, 0.125], [5.125, 0.125]]
