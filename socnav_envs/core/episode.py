@@ -129,8 +129,8 @@ def desired_velocities(
 
     Args:
         policies: the crowd's policies.
-        state: the :class:`~socnav_envs.humans.CrowdState`, or a function that builds it
-            (called once, only if a policy needs the state).
+        state: the :class:`~socnav_envs.humans.CrowdState`, or (with ``crowd``) a function
+            that builds it (called once, only if a policy needs the state).
         crowd: the same crowd as the world's arrays: each policy is offered them first
             (:meth:`~socnav_envs.humans.HumanPolicy.checked_crowd_velocities`; ORCA's
             ``numba`` backend computes from them, no state built).
