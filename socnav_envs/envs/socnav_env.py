@@ -274,11 +274,9 @@ class SocNavEnv(RenderMixin, gym.Env):
             positions = np.concatenate([positions[:1], seen.positions])
             velocities = np.concatenate([velocities[:1], seen.velocities])
         else:
-            # Everyone is there unless a replay crowd parks someone (the cheapest full check;
-            # without a replay nobody is ever absent).
+            # Everyone is there unless a replay crowd parks someone (the cheapest full check).
             visible = present
-            full = ep.replay is None or np.count_nonzero(present) == len(present)
-            shown = None if full else present
+            shown = None if np.count_nonzero(present) == len(present) else present
         view = ObservationView(
             positions,
             velocities,
