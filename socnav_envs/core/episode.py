@@ -615,9 +615,14 @@ class Episode:
             for b in range(T):
                 steps.append(
                     progress[b].advance(
-                        cfg, before[b].tolist(), pos[b].tolist(), agent_radii[b], collided[b],
-                        min(d_human[b], d_robot[b]), time_s,
-                    )  # fmt: skip
+                        cfg,
+                        before[b].tolist(),
+                        pos[b].tolist(),
+                        agent_radii[b],
+                        collided[b],
+                        min(d_human[b], d_robot[b]),
+                        time_s,
+                    )
                     if live is None or live[b]
                     else None
                 )
@@ -632,9 +637,7 @@ class Episode:
             result.append(Transition(outcome, new_starts, new_goals, tuple(steps), time_s, present))
         return result
 
-    def _split_radii(
-        self, radii: np.ndarray, T: int
-    ) -> tuple[list[float], np.ndarray, np.ndarray]:
+    def _split_radii(self, radii: np.ndarray, T: int) -> tuple[list[float], np.ndarray, np.ndarray]:
         """The tracked agents' radii as Python floats, the scripted crowd's (n,) array and an
         (n,) bool buffer for the walk-back's mask, of the world's ``radii`` (kept while the
         world holds the same array: a new episode's world makes a new one)."""
@@ -819,9 +822,14 @@ def _plain_transitions(
                 k = g * T + b
                 steps.append(
                     progress[b].advance(
-                        cfg, agents_before[g][b], agents_after[g][b], agent_radii[g][b],
-                        collided[k], min(d_human[k], d_robot[k]), time_s,
-                    )  # fmt: skip
+                        cfg,
+                        agents_before[g][b],
+                        agents_after[g][b],
+                        agent_radii[g][b],
+                        collided[k],
+                        min(d_human[k], d_robot[k]),
+                        time_s,
+                    )
                 )
             starts, goals_now = ep.human_starts, ep.human_goals
             if turned is not None and turned[g]:

@@ -415,8 +415,14 @@ def simulate_group(
         no_distance, no_contact = w._no_distance, w._no_contact
         outcomes.append(
             StepOutcome(  # (positional: a third of the keyword call's cost)
-                moved[g], v[g], headings[g], no_distance if min_h is None else min_h[g],
-                no_distance if min_r is None else min_r[g], no_contact, no_contact, False,
-            )  # fmt: skip
+                moved[g],
+                v[g],
+                headings[g],
+                no_distance if min_h is None else min_h[g],
+                no_distance if min_r is None else min_r[g],
+                no_contact,
+                no_contact,
+                False,
+            )
         )
     return outcomes
