@@ -327,6 +327,12 @@ def validate(model: PPO, episodes: int, batch: int = 50) -> dict[str, float]:
         for env in envs:
             env.close()
         outcomes.extend(metrics)
+    return summarize(outcomes)
+
+
+def summarize(outcomes: list[dict]) -> dict[str, float]:
+    """Success, collision and timeout rates of episode metrics, and the mean time of the
+    successful ones (NaN if none succeeded)."""
     times = [m["time_s"] for m in outcomes if m["success"]]
     return {
         "success": float(np.mean([m["success"] for m in outcomes])),

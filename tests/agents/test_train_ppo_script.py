@@ -154,13 +154,7 @@ def _vector_validation(script, model, episodes: int, batch: int) -> dict[str, fl
                     metrics[i] = infos[i]["metrics"]
         vec.close()
         outcomes.extend(metrics)
-    times = [m["time_s"] for m in outcomes if m["success"]]
-    return {
-        "success": float(np.mean([m["success"] for m in outcomes])),
-        "collision": float(np.mean([m["collision"] for m in outcomes])),
-        "timeout": float(np.mean([m["timeout"] for m in outcomes])),
-        "time_s": float(np.mean(times)) if times else float("nan"),
-    }
+    return script.summarize(outcomes)
 
 
 def test_validation_stepping_only_running_envs_equals_the_vector_env(script, tmp_path):
