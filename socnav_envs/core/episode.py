@@ -187,10 +187,20 @@ def walk_back(
         arrived = np.empty(len(positions), dtype=bool) if scratch is None else scratch
         if not jit.arrived(positions, goals, radii, arrived):
             return starts, goals
-        new_starts, new_goals = starts.copy(), goals.copy()
-        jit.swap(arrived, new_starts, new_goals)
-        return new_starts, new_goals
+        return _swapped(arrived, starts, goals, compiled)
     return turn_back(arrived_humans(positions, goals, radii), starts, goals)
+
+
+def _swapped(
+    arrived: np.ndarray, starts: np.ndarray, goals: np.ndarray, compiled: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`turn_back` of a crowd where someone arrived: compiled, the swap of
+    :mod:`~socnav_envs.core.walk_back_jit` on copies (the same arrays bit for bit)."""
+    if not compiled:
+        return turn_back(arrived, starts, goals)
+    new_starts, new_goals = starts.copy(), goals.copy()
+    (_WALK_JIT[0] or _load_walk_jit()).swap(arrived, new_starts, new_goals)
+    return new_starts, new_goals
 
 
 #: :mod:`socnav_envs.core.walk_back_jit` once a compiled walk-back has imported it (numba).
@@ -833,11 +843,7 @@ def _plain_transitions(
                 )
             starts, goals_now = ep.human_starts, ep.human_goals
             if turned is not None and turned[g]:
-                if compiled:
-                    starts, goals_now = starts.copy(), goals_now.copy()
-                    jit.swap(arrived[g], starts, goals_now)
-                else:
-                    starts, goals_now = turn_back(arrived[g], starts, goals_now)
+                starts, goals_now = _swapped(arrived[g], starts, goals_now, compiled)
             result[e] = Transition(out, starts, goals_now, tuple(steps), time_s)
     return result
 

@@ -124,7 +124,7 @@ class World:
         m = len(self.radii)
         #: The one-world free-flight outputs that no outcome keeps (:func:`simulate_group`):
         #: the pair gaps, whether they are exact, their minimum.
-        self._flight_scratch = (np.empty((1, m, m)), np.empty(1, dtype=bool), np.empty(1))
+        self._flight_scratch = _flight_buffers(1, m, self.num_robots)[:3]
         self._radius_sums = self.contacts.radius_sums
         # Added to centre distances: edge gaps, with +inf on the diagonal (no self pairs).
         self._gap_offset = -self._radius_sums
@@ -324,18 +324,17 @@ def _free_flight(
     return out
 
 
-def _flight_buffers(G: int, m: int, R: int) -> tuple[np.ndarray, ...]:
+def _flight_buffers(
+    G: int, m: int, R: int, scratch: tuple[np.ndarray, ...] | None = None
+) -> tuple[np.ndarray, ...]:
     """The free-flight kernels' outputs for G worlds of m bodies and R robots: the pair gaps
     (G, m, m), whether each world's are exact (G,), their minima (G,), the robots' nearest-human
-    and nearest-robot gaps (G, R) each, the moved positions (G, m, 2)."""
-    return (
-        np.empty((G, m, m)),
-        np.empty(G, dtype=bool),
-        np.empty(G),
-        np.empty((G, R)),
-        np.empty((G, R)),
-        np.empty((G, m, 2)),
-    )
+    and nearest-robot gaps (G, R) each, the moved positions (G, m, 2). ``scratch``: the first
+    three to reuse (the outputs no outcome keeps: a one-world step passes the world's own
+    scratch arrays), else new ones."""
+    if scratch is None:
+        scratch = (np.empty((G, m, m)), np.empty(G, dtype=bool), np.empty(G))
+    return (*scratch, np.empty((G, R)), np.empty((G, R)), np.empty((G, m, 2)))
 
 
 #: :mod:`socnav_envs.core.worlds_jit` once a compiled step has imported it (it imports numba).
@@ -379,20 +378,20 @@ def simulate_group(
     m = R + n
     if G == 1:  # (views, no copies; the outputs read only here are the world's own)
         pos, offset = first.positions[None], first._gap_offset[None]
-        full, exact, lowest = first._flight_scratch
-        if full.shape[1] != m or offset.shape[1] != m:  # (never written out of bounds)
+        scratch = first._flight_scratch
+        if scratch[0].shape[1] != m or offset.shape[1] != m:  # (never written out of bounds)
             raise ValueError(
-                f"the world holds {m} bodies but was reset with {full.shape[1]}: set its "
-                "bodies by reset(), not by assigning positions of another size"
+                f"the world holds {m} bodies but was reset with {scratch[0].shape[1]}: set "
+                "its bodies by reset(), not by assigning positions of another size"
             )
     else:
         # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
         pos = np.concatenate([w.positions for w in worlds]).reshape(G, m, 2)
         offset = np.concatenate([w._gap_offset for w in worlds]).reshape(G, m, m)
-        full, exact, lowest = np.empty((G, m, m)), np.empty(G, dtype=bool), np.empty(G)
+        scratch = None
     worlds_jit = _JIT[0] or _load_jit()
     v = np.empty((G, m, 2))
-    min_h, min_r, moved = np.empty((G, R)), np.empty((G, R)), np.empty((G, m, 2))
+    full, exact, lowest, min_h, min_r, moved = _flight_buffers(G, m, R, scratch)
     if not worlds_jit.free_flight_step(
         pos, rv, hv, offset, float(dt), R, float(margin), v, full, exact, lowest, min_h, min_r,
         moved,
