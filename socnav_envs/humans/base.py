@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import inspect
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import NamedTuple
 
@@ -146,6 +147,40 @@ class CrowdState:
 _CONSTANT_FIELDS = frozenset(f.name for f in fields(CrowdState)) - frozenset(
     inspect.signature(CrowdState.assemble).parameters
 )
+
+
+#: No agent rows (crowds that see no robot and no other agent).
+_NO_AGENTS = np.zeros((0, 2))
+
+
+def stack_visible_agents(
+    states: Sequence[CrowdState],
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """The visible agents of many crowd states one state after the other, each state's rows as
+    :meth:`CrowdState.visible_agents` gives them (the robot when visible, then the other
+    agents): (A, 2) positions, (A, 2) velocities, and how many rows each state has. One stack of
+    the robots when every crowd sees its robot and nobody else (the batched kernels' inputs)."""
+    if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
+        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
+        positions = np.concatenate([s.robot_position for s in states]).reshape(-1, 2)
+        velocities = np.concatenate([s.robot_velocity for s in states]).reshape(-1, 2)
+        return positions, velocities, [1] * len(states)
+    pos_parts, vel_parts, counts = [], [], []
+    for s in states:
+        if s.robot_visible:
+            pos_parts.append(s.robot_position[None])
+            vel_parts.append(s.robot_velocity[None])
+        if len(s.extra_agents_radii):
+            pos_parts.append(s.extra_agents_positions)
+            vel_parts.append(s.extra_agents_velocities)
+        counts.append(int(s.robot_visible) + len(s.extra_agents_radii))
+    if not pos_parts:
+        return _NO_AGENTS, _NO_AGENTS, counts
+    return (
+        np.concatenate(pos_parts).reshape(-1, 2),
+        np.concatenate(vel_parts).reshape(-1, 2),
+        counts,
+    )
 
 
 class CrowdArrays(NamedTuple):

@@ -24,7 +24,7 @@ import numpy as np
 import pyrvo
 
 from socnav_envs.core.config import OrcaConfig
-from socnav_envs.humans.base import CrowdArrays, CrowdState, HumanPolicy
+from socnav_envs.humans.base import CrowdArrays, CrowdState, HumanPolicy, stack_visible_agents
 from socnav_envs.humans.simple import goal_velocity
 
 #: Added to each agent's radius, as in CrowdNav, so ORCA keeps a sliver of clearance.
@@ -323,7 +323,6 @@ class _BatchPack:
 
 _NO_VERTICES = np.zeros((0, 4), dtype=np.float32)
 _NO_LINKS = np.zeros((0, 3), dtype=np.int64)
-_NO_AGENTS = np.zeros((0, 2))
 
 
 class _MovingInputs(NamedTuple):
@@ -350,26 +349,8 @@ def _starts(counts) -> np.ndarray:
 
 def _state_inputs(states: Sequence[CrowdState]) -> _MovingInputs:
     """The kernel's moving arrays from crowd states: their humans one world after the other,
-    and their visible agents as :meth:`CrowdState.visible_agents` (the robot when visible,
-    then the other agents; one stack of the robots when every crowd sees its robot and nobody
-    else)."""
-    if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
-        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
-        agent_pos = np.concatenate([s.robot_position for s in states]).reshape(-1, 2)
-        agent_vel = np.concatenate([s.robot_velocity for s in states]).reshape(-1, 2)
-        extra = [1] * len(states)
-    else:
-        pos_parts, vel_parts, extra = [], [], []
-        for s in states:
-            if s.robot_visible:
-                pos_parts.append(s.robot_position[None])
-                vel_parts.append(s.robot_velocity[None])
-            if len(s.extra_agents_radii):
-                pos_parts.append(s.extra_agents_positions)
-                vel_parts.append(s.extra_agents_velocities)
-            extra.append(int(s.robot_visible) + len(s.extra_agents_radii))
-        agent_pos = np.concatenate(pos_parts).reshape(-1, 2) if pos_parts else _NO_AGENTS
-        agent_vel = np.concatenate(vel_parts).reshape(-1, 2) if vel_parts else _NO_AGENTS
+    and their visible agents (:func:`~socnav_envs.humans.base.stack_visible_agents`)."""
+    agent_pos, agent_vel, extra = stack_visible_agents(states)
     cat = np.concatenate
     humans = [s.positions.shape[0] for s in states]
     return _MovingInputs(

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from socnav_envs.core.config import ConfigError, config_from_dict
-from socnav_envs.humans.base import CrowdState, HumanPolicy
+from socnav_envs.humans.base import CrowdState, HumanPolicy, stack_visible_agents
 
 #: Implementations of the model (``SocialForceConfig.backend``).
 SOCIAL_FORCE_BACKENDS = ("numpy", "numba")
@@ -738,24 +738,7 @@ def _kernel_batch(
     in one call of the compiled kernel."""
     from socnav_envs.humans import social_force_jit  # imports numba
 
-    # The visible agents, as CrowdState.visible_agents; one stack of the robots when every
-    # crowd sees its robot and nobody else.
-    if all(s.robot_visible and not len(s.extra_agents_radii) for s in states):
-        # (np.concatenate and a reshape: np.array of the list's array at a third of its cost)
-        agent_pos = np.concatenate([s.robot_position for s in states]).reshape(-1, 2)
-        agent_vel = np.concatenate([s.robot_velocity for s in states]).reshape(-1, 2)
-        agent_count = [0, *([1] * len(states))]
-    else:
-        pos_parts, vel_parts, agent_count = [], [], [0]
-        for s in states:
-            if s.robot_visible:
-                pos_parts.append(s.robot_position[None])
-                vel_parts.append(s.robot_velocity[None])
-            pos_parts.append(s.extra_agents_positions)
-            vel_parts.append(s.extra_agents_velocities)
-            agent_count.append(int(s.robot_visible) + len(s.extra_agents_radii))
-        agent_pos = np.concatenate(pos_parts).reshape(-1, 2)
-        agent_vel = np.concatenate(vel_parts).reshape(-1, 2)
+    agent_pos, agent_vel, agent_count = stack_visible_agents(states)
     points = [_points(p, s.obstacles) for p, s in zip(policies, states)]
     idx = [p.indices for p in policies]
     counts = np.cumsum
@@ -781,7 +764,7 @@ def _kernel_batch(
         counts([0, *sizes], dtype=np.int64),
         agent_pos,
         agent_vel,
-        counts(agent_count, dtype=np.int64),
+        counts([0, *agent_count], dtype=np.int64),
         np.concatenate(points),
         counts([0, *map(len, points)], dtype=np.int64),
         np.array([s.time_step_s for s in states], dtype=np.float64),
